@@ -1,0 +1,1 @@
+"""fan_ros: Foresight Action Normalization (FAN) on ROS 2 robots."""

@@ -1,0 +1,275 @@
+"""Reading chosen topics of bare .mcap files and rosbag2 directories, and recovering crashed recordings.
+
+Bare .mcap files are read with the mcap library (summary-indexed, so topic filtering skips unrelated
+chunks); rosbag2 directories (metadata.yaml, mcap or sqlite3 storage) with rosbags. Messages are decoded
+with the rosbags typestore of `typestore.py`, learning unknown types from the schemas a bag embeds.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable, Iterator, Sequence
+
+from mcap.exceptions import McapError
+from mcap.reader import make_reader
+from mcap.records import Channel, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
+from mcap.writer import CompressionType, Writer
+
+from .errors import BagError, MessageTypeError, TopicError, TruncatedBagError
+from .typestore import fan_typestore, register_schema
+from .writer import METADATA_NAME
+
+__all__ = [
+    "RawMessage",
+    "TopicInfo",
+    "BagInfo",
+    "RecoveryReport",
+    "bag_files",
+    "bag_info",
+    "read_messages",
+    "decode",
+    "recover",
+    "check_complete",
+]
+
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
+@dataclass(frozen=True)
+class RawMessage:
+    """One serialized message as stored: topic, type, log time [ns], CDR bytes, and the file it came from."""
+
+    topic: str
+    typename: str
+    log_time_ns: int
+    data: bytes
+    schema: str
+    source: str
+
+
+@dataclass(frozen=True)
+class TopicInfo:
+    topic: str
+    typename: str
+    count: int
+
+
+@dataclass
+class BagInfo:
+    path: str
+    files: list[str]
+    topics: dict[str, TopicInfo]
+    start_ns: int | None
+    end_ns: int | None
+    metadata: dict[str, dict[str, Any]] = field(default_factory=dict)
+
+    @property
+    def message_count(self) -> int:
+        return sum(t.count for t in self.topics.values())
+
+    @property
+    def duration_s(self) -> float:
+        return 0.0 if self.start_ns is None or self.end_ns is None else (self.end_ns - self.start_ns) / 1e9
+
+    @property
+    def kind(self) -> str:
+        """What the recording says it is (calibration, demonstrations, deployment), or 'unknown'."""
+        return str(self.metadata.get(METADATA_NAME, {}).get("kind", "unknown"))
+
+
+def _is_rosbag2_dir(path: Path) -> bool:
+    return path.is_dir() and (path / "metadata.yaml").is_file()
+
+
+def bag_files(paths: Iterable[str | os.PathLike[str]]) -> list[Path]:
+    """Expand arguments into bags: .mcap files and rosbag2 directories; other directories are searched."""
+    found: list[Path] = []
+    for raw in paths:
+        path = Path(raw)
+        if not path.exists():
+            raise BagError(f"{path}: no such file or directory")
+        if path.is_file():
+            found.append(path)
+        elif _is_rosbag2_dir(path):
+            found.append(path)
+        else:
+            rosbag2_dirs = sorted({p.parent for p in path.rglob("metadata.yaml")})
+            mcaps = sorted(p for p in path.rglob("*.mcap") if not any(d in p.parents for d in rosbag2_dirs))
+            if not rosbag2_dirs and not mcaps:
+                raise BagError(f"{path}: no .mcap files or rosbag2 directories inside")
+            found.extend(sorted(rosbag2_dirs + mcaps))
+    return found
+
+
+def check_complete(path: str | os.PathLike[str]) -> None:
+    """Raise unless `path` is an MCAP file with both magics (a crashed recorder leaves no footer)."""
+    path = Path(path)
+    try:
+        size = path.stat().st_size
+        with open(path, "rb") as f:
+            head = f.read(len(MCAP_MAGIC))
+            if head != MCAP_MAGIC:
+                raise BagError(f"{path}: not an MCAP file (bad magic {head!r})")
+            if size < 2 * len(MCAP_MAGIC):
+                raise TruncatedBagError(str(path), f"only {size} bytes")
+            f.seek(-len(MCAP_MAGIC), os.SEEK_END)
+            if f.read() != MCAP_MAGIC:
+                raise TruncatedBagError(str(path), f"{size} bytes, no closing magic")
+    except OSError as exc:
+        if isinstance(exc, BagError):
+            raise
+        raise BagError(f"{path}: cannot read ({exc})") from exc
+
+
+def _mcap_messages(path: Path, topics: Sequence[str] | None) -> Iterator[RawMessage]:
+    check_complete(path)
+    with open(path, "rb") as f:
+        try:
+            reader = make_reader(f)
+            for schema, channel, message in reader.iter_messages(topics=topics, log_time_order=True):
+                if channel.message_encoding != "cdr":
+                    raise MessageTypeError(f"{path}: topic {channel.topic} is encoded as {channel.message_encoding!r}, not ROS 2 CDR")
+                yield RawMessage(
+                    channel.topic, schema.name if schema else "", message.log_time, message.data,
+                    schema.data.decode() if schema else "", str(path),
+                )
+        except McapError as exc:
+            raise BagError(f"{path}: damaged MCAP file ({exc}); try: fan_ros bag recover {path} -o RECOVERED.mcap") from exc
+
+
+def _rosbag2_messages(path: Path, topics: Sequence[str] | None) -> Iterator[RawMessage]:
+    from rosbags.rosbag2 import Reader
+    from rosbags.rosbag2.errors import ReaderError
+
+    try:
+        with Reader(path) as reader:
+            connections = [c for c in reader.connections if topics is None or c.topic in topics]
+            for connection, timestamp, data in reader.messages(connections=connections):
+                yield RawMessage(connection.topic, connection.msgtype, timestamp, bytes(data), connection.msgdef.data, str(path))
+    except ReaderError as exc:
+        raise BagError(f"{path}: cannot read rosbag2 directory ({exc})") from exc
+
+
+def read_messages(path: str | os.PathLike[str], topics: Sequence[str] | None = None) -> Iterator[RawMessage]:
+    """Messages of `topics` (all when None) of one bag, in log-time order."""
+    path = Path(path)
+    if _is_rosbag2_dir(path):
+        yield from _rosbag2_messages(path, topics)
+    elif path.is_file():
+        yield from _mcap_messages(path, topics)
+    else:
+        raise BagError(f"{path}: neither an .mcap file nor a rosbag2 directory")
+
+
+def decode(message: RawMessage) -> Any:
+    """The rosbags message object of a raw message; foreign types are learned from the embedded schema."""
+    store = fan_typestore()
+    if message.typename not in store.fielddefs:
+        if not message.schema:
+            raise MessageTypeError(f"{message.source}: topic {message.topic} has unknown type {message.typename!r} and no schema")
+        register_schema(store, message.typename, message.schema, message.source)
+    try:
+        return store.deserialize_cdr(message.data, message.typename)
+    except Exception as exc:  # a damaged payload; name where it is
+        raise MessageTypeError(
+            f"{message.source}: cannot decode a {message.typename} on {message.topic} at t={message.log_time_ns} ns ({exc})"
+        ) from exc
+
+
+def _metadata_dict(record: Metadata) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in record.metadata.items():
+        try:
+            out[key] = json.loads(value)
+        except (json.JSONDecodeError, TypeError):
+            out[key] = value
+    return out
+
+
+def bag_info(path: str | os.PathLike[str]) -> BagInfo:
+    path = Path(path)
+    if _is_rosbag2_dir(path):
+        from rosbags.rosbag2 import Reader
+
+        with Reader(path) as reader:
+            topics = {c.topic: TopicInfo(c.topic, c.msgtype, c.msgcount) for c in reader.connections}
+            return BagInfo(str(path), [str(p) for p in reader.paths], topics, reader.start_time, reader.end_time)
+    check_complete(path)
+    with open(path, "rb") as f:
+        try:
+            reader = make_reader(f)
+            summary = reader.get_summary()
+            metadata = {m.name: _metadata_dict(m) for m in reader.iter_metadata()}
+        except McapError as exc:
+            raise BagError(f"{path}: damaged MCAP file ({exc})") from exc
+    if summary is None or summary.statistics is None:
+        raise BagError(f"{path}: MCAP file has no summary section; rewrite it with: fan_ros bag recover {path} -o OUT.mcap")
+    stats = summary.statistics
+    topics: dict[str, TopicInfo] = {}
+    for channel_id, channel in summary.channels.items():
+        schema = summary.schemas.get(channel.schema_id)
+        count = stats.channel_message_counts.get(channel_id, 0)
+        prior = topics.get(channel.topic)
+        topics[channel.topic] = TopicInfo(channel.topic, schema.name if schema else "", count + (prior.count if prior else 0))
+    start = stats.message_start_time if stats.message_count else None
+    end = stats.message_end_time if stats.message_count else None
+    return BagInfo(str(path), [str(path)], topics, start, end, metadata)
+
+
+@dataclass(frozen=True)
+class RecoveryReport:
+    source: str
+    output: str
+    messages: int
+    topics: dict[str, int]
+    last_log_time_ns: int | None
+    stopped_by: str
+
+
+def recover(source: str | os.PathLike[str], output: str | os.PathLike[str]) -> RecoveryReport:
+    """Rewrite every complete, CRC-valid chunk of a (possibly truncated) MCAP file into a valid file."""
+    source, output = Path(source), Path(output)
+    if output.exists():
+        raise BagError(f"{output}: exists already; choose another output path")
+    if source.resolve() == output.resolve():
+        raise BagError(f"{source}: recover into a new file, not onto the damaged one")
+    schemas: dict[int, int] = {}
+    channels: dict[int, int] = {}
+    pending_channels: dict[int, Channel] = {}
+    topics: dict[str, int] = {}
+    count = 0
+    last: int | None = None
+    stopped_by = "end of file"
+    with open(source, "rb") as f, open(output, "wb") as out:
+        writer = Writer(out, compression=CompressionType.ZSTD)
+        writer.start(profile="ros2", library="fan_ros bag recover")
+        try:
+            for record in StreamReader(f, validate_crcs=True).records:
+                if isinstance(record, Schema):
+                    if record.id not in schemas:
+                        schemas[record.id] = writer.register_schema(record.name, record.encoding, record.data)
+                elif isinstance(record, Channel):
+                    pending_channels[record.id] = record
+                elif isinstance(record, Message):
+                    if record.channel_id not in channels:
+                        ch = pending_channels[record.channel_id]
+                        channels[record.channel_id] = writer.register_channel(
+                            ch.topic, ch.message_encoding, schemas.get(ch.schema_id, 0), ch.metadata
+                        )
+                    writer.add_message(channels[record.channel_id], record.log_time, record.data, record.publish_time, record.sequence)
+                    topic = pending_channels[record.channel_id].topic
+                    topics[topic] = topics.get(topic, 0) + 1
+                    count += 1
+                    last = record.log_time if last is None else max(last, record.log_time)
+                elif isinstance(record, Metadata):
+                    writer.add_metadata(record.name, dict(record.metadata))
+        except (McapError, EOFError, ValueError, KeyError) as exc:
+            stopped_by = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
+        except Exception as exc:  # a torn record can fail in many ways; everything before it is kept
+            stopped_by = f"{type(exc).__name__}: {exc}"
+        writer.finish()
+    return RecoveryReport(str(source), str(output), count, topics, last, stopped_by)

@@ -1,0 +1,65 @@
+"""The rosbags typestore used offline: ROS 2 Jazzy's standard types plus fan_ros_msgs from msg_specs/.
+
+msg_specs/ is the single source of truth for our wire types; the same .msg files give the MCAP schemas
+(`schema_text`) and the offline (de)serializers, so a bag written here and one written by `ros2 bag record`
+agree byte for byte on the definitions.
+"""
+
+from __future__ import annotations
+
+import functools
+import sys
+from pathlib import Path
+
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+from rosbags.typesys.store import Typestore
+
+from .errors import MessageTypeError
+
+__all__ = ["msg_specs_dir", "fan_typestore", "schema_text", "register_schema", "INTERFACE_PACKAGE"]
+
+INTERFACE_PACKAGE = "fan_ros_msgs"
+
+
+def msg_specs_dir() -> Path:
+    """The interface package's folder: the source tree's msg_specs/ or the installed share/fan_ros_msgs/."""
+    candidates = [
+        Path(__file__).resolve().parents[2] / "msg_specs",
+        Path(sys.prefix) / "share" / INTERFACE_PACKAGE,
+    ]
+    for candidate in candidates:
+        if (candidate / "msg" / "HybridAction.msg").is_file():
+            return candidate
+    raise FileNotFoundError(f"{INTERFACE_PACKAGE} definitions not found; looked in {[str(c) for c in candidates]}")
+
+
+@functools.lru_cache(maxsize=1)
+def fan_typestore() -> Typestore:
+    store = get_typestore(Stores.ROS2_JAZZY)
+    types = {}
+    root = msg_specs_dir()
+    # Services are not recorded in bags; only the message types are needed offline.
+    for path in sorted((root / "msg").glob("*.msg")):
+        types.update(get_types_from_msg(path.read_text(), f"{INTERFACE_PACKAGE}/msg/{path.stem}"))
+    store.register(types)
+    return store
+
+
+@functools.lru_cache(maxsize=None)
+def schema_text(typename: str) -> str:
+    """The ros2msg schema (definition plus its dependencies) that MCAP files carry for `typename`."""
+    store = fan_typestore()
+    if typename not in store.fielddefs:
+        raise MessageTypeError(f"unknown message type {typename!r}")
+    text, _ = store.generate_msgdef(typename, ros_version=2)
+    return text
+
+
+def register_schema(store: Typestore, typename: str, text: str, source: str) -> None:
+    """Teach `store` a type it lacks from the schema embedded in a foreign bag."""
+    if typename in store.fielddefs:
+        return
+    try:
+        store.register(get_types_from_msg(text, typename))
+    except Exception as exc:  # rosbags raises several parser errors; all mean the same to the user
+        raise MessageTypeError(f"{source}: cannot parse the embedded schema of {typename}: {exc}") from exc

@@ -1,0 +1,57 @@
+"""`fan_ros`: Foresight Action Normalization tools for ROS 2 bags and robots.
+
+Every subcommand has its own --help with examples. Errors print one line naming the file, topic or
+parameter and the cause, and exit with status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Sequence
+
+from ..core.errors import FanError
+
+EPILOG = """\
+typical session:
+  fan_ros stats compute bags/calibration/sample -o config/stats/my_cal.json   # freeze q(C) once
+  fan_ros stats verify config/stats/my_cal.json                                # fingerprint intact?
+  fan_ros stats protocols --calibration bags/calibration/sample \\
+      --stream bags/tasks/press_button.mcap bags/tasks/stack_bowls.mcap -o out/  # why FAN
+  fan_ros stats export config/stats/my_cal.json --format openpi -o assets/piper   # train under FAN
+  fan_ros bag info bags/tasks/push_box.mcap
+  fan_ros bag recover crashed.mcap -o recovered.mcap
+"""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from . import bag_cmd, stats_cmd
+
+    parser = argparse.ArgumentParser(
+        prog="fan_ros",
+        description="Foresight Action Normalization (FAN): calibrate once, freeze the statistics, and use the same "
+        "action coordinate system for training, replay and deployment.",
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    stats_cmd.register(sub)
+    bag_cmd.register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (FanError, FileNotFoundError) as exc:
+        print(f"fan_ros {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"fan_ros {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

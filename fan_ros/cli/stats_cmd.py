@@ -1,0 +1,214 @@
+"""`fan_ros stats`: compute, show, verify, export, import, protocols."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from ..config import load_embodiment
+from ..core.errors import DegenerateDimensionWarning, StatsFileError
+from ..core.interop import from_lerobot, from_openpi, to_lerobot, to_openpi
+from ..core.normalizer import DEGENERATE_WIDTH
+from ..core.stats_file import NormStats
+
+FORMATS = {"openpi": "norm_stats.json", "lerobot": "stats.json"}
+#: Written beside an export: the full frozen file, so the fingerprint travels with the training assets.
+SIDECAR = "fan_ros_norm_stats.json"
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    stats = sub.add_parser("stats", help="compute, inspect, verify and convert frozen normalization statistics",
+                           description="Frozen FAN statistics: one JSON file (format fan_ros/norm_stats@1) per coordinate system.")
+    ssub = stats.add_subparsers(dest="stats_command", metavar="ACTION", required=True)
+    R = argparse.RawDescriptionHelpFormatter
+
+    p = ssub.add_parser(
+        "compute", formatter_class=R, help="exact statistics of the actions and states in bags",
+        description="Exact per-dimension q01/q99 (numpy's linear percentiles), mean/std, min/max, count of the actions "
+        "and states in BAGs (.mcap files, rosbag2 folders, or folders of them), written as a new frozen stats file.",
+        epilog="""\
+actions: fan_ros_msgs/HybridAction (mapped by name), std_msgs/Float32MultiArray or Float64MultiArray (14
+values, embodiment order), or derived from the real driver's left|right/joint_ctrl_single commands paired with
+left|right/joint_states_single (delta = command - latest state of that arm; see fan_ros/bagio/samples.py).
+states: sensor_msgs/JointState with the 14 names in any order, or the per-arm driver topics.
+
+examples:
+  fan_ros stats compute bags/calibration/sample -o config/stats/cal.json
+  fan_ros stats compute foreign.mcap --action-topic /action --state-topic /joint_states -o d.json --protocol dataset
+""")
+    p.add_argument("bags", nargs="+", metavar="BAG_OR_DIR")
+    p.add_argument("-o", "--output", required=True, help="new stats file (an existing file is never overwritten)")
+    p.add_argument("--action-topic", help="action topic (default: the bag's only action topic, else per-arm commands)")
+    p.add_argument("--state-topic", help="JointState topic (default: the only 14-joint one, else the per-arm topics)")
+    p.add_argument("--state-at-actions", action="store_true",
+                   help="sample the latest state at each action instead of every state message")
+    p.add_argument("--protocol", help="label: FAN (default when every bag is a calibration recording) or dataset")
+    p.add_argument("--force", action="store_true", help="allow --protocol FAN on bags not marked as calibration")
+    p.add_argument("--embodiment", default="piper_x_bimanual", help="embodiment name or YAML path")
+    p.add_argument("--max-memory-mb", type=float, default=400.0,
+                   help="buffer for exact quantiles per key; beyond it two more passes select exactly (default 400)")
+    p.set_defaults(func=cmd_compute)
+
+    p = ssub.add_parser("show", help="print a stats file as a per-dimension table")
+    p.add_argument("stats", metavar="STATS.json")
+    p.add_argument("--json", action="store_true", help="print the file's provenance as JSON too")
+    p.set_defaults(func=cmd_show)
+
+    p = ssub.add_parser("verify", help="check a stats file's fingerprint (refuses edited files); exit 0 when intact")
+    p.add_argument("stats", metavar="STATS.json")
+    p.add_argument("--fingerprint", help="also require this fingerprint (e.g. from a checkpoint)")
+    p.set_defaults(func=cmd_verify)
+
+    p = ssub.add_parser("export", formatter_class=R, help="write openpi's norm_stats.json or LeRobot's stats.json",
+                        epilog="""\
+openpi: put DIR/norm_stats.json at <assets_dir>/<asset_id>/norm_stats.json.
+LeRobot: DIR/stats.json is the dataset's meta/stats.json (observation.state and action).
+Both get DIR/fan_ros_norm_stats.json beside them, the frozen file with its fingerprint.""")
+    p.add_argument("stats", metavar="STATS.json")
+    p.add_argument("--format", choices=sorted(FORMATS), required=True)
+    p.add_argument("-o", "--output", required=True, metavar="DIR")
+    p.set_defaults(func=cmd_export)
+
+    p = ssub.add_parser("import", help="turn an openpi norm_stats.json or LeRobot stats.json into a stats file")
+    p.add_argument("source", metavar="FILE_OR_DIR")
+    p.add_argument("--format", choices=sorted(FORMATS), help="default: from the file name")
+    p.add_argument("-o", "--output", required=True, help="new stats file")
+    p.add_argument("--protocol", default="FAN", help="label of the imported statistics (default FAN)")
+    p.add_argument("--embodiment", default="piper_x_bimanual", help="names the dimensions (the formats carry none)")
+    p.set_defaults(func=cmd_import)
+
+    p = ssub.add_parser(
+        "protocols", formatter_class=R, help="every protocol's statistics per stage of a task stream, with a coverage report",
+        description="For a task stream, the statistics each protocol (ANS-I..IV, FAN, FAN-exp) uses at each stage for "
+        "current-task training, replay and evaluation, plus a coverage report (JSON + Markdown + PNG).",
+        epilog="""\
+each TASK_BAG is one task, in stream order: a bag whose episodes are split at fan/episode markers, or a
+folder with one bag per episode. --calibration is the calibration set (bags) or a frozen stats file.
+
+example:
+  fan_ros stats protocols --calibration bags/calibration/sample \\
+      --stream bags/tasks/press_button.mcap bags/tasks/stack_bowls.mcap bags/tasks/push_box.mcap -o out/protocols
+""")
+    p.add_argument("--calibration", required=True, metavar="BAG_OR_STATS")
+    p.add_argument("--stream", nargs="+", required=True, metavar="TASK_BAG")
+    p.add_argument("-o", "--output", required=True, metavar="OUT_DIR")
+    p.add_argument("--seed", type=int, default=0, help="seed of the replay-buffer episode choice (ANS-IV)")
+    p.add_argument("--embodiment", default="piper_x_bimanual")
+    p.set_defaults(func=cmd_protocols)
+
+
+def _table(stats: NormStats) -> str:
+    lines = [
+        f"fingerprint {stats.fingerprint}",
+        f"protocol    {stats.protocol}    eps {stats.eps:g}    source {stats.provenance.get('source', '?')}",
+    ]
+    for key in ("action", "state"):
+        k = stats.key(key)
+        lines.append(f"\n{key} ({k.count} samples)")
+        lines.append(f"  {'dim':<15}{'q01':>11}{'q99':>11}{'mean':>11}{'std':>11}{'min':>11}{'max':>11}")
+        for i, name in enumerate(k.names):
+            flag = "  near-constant" if k.width[i] < DEGENERATE_WIDTH else ""
+            lines.append(
+                f"  {name:<15}" + "".join(f"{getattr(k, f)[i]:>11.5f}" for f in ("q01", "q99", "mean", "std", "min", "max")) + flag
+            )
+    return "\n".join(lines)
+
+
+def cmd_compute(args: argparse.Namespace) -> int:
+    from ..bagio.dataset import compute_bag_stats
+    from .progress import progress_bar
+
+    output = Path(args.output)
+    if output.exists():
+        raise StatsFileError(f"{output}: exists already; frozen statistics are never overwritten (choose a new name)")
+    embodiment = load_embodiment(args.embodiment)
+    with progress_bar("reading bags", unit="bag") as bar:
+        stats = compute_bag_stats(
+            args.bags, embodiment, protocol=args.protocol, action_topic=args.action_topic, state_topic=args.state_topic,
+            at_actions=args.state_at_actions, allow_non_calibration=args.force,
+            max_buffer_values=int(args.max_memory_mb * 1e6 / 8),
+            progress=lambda path: (bar.set_postfix_str(path.name), bar.update(1)),
+        )
+    stats.save(output)
+    print(_table(stats))
+    for key in ("action", "state"):
+        degenerate = stats.normalizer(key, warn=False).degenerate_names
+        if degenerate:
+            print(f"\nnote: {key} dims {list(degenerate)} are near-constant (q99 - q01 < {DEGENERATE_WIDTH}); "
+                  "normalized values there explode for any change (a clamped arm?)")
+    print(f"\nwrote {output}")
+    return 0
+
+
+def cmd_show(args: argparse.Namespace) -> int:
+    stats = NormStats.load(args.stats)
+    print(_table(stats))
+    if args.json:
+        print(json.dumps(dict(stats.provenance), indent=2))
+    return 0
+
+
+def cmd_verify(args: argparse.Namespace) -> int:
+    stats = NormStats.load(args.stats)  # refuses a file whose numbers do not match its fingerprint
+    if args.fingerprint:
+        stats.require_fingerprint(args.fingerprint, f"--fingerprint")
+    print(f"{args.stats}: OK {stats.fingerprint} ({stats.protocol}, {stats.action.count} action samples)")
+    return 0
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    stats = NormStats.load(args.stats)
+    out = Path(args.output)
+    out.mkdir(parents=True, exist_ok=True)
+    data = to_openpi(stats) if args.format == "openpi" else to_lerobot(stats)
+    target = out / FORMATS[args.format]
+    target.write_text(json.dumps(data, indent=2) + "\n")
+    sidecar = out / SIDECAR
+    if sidecar.exists() and NormStats.load(sidecar).fingerprint != stats.fingerprint:
+        raise StatsFileError(f"{sidecar}: holds other statistics; export into an empty folder")
+    sidecar.write_text(stats.dumps())
+    print(f"wrote {target} and {sidecar} ({stats.fingerprint})")
+    return 0
+
+
+def cmd_import(args: argparse.Namespace) -> int:
+    source = Path(args.source)
+    fmt = args.format
+    if source.is_dir():
+        candidates = [f for f, name in FORMATS.items() if (source / name).is_file() and (fmt is None or f == fmt)]
+        if len(candidates) != 1:
+            raise StatsFileError(f"{source}: expected exactly one of {list(FORMATS.values())} (or pass --format)")
+        fmt = candidates[0]
+        source = source / FORMATS[fmt]
+    elif fmt is None:
+        fmt = next((f for f, name in FORMATS.items() if source.name == name), None)
+        if fmt is None:
+            raise StatsFileError(f"{source}: cannot tell the format from the name; pass --format openpi|lerobot")
+    try:
+        data = json.loads(source.read_text())
+    except FileNotFoundError:
+        raise StatsFileError(f"{source}: no such file") from None
+    except json.JSONDecodeError as exc:
+        raise StatsFileError(f"{source}: not valid JSON ({exc})") from exc
+    names = load_embodiment(args.embodiment).names
+    stats = (from_openpi if fmt == "openpi" else from_lerobot)(data, names, str(source), args.protocol)
+    stats.save(args.output)
+    print(f"wrote {args.output} ({stats.fingerprint}) from {fmt} {source}")
+    return 0
+
+
+def cmd_protocols(args: argparse.Namespace) -> int:
+    from .protocols_report import protocols_report
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DegenerateDimensionWarning)
+        report = protocols_report(Path(args.calibration), [Path(s) for s in args.stream], Path(args.output),
+                                  load_embodiment(args.embodiment), seed=args.seed)
+    print(report["markdown_path"] and Path(report["markdown_path"]).read_text())
+    print(f"wrote {args.output}/report.json, report.md, intervals.png and stats/")
+    return 0

@@ -1,0 +1,107 @@
+"""Statistics in the formats of the peers, both ways.
+
+- openpi: `norm_stats.json` = {"norm_stats": {"state"|"actions": {"mean", "std", "q01", "q99"}}}; openpi's
+  quantile normalization uses the same eps (1e-6), so a FAN file exported there defines the same coordinates.
+- LeRobot: `meta/stats.json` = {"observation.state"|"action": {"min", "max", "mean", "std", "count", "q01", "q99"}}.
+
+Neither format names the dimensions: names come from the embodiment on import, and the dimension count must
+match. openpi files carry no min/max/count: import sets them from q01/q99 and count 0 and says so in the
+provenance, so nothing invented passes as measured.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from .errors import DimensionError, StatsFileError
+from .normalizer import DEFAULT_EPS
+from .statistics import KeyStats
+from .stats_file import NormStats
+
+__all__ = ["to_openpi", "from_openpi", "to_lerobot", "from_lerobot", "OPENPI_KEYS", "LEROBOT_KEYS"]
+
+#: Our key -> the peer's key.
+OPENPI_KEYS = {"state": "state", "action": "actions"}
+LEROBOT_KEYS = {"state": "observation.state", "action": "action"}
+
+
+def _floats(values: np.ndarray) -> list[float]:
+    return [float(v) for v in values]
+
+
+def to_openpi(stats: NormStats) -> dict[str, Any]:
+    return {
+        "norm_stats": {
+            OPENPI_KEYS[key]: {f: _floats(getattr(stats.key(key), f)) for f in ("mean", "std", "q01", "q99")}
+            for key in ("state", "action")
+        }
+    }
+
+
+def to_lerobot(stats: NormStats) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key in ("state", "action"):
+        k = stats.key(key)
+        out[LEROBOT_KEYS[key]] = {
+            **{f: _floats(getattr(k, f)) for f in ("min", "max", "mean", "std", "q01", "q99")},
+            "count": [k.count],
+        }
+    return out
+
+
+def _vector(data: Mapping[str, Any], field: str, where: str, dim: int) -> np.ndarray:
+    if field not in data:
+        raise StatsFileError(f"{where}: '{field}' is missing")
+    arr = np.asarray(data[field], dtype=np.float64).reshape(-1)
+    if arr.shape != (dim,):
+        raise DimensionError(f"{where}.{field}: {arr.size} values, but the embodiment has {dim} dimensions")
+    return arr
+
+
+def _names_for(names: Sequence[str] | Mapping[str, Sequence[str]], key: str) -> tuple[str, ...]:
+    return tuple(names[key]) if isinstance(names, Mapping) else tuple(names)
+
+
+def from_openpi(data: Any, names: Sequence[str] | Mapping[str, Sequence[str]], source: str, protocol: str = "FAN") -> NormStats:
+    """An openpi norm_stats.json as NormStats; `names` per key (or one list for both)."""
+    if not isinstance(data, Mapping) or not isinstance(data.get("norm_stats"), Mapping):
+        raise StatsFileError(f"{source}: not an openpi norm_stats.json (no 'norm_stats' object)")
+    keys = {}
+    for key, peer in OPENPI_KEYS.items():
+        where = f"{source}: norm_stats.{peer}"
+        if peer not in data["norm_stats"]:
+            raise StatsFileError(f"{where} is missing")
+        entry = data["norm_stats"][peer]
+        key_names = _names_for(names, key)
+        dim = len(key_names)
+        q01, q99 = _vector(entry, "q01", where, dim), _vector(entry, "q99", where, dim)
+        keys[key] = KeyStats(key_names, q01, q99, _vector(entry, "mean", where, dim), _vector(entry, "std", where, dim), q01, q99, 0)
+    return NormStats(
+        keys["action"], keys["state"], protocol,
+        {"imported_from": "openpi", "source": source, "note": "openpi stores no min/max/count: set to q01/q99 and 0"},
+        DEFAULT_EPS,
+    )
+
+
+def from_lerobot(data: Any, names: Sequence[str] | Mapping[str, Sequence[str]], source: str, protocol: str = "FAN") -> NormStats:
+    """A LeRobot stats.json as NormStats (other features in the file are ignored)."""
+    if not isinstance(data, Mapping):
+        raise StatsFileError(f"{source}: not a LeRobot stats.json (expected an object)")
+    keys = {}
+    for key, peer in LEROBOT_KEYS.items():
+        where = f"{source}: {peer}"
+        if peer not in data:
+            raise StatsFileError(f"{where} is missing")
+        entry = data[peer]
+        key_names = _names_for(names, key)
+        dim = len(key_names)
+        count = entry.get("count", 0)
+        count = int(np.asarray(count).reshape(-1)[0]) if np.asarray(count).size else 0
+        keys[key] = KeyStats(
+            key_names, _vector(entry, "q01", where, dim), _vector(entry, "q99", where, dim),
+            _vector(entry, "mean", where, dim), _vector(entry, "std", where, dim),
+            _vector(entry, "min", where, dim), _vector(entry, "max", where, dim), count,
+        )
+    return NormStats(keys["action"], keys["state"], protocol, {"imported_from": "lerobot", "source": source}, DEFAULT_EPS)

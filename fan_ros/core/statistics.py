@@ -1,0 +1,239 @@
+"""Exact per-dimension statistics: q01/q99 (numpy's default linear percentiles), mean/std, min, max, count.
+
+Two ways to get the same numbers:
+- `compute_key_stats(samples)` when the samples fit in memory (np.quantile selects by partition, O(n));
+- `StreamingStats`, which never holds more than a bounded buffer: pass 1 accumulates count, min, max and
+  mean/std (Chan's merge of per-chunk moments) and keeps the samples while they fit the budget; when they do
+  not, two more passes over the source select the exact order statistics (pass 2 counts samples in fine
+  per-dimension bins between min and max, pass 3 keeps only the samples in the bins holding the needed ranks).
+Either way the quantiles are exact, not histogram approximations.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Iterable, Iterator, Sequence
+
+import numpy as np
+
+from .errors import DimensionError, NonFiniteError
+
+__all__ = [
+    "QUANTILE_LEVELS",
+    "KeyStats",
+    "compute_key_stats",
+    "StreamingStats",
+    "linear_quantile_ranks",
+]
+
+#: The paper's percentile levels, q(D) = {q_0.01(D), q_0.99(D)}.
+QUANTILE_LEVELS = (0.01, 0.99)
+
+
+@dataclass(frozen=True)
+class KeyStats:
+    """Statistics of one key (action or state): one entry per dimension, in `names` order."""
+
+    names: tuple[str, ...]
+    q01: np.ndarray
+    q99: np.ndarray
+    mean: np.ndarray
+    std: np.ndarray
+    min: np.ndarray
+    max: np.ndarray
+    count: int
+
+    def __post_init__(self) -> None:
+        dim = len(self.names)
+        for field in ("q01", "q99", "mean", "std", "min", "max"):
+            value = np.asarray(getattr(self, field), dtype=np.float64)
+            if value.shape != (dim,):
+                raise DimensionError(f"KeyStats.{field}: expected shape ({dim},) for {dim} names, got {value.shape}")
+            if not np.all(np.isfinite(value)):
+                bad = [self.names[i] for i in np.flatnonzero(~np.isfinite(value))]
+                raise NonFiniteError(f"KeyStats.{field}: non-finite value for {bad}")
+            value.setflags(write=False)
+            object.__setattr__(self, field, value)
+        object.__setattr__(self, "names", tuple(self.names))
+        if np.any(self.q01 > self.q99):
+            bad = [self.names[i] for i in np.flatnonzero(self.q01 > self.q99)]
+            raise DimensionError(f"KeyStats: q01 > q99 for {bad}")
+        if int(self.count) < 0:
+            raise DimensionError(f"KeyStats: count must be >= 0, got {self.count}")
+        object.__setattr__(self, "count", int(self.count))
+
+    @property
+    def width(self) -> np.ndarray:
+        """q99 - q01 per dim: the width of the coordinate system's unit interval."""
+        return self.q99 - self.q01
+
+    def with_quantiles(self, q01: np.ndarray, q99: np.ndarray) -> "KeyStats":
+        return KeyStats(self.names, q01, q99, self.mean, self.std, self.min, self.max, self.count)
+
+    def expanded(self, factor: float) -> "KeyStats":
+        """Keep each interval's midpoint and scale its width by `factor` (the paper's FAN-exp, factor 2.5)."""
+        if not factor > 0:
+            raise ValueError(f"expansion factor must be positive, got {factor}")
+        mid = 0.5 * (self.q01 + self.q99)
+        half = 0.5 * self.width * factor
+        return self.with_quantiles(mid - half, mid + half)
+
+
+def _check_samples(samples: np.ndarray, names: Sequence[str], what: str) -> np.ndarray:
+    arr = np.asarray(samples, dtype=np.float64)
+    if arr.ndim != 2 or arr.shape[1] != len(names):
+        raise DimensionError(f"{what}: expected samples of shape (n, {len(names)}), got {arr.shape}")
+    finite = np.isfinite(arr)
+    if not finite.all():
+        rows, cols = np.nonzero(~finite)
+        raise NonFiniteError(
+            f"{what}: {rows.size} non-finite value(s), first at sample {rows[0]} dimension '{names[cols[0]]}'"
+        )
+    return arr
+
+
+def compute_key_stats(samples: np.ndarray, names: Sequence[str], what: str = "samples") -> KeyStats:
+    """Exact statistics of in-memory samples (n, D)."""
+    arr = _check_samples(samples, names, what)
+    if arr.shape[0] == 0:
+        raise DimensionError(f"{what}: no samples to compute statistics from")
+    q01, q99 = np.quantile(arr, QUANTILE_LEVELS, axis=0)
+    return KeyStats(
+        tuple(names), q01, q99, arr.mean(axis=0), arr.std(axis=0), arr.min(axis=0), arr.max(axis=0), arr.shape[0]
+    )
+
+
+def linear_quantile_ranks(count: int, level: float) -> tuple[int, int, float]:
+    """numpy's default ('linear') quantile as order statistics: value = x[lo] + frac * (x[hi] - x[lo])."""
+    position = (count - 1) * level
+    lo = int(np.floor(position))
+    hi = min(lo + 1, count - 1)
+    return lo, hi, position - lo
+
+
+def _lerp(a: np.ndarray, b: np.ndarray, t: float) -> np.ndarray:
+    # numpy's own formulation (exact at both ends), so results match np.quantile bit for bit where possible.
+    diff = b - a
+    return np.where(t >= 0.5, b - diff * (1 - t), a + diff * t)
+
+
+class StreamingStats:
+    """Exact statistics over a re-iterable source of sample chunks, with memory bounded by `max_buffer_values`.
+
+    Feed chunks with `add` (pass 1), then `finish`. When the samples did not fit, `finish` needs `source`, a
+    callable returning a fresh iterator of the same (n_i, D) chunks, for two more passes.
+    """
+
+    #: Fine bins per dimension for the selection pass; the exact pass then holds about n / bins samples.
+    SELECTION_BINS = 1 << 16
+
+    def __init__(self, names: Sequence[str], *, max_buffer_values: int = 50_000_000, what: str = "samples") -> None:
+        self.names = tuple(names)
+        self.max_buffer_values = int(max_buffer_values)
+        self.what = what
+        self.passes = 1
+        dim = len(self.names)
+        self._count = 0
+        self._mean = np.zeros(dim)
+        self._m2 = np.zeros(dim)
+        self._min = np.full(dim, np.inf)
+        self._max = np.full(dim, -np.inf)
+        self._buffer: list[np.ndarray] | None = []
+        self._buffered = 0
+
+    def add(self, chunk: np.ndarray) -> None:
+        """Pass 1: fold one (n, D) chunk into the moments, extremes and (while it fits) the buffer."""
+        arr = _check_samples(chunk, self.names, self.what)
+        n = arr.shape[0]
+        if n == 0:
+            return
+        chunk_mean = arr.mean(axis=0)
+        chunk_m2 = ((arr - chunk_mean) ** 2).sum(axis=0)
+        total = self._count + n
+        delta = chunk_mean - self._mean
+        # Chan et al.'s pairwise merge of (count, mean, M2): stable for any chunk sizes.
+        self._mean = self._mean + delta * (n / total)
+        self._m2 = self._m2 + chunk_m2 + delta**2 * (self._count * n / total)
+        self._count = total
+        np.minimum(self._min, arr.min(axis=0), out=self._min)
+        np.maximum(self._max, arr.max(axis=0), out=self._max)
+        if self._buffer is not None:
+            self._buffered += arr.size
+            if self._buffered <= self.max_buffer_values:
+                self._buffer.append(arr)
+            else:
+                self._buffer = None  # too large to hold: select exactly in further passes instead
+
+    @property
+    def count(self) -> int:
+        return self._count
+
+    @property
+    def overflowed(self) -> bool:
+        """True when the samples did not fit the buffer: `finish` then needs the source again."""
+        return self._buffer is None
+
+    def finish(self, source: Callable[[], Iterable[np.ndarray]] | None = None) -> KeyStats:
+        """The statistics; `source` (a fresh iterator of the same chunks) is needed only when `overflowed`."""
+        if self._count == 0:
+            raise DimensionError(f"{self.what}: no samples to compute statistics from")
+        std = np.sqrt(np.maximum(self._m2 / self._count, 0.0))
+        if self._buffer is not None:
+            q01, q99 = np.quantile(np.concatenate(self._buffer), QUANTILE_LEVELS, axis=0)
+        elif source is None:
+            raise ValueError(f"{self.what}: {self._count} samples exceed the buffer; pass the source for exact selection")
+        else:
+            q01, q99 = self._select(source, self._count, self._min, self._max)
+        return KeyStats(self.names, q01, q99, self._mean.copy(), std, self._min.copy(), self._max.copy(), self._count)
+
+    def compute(self, source: Callable[[], Iterable[np.ndarray]]) -> KeyStats:
+        """All passes over a re-iterable source: `add` every chunk, then `finish`."""
+        for chunk in source():
+            self.add(chunk)
+        return self.finish(source)
+
+    def _chunks(self, source: Callable[[], Iterable[np.ndarray]]) -> Iterator[np.ndarray]:
+        for chunk in source():
+            arr = _check_samples(chunk, self.names, self.what)
+            if arr.shape[0]:
+                yield arr
+
+    def _select(self, source, count: int, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        dim = len(self.names)
+        bins = self.SELECTION_BINS
+        ranks = [linear_quantile_ranks(count, level) for level in QUANTILE_LEVELS]
+        wanted = sorted({r for lo_r, hi_r, _ in ranks for r in (lo_r, hi_r)})
+        span = np.where(hi > lo, hi - lo, 1.0)
+
+        def bin_of(chunk: np.ndarray) -> np.ndarray:
+            idx = ((chunk - lo) / span * bins).astype(np.int64)
+            return np.clip(idx, 0, bins - 1)
+
+        # Pass 2: per-dim histogram over [min, max]; find the bin that holds each wanted rank.
+        self.passes += 1
+        hist = np.zeros((dim, bins), dtype=np.int64)
+        for chunk in self._chunks(source):
+            idx = bin_of(chunk)
+            for d in range(dim):
+                hist[d] += np.bincount(idx[:, d], minlength=bins)
+        cumulative = np.cumsum(hist, axis=1)
+        target_bins = np.array([[int(np.searchsorted(cumulative[d], r, side="right")) for r in wanted] for d in range(dim)])
+        below = np.array([[cumulative[d, b - 1] if b > 0 else 0 for b in target_bins[d]] for d in range(dim)])
+
+        # Pass 3: keep only samples in the target bins; rank within them is known from `below`.
+        self.passes += 1
+        kept: list[list[list[np.ndarray]]] = [[[] for _ in wanted] for _ in range(dim)]
+        for chunk in self._chunks(source):
+            idx = bin_of(chunk)
+            for d in range(dim):
+                for w, b in enumerate(target_bins[d]):
+                    kept[d][w].append(chunk[idx[:, d] == b, d])
+        value_at = np.zeros((dim, len(wanted)))
+        for d in range(dim):
+            for w, rank in enumerate(wanted):
+                values = np.sort(np.concatenate(kept[d][w]))
+                value_at[d, w] = values[rank - below[d, w]]
+        results = []
+        for lo_r, hi_r, frac in ranks:
+            results.append(_lerp(value_at[:, wanted.index(lo_r)], value_at[:, wanted.index(hi_r)], frac))
+        return results[0], results[1]

@@ -1,0 +1,210 @@
+"""The frozen statistics file, format `fan_ros/norm_stats@1`, and its fingerprint.
+
+A stats file defines a coordinate system. It is immutable: `save` refuses to overwrite, and `load`
+recomputes the fingerprint (sha256 over the canonical names, q01, q99 and eps of both keys) and refuses
+a file whose numbers were edited after freezing.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from .errors import FingerprintMismatchError, MissingKeyError, StatsFileError
+from .normalizer import DEFAULT_EPS, QuantileNormalizer
+from .statistics import KeyStats
+
+__all__ = ["FORMAT", "KEYS", "NormStats", "fingerprint_of", "sha256_file"]
+
+FORMAT = "fan_ros/norm_stats@1"
+#: The two keys of a stats file, normalized separately but under the same provenance and schedule.
+KEYS = ("action", "state")
+_FIELDS = ("names", "q01", "q99", "mean", "std", "min", "max", "count")
+
+
+def _canonical_float(x: float) -> str:
+    # repr is the shortest string that round-trips a float64 exactly, so the canonical form is exact.
+    return repr(float(x))
+
+
+def fingerprint_of(action: KeyStats, state: KeyStats, eps: float) -> str:
+    """sha256 over what defines the coordinate system: names, q01, q99 of both keys, and eps."""
+    canonical = {
+        "format": FORMAT,
+        "eps": _canonical_float(eps),
+        **{
+            key: {
+                "names": list(stats.names),
+                "q01": [_canonical_float(v) for v in stats.q01],
+                "q99": [_canonical_float(v) for v in stats.q99],
+            }
+            for key, stats in (("action", action), ("state", state))
+        },
+    }
+    payload = json.dumps(canonical, sort_keys=True, separators=(",", ":"), ensure_ascii=True)
+    return "sha256:" + hashlib.sha256(payload.encode("ascii")).hexdigest()
+
+
+def sha256_file(path: str | os.PathLike[str]) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return "sha256:" + digest.hexdigest()
+
+
+def _key_to_json(stats: KeyStats) -> dict[str, Any]:
+    out: dict[str, Any] = {"names": list(stats.names)}
+    for name in ("q01", "q99", "mean", "std", "min", "max"):
+        out[name] = [float(v) for v in getattr(stats, name)]
+    out["count"] = stats.count
+    return out
+
+
+def _key_from_json(data: Any, key: str, source: str) -> KeyStats:
+    if not isinstance(data, Mapping):
+        raise StatsFileError(f"{source}: '{key}' must be an object")
+    for name in _FIELDS:
+        if name not in data:
+            raise StatsFileError(f"{source}: '{key}.{name}' is missing")
+    try:
+        arrays = {}
+        for name in ("q01", "q99", "mean", "std", "min", "max"):
+            values = data[name]
+            if not isinstance(values, list) or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values):
+                raise StatsFileError(f"{source}: '{key}.{name}' must be a list of numbers")
+            arrays[name] = np.array(values, dtype=np.float64)
+        names = data["names"]
+        if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+            raise StatsFileError(f"{source}: '{key}.names' must be a list of strings")
+        if len(set(names)) != len(names):
+            raise StatsFileError(f"{source}: '{key}.names' has duplicates")
+        count = data["count"]
+        if not isinstance(count, int) or isinstance(count, bool):
+            raise StatsFileError(f"{source}: '{key}.count' must be an integer")
+        return KeyStats(tuple(names), count=count, **arrays)
+    except StatsFileError:
+        raise
+    except (ValueError, TypeError) as exc:
+        raise StatsFileError(f"{source}: '{key}' is invalid: {exc}") from exc
+
+
+@dataclass(frozen=True)
+class NormStats:
+    """A frozen coordinate system: action and state statistics, eps, protocol and provenance."""
+
+    action: KeyStats
+    state: KeyStats
+    protocol: str
+    provenance: Mapping[str, Any] = field(default_factory=dict)
+    eps: float = DEFAULT_EPS
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.eps, (int, float)) and math.isfinite(self.eps) and self.eps > 0):
+            raise StatsFileError(f"eps must be a positive finite number, got {self.eps!r}")
+        object.__setattr__(self, "eps", float(self.eps))
+
+    @property
+    def fingerprint(self) -> str:
+        return fingerprint_of(self.action, self.state, self.eps)
+
+    def key(self, name: str) -> KeyStats:
+        if name not in KEYS:
+            raise MissingKeyError(f"stats key '{name}' does not exist; keys are {KEYS}")
+        return getattr(self, name)
+
+    def normalizer(self, key: str, *, warn: bool = True) -> QuantileNormalizer:
+        return QuantileNormalizer.from_stats(self.key(key), self.eps, warn=warn)
+
+    def require_fingerprint(self, expected: str, who: str) -> None:
+        """Refuse a coordinate system other than the one `who` was made under (the ANS-III guard)."""
+        if expected != self.fingerprint:
+            raise FingerprintMismatchError(
+                f"{who} was made under statistics {expected or '<none>'}, but these are {self.fingerprint}: "
+                "refusing to mix coordinate systems"
+            )
+
+    # -- JSON ---------------------------------------------------------------------------------------------
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "format": FORMAT,
+            "fingerprint": self.fingerprint,
+            "protocol": self.protocol,
+            "eps": self.eps,
+            "provenance": dict(self.provenance),
+            "action": _key_to_json(self.action),
+            "state": _key_to_json(self.state),
+        }
+
+    def dumps(self) -> str:
+        return json.dumps(self.to_json(), indent=2) + "\n"
+
+    @classmethod
+    def from_json(cls, data: Any, source: str = "<json>") -> "NormStats":
+        if not isinstance(data, Mapping):
+            raise StatsFileError(f"{source}: a stats file must hold a JSON object")
+        fmt = data.get("format")
+        if fmt != FORMAT:
+            raise StatsFileError(f"{source}: unknown format {fmt!r}; expected {FORMAT!r}")
+        for name in ("fingerprint", "protocol", "eps", "provenance", *KEYS):
+            if name not in data:
+                raise StatsFileError(f"{source}: '{name}' is missing")
+        if not isinstance(data["provenance"], Mapping):
+            raise StatsFileError(f"{source}: 'provenance' must be an object")
+        stats = cls(
+            action=_key_from_json(data["action"], "action", source),
+            state=_key_from_json(data["state"], "state", source),
+            protocol=str(data["protocol"]),
+            provenance=dict(data["provenance"]),
+            eps=data["eps"],
+        )
+        if data["fingerprint"] != stats.fingerprint:
+            raise StatsFileError(
+                f"{source}: fingerprint {data['fingerprint']} does not match the file's numbers ({stats.fingerprint}); "
+                "the file was edited after freezing and is refused"
+            )
+        return stats
+
+    @classmethod
+    def loads(cls, text: str, source: str = "<string>") -> "NormStats":
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise StatsFileError(f"{source}: not valid JSON ({exc})") from exc
+        return cls.from_json(data, source)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> "NormStats":
+        path = Path(path)
+        try:
+            text = path.read_text(encoding="utf-8")
+        except FileNotFoundError:
+            raise StatsFileError(f"{path}: no such statistics file") from None
+        except (OSError, UnicodeDecodeError) as exc:
+            raise StatsFileError(f"{path}: cannot read ({exc})") from exc
+        return cls.loads(text, str(path))
+
+    def save(self, path: str | os.PathLike[str]) -> Path:
+        """Write the file atomically; never overwrite an existing one (frozen statistics are immutable)."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix="." + path.name + ".", dir=path.parent)
+        try:
+            with os.fdopen(fd, "w", encoding="utf-8") as f:
+                f.write(self.dumps())
+                f.flush()
+                os.fsync(f.fileno())
+            os.link(tmp, path)  # fails if `path` exists: a frozen file is never replaced
+        except FileExistsError:
+            raise StatsFileError(f"{path}: exists already; frozen statistics are never overwritten (choose a new name)") from None
+        finally:
+            os.unlink(tmp)
+        return path
