@@ -88,7 +88,7 @@ def compute_bag_stats(
         for path, choice in zip(files, choices):
             if progress:
                 progress(path)
-            yield from iter_sample_chunks(path, embodiment, choice, at_actions=at_actions)
+            yield from iter_sample_chunks(path, embodiment, choice, at_actions=at_actions, need_order=False)
 
     per_bag: dict[str, list[int]] = {}
     for chunk in chunks():

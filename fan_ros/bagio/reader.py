@@ -11,7 +11,7 @@ import json
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable, Iterator, Sequence
+from typing import Any, Iterable, Iterator, NamedTuple, Sequence
 
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
@@ -39,9 +39,11 @@ __all__ = [
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 
-@dataclass(frozen=True)
-class RawMessage:
-    """One serialized message as stored: topic, type, log time [ns], CDR bytes, and the file it came from."""
+class RawMessage(NamedTuple):
+    """One serialized message as stored: topic, type, log time [ns], CDR bytes, and the file it came from.
+
+    A tuple, not a dataclass: millions are made per bag and tuple construction is the cheapest.
+    """
 
     topic: str
     typename: str
@@ -125,18 +127,24 @@ def check_complete(path: str | os.PathLike[str]) -> None:
         raise BagError(f"{path}: cannot read ({exc})") from exc
 
 
-def _mcap_messages(path: Path, topics: Sequence[str] | None) -> Iterator[RawMessage]:
+def _mcap_messages(path: Path, topics: Sequence[str] | None, ordered: bool) -> Iterator[RawMessage]:
     check_complete(path)
+    source = str(path)
+    schema_texts: dict[int, tuple[str, str]] = {}
+    checked: set[int] = set()
     with open(path, "rb") as f:
         try:
             reader = make_reader(f)
-            for schema, channel, message in reader.iter_messages(topics=topics, log_time_order=True):
-                if channel.message_encoding != "cdr":
-                    raise MessageTypeError(f"{path}: topic {channel.topic} is encoded as {channel.message_encoding!r}, not ROS 2 CDR")
-                yield RawMessage(
-                    channel.topic, schema.name if schema else "", message.log_time, message.data,
-                    schema.data.decode() if schema else "", str(path),
-                )
+            for schema, channel, message in reader.iter_messages(topics=topics, log_time_order=ordered):
+                if channel.id not in checked:
+                    if channel.message_encoding != "cdr":
+                        raise MessageTypeError(f"{path}: topic {channel.topic} is encoded as {channel.message_encoding!r}, not ROS 2 CDR")
+                    checked.add(channel.id)
+                sid = schema.id if schema else 0
+                if sid not in schema_texts:
+                    schema_texts[sid] = (schema.name, schema.data.decode()) if schema else ("", "")
+                name, text = schema_texts[sid]
+                yield RawMessage(channel.topic, name, message.log_time, message.data, text, source)
         except McapError as exc:
             raise BagError(f"{path}: damaged MCAP file ({exc}); try: fan_ros bag recover {path} -o RECOVERED.mcap") from exc
 
@@ -154,13 +162,16 @@ def _rosbag2_messages(path: Path, topics: Sequence[str] | None) -> Iterator[RawM
         raise BagError(f"{path}: cannot read rosbag2 directory ({exc})") from exc
 
 
-def read_messages(path: str | os.PathLike[str], topics: Sequence[str] | None = None) -> Iterator[RawMessage]:
-    """Messages of `topics` (all when None) of one bag, in log-time order."""
+def read_messages(
+    path: str | os.PathLike[str], topics: Sequence[str] | None = None, *, ordered: bool = True
+) -> Iterator[RawMessage]:
+    """Messages of `topics` (all when None) of one bag, in log-time order, or in file order (faster for
+    .mcap files) when `ordered` is False and the caller does not depend on order."""
     path = Path(path)
     if _is_rosbag2_dir(path):
         yield from _rosbag2_messages(path, topics)
     elif path.is_file():
-        yield from _mcap_messages(path, topics)
+        yield from _mcap_messages(path, topics, ordered)
     else:
         raise BagError(f"{path}: neither an .mcap file nor a rosbag2 directory")
 
@@ -197,7 +208,9 @@ def bag_info(path: str | os.PathLike[str]) -> BagInfo:
 
         with Reader(path) as reader:
             topics = {c.topic: TopicInfo(c.topic, c.msgtype, c.msgcount) for c in reader.connections}
-            return BagInfo(str(path), [str(p) for p in reader.paths], topics, reader.start_time, reader.end_time)
+            # rosbags' Reader keeps its storage files private: the folder's files other than metadata.yaml
+            files = sorted(str(p) for p in path.iterdir() if p.is_file() and p.name != "metadata.yaml")
+            return BagInfo(str(path), files, topics, reader.start_time, reader.end_time)
     check_complete(path)
     with open(path, "rb") as f:
         try:

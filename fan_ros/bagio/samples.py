@@ -31,7 +31,9 @@ import numpy as np
 from ..core.embodiment import Embodiment
 from ..core.errors import DimensionError, NonFiniteError
 from .errors import MessageTypeError, TopicError
-from .reader import RawMessage, bag_info, decode, read_messages
+from .fastdecode import BatchDecoder
+from .reader import RawMessage, bag_info, read_messages
+from .typestore import fan_typestore, register_schema
 
 __all__ = [
     "ACTION_TYPES",
@@ -151,41 +153,45 @@ def choose_topics(
     return TopicChoice(actions, states, derived)
 
 
-def _joint_vector(msg, order: Sequence[str], what: str) -> np.ndarray:
-    names = list(msg.name)
-    position = np.asarray(msg.position, dtype=np.float64)
-    if len(names) != len(position):
-        raise DimensionError(f"{what}: {len(names)} names but {len(position)} positions")
+def _mapped(names: Sequence[str], values: np.ndarray, order: Sequence[str], what: str) -> np.ndarray:
+    """Columns of `values` (n, len(names)) reordered to `order`, by name; a missing name is an error."""
+    names = list(names)
+    if len(names) != values.shape[1]:
+        raise DimensionError(f"{what}: {len(names)} names but {values.shape[1]} values")
     index = {n: i for i, n in enumerate(names)}
     missing = [n for n in order if n not in index]
     if missing:
-        raise DimensionError(f"{what}: joint(s) {missing} missing (message has {names})")
-    return position[[index[n] for n in order]]
+        raise DimensionError(f"{what}: dimension(s) {missing} missing (message has {names})")
+    return values[:, [index[n] for n in order]]
 
 
-def _action_vector(msg, typename: str, embodiment: Embodiment, what: str) -> np.ndarray:
-    if typename == HYBRID_ACTION:
-        if msg.normalized:
-            raise MessageTypeError(f"{what}: action is normalized; statistics must be computed from physical actions")
-        names = list(msg.names)
-        values = np.asarray(msg.values, dtype=np.float64)
-        if len(names) != len(values):
-            raise DimensionError(f"{what}: {len(names)} names but {len(values)} values")
-        index = {n: i for i, n in enumerate(names)}
-        missing = [n for n in embodiment.names if n not in index]
-        if missing:
-            raise DimensionError(f"{what}: action dimension(s) {missing} missing (message has {names})")
-        return values[[index[n] for n in embodiment.names]]
-    values = np.asarray(msg.data, dtype=np.float64)
-    if values.shape != (embodiment.dim,):
-        raise DimensionError(f"{what}: {typename} with {values.size} values; expected {embodiment.dim} ({', '.join(embodiment.names)})")
-    return values
+def _check_finite(rows: np.ndarray, times: np.ndarray, names: Sequence[str], what: str) -> None:
+    bad = ~np.isfinite(rows)
+    if bad.any():
+        r, c = np.argwhere(bad)[0]
+        raise NonFiniteError(f"{what} at t={int(times[r])} ns: non-finite value in '{names[c]}'")
 
 
-def _check_row(row: np.ndarray, names: Sequence[str], what: str) -> None:
-    if not np.all(np.isfinite(row)):
-        bad = [names[i] for i in np.flatnonzero(~np.isfinite(row))]
-        raise NonFiniteError(f"{what}: non-finite value in {bad}")
+@dataclass
+class _Series:
+    """Rows of one topic in a batch, in log-time order, with the last row of earlier batches carried."""
+
+    times: np.ndarray
+    rows: np.ndarray
+    carry_time: int | None = None
+    carry_row: np.ndarray | None = None
+
+    def latest_at(self, when: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """For each time: the latest row at or before it (same timestamp counts), and whether there was one."""
+        times, rows = self.times, self.rows
+        if self.carry_row is not None:
+            times = np.concatenate([[self.carry_time], times])
+            rows = np.vstack([self.carry_row[None, :], rows])
+        index = np.searchsorted(times, when, side="right") - 1
+        found = index >= 0
+        out = np.zeros((len(when), rows.shape[1]))
+        out[found] = rows[index[found]]
+        return out, found
 
 
 def extract_samples(
@@ -219,102 +225,180 @@ def iter_sample_chunks(
     choice: TopicChoice,
     *,
     at_actions: bool = False,
-    chunk_actions: int = 65536,
+    chunk_messages: int = 200_000,
+    need_order: bool = True,
 ) -> Iterator[BagSamples]:
-    """The samples of one bag in chunks of about `chunk_actions` actions, so memory stays bounded.
+    """The samples of one bag in chunks of about `chunk_messages` messages, so memory stays bounded.
 
-    In a chunk, `episode_starts` holds the log times [ns] of the episode markers read with it. The last chunk
-    is always yielded, even when empty, so every bag produces at least one.
+    Messages come in log-time order; each chunk is decoded per topic in one batch (`fastdecode`), and the
+    pairing rules run vectorised with the last row of each series carried into the next chunk. In a chunk,
+    `episode_starts` holds the log times [ns] of the episode markers read with it. The last chunk is always
+    yielded, even when empty, so every bag produces at least one.
+
+    With `need_order=False` (statistics only care about the set of samples), a bag whose samples do not
+    depend on order (one action topic, one 14-joint state topic, every state message a sample) is read in file
+    order, which the mcap library does faster; the samples are the same, their order may differ.
     """
-    arms = embodiment.arms
-    arm_of = {}
-    for topic in (*choice.state_topics, *(choice.action_topics if choice.derived else ())):
-        for arm in arms:
-            if _strip(topic).startswith(f"{arm}/") or f"/{arm}/" in _strip(topic):
-                arm_of[topic] = arm
-    per_arm_state = len(choice.state_topics) > 1
-    actions: list[np.ndarray] = []
-    action_times: list[int] = []
-    states: list[np.ndarray] = []
-    state_times: list[int] = []
-    episode_times: list[int] = []
-    skipped: dict[str, int] = {}
-    latest_arm_state: dict[str, np.ndarray] = {}
-    latest_command: dict[str, tuple[np.ndarray, np.ndarray]] = {}  # arm -> (command, state at that command)
-    latest_state_row: np.ndarray | None = None
-    width = len(embodiment.arm_joint_names)
-    command_arms = [arm_of[t] for t in choice.action_topics] if choice.derived else []
-    pacing = embodiment.single_arm_active if embodiment.single_arm_active in command_arms else (command_arms[0] if command_arms else None)
-    gripper = embodiment.gripper_mask[:width]
-
-    topics = choice.all_topics() + [EPISODE_TOPIC]
-    for index, raw in enumerate(read_messages(path, topics=topics)):
-        what = f"{path}: {raw.topic} message at t={raw.log_time_ns} ns"
-        if raw.topic in (EPISODE_TOPIC, "/" + EPISODE_TOPIC):
-            episode_times.append(raw.log_time_ns)
-            continue
-        msg = decode(raw)
-        if raw.topic in choice.state_topics:
-            if per_arm_state:
-                arm = arm_of[raw.topic]
-                latest_arm_state[arm] = _joint_vector(msg, embodiment.arm_joint_names, what)
-                _check_row(latest_arm_state[arm], embodiment.arm_joint_names, what)
-                if arm != embodiment.single_arm_active:
-                    continue  # one combined sample per message of the pacing arm, not one per arm
-                if len(latest_arm_state) < len(arms):
-                    skipped["states before every arm reported"] = skipped.get("states before every arm reported", 0) + 1
-                    continue
-                row = np.concatenate([latest_arm_state[a] for a in arms])
-            else:
-                row = _joint_vector(msg, embodiment.names, what)
-                _check_row(row, embodiment.names, what)
-            latest_state_row = row
-            if not at_actions:
-                states.append(row)
-                state_times.append(raw.log_time_ns)
-        if raw.topic in choice.action_topics:
-            if choice.derived:
-                arm = arm_of[raw.topic]
-                command = _joint_vector(msg, embodiment.arm_joint_names, what)
-                _check_row(command, embodiment.arm_joint_names, what)
-                if arm not in latest_arm_state:
-                    skipped[f"{arm} commands before its first state"] = skipped.get(f"{arm} commands before its first state", 0) + 1
-                    continue
-                latest_command[arm] = (command, latest_arm_state[arm])
-                if arm != pacing:
-                    continue
-                parts = []
-                for a in arms:
-                    if a in latest_command:
-                        cmd, measured = latest_command[a]
-                        parts.append(np.where(gripper, cmd, cmd - measured))
-                    else:
-                        parts.append(np.zeros(width))
-                row = np.concatenate(parts)
-            else:
-                row = _action_vector(msg, raw.typename, embodiment, what)
-                _check_row(row, embodiment.names, what)
-            if at_actions:
-                if latest_state_row is None:
-                    skipped["actions before the first state"] = skipped.get("actions before the first state", 0) + 1
-                    continue
-                states.append(latest_state_row)
-                state_times.append(raw.log_time_ns)
-            actions.append(row)
-            action_times.append(raw.log_time_ns)
-            if len(actions) >= chunk_actions:
-                yield _chunk(path, embodiment, choice, actions, action_times, states, state_times, episode_times, skipped)
-                actions, action_times, states, state_times, episode_times, skipped = [], [], [], [], [], {}
-    yield _chunk(path, embodiment, choice, actions, action_times, states, state_times, episode_times, skipped)
+    extractor = _Extractor(str(path), embodiment, choice, at_actions)
+    batch: list[RawMessage] = []
+    order_free = not at_actions and not choice.derived and len(choice.state_topics) == 1
+    topics = choice.all_topics() + [EPISODE_TOPIC, "/" + EPISODE_TOPIC]
+    for raw in read_messages(path, topics=topics, ordered=need_order or not order_free):
+        batch.append(raw)
+        if len(batch) >= chunk_messages:
+            yield extractor.process(batch)
+            batch = []
+    yield extractor.process(batch)
 
 
-def _chunk(path, embodiment, choice, actions, action_times, states, state_times, episode_times, skipped) -> BagSamples:
-    dim = embodiment.dim
-    return BagSamples(
-        str(path), np.array(actions, dtype=np.float64).reshape(-1, dim), np.array(action_times, dtype=np.int64),
-        np.array(states, dtype=np.float64).reshape(-1, dim), np.array(state_times, dtype=np.int64),
-        choice, dict(skipped), np.array(episode_times, dtype=np.int64),
-    )
+class _Extractor:
+    """Turns time-ordered batches of raw messages into samples, carrying state between batches."""
+
+    def __init__(self, source: str, embodiment: Embodiment, choice: TopicChoice, at_actions: bool) -> None:
+        self.source = source
+        self.embodiment = embodiment
+        self.choice = choice
+        self.at_actions = at_actions
+        self.store = fan_typestore()
+        self.decoders: dict[tuple[str, str], BatchDecoder] = {}
+        self.arm_of: dict[str, str] = {}
+        for topic in (*choice.state_topics, *(choice.action_topics if choice.derived else ())):
+            for arm in embodiment.arms:
+                if _strip(topic).startswith(f"{arm}/") or f"/{arm}/" in _strip(topic):
+                    self.arm_of[topic] = arm
+        self.per_arm_state = len(choice.state_topics) > 1
+        self.width = len(embodiment.arm_joint_names)
+        self.arm_gripper = embodiment.gripper_mask[: self.width]
+        command_arms = [self.arm_of[t] for t in choice.action_topics] if choice.derived else []
+        active = embodiment.single_arm_active
+        self.pacing_command_arm = active if active in command_arms else (command_arms[0] if command_arms else None)
+        # carried between batches: latest per-arm state, latest combined state, latest per-arm derived action
+        self.arm_states: dict[str, _Series] = {}
+        self.combined = _Series(np.zeros(0, np.int64), np.zeros((0, embodiment.dim)))
+        self.arm_actions: dict[str, _Series] = {}
+
+    # -- decoding -----------------------------------------------------------------------------------------
+    def _topic_rows(self, topic: str, messages: list[RawMessage], order: Sequence[str], kind: str) -> _Series:
+        """Decode one topic's messages of the batch into rows in `order` (by name), in log-time order."""
+        times = np.fromiter((m.log_time_ns for m in messages), dtype=np.int64, count=len(messages))
+        rows = np.zeros((len(messages), len(order)))
+        what = f"{self.source}: {topic}"
+        typenames = {m.typename for m in messages}
+        by_type: dict[str, list[int]] = {}
+        if len(typenames) == 1:
+            by_type[typenames.pop()] = list(range(len(messages)))
+        else:
+            for i, m in enumerate(messages):
+                by_type.setdefault(m.typename, []).append(i)
+        for typename, members in by_type.items():
+            if typename not in self.store.fielddefs:
+                register_schema(self.store, typename, messages[members[0]].schema, self.source)
+            field = "position" if typename == STATE_TYPE else ("values" if typename == HYBRID_ACTION else "data")
+            if kind == "state" and typename != STATE_TYPE or kind == "action" and typename not in (STATE_TYPE, *ACTION_TYPES):
+                raise MessageTypeError(f"{what}: {typename} messages cannot be used as {kind}s")
+            key = (topic, typename)
+            if key not in self.decoders:
+                self.decoders[key] = BatchDecoder(self.store, typename, (field,))
+            try:
+                datas = [m.data for m in messages] if len(members) == len(messages) else [messages[i].data for i in members]
+                groups = self.decoders[key].decode(datas)
+            except (ValueError, IndexError, TypeError) as exc:
+                raise MessageTypeError(f"{what}: cannot decode {typename} messages ({exc})") from exc
+            for group in groups:
+                idx = np.asarray(members)[group.indices]
+                at = f"{what} message at t={int(times[idx[0]])} ns"
+                values = group.arrays[field]
+                if typename == STATE_TYPE:
+                    rows[idx] = _mapped(group.msg.name, values, order, at)
+                elif typename == HYBRID_ACTION:
+                    if group.msg.normalized:
+                        raise MessageTypeError(f"{at}: action is normalized; statistics must be computed from physical actions")
+                    rows[idx] = _mapped(group.msg.names, values, order, at)
+                else:
+                    if values.shape[1] != len(order):
+                        raise DimensionError(
+                            f"{at}: {typename} with {values.shape[1]} values; expected {len(order)} ({', '.join(order)})"
+                        )
+                    rows[idx] = values
+        _check_finite(rows, times, order, what)
+        return _Series(times, rows)
+
+    # -- pairing ------------------------------------------------------------------------------------------
+    def process(self, batch: list[RawMessage]) -> BagSamples:
+        e, choice = self.embodiment, self.choice
+        skipped: dict[str, int] = {}
+        by_topic: dict[str, list[RawMessage]] = {}
+        for m in batch:
+            by_topic.setdefault(m.topic, []).append(m)
+        episode_times = np.array(
+            [m.log_time_ns for t in (EPISODE_TOPIC, "/" + EPISODE_TOPIC) for m in by_topic.get(t, [])], dtype=np.int64
+        )
+
+        # states: one 14-name topic, or per-arm topics combined at each message of the pacing arm
+        if self.per_arm_state:
+            for topic in choice.state_topics:
+                series = self._topic_rows(topic, by_topic.get(topic, []), e.arm_joint_names, "state")
+                arm = self.arm_of[topic]
+                prior = self.arm_states.get(arm)
+                if prior is not None:
+                    series.carry_time, series.carry_row = self._last(prior)
+                self.arm_states[arm] = series
+            pacing = self.arm_states[e.single_arm_active]
+            parts, found_all = [], np.ones(len(pacing.times), dtype=bool)
+            for arm in e.arms:
+                rows, found = self.arm_states[arm].latest_at(pacing.times)
+                parts.append(rows)
+                found_all &= found
+            if (~found_all).any():
+                skipped["states before every arm reported"] = int((~found_all).sum())
+            states = _Series(pacing.times[found_all], np.hstack(parts)[found_all])
+        else:
+            topic = choice.state_topics[0]
+            states = self._topic_rows(topic, by_topic.get(topic, []), e.names, "state")
+
+        # actions: a direct topic, or derived from per-arm commands (see the module docstring)
+        if choice.derived:
+            for topic in choice.action_topics:
+                arm = self.arm_of[topic]
+                commands = self._topic_rows(topic, by_topic.get(topic, []), e.arm_joint_names, "action")
+                measured, found = self.arm_states[arm].latest_at(commands.times)
+                if (~found).any():
+                    skipped[f"{arm} commands before its first state"] = int((~found).sum())
+                delta = np.where(self.arm_gripper, commands.rows, commands.rows - measured)
+                series = _Series(commands.times[found], delta[found])
+                prior = self.arm_actions.get(arm)
+                if prior is not None:
+                    series.carry_time, series.carry_row = self._last(prior)
+                self.arm_actions[arm] = series
+            action_times = self.arm_actions[self.pacing_command_arm].times
+            parts = []
+            for arm in e.arms:
+                if arm in self.arm_actions:
+                    rows, found = self.arm_actions[arm].latest_at(action_times)
+                    parts.append(np.where(found[:, None], rows, 0.0))
+                else:
+                    parts.append(np.zeros((len(action_times), self.width)))
+            actions = _Series(action_times, np.hstack(parts) if parts else np.zeros((0, e.dim)))
+        else:
+            topic = choice.action_topics[0]
+            actions = self._topic_rows(topic, by_topic.get(topic, []), e.names, "action")
+
+        # states sampled at the actions, if asked: the latest combined state at or before each action
+        states.carry_time, states.carry_row = self._last(self.combined)
+        self.combined = states
+        if self.at_actions:
+            rows, found = states.latest_at(actions.times)
+            if (~found).any():
+                skipped["actions before the first state"] = int((~found).sum())
+            actions = _Series(actions.times[found], actions.rows[found])
+            states = _Series(actions.times, rows[found])
+        return BagSamples(self.source, actions.rows, actions.times, states.rows, states.times, choice, skipped, episode_times)
+
+    @staticmethod
+    def _last(series: _Series) -> tuple[int | None, np.ndarray | None]:
+        if len(series.times):
+            return int(series.times[-1]), series.rows[-1].copy()
+        return series.carry_time, series.carry_row
 
 
 def split_episodes(samples: BagSamples) -> Iterator[tuple[np.ndarray, np.ndarray]]:

@@ -48,6 +48,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (FanError, FileNotFoundError) as exc:
         print(f"fan_ros {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # e.g. `fan_ros stats show X | head`: the reader left, which is not an error
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except KeyboardInterrupt:
         print(f"fan_ros {args.command}: interrupted", file=sys.stderr)
         return 130

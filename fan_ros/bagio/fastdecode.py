@@ -1,0 +1,153 @@
+"""Decoding many messages of one type at numpy speed, with rosbags as the reference decoder.
+
+A topic's messages nearly always share one layout: the same joint names, frame id, array lengths. Only the
+header stamp and the numbers change. `BatchDecoder` learns a layout from one message with rosbags: it
+re-serializes the decoded message with sentinel numbers in every float array (and the stamp) to find where
+they sit, and keeps the bytes everywhere else as a template. A message of the same length whose bytes equal
+the template outside those regions has, by construction, the same names, lengths and other fields, so its
+arrays are read straight from the bytes. Any other message is decoded by rosbags, one by one. A layout whose
+re-serialization does not reproduce the original bytes (say, non-zero padding from another writer) is never
+used: those messages all take the rosbags path. Results are identical either way; only the speed differs.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+import numpy as np
+
+from rosbags.typesys.store import Typestore
+
+__all__ = ["BatchDecoder", "DecodedGroup"]
+
+_FLOAT_KINDS = {np.dtype(np.float64), np.dtype(np.float32)}
+#: Layouts learned per message length at most; past that (e.g. names shuffled in every message) use rosbags.
+MAX_LAYOUTS_PER_LENGTH = 4
+
+
+@dataclass(frozen=True)
+class DecodedGroup:
+    """Messages `indices` of a batch that share one decoded message `msg` except for the numbers in `arrays`."""
+
+    indices: np.ndarray
+    msg: Any
+    arrays: dict[str, np.ndarray]  # field -> (len(indices), n) float64
+
+
+@dataclass(frozen=True)
+class _Layout:
+    template: np.ndarray  # uint8 (length,)
+    fixed: tuple[tuple[int, int], ...]  # [start, stop) byte ranges that must equal the template
+    fields: dict[str, tuple[int, int, np.dtype]]  # field -> (byte offset, count, dtype with byte order)
+    msg: Any
+
+
+class BatchDecoder:
+    """Decodes batches of one message type, reading the float arrays `fields` at numpy speed."""
+
+    def __init__(self, store: Typestore, typename: str, fields: Sequence[str]) -> None:
+        self.store = store
+        self.typename = typename
+        self.fields = tuple(fields)
+        self._layouts: dict[int, list[_Layout | None]] = {}
+        self.fast = 0
+        self.slow = 0
+
+    def _learn(self, data: bytes) -> _Layout | None:
+        store, typename = self.store, self.typename
+        msg = store.deserialize_cdr(data, typename)
+        if bytes(store.serialize_cdr(msg, typename)) != data:
+            return None  # another writer's byte-level choices: only rosbags can read these safely
+        little = data[1] == 1  # CDR encapsulation: 0x0001 little endian, 0x0000 big endian
+        rng = np.random.default_rng(len(data))
+        variable = np.zeros(len(data), dtype=bool)
+        probe = msg
+        sentinels: dict[str, bytes] = {}
+        fields: dict[str, tuple[int, int, np.dtype]] = {}
+        names = [f.name for f in dataclasses.fields(msg)]
+        for name in names:
+            value = getattr(msg, name)
+            if isinstance(value, np.ndarray) and value.dtype in _FLOAT_KINDS and value.ndim == 1 and value.size:
+                sentinel = rng.uniform(1.0, 2.0, value.size).astype(value.dtype)
+                probe = dataclasses.replace(probe, **{name: sentinel})
+                dtype = value.dtype.newbyteorder("<" if little else ">")
+                sentinels[name] = sentinel.astype(dtype).tobytes()
+                fields[name] = (-1, value.size, dtype)
+        if "header" in names:
+            stamp = dataclasses.replace(msg.header.stamp, sec=0x5A3B2C1D, nanosec=0x1F2E3D4C)
+            probe = dataclasses.replace(probe, header=dataclasses.replace(msg.header, stamp=stamp))
+            sentinels["header.stamp"] = (np.array([0x5A3B2C1D], "<i4" if little else ">i4").tobytes()
+                                         + np.array([0x1F2E3D4C], "<u4" if little else ">u4").tobytes())
+        probed = bytes(store.serialize_cdr(probe, typename))
+        if len(probed) != len(data):
+            return None
+        for name, pattern in sentinels.items():
+            offset = probed.find(pattern)
+            if offset < 0 or probed.find(pattern, offset + 1) >= 0:
+                return None  # not found or ambiguous: do not guess
+            variable[offset : offset + len(pattern)] = True
+            if name in fields:
+                fields[name] = (offset, fields[name][1], fields[name][2])
+        if any(f not in fields for f in self.fields if getattr(msg, f).size):
+            return None
+        template = np.frombuffer(data, dtype=np.uint8).copy()
+        edges = np.flatnonzero(np.diff(np.concatenate([[1], variable.astype(np.int8), [1]])))
+        fixed = tuple((int(a), int(b)) for a, b in zip(edges[::2], edges[1::2]))  # runs of non-variable bytes
+        return _Layout(template, fixed, fields, msg)
+
+    def _slow(self, data: bytes) -> DecodedGroup:
+        msg = self.store.deserialize_cdr(data, self.typename)
+        self.slow += 1
+        arrays = {f: np.asarray(getattr(msg, f), dtype=np.float64)[None, :] for f in self.fields}
+        return DecodedGroup(np.zeros(0, dtype=np.int64), msg, arrays)
+
+    def decode(self, datas: Sequence[bytes]) -> list[DecodedGroup]:
+        """Groups covering every message of the batch (each index exactly once)."""
+        groups: list[DecodedGroup] = []
+        lengths = np.fromiter(map(len, datas), dtype=np.int64, count=len(datas))
+        unique = np.unique(lengths)
+        for length in unique:
+            members = np.flatnonzero(lengths == length) if len(unique) > 1 else np.arange(len(datas))
+            pending = members
+            layouts = self._layouts.setdefault(int(length), [])
+            joined = b"".join(datas) if len(unique) == 1 else b"".join(datas[i] for i in members)
+            matrix = np.frombuffer(joined, dtype=np.uint8).reshape(len(members), int(length))
+            rows = np.arange(len(members))
+            while pending.size:
+                matched = False
+                for layout in layouts:
+                    if layout is None:
+                        continue
+                    block = matrix[rows] if len(rows) != len(members) else matrix
+                    ok = np.ones(len(rows), dtype=bool)
+                    for start, stop in layout.fixed:
+                        ok &= np.all(block[:, start:stop] == layout.template[start:stop], axis=1)
+                    if ok.any():
+                        sel = rows[ok]
+                        arrays = {}
+                        for f in self.fields:
+                            if f in layout.fields:
+                                offset, count, dtype = layout.fields[f]
+                                raw = np.ascontiguousarray(matrix[sel, offset : offset + count * dtype.itemsize])
+                                arrays[f] = raw.view(dtype).astype(np.float64).reshape(len(sel), count)
+                            else:
+                                arrays[f] = np.zeros((len(sel), 0))
+                        groups.append(DecodedGroup(members[sel], layout.msg, arrays))
+                        self.fast += len(sel)
+                        rows, pending = rows[~ok], pending[~ok]
+                        matched = True
+                    if not pending.size:
+                        break
+                if not pending.size:
+                    break
+                if len(layouts) < MAX_LAYOUTS_PER_LENGTH and not matched:
+                    layouts.append(self._learn(datas[pending[0]]))
+                    if layouts[-1] is not None:
+                        continue
+                # rosbags for the first unmatched message; the rest get another chance at a layout
+                group = self._slow(datas[pending[0]])
+                groups.append(dataclasses.replace(group, indices=pending[:1]))
+                rows, pending = rows[1:], pending[1:]
+        return groups

@@ -1,0 +1,59 @@
+import numpy as np
+import pytest
+
+from fan_ros.config import load_embodiment
+from fan_ros.core import DimensionError, Embodiment, EmbodimentError, MissingKeyError
+
+
+def test_piper_x_layout_matches_design():
+    e = load_embodiment()
+    assert e.dim == 14
+    assert e.names[:7] == ("left_joint1", "left_joint2", "left_joint3", "left_joint4", "left_joint5", "left_joint6", "left_gripper")
+    assert e.names[7] == "right_joint1" and e.names[-1] == "right_gripper"
+    assert list(np.flatnonzero(e.gripper_mask)) == [6, 13]
+    assert list(np.flatnonzero(e.single_arm_mask)) == list(range(7, 14))
+    # SDK limits of the PiPER-X (shared/reference/piper_x_facts.md)
+    assert e.joint_limits["joint4"] == (-1.553343, 1.553343)
+    assert e.joint_limits["gripper"] == (0.0, 0.07)
+    assert e.lower_limits[9] == -2.967 and e.upper_limits[8] == 3.14
+
+
+def test_hybrid_action_round_trip_and_single_arm_clamp():
+    e = load_embodiment()
+    rng = np.random.default_rng(0)
+    measured = rng.uniform(e.lower_limits, e.upper_limits)
+    command = rng.uniform(e.lower_limits, e.upper_limits)
+    action = e.hybrid_action(command, measured)
+    np.testing.assert_allclose(action[0], command[0] - measured[0])
+    assert action[6] == command[6] and action[13] == command[13]  # grippers absolute
+    np.testing.assert_allclose(e.joint_targets(action, measured), command)
+    clamped = e.clamp_single_arm(action)
+    assert np.all(clamped[:7] == 0) and np.all(clamped[7:] == action[7:])
+    with pytest.raises(DimensionError, match=r"\(\.\.\., 14\)"):
+        e.hybrid_action(command[:13], measured)
+
+
+def test_check_names_explains_the_difference():
+    e = load_embodiment()
+    e.check_names(e.names, "ok")
+    with pytest.raises(DimensionError, match="another order"):
+        e.check_names(tuple(reversed(e.names)), "bag")
+    with pytest.raises(DimensionError, match="missing \\['right_gripper'\\]"):
+        e.check_names(e.names[:-1], "bag")
+    with pytest.raises(MissingKeyError):
+        e.index("middle_joint")
+
+
+def test_malformed_embodiment_is_refused():
+    good = {
+        "name": "x", "arms": ["left", "right"], "arm_joint_names": ["j1", "gripper"], "gripper_joint": "gripper",
+        "joint_limits": {"j1": [-1, 1], "gripper": [0, 0.07]}, "max_joint_delta_per_step": 0.1,
+        "single_arm_active": "right", "action_rate_hz": 30,
+    }
+    assert Embodiment.from_mapping(good).dim == 4
+    with pytest.raises(MissingKeyError, match="'arms' is missing"):
+        Embodiment.from_mapping({k: v for k, v in good.items() if k != "arms"}, "e.yaml")
+    with pytest.raises(EmbodimentError, match="lower < upper"):
+        Embodiment.from_mapping({**good, "joint_limits": {"j1": [1, -1], "gripper": [0, 0.07]}})
+    with pytest.raises(EmbodimentError, match="single_arm_active"):
+        Embodiment.from_mapping({**good, "single_arm_active": "middle"})

@@ -1,0 +1,88 @@
+import numpy as np
+import pytest
+
+from fan_ros.core import DimensionError, KeyStats, NonFiniteError, StreamingStats, compute_key_stats
+from fan_ros.core.statistics import linear_quantile_ranks
+
+NAMES = [f"d{i}" for i in range(14)]
+
+
+def heavy_tailed(n, seed=0):
+    rng = np.random.default_rng(seed)
+    x = rng.standard_t(2.0, size=(n, 14))
+    x[:, 3] *= 1e-3  # a narrow dimension
+    x[:, 6] = rng.choice([0.0, 0.07], size=n)  # a gripper: two values
+    return x
+
+
+def test_exact_quantiles_match_numpy_default():
+    x = heavy_tailed(20_001)
+    stats = compute_key_stats(x, NAMES)
+    np.testing.assert_array_equal(stats.q01, np.quantile(x, 0.01, axis=0))
+    np.testing.assert_array_equal(stats.q99, np.quantile(x, 0.99, axis=0))
+    np.testing.assert_allclose(stats.mean, x.mean(axis=0), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(stats.std, x.std(axis=0), rtol=1e-12)
+    assert stats.count == 20_001
+    np.testing.assert_array_equal(stats.min, x.min(axis=0))
+    np.testing.assert_array_equal(stats.max, x.max(axis=0))
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 101, 12_345])
+def test_streaming_in_memory_and_selection_agree_with_numpy(n):
+    x = heavy_tailed(n, seed=n)
+    chunks = [x[i : i + 997] for i in range(0, n, 997)]
+    in_memory = StreamingStats(NAMES).compute(lambda: iter(chunks))
+    tiny = StreamingStats(NAMES, max_buffer_values=100)
+    selected = tiny.compute(lambda: iter(chunks))
+    assert tiny.passes == (3 if x.size > 100 else 1)
+    for stats in (in_memory, selected):
+        np.testing.assert_allclose(stats.q01, np.quantile(x, 0.01, axis=0), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(stats.q99, np.quantile(x, 0.99, axis=0), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(stats.mean, x.mean(axis=0), rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(stats.std, x.std(axis=0), rtol=1e-9, atol=1e-12)
+        assert stats.count == n
+
+
+def test_chan_merge_is_stable_for_offset_data():
+    # Large offset, tiny variance: E[x^2]-E[x]^2 (the peers' formula) loses everything here; Chan's merge does not.
+    rng = np.random.default_rng(3)
+    x = 1e6 + rng.normal(0, 1e-3, size=(50_000, 14))
+    stats = StreamingStats(NAMES).compute(lambda: (x[i : i + 1000] for i in range(0, len(x), 1000)))
+    np.testing.assert_allclose(stats.std, x.std(axis=0), rtol=1e-6)
+
+
+def test_linear_rank_definition():
+    assert linear_quantile_ranks(101, 0.01) == (1, 2, pytest.approx(0.0))
+    lo, hi, frac = linear_quantile_ranks(10, 0.99)
+    assert (lo, hi) == (8, 9) and frac == pytest.approx(0.91)
+
+
+def test_bad_samples_are_refused_with_names():
+    x = heavy_tailed(10)
+    x[4, 5] = np.nan
+    with pytest.raises(NonFiniteError, match="sample 4 dimension 'd5'"):
+        compute_key_stats(x, NAMES)
+    with pytest.raises(DimensionError, match=r"\(n, 14\)"):
+        compute_key_stats(np.zeros((5, 13)), NAMES)
+    with pytest.raises(DimensionError, match="no samples"):
+        compute_key_stats(np.zeros((0, 14)), NAMES)
+    acc = StreamingStats(NAMES)
+    with pytest.raises(DimensionError, match="no samples"):
+        acc.finish()
+
+
+def test_keystats_validates_and_is_read_only():
+    good = compute_key_stats(heavy_tailed(100), NAMES)
+    with pytest.raises(DimensionError, match="q01 > q99"):
+        KeyStats(good.names, good.q99, good.q01, good.mean, good.std, good.min, good.max, good.count)
+    with pytest.raises(DimensionError, match="expected shape"):
+        KeyStats(good.names, good.q01[:13], good.q99, good.mean, good.std, good.min, good.max, good.count)
+    with pytest.raises(ValueError):
+        good.q01[0] = 1.0
+
+
+def test_expanded_keeps_midpoint_and_scales_width():
+    stats = compute_key_stats(heavy_tailed(1000), NAMES)
+    wide = stats.expanded(2.5)
+    np.testing.assert_allclose(0.5 * (wide.q01 + wide.q99), 0.5 * (stats.q01 + stats.q99), atol=1e-15)
+    np.testing.assert_allclose(wide.width, 2.5 * stats.width, rtol=1e-12)

@@ -1,0 +1,97 @@
+import json
+
+import numpy as np
+import pytest
+
+from fan_ros.core import FingerprintMismatchError, NormStats, StatsFileError, compute_key_stats
+from fan_ros.core.stats_file import FORMAT
+
+NAMES = [f"left_joint{i}" for i in range(14)]
+
+
+def make_stats(seed=0, protocol="FAN"):
+    rng = np.random.default_rng(seed)
+    action = compute_key_stats(rng.normal(size=(500, 14)), NAMES)
+    state = compute_key_stats(rng.uniform(-1, 1, size=(800, 14)), NAMES)
+    return NormStats(action, state, protocol, {"source": "calibration bags", "bags": [{"path": "a.mcap"}]})
+
+
+def test_file_round_trip_keeps_every_number_and_the_fingerprint(tmp_path):
+    stats = make_stats()
+    path = stats.save(tmp_path / "cal.json")
+    data = json.loads(path.read_text())
+    assert data["format"] == FORMAT == "fan_ros/norm_stats@1"
+    assert data["fingerprint"].startswith("sha256:") and len(data["fingerprint"]) == 7 + 64
+    assert set(data["action"]) == {"names", "q01", "q99", "mean", "std", "min", "max", "count"}
+    loaded = NormStats.load(path)
+    assert loaded.fingerprint == stats.fingerprint
+    for key in ("action", "state"):
+        for field in ("q01", "q99", "mean", "std", "min", "max"):
+            np.testing.assert_array_equal(getattr(loaded.key(key), field), getattr(stats.key(key), field))
+    assert loaded.provenance == stats.provenance
+
+
+def test_fingerprint_covers_names_quantiles_and_eps_only():
+    a = make_stats(0)
+    b = NormStats(a.action, a.state, "other-label", {"different": "provenance"})
+    assert a.fingerprint == b.fingerprint  # provenance and label do not define the coordinates
+    shifted = a.action.with_quantiles(a.action.q01, a.action.q99 + 1e-12)
+    assert NormStats(shifted, a.state, "FAN").fingerprint != a.fingerprint
+    assert NormStats(a.action, a.state, "FAN", eps=1e-5).fingerprint != a.fingerprint
+    swapped = NormStats(a.state, a.action, "FAN")
+    assert swapped.fingerprint != a.fingerprint
+
+
+def test_edited_numbers_are_refused(tmp_path):
+    path = make_stats().save(tmp_path / "cal.json")
+    data = json.loads(path.read_text())
+    data["action"]["q99"][3] += 0.001
+    path.write_text(json.dumps(data))
+    with pytest.raises(StatsFileError, match="edited after freezing"):
+        NormStats.load(path)
+
+
+@pytest.mark.parametrize(
+    "mutate, message",
+    [
+        (lambda d: d.update(format="openpi"), "unknown format"),
+        (lambda d: d["state"].pop("q01"), "'state.q01' is missing"),
+        (lambda d: d.pop("eps"), "'eps' is missing"),
+        (lambda d: d["action"]["q01"].pop(), "expected shape"),
+        (lambda d: d["action"].update(q01=["x"] * 14), "list of numbers"),
+        (lambda d: d["action"].update(count=1.5), "integer"),
+    ],
+)
+def test_malformed_files_name_the_problem(tmp_path, mutate, message):
+    data = make_stats().to_json()
+    mutate(data)
+    path = tmp_path / "bad.json"
+    path.write_text(json.dumps(data))
+    with pytest.raises(StatsFileError, match=message) as info:
+        NormStats.load(path)
+    assert str(path) in str(info.value)
+
+
+def test_not_json_and_missing_file(tmp_path):
+    path = tmp_path / "broken.json"
+    path.write_text("{not json")
+    with pytest.raises(StatsFileError, match="not valid JSON"):
+        NormStats.load(path)
+    with pytest.raises(StatsFileError, match="no such statistics file"):
+        NormStats.load(tmp_path / "absent.json")
+
+
+def test_frozen_files_are_never_overwritten(tmp_path):
+    path = make_stats(0).save(tmp_path / "cal.json")
+    before = path.read_bytes()
+    with pytest.raises(StatsFileError, match="never overwritten"):
+        make_stats(1).save(path)
+    assert path.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cal.json"]  # no temp file left behind
+
+
+def test_require_fingerprint_guards_against_mixing():
+    stats = make_stats(0)
+    stats.require_fingerprint(stats.fingerprint, "checkpoint")
+    with pytest.raises(FingerprintMismatchError, match="checkpoint"):
+        stats.require_fingerprint(make_stats(1).fingerprint, "checkpoint")
