@@ -1,0 +1,86 @@
+"""The vectorised decoder must give exactly what rosbags gives, message by message, whatever the layouts."""
+
+import numpy as np
+
+from fan_ros.bagio.fastdecode import BatchDecoder
+from fan_ros.bagio.typestore import fan_typestore
+
+STATE = "sensor_msgs/msg/JointState"
+
+
+def joint_state(store, names, position, velocity=(), sec=0, frame=""):
+    T = store.types
+    header = T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=sec, nanosec=7), frame_id=frame)
+    return store.serialize_cdr(
+        T[STATE](header=header, name=list(names), position=np.asarray(position, float),
+                 velocity=np.asarray(velocity, float), effort=np.zeros(0)), STATE,
+    )
+
+
+def reference(store, datas):
+    return [store.deserialize_cdr(d, STATE) for d in datas]
+
+
+def flatten(groups, n, field="position"):
+    """Per message index: (names, array) from the decoder's groups; every index exactly once."""
+    out = [None] * n
+    for g in groups:
+        for row, i in enumerate(g.indices):
+            assert out[i] is None, f"message {i} decoded twice"
+            out[i] = (list(g.msg.name), g.arrays[field][row])
+    assert all(o is not None for o in out)
+    return out
+
+
+def test_mixed_layouts_decode_exactly_like_rosbags():
+    store = fan_typestore()
+    rng = np.random.default_rng(0)
+    names = [f"j{i}" for i in range(7)]
+    datas = []
+    for i in range(300):
+        kind = i % 5
+        if kind == 0:
+            datas.append(joint_state(store, names, rng.normal(size=7), sec=i))
+        elif kind == 1:  # names in another order
+            datas.append(joint_state(store, names[::-1], rng.normal(size=7), sec=i))
+        elif kind == 2:  # velocity present: a different length, position offset unchanged
+            datas.append(joint_state(store, names, rng.normal(size=7), rng.normal(size=7), sec=i))
+        elif kind == 3:  # another frame id: position shifts
+            datas.append(joint_state(store, names, rng.normal(size=7), sec=i, frame="base_link_" + "x" * (i % 3)))
+        else:  # a fresh random permutation of names every time: many layouts, beyond the cap
+            datas.append(joint_state(store, list(rng.permutation(names)), rng.normal(size=7), sec=i))
+    decoder = BatchDecoder(store, STATE, ("position", "velocity"))
+    got = flatten(decoder.decode(datas), len(datas))
+    for i, (msg, (names_got, position)) in enumerate(zip(reference(store, datas), got)):
+        assert names_got == list(msg.name), i
+        np.testing.assert_array_equal(position, msg.position)
+    assert decoder.fast > 150 and decoder.slow > 0  # both paths were exercised
+
+
+def test_nonzero_padding_from_another_writer_is_never_read_fast():
+    store = fan_typestore()
+    good = joint_state(store, ["a", "b"], [1.0, 2.0], frame="f")  # 'f\\0' then padding before the names count
+    raw = bytearray(good)
+    # find a padding byte: re-serialising must reproduce it, so corrupting one makes the layout unusable
+    header_end = 4 + 8 + 4 + 2  # encapsulation, stamp, frame_id length, 'f\\0'
+    assert raw[header_end] == 0
+    raw[header_end] = 0xAB
+    decoder = BatchDecoder(store, STATE, ("position",))
+    groups = decoder.decode([bytes(raw)] * 3)
+    assert decoder.fast == 0 and decoder.slow == 3
+    for g in groups:
+        np.testing.assert_array_equal(g.arrays["position"][0], [1.0, 2.0])
+
+
+def test_big_endian_messages_decode_correctly():
+    store = fan_typestore()
+    T = store.types
+    header = T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=1, nanosec=2), frame_id="")
+    msgs = [T[STATE](header=header, name=["a", "b", "c"], position=np.array([i, -i, 0.5 * i]),
+                     velocity=np.zeros(0), effort=np.zeros(0)) for i in range(10)]
+    datas = [bytes(store.serialize_cdr(m, STATE, little_endian=False)) for m in msgs]
+    assert datas[0][1] == 0  # big-endian encapsulation
+    decoder = BatchDecoder(store, STATE, ("position",))
+    got = flatten(decoder.decode(datas), len(datas))
+    for m, (_, position) in zip(msgs, got):
+        np.testing.assert_array_equal(position, m.position)
