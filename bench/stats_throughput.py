@@ -8,7 +8,8 @@ they cost nothing here). Heavy-tailed dims (Student-t, df=1.5) sit beside Gaussi
 Prints, as medians over --repeats runs:
   floor      reading the messages `stats compute` needs with the mcap library (no decoding), ordered and not
   compute    `fan_ros stats compute` on the bag (the same code path as the CLI, without process start-up)
-  exact      exact quantiles of the same in-memory samples (np.quantile, O(n) selection by partition)
+  exact      exact quantiles of the same in-memory samples: ours (one partition per dimension at the lower
+             ranks, the next order statistic by a min) and np.quantile for reference, bit-identical
   histogram  a running 5000-bin histogram like openpi's/LeRobot's, fed in batches of 1000 samples (bins are
              re-spread when the range grows), with its quantile error as a share of q99 - q01
   streaming  exact quantiles with a 1 MB buffer (the bounded-memory path: two more passes of selection)
@@ -36,7 +37,7 @@ from fan_ros.bagio.dataset import compute_bag_stats  # noqa: E402
 from fan_ros.bagio.typestore import fan_typestore  # noqa: E402
 from fan_ros.bagio.writer import BagWriter  # noqa: E402
 from fan_ros.config import load_embodiment  # noqa: E402
-from fan_ros.core.statistics import StreamingStats  # noqa: E402
+from fan_ros.core.statistics import StreamingStats, compute_key_stats, exact_quantiles  # noqa: E402
 
 BINS = 5000
 
@@ -127,7 +128,10 @@ def main() -> int:
     t_floor, count = median_time(lambda: floor(True), args.repeats)
     t_floor_unordered, _ = median_time(lambda: floor(False), args.repeats)
     t_compute, stats = median_time(lambda: compute_bag_stats([bag], embodiment), args.repeats)
-    t_exact, (q01, q99) = median_time(lambda: np.quantile(actions, [0.01, 0.99], axis=0), args.repeats)
+    t_numpy, (q01, q99) = median_time(lambda: np.quantile(actions, [0.01, 0.99], axis=0), args.repeats)
+    t_exact, (e01, e99) = median_time(lambda: exact_quantiles(np.ascontiguousarray(actions.T)), args.repeats)
+    t_all, _ = median_time(lambda: compute_key_stats(actions, embodiment.names), args.repeats)
+    assert np.array_equal(e01, q01) and np.array_equal(e99, q99), "exact selection disagrees with np.quantile"
 
     def histogram():
         h = RunningHistogram(14)
@@ -151,8 +155,11 @@ def main() -> int:
     print(f"{'floor: mcap iter_messages, file order':<52}{t_floor_unordered:8.2f} s  {t_floor_unordered / count * 1e6:6.2f} us/msg")
     print(f"{'fan_ros stats compute (read, decode, exact stats)':<52}{t_compute:8.2f} s  {t_compute / count * 1e6:6.2f} us/msg"
           f"   = {t_compute / t_floor:.2f}x the ordered floor, {t_compute / t_floor_unordered:.2f}x the file-order floor")
-    print(f"{'exact quantiles, in memory (np.quantile)':<52}{t_exact:8.3f} s")
-    print(f"{'5000-bin running histogram, batches of 1000':<52}{t_hist:8.3f} s   exact is {t_hist / t_exact:.1f}x faster")
+    print(f"{'exact q01/q99, in memory (ours: partition + min)':<52}{t_exact:8.3f} s")
+    print(f"{'exact q01/q99, in memory (np.quantile, reference)':<52}{t_numpy:8.3f} s")
+    print(f"{'exact q01/q99/mean/std/min/max (compute_key_stats)':<52}{t_all:8.3f} s")
+    print(f"{'5000-bin running histogram, batches of 1000':<52}{t_hist:8.3f} s   exact quantiles are {t_hist / t_exact:.1f}x "
+          f"faster ({t_hist / t_all:.1f}x with all statistics)")
     print(f"{'histogram max error / (q99 - q01), all dims':<52}{100 * err.max():8.3f} %  (dim {embodiment.names[int(err.argmax())]})")
     heavy = [1, 8]
     print(f"{'histogram max error / (q99 - q01), heavy-tailed dims':<52}{100 * err[heavy].max():8.3f} %")

@@ -1,7 +1,8 @@
 """Exact per-dimension statistics: q01/q99 (numpy's default linear percentiles), mean/std, min, max, count.
 
 Two ways to get the same numbers:
-- `compute_key_stats(samples)` when the samples fit in memory (np.quantile selects by partition, O(n));
+- `compute_key_stats(samples)` when the samples fit in memory (`exact_quantiles`: selection by partition, O(n),
+  equal to np.quantile bit for bit);
 - `StreamingStats`, which never holds more than a bounded buffer: pass 1 accumulates count, min, max and
   mean/std (Chan's merge of per-chunk moments) and keeps the samples while they fit the budget; when they do
   not, two more passes over the source select the exact order statistics (pass 2 counts samples in fine
@@ -24,6 +25,8 @@ __all__ = [
     "compute_key_stats",
     "StreamingStats",
     "linear_quantile_ranks",
+    "exact_quantiles",
+    "columns_of",
 ]
 
 #: The paper's percentile levels, q(D) = {q_0.01(D), q_0.99(D)}.
@@ -97,24 +100,59 @@ def compute_key_stats(samples: np.ndarray, names: Sequence[str], what: str = "sa
     arr = _check_samples(samples, names, what)
     if arr.shape[0] == 0:
         raise DimensionError(f"{what}: no samples to compute statistics from")
-    q01, q99 = np.quantile(arr, QUANTILE_LEVELS, axis=0)
-    return KeyStats(
-        tuple(names), q01, q99, arr.mean(axis=0), arr.std(axis=0), arr.min(axis=0), arr.max(axis=0), arr.shape[0]
-    )
+    columns = np.ascontiguousarray(arr.T)  # one dimension per contiguous row: every reduction below is fast
+    mean, std, low, high = columns.mean(axis=1), columns.std(axis=1), columns.min(axis=1), columns.max(axis=1)
+    q01, q99 = exact_quantiles(columns)
+    return KeyStats(tuple(names), q01, q99, mean, std, low, high, arr.shape[0])
 
 
 def linear_quantile_ranks(count: int, level: float) -> tuple[int, int, float]:
-    """numpy's default ('linear') quantile as order statistics: value = x[lo] + frac * (x[hi] - x[lo])."""
+    """numpy's default ('linear') quantile as order statistics: value = lerp(x[lo], x[hi], frac).
+
+    The virtual index is numpy's own expression for the linear method, (n - 1) * q, so the rounding matches
+    np.quantile bit for bit.
+    """
     position = (count - 1) * level
     lo = int(np.floor(position))
+    frac = position - lo
+    lo = min(max(lo, 0), count - 1)
     hi = min(lo + 1, count - 1)
-    return lo, hi, position - lo
+    return lo, hi, frac
 
 
 def _lerp(a: np.ndarray, b: np.ndarray, t: float) -> np.ndarray:
-    # numpy's own formulation (exact at both ends), so results match np.quantile bit for bit where possible.
+    # numpy's own formulation (exact at both ends), so results match np.quantile bit for bit.
     diff = b - a
     return np.where(t >= 0.5, b - diff * (1 - t), a + diff * t)
+
+
+def exact_quantiles(columns: np.ndarray, levels: Sequence[float] = QUANTILE_LEVELS) -> list[np.ndarray]:
+    """Exact linear quantiles of each row of `columns` (D, n), equal to np.quantile(columns, q, axis=1).
+
+    Selection, not sorting: one in-place partition per row at the lower ranks, then the next order
+    statistic is the minimum of what lies above each rank. `columns` is reordered in place.
+    """
+    count = columns.shape[1]
+    ranks = [linear_quantile_ranks(count, level) for level in levels]
+    kth = sorted({lo for lo, _, _ in ranks})
+    columns.partition(kth, axis=1)
+    values: dict[int, np.ndarray] = {k: columns[:, k].copy() for k in kth}
+    for i, lo in enumerate(kth):
+        if lo + 1 < count and lo + 1 not in values:
+            stop = kth[i + 1] + 1 if i + 1 < len(kth) else count  # the next rank bounds what lies between
+            values[lo + 1] = columns[:, lo + 1 : stop].min(axis=1)
+    return [_lerp(values[lo], values[hi], frac) for lo, hi, frac in ranks]
+
+
+def columns_of(chunks: Sequence[np.ndarray], dim: int) -> np.ndarray:
+    """Stack (n_i, D) chunks into one contiguous (D, sum n_i) array: each dimension's samples side by side."""
+    total = sum(c.shape[0] for c in chunks)
+    out = np.empty((dim, total))
+    offset = 0
+    for chunk in chunks:
+        out[:, offset : offset + chunk.shape[0]] = chunk.T
+        offset += chunk.shape[0]
+    return out
 
 
 class StreamingStats:
@@ -179,7 +217,7 @@ class StreamingStats:
             raise DimensionError(f"{self.what}: no samples to compute statistics from")
         std = np.sqrt(np.maximum(self._m2 / self._count, 0.0))
         if self._buffer is not None:
-            q01, q99 = np.quantile(np.concatenate(self._buffer), QUANTILE_LEVELS, axis=0)
+            q01, q99 = exact_quantiles(columns_of(self._buffer, len(self.names)))
         elif source is None:
             raise ValueError(f"{self.what}: {self._count} samples exceed the buffer; pass the source for exact selection")
         else:

@@ -86,3 +86,18 @@ def test_expanded_keeps_midpoint_and_scales_width():
     wide = stats.expanded(2.5)
     np.testing.assert_allclose(0.5 * (wide.q01 + wide.q99), 0.5 * (stats.q01 + stats.q99), atol=1e-15)
     np.testing.assert_allclose(wide.width, 2.5 * stats.width, rtol=1e-12)
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 4, 99, 100, 101, 199, 1000, 20_001, 65_537])
+def test_exact_quantiles_equal_numpy_bit_for_bit(n):
+    from fan_ros.core.statistics import exact_quantiles
+
+    rng = np.random.default_rng(n)
+    x = np.column_stack([rng.standard_t(1.5, n), rng.choice([0.0, 0.07], n), rng.normal(size=n), np.full(n, 0.25),
+                         rng.integers(-3, 3, n).astype(float)])
+    q01, q99 = exact_quantiles(np.ascontiguousarray(x.T))
+    np.testing.assert_array_equal(q01, np.quantile(x, 0.01, axis=0))
+    np.testing.assert_array_equal(q99, np.quantile(x, 0.99, axis=0))
+    for q in (0.0, 0.5, 0.9, 1.0):
+        (got,) = exact_quantiles(np.ascontiguousarray(x.T), (q,))
+        np.testing.assert_array_equal(got, np.quantile(x, q, axis=0))
