@@ -99,26 +99,17 @@ def _markdown(report: dict[str, Any], names: list[str]) -> str:
         f"Calibration q(C): `{report['calibration']['fingerprint']}` from `{report['calibration']['source']}`.",
         "Stream: " + " -> ".join(names) + ".",
         "",
-        "## Share of action samples with a dimension outside [-1, 1] when training each task",
-        "",
-        "| task | " + " | ".join(protocols) + " |",
-        "|---|" + "---:|" * len(protocols),
     ]
-    for task in names:
-        row = [f"{100 * report['protocols'][p]['coverage'][task]['samples_outside_at_training']:.1f}%" for p in protocols]
-        lines.append(f"| {task} | " + " | ".join(row) + " |")
+    for title, field in (
+        ("Share of action samples with a dimension outside [-1, 1] when training each task", "samples_outside_at_training"),
+        ("Share of action values outside [-1, 1] under the final stage's evaluation statistics", "values_outside_at_final_evaluation"),
+    ):
+        lines += [f"## {title}", "", "| task | " + " | ".join(protocols) + " |", "|---|" + "---:|" * len(protocols)]
+        for task in names:
+            row = [f"{100 * report['protocols'][p]['coverage'][task][field]:.1f}%" for p in protocols]
+            lines.append(f"| {task} | " + " | ".join(row) + " |")
+        lines.append("")
     lines += [
-        "",
-        "## Share of action values outside [-1, 1] under the final stage's evaluation statistics",
-        "",
-        "| task | " + " | ".join(protocols) + " |",
-        "|---|" + "---:|" * len(protocols),
-    ]
-    for task in names:
-        row = [f"{100 * report['protocols'][p]['coverage'][task]['values_outside_at_final_evaluation']:.1f}%" for p in protocols]
-        lines.append(f"| {task} | " + " | ".join(row) + " |")
-    lines += [
-        "",
         "## Amplification of normalized variation relative to FAN (width of q(C) / width of the training statistics)",
         "",
         "Largest over non-degenerate dimensions; dimensions whose interval is near-constant are left out and listed.",
