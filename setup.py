@@ -58,6 +58,12 @@ setup(
     entry_points={
         'console_scripts': [
             'fan_ros = fan_ros.cli.main:main',
+            # the nodes, one executable each (ros2 run fan_ros <name>; also `fan_ros run <name>`)
+            'calibrate = fan_ros.nodes.calibrate:main',
+            'stats_server = fan_ros.nodes.stats_server:main',
+            'policy = fan_ros.nodes.policy:main',
+            'teleop = fan_ros.nodes.teleop:main',
+            'sim_bridge = sim_bridge.node:main',
         ],
     },
 )

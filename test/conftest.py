@@ -43,3 +43,131 @@ def run_fan_ros(*args: object, timeout: float = 120, cwd: Path | None = None) ->
 def fan_ros_cli():
     """`fan_ros_cli("stats", "show", path)` -> (returncode, stdout, stderr)."""
     return run_fan_ros
+
+
+# -- ROS integration harness: real executables as separate processes, each test in its own ROS domain -----
+import itertools
+import os
+import signal
+import time
+
+_domains = itertools.count()
+
+
+def _base_domain() -> int:
+    return int(os.environ.get("ROS_DOMAIN_ID", "0") or 0)
+
+
+@pytest.fixture
+def ros_domain() -> int:
+    """A ROS_DOMAIN_ID of this test alone (1..100), derived from the run's own so parallel runs differ too."""
+    return (_base_domain() + 7 * next(_domains)) % 100 + 1
+
+
+def ros_env(domain: int, **extra: str) -> dict[str, str]:
+    env = dict(os.environ)
+    env.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")
+    profile = ROOT / "config" / "fastdds_profile.xml"
+    if profile.is_file():
+        env.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(profile))
+    env.update(extra)
+    return env
+
+
+class NodeProcess:
+    """One executable started as `python -m MODULE --ros-args ...` in its own process group."""
+
+    def __init__(self, module: str, ros_args: list[str], domain: int, log_dir: Path, name: str | None = None) -> None:
+        self.name = name or module.rsplit(".", 1)[-1]
+        self.log = log_dir / f"{self.name}.log"
+        self._log_file = open(self.log, "wb")
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", module, "--ros-args", *ros_args], cwd=ROOT, env=ros_env(domain),
+            stdout=self._log_file, stderr=subprocess.STDOUT, start_new_session=True,
+        )
+
+    def output(self) -> str:
+        self._log_file.flush()
+        return self.log.read_text(errors="replace")
+
+    def wait(self, timeout: float) -> int:
+        return self.proc.wait(timeout=timeout)
+
+    def stop(self, sig: int = signal.SIGINT, timeout: float = 10.0) -> int | None:
+        """Signal the whole process group, then SIGKILL it if it has not exited in `timeout`."""
+        if self.proc.poll() is None:
+            try:
+                os.killpg(self.proc.pid, sig)
+                self.proc.wait(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                os.killpg(self.proc.pid, signal.SIGKILL)
+                self.proc.wait(timeout=5)
+            except ProcessLookupError:
+                pass
+        try:  # children of the node, if any, go too
+            os.killpg(self.proc.pid, signal.SIGKILL)
+        except (ProcessLookupError, PermissionError):
+            pass
+        self._log_file.close()
+        return self.proc.returncode
+
+
+@pytest.fixture
+def launch(ros_domain, tmp_path):
+    """launch(module, *ros_args) -> NodeProcess; every process is stopped (by process group) at teardown."""
+    started: list[NodeProcess] = []
+
+    def start(module: str, *ros_args: str, name: str | None = None) -> NodeProcess:
+        process = NodeProcess(module, list(ros_args), ros_domain, tmp_path, name)
+        started.append(process)
+        return process
+
+    yield start
+    for process in reversed(started):
+        process.stop()
+
+
+class RosProbe:
+    """An rclpy node inside the test process, in the test's domain, with helpers to wait for things."""
+
+    def __init__(self, domain: int) -> None:
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+
+        self.rclpy = rclpy
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=domain)
+        self.node = rclpy.create_node("test_probe", context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+
+    def spin_until(self, predicate, timeout: float, what: str = "condition") -> None:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if predicate():
+                return
+            self.executor.spin_once(timeout_sec=0.05)
+        if not predicate():
+            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+    def spin_for(self, seconds: float) -> None:
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def collect(self, msg_type, topic: str, qos) -> list:
+        received: list = []
+        self.node.create_subscription(msg_type, topic, received.append, qos)
+        return received
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self.rclpy.try_shutdown(context=self.context)
+
+
+@pytest.fixture
+def probe(ros_domain):
+    p = RosProbe(ros_domain)
+    yield p
+    p.close()

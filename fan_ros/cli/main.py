@@ -25,7 +25,7 @@ typical session:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from . import bag_cmd, stats_cmd
+    from . import bag_cmd, run_cmd, stats_cmd
 
     parser = argparse.ArgumentParser(
         prog="fan_ros",
@@ -37,6 +37,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     stats_cmd.register(sub)
     bag_cmd.register(sub)
+    run_cmd.register(sub)
     return parser
 
 

@@ -1,0 +1,1 @@
+"""Thin nodes, one per executable: parameters, conversion, calling the core, publishing."""

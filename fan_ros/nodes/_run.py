@@ -1,0 +1,44 @@
+"""The Jazzy node life cycle, shared by every executable: init, spin, and a clean shutdown on Ctrl-C/SIGTERM."""
+
+from __future__ import annotations
+
+import signal
+import sys
+from typing import Callable, Sequence
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+
+from ..core.errors import FanError
+
+__all__ = ["run_node", "StartupError"]
+
+
+class StartupError(RuntimeError):
+    """The node cannot come up (bad parameter, missing or tampered file); the message says why."""
+
+
+def run_node(make: Callable[[], Node], args: Sequence[str] | None = None) -> int:
+    """Create the node with `make`, spin until shutdown; a startup error is logged and exits with status 1."""
+    rclpy.init(args=args)
+    # SIGTERM (e.g. from a test or launch) shuts down like Ctrl-C, so recordings get their footer.
+    signal.signal(signal.SIGTERM, lambda *_: rclpy.try_shutdown())
+    node = None
+    code = 0
+    try:
+        node = make()
+        rclpy.spin(node)
+    except (StartupError, FanError, ValueError) as exc:
+        print(f"[FATAL] {exc}", file=sys.stderr, flush=True)
+        code = 1
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            close = getattr(node, "close", None)
+            if close is not None:
+                close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code

@@ -1,0 +1,78 @@
+"""stats_server: serves one frozen statistics file, verified, on `fan/norm_stats` (latched) and
+`fan/get_norm_stats`. A missing, malformed or tampered file is fatal: the node never comes up pretending."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from fan_ros_msgs.msg import NormStats as NormStatsMsg
+from fan_ros_msgs.srv import GetNormStats
+from rclpy.node import Node
+
+from ..core.errors import StatsFileError
+from ..core.stats_file import NormStats
+from ..ros import qos
+from ..ros.conversions import diagnostic_status, norm_stats_msg
+from ..ros.params import declare
+from ..ros.recorder import NodeRecorder
+from ._run import StartupError, run_node
+
+
+class StatsServer(Node):
+    def __init__(self) -> None:
+        super().__init__("stats_server")
+        path = declare(self, "stats_file", "", "Frozen statistics file (fan_ros/norm_stats@1) to serve", read_only=True)
+        record_dir = declare(self, "record_dir", "", "Folder for this node's MCAP recording ('' = do not record)")
+        if not path:
+            raise StartupError("stats_server: parameter 'stats_file' is required (e.g. -p stats_file:=config/stats/x.json)")
+        try:
+            self.stats = NormStats.load(path)
+        except StatsFileError as exc:
+            raise StartupError(f"stats_server: refusing to serve: {exc}") from exc
+        self.path = str(Path(path).resolve())
+        self.msg = norm_stats_msg(self.stats, self.get_clock().now().to_msg(), self.path)
+        self.publisher = self.create_publisher(NormStatsMsg, "fan/norm_stats", qos.LATCHED)
+        self.service = self.create_service(GetNormStats, "fan/get_norm_stats", self._serve)
+        self.diagnostics = self.create_publisher(DiagnosticArray, "diagnostics", qos.DIAGNOSTICS)
+        self.recorder = None
+        if record_dir:
+            self.recorder = NodeRecorder(self, Path(record_dir) / "stats_server.mcap",
+                                         {"kind": "stats_server", "fingerprint": self.stats.fingerprint, "stats_file": self.path})
+        self.publisher.publish(self.msg)
+        if self.recorder:
+            self.recorder.record("fan/norm_stats", self.msg)
+        self.create_timer(1.0, self._diagnose)
+        self.get_logger().info(f"serving {self.stats.fingerprint} ({self.stats.protocol}) from {self.path}")
+
+    def _serve(self, request: GetNormStats.Request, response: GetNormStats.Response) -> GetNormStats.Response:
+        response.stats = self.msg
+        if request.expected_fingerprint and request.expected_fingerprint != self.stats.fingerprint:
+            response.success = False
+            response.message = f"serving {self.stats.fingerprint}, not the expected {request.expected_fingerprint}"
+        else:
+            response.success = True
+            response.message = ""
+        return response
+
+    def _diagnose(self) -> None:
+        array = DiagnosticArray()
+        array.header.stamp = self.get_clock().now().to_msg()
+        array.status = [diagnostic_status(
+            "stats_server", self.stats.fingerprint, DiagnosticStatus.OK,
+            f"serving {self.stats.protocol}", {"fingerprint": self.stats.fingerprint, "stats_file": self.path},
+        )]
+        self.diagnostics.publish(array)
+
+    def close(self) -> None:
+        if self.recorder:
+            self.recorder.close()
+
+
+def main(args=None) -> int:
+    return run_node(StatsServer, args if args is not None else sys.argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""rclpy glue only: message <-> numpy conversion, QoS profiles, parameters, the MCAP recorder."""

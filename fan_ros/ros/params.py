@@ -1,0 +1,20 @@
+"""Declaring parameters with descriptions (every parameter of every node says what it is for)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.node import Node
+
+__all__ = ["declare", "ParameterError"]
+
+
+class ParameterError(ValueError):
+    """A parameter has a value the node cannot work with; the message names the parameter."""
+
+
+def declare(node: Node, name: str, default: Any, description: str, *, read_only: bool = False) -> Any:
+    """Declare `name` with a description and return its value."""
+    descriptor = ParameterDescriptor(description=description, read_only=read_only)
+    return node.declare_parameter(name, default, descriptor).value

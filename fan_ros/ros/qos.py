@@ -1,0 +1,25 @@
+"""Named QoS profiles, one per kind of stream, so publishers and subscribers always match."""
+
+from __future__ import annotations
+
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+__all__ = ["STATE", "COMMAND", "ACTION", "IMAGE", "CLOCK", "LATCHED", "DIAGNOSTICS"]
+
+#: Joint states from the driver or the bridge (200 Hz): every sample matters for recording.
+STATE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
+#: Joint commands to the driver: reliable, a short queue (a late command is worse than none).
+COMMAND = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
+#: HybridAction streams (teleop/action, fan/action).
+ACTION = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
+#: Camera frames: best effort, newest only (a stale frame is useless; no retransmission of megabytes).
+IMAGE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2, reliability=ReliabilityPolicy.BEST_EFFORT)
+#: /clock, as rclpy's TimeSource subscribes to it.
+CLOCK = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+#: Frozen statistics: latched, so a late subscriber still gets them.
+LATCHED = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+#: diagnostics.
+DIAGNOSTICS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)

@@ -1,0 +1,51 @@
+"""Every node records what it sees and does: an MCAP file per node, closed chunk by chunk at least every
+`flush_interval_s`, so a kill -9 loses at most about a second (`fan_ros bag recover` restores the rest)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Mapping
+
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+from rclpy.serialization import serialize_message
+
+from ..bagio.writer import BagWriter
+from .conversions import typename_of
+
+__all__ = ["NodeRecorder"]
+
+
+class NodeRecorder:
+    """Records messages a node publishes or receives, timestamped with the node's clock (sim time if used)."""
+
+    def __init__(self, node: Node, path: str | Path, metadata: Mapping[str, Any], flush_interval_s: float = 0.5) -> None:
+        self.node = node
+        self.writer = BagWriter(path, metadata=metadata, flush_interval_s=flush_interval_s)
+        self.path = self.writer.path
+        # A timer flushes even when nothing is written for a while, so the last chunk never stays open long.
+        self._timer = node.create_timer(flush_interval_s, self._flush)
+
+    def _now_ns(self) -> int:
+        return self.node.get_clock().now().nanoseconds
+
+    def record(self, topic: str, msg: object, log_time_ns: int | None = None) -> None:
+        self.record_raw(topic, typename_of(msg), serialize_message(msg), log_time_ns)
+
+    def record_raw(self, topic: str, typename: str, data: bytes, log_time_ns: int | None = None) -> None:
+        # Bags carry the resolved name (namespace and remaps applied), as `ros2 bag record` would.
+        name = self.node.resolve_topic_name(topic)
+        self.writer.write_cdr(name, typename, data, self._now_ns() if log_time_ns is None else log_time_ns)
+
+    def subscribe(self, msg_type: type, topic: str, qos: QoSProfile) -> None:
+        """Record every message on `topic` as it arrives (raw, no deserialization)."""
+        typename = typename_of(msg_type)
+        self.node.create_subscription(msg_type, topic, lambda data: self.record_raw(topic, typename, data), qos, raw=True)
+
+    def _flush(self) -> None:
+        if not self.writer.closed:
+            self.writer.flush()
+
+    def close(self) -> None:
+        self._timer.cancel()
+        self.writer.close()
