@@ -171,3 +171,52 @@ def probe(ros_domain):
     p = RosProbe(ros_domain)
     yield p
     p.close()
+
+
+class FollowerRobot:
+    """Test scaffolding for a robot (used where the simulator is not the subject): publishes
+    `left|right/joint_states_single` at `rate_hz` and moves each joint a share of the way to the last command
+    on `left|right/joint_ctrl_single`. `paused = True` stops its joint states (a stale driver)."""
+
+    HOME = [0.0, 1.2, -1.2, 0.0, 0.3, 0.0, 0.02]
+    NAMES = ["joint1", "joint2", "joint3", "joint4", "joint5", "joint6", "gripper"]
+
+    def __init__(self, probe: RosProbe, rate_hz: float = 100.0, gain: float = 0.5) -> None:
+        from sensor_msgs.msg import JointState
+
+        from fan_ros.ros import qos
+
+        self.JointState = JointState
+        self.node = probe.node
+        self.position = {arm: list(self.HOME) for arm in ("left", "right")}
+        self.target = {arm: list(self.HOME) for arm in ("left", "right")}
+        self.commands = {arm: [] for arm in ("left", "right")}
+        self.paused = False
+        self.gain = gain
+        self.pubs = {arm: self.node.create_publisher(JointState, f"{arm}/joint_states_single", qos.STATE) for arm in self.position}
+        for arm in self.position:
+            self.node.create_subscription(JointState, f"{arm}/joint_ctrl_single", lambda m, a=arm: self._command(a, m), qos.COMMAND)
+        self.timer = self.node.create_timer(1.0 / rate_hz, self._publish)
+
+    def _command(self, arm, msg) -> None:
+        index = {n: i for i, n in enumerate(msg.name)}
+        target = [msg.position[index[n]] for n in self.NAMES]
+        self.commands[arm].append(target)
+        self.target[arm] = target
+
+    def _publish(self) -> None:
+        if self.paused:
+            return
+        stamp = self.node.get_clock().now().to_msg()
+        for arm, pub in self.pubs.items():
+            self.position[arm] = [p + self.gain * (t - p) for p, t in zip(self.position[arm], self.target[arm])]
+            msg = self.JointState()
+            msg.header.stamp = stamp
+            msg.name = list(self.NAMES)
+            msg.position = [float(v) for v in self.position[arm]]
+            pub.publish(msg)
+
+
+@pytest.fixture
+def follower(probe):
+    return FollowerRobot(probe)

@@ -1,0 +1,253 @@
+"""policy: at a fixed rate, state -> normalize -> policy -> denormalize -> safe per-arm joint commands.
+
+It acts only under the coordinate system its checkpoint was trained in: the statistics come from the stats
+server (`fan/get_norm_stats`, or the latched `fan/norm_stats`) or a file, and when their fingerprint differs
+from the checkpoint's, or there are none, the node refuses and holds. It also holds (re-commands the measured
+position) when joint states go stale or the policy output is not finite; every hold has a reason on
+`diagnostics`, with per-dim saturation, clamp counts and loop timing.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections import deque
+from pathlib import Path
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from fan_ros_msgs.msg import HybridAction, NormStats as NormStatsMsg
+from fan_ros_msgs.srv import GetNormStats
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+
+from ..config import load_embodiment
+from ..core.deploy import ActionPipeline, SafetyCounters
+from ..core.errors import FanError, NonFiniteError, StatsFileError
+from ..core.stats_file import NormStats
+from ..policy.backends import make_backend
+from ..ros import qos
+from ..ros.conversions import diagnostic_status, hybrid_action_msg, joint_positions, joint_state, norm_stats_from_msg
+from ..ros.params import declare
+from ..ros.recorder import NodeRecorder
+from ._run import StartupError, run_node
+
+OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
+
+
+class PolicyNode(Node):
+    def __init__(self) -> None:
+        super().__init__("policy")
+        p = lambda *a, **k: declare(self, *a, **k)  # noqa: E731
+        checkpoint = p("checkpoint", "", "Policy checkpoint folder (model.safetensors + metadata.json)", read_only=True)
+        backend = p("backend", "torch", "Policy backend: torch (in-process)", read_only=True)
+        self.stats_source = p("stats_source", "server", "Where the statistics come from: server | file", read_only=True)
+        stats_file = p("stats_file", "", "Statistics file when stats_source is 'file'", read_only=True)
+        rate = p("control_rate_hz", 30.0, "Control loop rate [Hz] (node clock: sim time under use_sim_time)")
+        self.stale_after = p("stale_after_s", 0.2, "Joint states older than this [s] make the node hold")
+        self.replan_every = p("replan_every", 1, "Run the policy every N ticks, executing its action chunk in between")
+        embodiment = p("embodiment", "piper_x_bimanual", "Embodiment name or YAML path", read_only=True)
+        single_arm = p("single_arm", "auto", "auto (from the checkpoint) | true | false: keep the left arm still")
+        record_dir = p("record_dir", "", "Folder for this node's MCAP recording ('' = do not record)")
+        if not checkpoint:
+            raise StartupError("policy: parameter 'checkpoint' is required")
+        if self.stats_source not in ("server", "file"):
+            raise StartupError(f"policy: parameter 'stats_source' must be 'server' or 'file', not {self.stats_source!r}")
+        if rate <= 0 or self.stale_after <= 0 or self.replan_every < 1:
+            raise StartupError("policy: control_rate_hz and stale_after_s must be > 0 and replan_every >= 1")
+        self.embodiment = load_embodiment(embodiment)
+        try:
+            self.backend = make_backend(backend, checkpoint=checkpoint)
+        except (FanError, ValueError) as exc:
+            raise StartupError(f"policy: cannot load checkpoint: {exc}") from exc
+        self.expected = self.backend.metadata.fingerprint
+        self.single_arm = self.backend.metadata.single_arm if single_arm == "auto" else single_arm in ("true", True)
+        self.pipeline: ActionPipeline | None = None
+        self.stats_problem = "waiting for statistics from the stats server"
+
+        self.arm_states: dict[str, tuple[np.ndarray, float]] = {}
+        self.commands = {arm: self.create_publisher(JointState, f"{arm}/joint_ctrl_single", qos.COMMAND) for arm in self.embodiment.arms}
+        for arm in self.embodiment.arms:
+            self.create_subscription(JointState, f"{arm}/joint_states_single", lambda m, a=arm: self._on_state(a, m), qos.STATE)
+        self.action_pub = self.create_publisher(HybridAction, "fan/action", qos.ACTION)
+        self.normalized_pub = self.create_publisher(HybridAction, "fan/action_normalized", qos.ACTION)
+        self.diagnostics = self.create_publisher(DiagnosticArray, "diagnostics", qos.DIAGNOSTICS)
+        self.recorder = None
+        if record_dir:
+            self.recorder = NodeRecorder(self, Path(record_dir) / "policy.mcap",
+                                         {"kind": "deployment", "checkpoint": str(checkpoint), "checkpoint_fingerprint": self.expected})
+
+        if self.stats_source == "file":
+            try:
+                self._accept(NormStats.load(stats_file), f"file {stats_file}")
+            except StatsFileError as exc:
+                raise StartupError(f"policy: {exc}") from exc
+        else:
+            self.create_subscription(NormStatsMsg, "fan/norm_stats", self._on_stats_msg, qos.LATCHED)
+            self.client = self.create_client(GetNormStats, "fan/get_norm_stats")
+            self._pending = None
+            self.create_timer(1.0, self._ask_server)
+
+        self.counters = SafetyCounters(self.embodiment.dim)
+        self.holds: dict[str, int] = {}
+        self.hold_reason = ""
+        self.tick_ms: deque[float] = deque(maxlen=600)
+        self.chunk: np.ndarray | None = None
+        self.chunk_step = 0
+        self.nonfinite = 0
+        self.create_timer(1.0 / rate, self._tick)
+        self.create_timer(1.0, self._diagnose)
+        self.get_logger().info(f"policy up: checkpoint {checkpoint} trained under {self.expected}; stats from {self.stats_source}")
+
+    # -- statistics -----------------------------------------------------------------------------------------
+    def _accept(self, stats: NormStats, where: str) -> None:
+        if stats.fingerprint != self.expected:
+            self.pipeline = None
+            self.stats_problem = (f"refusing to act: {where} serves {stats.fingerprint} but the checkpoint was "
+                                  f"trained under {self.expected}")
+            self.get_logger().error(self.stats_problem)
+            return
+        if self.pipeline is None:
+            self.get_logger().info(f"statistics {stats.fingerprint} from {where} match the checkpoint")
+        self.pipeline = ActionPipeline(stats, self.embodiment, single_arm=self.single_arm)
+        self.stats_problem = ""
+
+    def _on_stats_msg(self, msg: NormStatsMsg) -> None:
+        if self.recorder:
+            self.recorder.record("fan/norm_stats", msg)
+        try:
+            self._accept(norm_stats_from_msg(msg), "fan/norm_stats")
+        except StatsFileError as exc:
+            self.pipeline = None
+            self.stats_problem = f"refusing to act: {exc}"
+            self.get_logger().error(self.stats_problem)
+
+    def _ask_server(self) -> None:
+        if self.pipeline is not None or self._pending is not None:
+            return
+        if not self.client.service_is_ready():
+            self.stats_problem = self.stats_problem if self.stats_problem.startswith("refusing") else "stats server not available"
+            return
+        self._pending = self.client.call_async(GetNormStats.Request(expected_fingerprint=self.expected))
+        self._pending.add_done_callback(self._on_response)
+
+    def _on_response(self, future) -> None:
+        self._pending = None
+        response = future.result()
+        if response is None:
+            return
+        try:
+            self._accept(norm_stats_from_msg(response.stats, "fan/get_norm_stats"), "the stats server")
+        except StatsFileError as exc:
+            self.stats_problem = f"refusing to act: {exc}"
+
+    # -- control loop ---------------------------------------------------------------------------------------
+    def _on_state(self, arm: str, msg: JointState) -> None:
+        try:
+            position = joint_positions(msg, self.embodiment.arm_joint_names, f"{arm}/joint_states_single")
+        except FanError as exc:
+            self.get_logger().error(str(exc), throttle_duration_sec=1.0)
+            return
+        self.arm_states[arm] = (position, self.get_clock().now().nanoseconds / 1e9)
+        if self.recorder:
+            self.recorder.record(f"{arm}/joint_states_single", msg)
+
+    def _measured(self) -> tuple[np.ndarray | None, str]:
+        now = self.get_clock().now().nanoseconds / 1e9
+        parts = []
+        for arm in self.embodiment.arms:
+            if arm not in self.arm_states:
+                return None, f"no joint states from {arm} yet"
+            position, stamp = self.arm_states[arm]
+            if now - stamp > self.stale_after:
+                return np.concatenate([self.arm_states[a][0] for a in self.embodiment.arms]), f"{arm} joint states stale ({now - stamp:.2f} s)"
+            parts.append(position)
+        return np.concatenate(parts), ""
+
+    def _hold(self, measured: np.ndarray | None, reason: str) -> None:
+        self.holds[reason.split(" (")[0]] = self.holds.get(reason.split(" (")[0], 0) + 1
+        if reason != self.hold_reason:
+            self.get_logger().warn(f"holding: {reason}")
+        self.hold_reason = reason
+        self.chunk = None
+        if measured is not None:  # without any measurement there is nothing safe to command; the driver holds
+            targets = np.clip(measured, self.embodiment.lower_limits, self.embodiment.upper_limits)
+            self._publish_targets(targets)
+
+    def _publish_targets(self, targets: np.ndarray) -> None:
+        stamp = self.get_clock().now().to_msg()
+        for arm in self.embodiment.arms:
+            msg = joint_state(self.embodiment.arm_joint_names, targets[self.embodiment.arm_slice(arm)], stamp)
+            self.commands[arm].publish(msg)
+            if self.recorder:
+                self.recorder.record(f"{arm}/joint_ctrl_single", msg)
+
+    def _tick(self) -> None:
+        started = time.perf_counter()
+        measured, stale = self._measured()
+        if self.pipeline is None:
+            self._hold(measured, self.stats_problem or "no statistics")
+        elif stale:
+            self._hold(measured if measured is not None and not stale.startswith("no joint") else None, stale)
+        else:
+            try:
+                if self.chunk is None or self.chunk_step >= min(self.replan_every, len(self.chunk)):
+                    self.chunk = self.backend.infer({"state": self.pipeline.normalize_state(measured)})
+                    self.chunk_step = 0
+                normalized = self.chunk[self.chunk_step]
+                self.chunk_step += 1
+                command = self.pipeline.command(normalized, measured)
+            except NonFiniteError as exc:
+                self.nonfinite += 1
+                self._hold(measured, f"policy output not finite ({exc})")
+            else:
+                self.hold_reason = ""
+                self.counters.add(command)
+                self._publish_targets(command.targets)
+                stamp = self.get_clock().now().to_msg()
+                names = self.embodiment.names
+                action = hybrid_action_msg(command.action, names, normalized=False, fingerprint=self.pipeline.fingerprint, stamp=stamp)
+                raw = hybrid_action_msg(np.asarray(normalized, float), names, normalized=True, fingerprint=self.pipeline.fingerprint, stamp=stamp)
+                self.action_pub.publish(action)
+                self.normalized_pub.publish(raw)
+                if self.recorder:
+                    self.recorder.record("fan/action", action)
+                    self.recorder.record("fan/action_normalized", raw)
+        self.tick_ms.append((time.perf_counter() - started) * 1e3)
+
+    def _diagnose(self) -> None:
+        names = self.embodiment.names
+        ticks = np.array(self.tick_ms) if self.tick_ms else np.zeros(1)
+        saturation = self.counters.saturation_share()
+        values = {
+            "fingerprint": self.expected, "acting": self.pipeline is not None and not self.hold_reason,
+            "ticks": self.counters.ticks, "nonfinite_outputs": self.nonfinite,
+            "tick_ms_median": f"{np.median(ticks):.3f}", "tick_ms_p99": f"{np.percentile(ticks, 99):.3f}",
+            **{f"hold:{k}": v for k, v in self.holds.items()},
+            **{f"saturation:{n}": f"{s:.4f}" for n, s in zip(names, saturation)},
+            **{f"clamped:{n}": int(c) for n, c in zip(names, self.counters.clamped)},
+        }
+        if self.hold_reason:
+            level, message = (ERROR, f"holding: {self.hold_reason}")
+        elif saturation.max(initial=0) > 0.05:
+            level, message = (WARN, f"acting; {100 * saturation.max():.1f}% of {names[int(saturation.argmax())]} outside [-1, 1]")
+        else:
+            level, message = (OK, "acting")
+        array = DiagnosticArray()
+        array.header.stamp = self.get_clock().now().to_msg()
+        array.status = [diagnostic_status("policy", self.expected, level, message, values)]
+        self.diagnostics.publish(array)
+        if self.recorder:
+            self.recorder.record("diagnostics", array)
+
+    def close(self) -> None:
+        if self.recorder:
+            self.recorder.close()
+
+
+def main(args=None) -> int:
+    return run_node(PolicyNode, args if args is not None else sys.argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Policies (torch): models, checkpoints (safetensors + JSON metadata, no pickle), training, backends."""

@@ -1,0 +1,53 @@
+"""Policy backends for the policy node: something that maps a normalized observation to a chunk of
+normalized actions. Pluggable: `make_backend(kind, **params)`; each reports the fingerprint it expects."""
+
+from __future__ import annotations
+
+from typing import Any, Mapping, Protocol
+
+import numpy as np
+
+from .checkpoint import CheckpointError, CheckpointMetadata, load_metadata, load_tensors
+
+__all__ = ["Backend", "TorchBackend", "make_backend", "BACKENDS"]
+
+
+class Backend(Protocol):
+    metadata: CheckpointMetadata
+
+    def infer(self, observation: Mapping[str, Any]) -> np.ndarray:
+        """observation['state']: normalized (14,) -> normalized actions (H, 14)."""
+
+
+class TorchBackend:
+    """A fan_ros checkpoint run in this process with torch (CPU)."""
+
+    def __init__(self, checkpoint: str) -> None:
+        import torch
+
+        from .models import build_model
+
+        self.metadata = load_metadata(checkpoint)
+        self.model = build_model(self.metadata.model)
+        try:
+            self.model.load_state_dict(load_tensors(checkpoint))
+        except RuntimeError as exc:
+            raise CheckpointError(f"{checkpoint}: weights do not fit the model in metadata.json ({exc})") from exc
+        self.model.eval()
+        torch.set_num_threads(1)  # one control loop, small model: threads only add jitter
+        self._torch = torch
+
+    def infer(self, observation: Mapping[str, Any]) -> np.ndarray:
+        state = np.asarray(observation["state"], dtype=np.float32)[None, :]
+        with self._torch.inference_mode():
+            out = self.model(self._torch.from_numpy(state))
+        return out[0].numpy().astype(np.float64)
+
+
+BACKENDS = {"torch": TorchBackend}
+
+
+def make_backend(kind: str, **params: Any) -> Backend:
+    if kind not in BACKENDS:
+        raise ValueError(f"unknown policy backend {kind!r}; choose one of {sorted(BACKENDS)}")
+    return BACKENDS[kind](**params)

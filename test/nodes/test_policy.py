@@ -1,0 +1,158 @@
+"""policy as a real process against a real stats_server and a joint-state follower: what crosses the wire,
+and the faults it must survive (no server, other statistics, NaN output, stale joints, beyond-limit output)."""
+
+import json
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from conftest import ROOT
+
+SAMPLE = ROOT / "config" / "stats" / "sample_calibration.json"
+
+
+@pytest.fixture(scope="session")
+def checkpoint(tmp_path_factory):
+    out = tmp_path_factory.mktemp("policies") / "press_button"
+    proc = subprocess.run([sys.executable, str(ROOT / "tools" / "make_demo_policy.py"), "-o", str(out), "--steps", "300",
+                           "--single-arm"], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    return out
+
+
+def edited_checkpoint(source, dest, edit):
+    """A copy of a real checkpoint with its last layer's bias changed by `edit` (a faulty model)."""
+    from safetensors.torch import load_file, save_file
+
+    shutil.copytree(source, dest)
+    tensors = load_file(str(dest / "model.safetensors"))
+    last = sorted(k for k in tensors if k.endswith(".bias"))[-1]
+    edit(tensors[last])
+    save_file(tensors, str(dest / "model.safetensors"))
+    return dest
+
+
+def diagnostics_of(probe, received, timeout=20, predicate=lambda s: True, what="policy diagnostics"):
+    def find():
+        for array in reversed(received):
+            for status in array.status:
+                if status.name == "policy" and predicate(status):
+                    return status
+        return None
+
+    probe.spin_until(lambda: find() is not None, timeout, what)
+    status = find()
+    return status, {kv.key: kv.value for kv in status.values}
+
+
+def subscribe_all(probe):
+    from diagnostic_msgs.msg import DiagnosticArray
+    from fan_ros_msgs.msg import HybridAction
+
+    from fan_ros.ros import qos
+
+    return probe.collect(HybridAction, "fan/action", qos.ACTION), probe.collect(DiagnosticArray, "diagnostics", qos.DIAGNOSTICS)
+
+
+def test_acts_under_the_served_statistics_within_limits(launch, probe, follower, checkpoint, tmp_path):
+    from fan_ros.config import load_embodiment
+    from fan_ros.core.stats_file import NormStats
+
+    fingerprint = NormStats.load(SAMPLE).fingerprint
+    actions, diagnostics = subscribe_all(probe)
+    launch("fan_ros.nodes.stats_server", "-p", f"stats_file:={SAMPLE}")
+    policy = launch("fan_ros.nodes.policy", "-p", f"checkpoint:={checkpoint}", "-p", f"record_dir:={tmp_path / 'rec'}")
+    probe.spin_until(lambda: len(actions) >= 30, 30, "30 actions on fan/action")
+    assert all(a.stats_fingerprint == fingerprint and not a.normalized for a in actions)
+    e = load_embodiment()
+    for arm in ("left", "right"):
+        commands = np.array(follower.commands[arm])
+        assert len(commands) >= 30
+        lower, upper = e.lower_limits[e.arm_slice(arm)], e.upper_limits[e.arm_slice(arm)]
+        assert np.all(commands >= lower - 1e-12) and np.all(commands <= upper + 1e-12)
+    values = np.array([a.values for a in actions])
+    assert np.all(np.abs(values[:, :6]) == 0.0)  # single-arm checkpoint: the left arm is held
+    assert np.all(np.abs(values[:, 7:13]) <= e.max_joint_delta_per_step + 1e-12)
+    status, kv = diagnostics_of(probe, diagnostics, predicate=lambda s: s.level == b"\x00")
+    assert kv["acting"] == "True" and float(kv["tick_ms_p99"]) > 0
+    assert policy.stop() == 0
+    from fan_ros.bagio.reader import bag_info
+
+    info = bag_info(tmp_path / "rec" / "policy.mcap")
+    for topic in ("/fan/action", "/fan/action_normalized", "/right/joint_ctrl_single", "/right/joint_states_single", "/fan/norm_stats"):
+        assert info.topics[topic].count > 0, topic
+    assert info.kind == "deployment"
+
+
+def test_without_a_stats_server_it_holds(launch, probe, follower, checkpoint):
+    actions, diagnostics = subscribe_all(probe)
+    launch("fan_ros.nodes.policy", "-p", f"checkpoint:={checkpoint}")
+    status, kv = diagnostics_of(probe, diagnostics, predicate=lambda s: s.level == b"\x02")
+    assert "stats server not available" in status.message
+    probe.spin_for(0.5)
+    assert actions == []
+    held = np.array(follower.commands["right"][-5:])
+    assert len(held) == 5 and np.allclose(held, held[0], atol=1e-6)  # re-commands where it is
+
+
+def test_other_statistics_are_refused(launch, probe, follower, checkpoint, tmp_path):
+    from fan_ros.core.stats_file import NormStats
+
+    other = NormStats.load(SAMPLE)
+    other = NormStats(other.action.expanded(2.5), other.state, "FAN-exp", {"derived_from": other.fingerprint})
+    path = other.save(tmp_path / "other.json")
+    actions, diagnostics = subscribe_all(probe)
+    launch("fan_ros.nodes.stats_server", "-p", f"stats_file:={path}")
+    launch("fan_ros.nodes.policy", "-p", f"checkpoint:={checkpoint}")
+    status, _ = diagnostics_of(probe, diagnostics, predicate=lambda s: "refusing" in s.message, what="a refusal")
+    assert other.fingerprint in status.message and status.level == b"\x02"
+    probe.spin_for(1.0)
+    assert actions == []
+
+
+def test_nan_output_holds_with_an_error(launch, probe, follower, checkpoint, tmp_path):
+    broken = edited_checkpoint(checkpoint, tmp_path / "nan", lambda bias: bias.fill_(float("nan")))
+    actions, diagnostics = subscribe_all(probe)
+    launch("fan_ros.nodes.stats_server", "-p", f"stats_file:={SAMPLE}")
+    launch("fan_ros.nodes.policy", "-p", f"checkpoint:={broken}")
+    status, kv = diagnostics_of(probe, diagnostics, predicate=lambda s: "not finite" in s.message, what="a NaN hold")
+    assert status.level == b"\x02" and int(kv["nonfinite_outputs"]) > 0
+    assert actions == []
+    commands = np.array(follower.commands["right"])
+    assert len(commands) > 0 and np.all(np.isfinite(commands))
+
+
+def test_stale_joint_states_hold(launch, probe, follower, checkpoint):
+    actions, diagnostics = subscribe_all(probe)
+    launch("fan_ros.nodes.stats_server", "-p", f"stats_file:={SAMPLE}")
+    launch("fan_ros.nodes.policy", "-p", f"checkpoint:={checkpoint}", "-p", "stale_after_s:=0.2")
+    probe.spin_until(lambda: len(actions) >= 10, 30, "the policy acting")
+    follower.paused = True
+    probe.spin_for(0.6)
+    count = len(actions)
+    status, kv = diagnostics_of(probe, diagnostics, predicate=lambda s: "stale" in s.message, what="a stale hold")
+    probe.spin_for(0.5)
+    assert len(actions) == count  # no new actions while stale
+    follower.paused = False
+    probe.spin_until(lambda: len(actions) > count + 5, 10, "acting again after the joints come back")
+
+
+def test_beyond_limit_outputs_are_clamped_and_counted(launch, probe, follower, checkpoint, tmp_path):
+    from fan_ros.config import load_embodiment
+
+    wild = edited_checkpoint(checkpoint, tmp_path / "wild", lambda bias: bias.fill_(40.0))
+    actions, diagnostics = subscribe_all(probe)
+    launch("fan_ros.nodes.stats_server", "-p", f"stats_file:={SAMPLE}")
+    launch("fan_ros.nodes.policy", "-p", f"checkpoint:={wild}")
+    probe.spin_until(lambda: len(actions) >= 60, 30, "actions")
+    e = load_embodiment()
+    commands = np.array(follower.commands["right"])
+    assert np.all(commands <= e.upper_limits[7:] + 1e-12) and np.all(commands >= e.lower_limits[7:] - 1e-12)
+    assert np.isclose(commands[-1], e.upper_limits[7:]).sum() >= 6  # driven into the upper limits and stopped there
+    values = np.array([a.values for a in actions])
+    assert np.all(np.abs(values[:, 7:13]) <= e.max_joint_delta_per_step + 1e-12)
+    status, kv = diagnostics_of(probe, diagnostics, predicate=lambda s: int(dict((v.key, v.value) for v in s.values).get("clamped:right_joint1", 0)) > 0)
+    assert float(kv["saturation:right_joint1"]) > 0.9 and status.level == b"\x01"
