@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import signal
 import sys
 from typing import Callable, Sequence
@@ -10,17 +11,32 @@ import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
+from ..config import config_dir
 from ..core.errors import FanError
 
-__all__ = ["run_node", "StartupError"]
+__all__ = ["run_node", "StartupError", "use_default_dds_profile"]
 
 
 class StartupError(RuntimeError):
     """The node cannot come up (bad parameter, missing or tampered file); the message says why."""
 
 
+def use_default_dds_profile() -> None:
+    """Point Fast DDS at config/fastdds_profile.xml (16 MiB shared memory for camera frames) unless the user
+    chose a profile; must run before rclpy.init creates the participant."""
+    if "FASTRTPS_DEFAULT_PROFILES_FILE" in os.environ:
+        return
+    try:
+        profile = config_dir() / "fastdds_profile.xml"
+    except FileNotFoundError:
+        return
+    if profile.is_file():
+        os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(profile)
+
+
 def run_node(make: Callable[[], Node], args: Sequence[str] | None = None) -> int:
     """Create the node with `make`, spin until shutdown; a startup error is logged and exits with status 1."""
+    use_default_dds_profile()
     rclpy.init(args=args)
     # SIGTERM (e.g. from a test or launch) shuts down like Ctrl-C, so recordings get their footer.
     signal.signal(signal.SIGTERM, lambda *_: rclpy.try_shutdown())
