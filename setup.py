@@ -30,6 +30,7 @@ setup(
     description='Foresight Action Normalization (FAN) for ROS 2 robots, with a PyBullet PiPER-X stand-in',
     packages=find_packages(include=['fan_ros', 'fan_ros.*', 'sim_bridge', 'sim_bridge.*']),
     include_package_data=True,
+    package_data={'sim_bridge': ['assets/*.urdf']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE_NAME]),
         ('share/' + PACKAGE_NAME, ['package.xml']),

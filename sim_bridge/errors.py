@@ -1,0 +1,19 @@
+"""Errors of sim_bridge; every message says what was wrong and why."""
+
+from __future__ import annotations
+
+from fan_ros.core.errors import FanError
+
+__all__ = ["SimError", "SceneError", "RendererError"]
+
+
+class SimError(FanError):
+    """The simulated world was asked for something it cannot do."""
+
+
+class SceneError(SimError, ValueError):
+    """An unknown scene, or one whose objects cannot be placed."""
+
+
+class RendererError(SimError, RuntimeError):
+    """The requested renderer cannot be used here (for example EGL without its libraries)."""

@@ -1,0 +1,517 @@
+"""The `sim_bridge` node: the simulated PiPER-X pair behind the real driver's per-arm interface.
+
+Publishes (relative names, so namespaces and remaps work):
+  left/joint_states_single, right/joint_states_single  sensor_msgs/JointState joint1..6 + gripper (m), every
+                                                       physics step at state_rate_hz = 200 (sim time)
+  /clock                                               rosgraph_msgs/Clock, every physics step
+  cam_{front,head,left_wrist,right_wrist}/color/image_raw, .../color/camera_info   rgb8 at camera_rate_hz
+  diagnostics                                          diagnostic_msgs/DiagnosticArray, every second of sim time
+Subscribes left/joint_ctrl_single, right/joint_ctrl_single (sensor_msgs/JointState). Positions are mapped by
+name (joint1..joint6, gripper; a command may name a subset, the rest keep their targets); a message with
+unknown or duplicate names, names and positions of different lengths, or a non-finite position is rejected
+with an error and the previous target kept. Targets are clamped to the joint limits and every clamp is
+counted on diagnostics. velocity[] and effort[] (the real driver's speed percent and gripper force) are
+ignored. Every stamp is sim time: 5 ms per physics step since the last reset.
+
+Free running (lockstep false): the sim advances at real_time_factor x wall time (0 = as fast as possible);
+commands take effect at the next physics step after they arrive.
+
+Lockstep (deterministic runs): the sim stays at t = 0, publishing nothing, until every arm in active_arms
+has a subscriber on its joint_states_single and a publisher on its joint_ctrl_single (then 0.25 s more for
+discovery to settle; it logs what it waits for), however long that takes; commands that arrive before
+that set targets but release nothing. Control boundaries
+t_k (k = 0, 1, ...) fall on the physics steps ceil(k * 200 / control_rate_hz). At each t_k the bridge
+publishes /clock, both arms' joint states and the images due at that instant, then holds. Commands that arrive while it holds are applied at once (the newest
+per arm wins). It advances through the next control period (to t_{k+1}) as soon as every arm in active_arms
+has sent a valid command stamped later than t_{k-1} (a command with a zero stamp counts when it arrives
+during the hold), or when lockstep_timeout_s of wall time have passed since the hold began (counted as
+`lockstep_timeouts` on diagnostics; 0 waits forever). With real_time_factor > 0 a period also lasts at least
+its share of wall time. Runs are bitwise reproducible when every period is released by exactly one command per
+active arm (answer the state stamped t_k with a command stamped t_k) and none by the timeout.
+
+record_dir (non-empty): records everything the node publishes and receives, log time = sim time, into
+record_dir/sim_bridge.mcap (joint states, commands, /clock, diagnostics) and record_dir/sim_bridge_images.mcap
+(images and camera_info), both flushed at least twice a second.
+"""
+
+from __future__ import annotations
+
+import math
+import signal
+import sys
+import time
+from fractions import Fraction
+from pathlib import Path
+
+import numpy as np
+import rclpy
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.serialization import serialize_message
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import CameraInfo, Image, JointState
+
+from fan_ros.core.errors import FanError
+from fan_ros.nodes._run import use_default_dds_profile
+from fan_ros.ros import qos
+from fan_ros.ros.conversions import diagnostic_status, typename_of
+from fan_ros.ros.params import ParameterError, declare
+from fan_ros.ros.recorder import NodeRecorder
+
+from .scenes import DEFAULT_SCENE, SCENES
+from .world import ARMS, CAMERAS, JOINT_NAMES, PHYSICS_HZ, BimanualWorld
+
+__all__ = ["SimBridgeNode", "main", "Schedule"]
+
+#: Lockstep waits this long (wall seconds) after its peers appear before it publishes t = 0, so that
+#: discovery has settled on both sides.
+LOCKSTEP_SETTLE_S = 0.25
+#: Diagnostics are published every this many physics steps (1 s of sim time).
+DIAGNOSTICS_STEPS = PHYSICS_HZ
+_JOINT_STATE_TYPE = typename_of(JointState)
+_IMAGE_TYPE = typename_of(Image)
+_CAMERA_INFO_TYPE = typename_of(CameraInfo)
+_CLOCK_TYPE = typename_of(Clock)
+_DIAGNOSTICS_TYPE = typename_of(DiagnosticArray)
+
+
+class Schedule:
+    """Which physics steps an event at `rate_hz` falls on: step n is due when floor(n * rate / 200) grows
+    (n = 0 is always due), i.e. the steps ceil(k * 200 / rate), k = 0, 1, ... Exact rational arithmetic."""
+
+    def __init__(self, rate_hz: float) -> None:
+        self.rate = Fraction(rate_hz).limit_denominator(1_000_000)
+        if not 0 < self.rate <= PHYSICS_HZ:
+            raise ValueError(f"rate {rate_hz} Hz must be in (0, {PHYSICS_HZ}]")
+        self._k = 0
+
+    def step_of(self, k: int) -> int:
+        return math.ceil(k * PHYSICS_HZ / self.rate)
+
+    def due(self, n: int) -> bool:
+        """Whether step n is due; call with non-decreasing n."""
+        hit = False
+        while self.step_of(self._k) <= n:
+            hit = hit or self.step_of(self._k) == n
+            self._k += 1
+        return hit
+
+    def reset(self) -> None:
+        self._k = 0
+
+
+def _stamp(ns: int) -> Time:
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def _stamp_ns(stamp: Time) -> int:
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+class _ArmCounters:
+    def __init__(self) -> None:
+        self.received = self.rejected = self.clamped_commands = self.clamped_values = 0
+        self.window_rejected = self.window_clamped = 0
+        self.last_clamped: list[str] = []
+        self.last_error = ""
+
+
+class SimBridgeNode(Node):
+    """Steps the PyBullet world, publishes what the real PiPER driver and RealSense cameras would."""
+
+    def __init__(self, **node_kwargs) -> None:
+        # node_kwargs (context, parameter_overrides, ...) go to rclpy's Node, for in-process use and tests
+        super().__init__("sim_bridge", **node_kwargs)
+        d = self._declare_parameters()
+        self.world = BimanualWorld(d["seed"], d["scene"], camera_width=d["camera_width"],
+                                   camera_height=d["camera_height"], renderer=d["renderer"])
+        try:
+            self._setup(d)
+        except BaseException:
+            self.world.close()
+            raise
+
+    # -- parameters -----------------------------------------------------------------------------------------
+    def _declare_parameters(self) -> dict:
+        d = {
+            "camera_width": declare(self, "camera_width", 160, "Width of every camera image, pixels"),
+            "camera_height": declare(self, "camera_height", 120, "Height of every camera image, pixels"),
+            "camera_rate_hz": declare(self, "camera_rate_hz", 30.0,
+                                      "Camera frame rate in sim time, Hz (0 = no cameras)"),
+            "state_rate_hz": declare(self, "state_rate_hz", 200.0,
+                                     "Joint state rate in sim time, Hz (at most the 200 Hz physics rate)"),
+            "scene": declare(self, "scene", DEFAULT_SCENE, f"Scene on the table, one of {sorted(SCENES)}"),
+            "seed": declare(self, "seed", 0, "Seed of the object layout (same seed, same commands: same run)"),
+            "real_time_factor": declare(self, "real_time_factor", 1.0,
+                                        "Sim seconds per wall second (0 = as fast as possible)"),
+            "lockstep": declare(self, "lockstep", False,
+                                "Deterministic mode: advance one control period only after a command from every "
+                                "active arm (or lockstep_timeout_s); see the module docstring for the exact rule"),
+            "control_rate_hz": declare(self, "control_rate_hz", 30.0, "Control period of lockstep mode, Hz"),
+            "lockstep_timeout_s": declare(self, "lockstep_timeout_s", 1.0,
+                                          "Lockstep: wall seconds to wait for commands before advancing anyway "
+                                          "(0 = wait forever)"),
+            "active_arms": declare(self, "active_arms", list(ARMS),
+                                   "Lockstep: the arms whose commands release each control period"),
+            "record_dir": declare(self, "record_dir", "",
+                                  "Folder for the MCAP recordings ('' = do not record): sim_bridge.mcap (states, "
+                                  "commands, clock, diagnostics) and sim_bridge_images.mcap (cameras)"),
+            "renderer": declare(self, "renderer", "auto", "Camera renderer: auto (TINY up to 160x120, where it is "
+                                                           "faster; EGL above if it loads, else TINY), egl or tiny"),
+        }
+        if d["camera_width"] <= 0 or d["camera_height"] <= 0:
+            raise ParameterError(f"camera_width and camera_height must be positive, got "
+                                 f"{d['camera_width']}x{d['camera_height']}")
+        if not 0 <= d["camera_rate_hz"] <= PHYSICS_HZ:
+            raise ParameterError(f"camera_rate_hz must be in [0, {PHYSICS_HZ}], got {d['camera_rate_hz']}")
+        for name in ("state_rate_hz", "control_rate_hz"):
+            if not 0 < d[name] <= PHYSICS_HZ:
+                raise ParameterError(f"{name} must be in (0, {PHYSICS_HZ}], got {d[name]}")
+        if d["real_time_factor"] < 0 or d["lockstep_timeout_s"] < 0:
+            raise ParameterError("real_time_factor and lockstep_timeout_s must be >= 0")
+        unknown = [a for a in d["active_arms"] if a not in ARMS]
+        if unknown or not d["active_arms"]:
+            raise ParameterError(f"active_arms must be a non-empty subset of {list(ARMS)}, got {d['active_arms']}")
+        if d["scene"] not in SCENES:
+            raise ParameterError(f"scene must be one of {sorted(SCENES)}, got {d['scene']!r}")
+        return d
+
+    # -- set-up ---------------------------------------------------------------------------------------------
+    def _setup(self, d: dict) -> None:
+        self.rtf = float(d["real_time_factor"])
+        self.lockstep = bool(d["lockstep"])
+        self.lockstep_timeout_s = float(d["lockstep_timeout_s"])
+        self.active_arms = tuple(d["active_arms"])
+        self.control_rate_hz = float(d["control_rate_hz"])
+        self._state_schedule = Schedule(d["state_rate_hz"])
+        self._control_schedule = Schedule(self.control_rate_hz)
+        self._camera_schedule = Schedule(d["camera_rate_hz"]) if d["camera_rate_hz"] > 0 else None
+        self._state_pubs = {arm: self.create_publisher(JointState, f"{arm}/joint_states_single", qos.STATE)
+                            for arm in ARMS}
+        self._clock_pub = self.create_publisher(Clock, "/clock", qos.CLOCK)
+        self._diag_pub = self.create_publisher(DiagnosticArray, "diagnostics", qos.DIAGNOSTICS)
+        self._cameras: dict[str, tuple] = {}
+        if self._camera_schedule is not None:
+            for cam in CAMERAS:
+                base = f"cam_{cam}/color"
+                info = self._camera_info(cam)
+                self._cameras[cam] = (self.create_publisher(Image, f"{base}/image_raw", qos.IMAGE),
+                                      self.create_publisher(CameraInfo, f"{base}/camera_info", qos.IMAGE),
+                                      f"{base}/image_raw", f"{base}/camera_info", info)
+        self._counters = {arm: _ArmCounters() for arm in ARMS}
+        for arm in ARMS:
+            self.create_subscription(JointState, f"{arm}/joint_ctrl_single",
+                                     lambda msg, arm=arm: self._on_command(arm, msg), qos.COMMAND)
+        self.recorder: NodeRecorder | None = None
+        self.image_recorder: NodeRecorder | None = None
+        if d["record_dir"]:
+            folder = Path(d["record_dir"])
+            meta = {
+                "kind": "sim_bridge", "node": self.get_fully_qualified_name(), "scene": d["scene"],
+                "seed": int(d["seed"]), "lockstep": self.lockstep, "control_rate_hz": self.control_rate_hz,
+                "real_time_factor": self.rtf, "physics_hz": PHYSICS_HZ, "state_rate_hz": d["state_rate_hz"],
+                "camera_rate_hz": d["camera_rate_hz"], "camera_size": [d["camera_width"], d["camera_height"]],
+                "renderer": self.world.renderer, "log_time": "sim time",
+                "started_unix_time": f"{time.time():.3f}",
+            }
+            self.recorder = NodeRecorder(self, folder / "sim_bridge.mcap",
+                                         {**meta, "stream": "low_rate", "companion": "sim_bridge_images.mcap"})
+            if self._cameras:
+                self.image_recorder = NodeRecorder(self, folder / "sim_bridge_images.mcap",
+                                                   {**meta, "stream": "images", "companion": "sim_bridge.mcap"})
+        # bookkeeping for pacing, lockstep and diagnostics
+        self._lockstep_timeouts = 0
+        self._overruns = 0
+        self._camera_frames = 0
+        self._window_wall = time.monotonic()
+        self._window_steps = 0
+        self._wall0 = time.monotonic()
+        self._hold_since = time.monotonic()
+        self._period_started = -math.inf
+        self._released: set[str] = set()
+        self._hold_timed_out = False
+        self._previous_boundary_ns = -1  # t_{k-1}; -1 before the first boundary
+        self._control_schedule.due(0)
+        # Lockstep starts (publishes t = 0 and holds) once its peers are connected; free running starts now.
+        self._started = False
+        self._peers_since: float | None = None
+        if not self.lockstep:
+            self._start()
+        if self.lockstep:
+            period = 0.002
+        elif self.rtf > 0:
+            period = max(0.001, 1.0 / (PHYSICS_HZ * self.rtf))
+        else:
+            period = 0.0
+        self._tick_timer = self.create_timer(period, self._tick)
+        self.get_logger().info(
+            f"sim_bridge up: scene={d['scene']} seed={d['seed']} renderer={self.world.renderer}"
+            f"{' (' + self.world.renderer_note + ')' if self.world.renderer_note else ''} "
+            f"cameras={list(self._cameras) or 'off'} {d['camera_width']}x{d['camera_height']}@{d['camera_rate_hz']}Hz "
+            f"lockstep={self.lockstep} real_time_factor={self.rtf} "
+            f"record_dir={d['record_dir'] or '(not recording)'}")
+
+    def _camera_info(self, cam: str) -> CameraInfo:
+        k = self.world.intrinsics(cam)
+        info = CameraInfo()
+        info.header.frame_id = f"cam_{cam}_color_optical_frame"
+        info.width, info.height = k.width, k.height
+        info.distortion_model = "plumb_bob"
+        info.d = [0.0] * 5
+        info.k = k.k
+        info.r = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
+        info.p = k.p
+        return info
+
+    # -- publishing -----------------------------------------------------------------------------------------
+    def _publish(self, publisher, topic: str, typename: str, msg, recorder: NodeRecorder | None, t_ns: int) -> None:
+        data = serialize_message(msg)
+        publisher.publish(data)
+        if recorder is not None:
+            recorder.record_raw(topic, typename, data, t_ns)
+
+    def _emit(self, n: int, boundary: bool = False) -> None:
+        """Publish what is due at physics step n (sim time n x 5 ms)."""
+        t_ns = self.world.sim_time_ns
+        stamp = _stamp(t_ns)
+        rec = self.recorder
+        self._publish(self._clock_pub, "/clock", _CLOCK_TYPE, Clock(clock=stamp), rec, t_ns)
+        if self._state_schedule.due(n) or boundary:
+            for arm in ARMS:
+                pos, vel, eff = self.world.joint_state(arm)
+                msg = JointState()
+                msg.header.stamp = stamp
+                msg.name = list(JOINT_NAMES)
+                msg.position, msg.velocity, msg.effort = pos.tolist(), vel.tolist(), eff.tolist()
+                self._publish(self._state_pubs[arm], f"{arm}/joint_states_single", _JOINT_STATE_TYPE, msg, rec, t_ns)
+        if self._camera_schedule is not None and self._camera_schedule.due(n):
+            self._publish_cameras(stamp, t_ns)
+        if n % DIAGNOSTICS_STEPS == 0:
+            self._publish_diagnostics(stamp, t_ns)
+
+    def _publish_cameras(self, stamp: Time, t_ns: int) -> None:
+        rec = self.image_recorder
+        for cam, (image_pub, info_pub, image_topic, info_topic, info) in self._cameras.items():
+            rgb = self.world.render(cam)
+            msg = Image()
+            msg.header.stamp = stamp
+            msg.header.frame_id = info.header.frame_id
+            msg.height, msg.width = rgb.shape[0], rgb.shape[1]
+            msg.encoding = "rgb8"
+            msg.is_bigendian = 0
+            msg.step = rgb.shape[1] * 3
+            msg.data = rgb.tobytes()
+            self._publish(image_pub, image_topic, _IMAGE_TYPE, msg, rec, t_ns)
+            info.header.stamp = stamp
+            self._publish(info_pub, info_topic, _CAMERA_INFO_TYPE, info, rec, t_ns)
+        self._camera_frames += 1
+
+    def _publish_diagnostics(self, stamp: Time, t_ns: int) -> None:
+        now = time.monotonic()
+        wall = now - self._window_wall
+        steps = self.world.steps - self._window_steps
+        measured_rtf = (steps / PHYSICS_HZ) / wall if wall > 0 and steps > 0 else 0.0
+        self._window_wall, self._window_steps = now, self.world.steps
+        array = DiagnosticArray()
+        array.header.stamp = stamp
+        for arm in ARMS:
+            c = self._counters[arm]
+            if c.window_rejected:
+                level, text = DiagnosticStatus.ERROR, f"{c.window_rejected} command(s) rejected: {c.last_error}"
+            elif c.window_clamped:
+                level, text = DiagnosticStatus.WARN, f"{c.window_clamped} command(s) clamped to the joint limits"
+            else:
+                level, text = DiagnosticStatus.OK, "ok"
+            targets = self.world.joint_targets(arm)
+            array.status.append(diagnostic_status(
+                f"sim_bridge: {arm} arm", f"sim_piper_x_{arm}", level, text, {
+                    "commands_received": c.received, "commands_rejected": c.rejected,
+                    "commands_clamped": c.clamped_commands, "targets_clamped": c.clamped_values,
+                    "last_clamped_joints": ",".join(c.last_clamped),
+                    "targets": ",".join(f"{v:.6g}" for v in targets),
+                }))
+            c.window_rejected = c.window_clamped = 0
+        array.status.append(diagnostic_status(
+            "sim_bridge: world", "sim_bridge", DiagnosticStatus.OK, "ok", {
+                "sim_time_s": f"{self.world.sim_time:.3f}", "steps": self.world.steps, "scene": self.world.scene,
+                "seed": self.world.seed, "renderer": self.world.renderer, "camera_frames": self._camera_frames,
+                "lockstep": self.lockstep, "lockstep_timeouts": self._lockstep_timeouts,
+                "real_time_factor_measured": f"{measured_rtf:.3f}", "overruns": self._overruns,
+            }))
+        self._publish(self._diag_pub, "diagnostics", _DIAGNOSTICS_TYPE, array, self.recorder, t_ns)
+
+    # -- commands -------------------------------------------------------------------------------------------
+    def _targets_from(self, arm: str, msg: JointState) -> np.ndarray:
+        if len(msg.name) != len(msg.position):
+            raise ValueError(f"{len(msg.name)} names but {len(msg.position)} positions")
+        if len(set(msg.name)) != len(msg.name):
+            raise ValueError(f"duplicate joint names {list(msg.name)}")
+        unknown = [n for n in msg.name if n not in JOINT_NAMES]
+        if unknown or not msg.name:
+            raise ValueError(f"unknown joint name(s) {unknown} (expected a subset of {list(JOINT_NAMES)})"
+                             if unknown else "no joint names")
+        targets = self.world.joint_targets(arm)
+        for name, value in zip(msg.name, msg.position):
+            if not math.isfinite(value):
+                raise ValueError(f"non-finite position {value} for {name}")
+            targets[JOINT_NAMES.index(name)] = value
+        return targets
+
+    def _on_command(self, arm: str, msg: JointState) -> None:
+        t_ns = self.world.sim_time_ns
+        topic = f"{arm}/joint_ctrl_single"
+        if self.recorder is not None:
+            self.recorder.record_raw(topic, _JOINT_STATE_TYPE, serialize_message(msg), t_ns)
+        c = self._counters[arm]
+        c.received += 1
+        try:
+            targets = self._targets_from(arm, msg)
+            _, n_clamped = self.world.set_joint_targets(arm, targets)
+        except (ValueError, FanError) as exc:
+            c.rejected += 1
+            c.window_rejected += 1
+            c.last_error = str(exc)
+            self.get_logger().error(f"{topic}: command rejected ({exc}); keeping the previous target",
+                                    throttle_duration_sec=1.0)
+            return
+        if n_clamped:
+            c.clamped_commands += 1
+            c.clamped_values += n_clamped
+            c.window_clamped += 1
+            lo, hi = self.world.limits[:, 0], self.world.limits[:, 1]
+            c.last_clamped = [n for n, v in zip(JOINT_NAMES, targets) if not lo[JOINT_NAMES.index(n)] <= v
+                              <= hi[JOINT_NAMES.index(n)]]
+        if self.lockstep:
+            stamp = _stamp_ns(msg.header.stamp)
+            if stamp > self._previous_boundary_ns or stamp == 0:
+                self._released.add(arm)
+            self._tick()
+
+    # -- stepping -------------------------------------------------------------------------------------------
+    def _step(self, boundary_check: bool = False) -> bool:
+        """One physics step and its publications; returns whether the new step is a control boundary."""
+        self.world.step()
+        n = self.world.steps
+        boundary = self._control_schedule.due(n)
+        self._emit(n, boundary=boundary and self.lockstep)
+        return boundary
+
+    def _tick(self) -> None:
+        if self.lockstep:
+            self._lockstep_tick()
+        else:
+            self._free_tick()
+
+    def _free_tick(self) -> None:
+        if self.rtf == 0:
+            while not self._step():  # one control period per tick, so commands interleave
+                pass
+            return
+        now = time.monotonic()
+        due = int((now - self._wall0) * self.rtf * PHYSICS_HZ) - self.world.steps
+        if due > PHYSICS_HZ // 5:  # more than 0.2 s behind: drop the lag instead of sprinting
+            self._overruns += 1
+            self._wall0 = now - self.world.steps / (PHYSICS_HZ * self.rtf)
+            due = 1
+        for _ in range(min(due, 20)):
+            self._step()
+
+    def _start(self) -> None:
+        self._started = True
+        self._released.clear()  # commands before the start set targets but release nothing
+        self._emit(0, boundary=True)  # the state at t = 0
+        self._hold_since = self._wall0 = time.monotonic()
+
+    def _peers_connected(self) -> bool:
+        return all(self._state_pubs[arm].get_subscription_count() > 0
+                   and self.count_publishers(self.resolve_topic_name(f"{arm}/joint_ctrl_single")) > 0
+                   for arm in self.active_arms)
+
+    def _lockstep_tick(self) -> None:
+        now = time.monotonic()
+        if not self._started:
+            if not self._peers_connected():
+                self._peers_since = None
+                self.get_logger().info(
+                    f"lockstep: waiting at t = 0 for a subscriber on joint_states_single and a publisher on "
+                    f"joint_ctrl_single for each of {list(self.active_arms)}", throttle_duration_sec=5.0)
+            elif self._peers_since is None:
+                self._peers_since = now
+            elif now - self._peers_since >= LOCKSTEP_SETTLE_S:
+                self._start()
+            return
+        if not all(arm in self._released for arm in self.active_arms):
+            if self.lockstep_timeout_s == 0 or now - self._hold_since < self.lockstep_timeout_s:
+                return
+            if self._hold_timed_out:
+                return self._advance_period(now)
+            self._hold_timed_out = True
+            self._lockstep_timeouts += 1
+            missing = [a for a in self.active_arms if a not in self._released]
+            self.get_logger().warning(
+                f"lockstep: no command from {missing} within {self.lockstep_timeout_s} s at sim time "
+                f"{self.world.sim_time:.3f} s; advancing anyway (run no longer deterministic)",
+                throttle_duration_sec=5.0)
+        self._advance_period(now)
+
+    def _advance_period(self, now: float) -> None:
+        if self.rtf > 0 and now < self._period_started + 1.0 / (self.control_rate_hz * self.rtf):
+            return  # released, but the period's share of wall time has not passed yet
+        self._period_started = now
+        self._previous_boundary_ns = self.world.sim_time_ns
+        while not self._step():
+            pass
+        self._released.clear()
+        self._hold_timed_out = False
+        self._hold_since = time.monotonic()
+
+    # -- life cycle -----------------------------------------------------------------------------------------
+    def close(self) -> None:
+        """Stop stepping, close the recordings (footer written) and the world; safe to call twice."""
+        timer = getattr(self, "_tick_timer", None)
+        if timer is not None:
+            timer.cancel()
+        for name in ("recorder", "image_recorder"):
+            rec = getattr(self, name, None)
+            if rec is not None:
+                rec.close()
+                setattr(self, name, None)
+        world = getattr(self, "world", None)
+        if world is not None:
+            world.close()
+
+    def destroy_node(self) -> None:
+        self.close()
+        super().destroy_node()
+
+
+def _interrupt(signum, frame) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
+def main(args: list[str] | None = None) -> int:
+    use_default_dds_profile()  # 16 MiB shared memory for camera frames, unless the user chose a profile
+    rclpy.init(args=args)
+    # SIGTERM (launch, a test harness) ends the node like Ctrl-C does, so the recordings get their footers.
+    signal.signal(signal.SIGTERM, _interrupt)
+    node = None
+    code = 0
+    try:
+        node = SimBridgeNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (ParameterError, FanError) as exc:
+        print(f"[FATAL] [sim_bridge] {exc}", file=sys.stderr, flush=True)
+        code = 1
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,89 @@
+"""Scenes: which task objects stand on the table and where they may be placed (no pybullet, no rclpy).
+
+World frame: z up, the floor at z = 0, the table top at z = TABLE_HEIGHT; the two arms stand near the back edge
+of the table at x = 0, `left` at y = +0.3 and `right` at y = -0.3, both facing +x (the workspace). A scene
+object's region is where its centre may be placed (world x, y); `reset(seed, scene)` draws every object's
+(x, y, yaw) from a numpy Generator seeded with the seed, rejecting overlaps, so the same seed gives the same
+layout.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .assets_gen import BOWL_RADIUS, BUTTON_BASE, COLA, CUBE, TABLE_HEIGHT
+from .errors import SceneError
+
+__all__ = ["SceneObject", "SCENES", "DEFAULT_SCENE", "sample_layout", "TABLE_HEIGHT"]
+
+
+@dataclass(frozen=True)
+class SceneObject:
+    name: str  # unique within the scene; object_poses() uses it
+    urdf: str  # file in sim_bridge/assets/
+    region: tuple[float, float, float, float]  # x_min, x_max, y_min, y_max (world, m)
+    radius: float  # footprint radius (m), for the overlap test
+    rest_z: float  # height of the origin above the table top when resting (m), before scaling
+    scale: float = 1.0
+    fixed: bool = False
+    yaw: tuple[float, float] = (-np.pi, np.pi)
+
+
+def _cube(name: str, region, scale: float = 1.0) -> SceneObject:
+    return SceneObject(name, "cube.urdf", region, 0.75 * CUBE * scale, CUBE / 2, scale, yaw=(-np.pi / 4, np.pi / 4))
+
+
+def _cola(name: str, region) -> SceneObject:
+    return SceneObject(name, "cola.urdf", region, COLA[0], COLA[1] / 2, yaw=(0.0, 0.0))
+
+
+def _bowl(name: str, region, scale: float = 1.0) -> SceneObject:
+    return SceneObject(name, "bowl.urdf", region, (BOWL_RADIUS + 0.01) * scale, 0.0, scale)
+
+
+def _button(name: str, region) -> SceneObject:
+    return SceneObject(name, "button.urdf", region, 0.6 * BUTTON_BASE[0], 0.0, fixed=True, yaw=(-0.3, 0.3))
+
+
+# Regions: the right arm works at y < 0, the left at y > 0; x 0.22..0.48 is comfortably reachable.
+SCENES: dict[str, tuple[SceneObject, ...]] = {
+    "empty": (),
+    "tabletop": (
+        _cube("cube", (0.25, 0.42, -0.40, -0.12)),
+        _cola("cola", (0.25, 0.42, 0.12, 0.40)),
+        _bowl("bowl", (0.32, 0.45, -0.10, 0.10)),
+        _button("button", (0.22, 0.30, -0.45, 0.45)),
+    ),
+    "press_button": (_button("button", (0.28, 0.42, -0.40, -0.18)),),
+    "push_box": (_cube("box", (0.28, 0.38, -0.38, -0.20), scale=1.5),),
+    "stack_bowls": (
+        _bowl("bowl_a", (0.28, 0.42, -0.42, -0.28), scale=0.85),
+        _bowl("bowl_b", (0.28, 0.42, -0.18, -0.05)),
+    ),
+    "place_cola": (
+        _cola("cola", (0.28, 0.40, 0.15, 0.38)),
+        _bowl("bowl", (0.28, 0.40, -0.38, -0.15)),
+    ),
+}
+DEFAULT_SCENE = "tabletop"
+
+
+def sample_layout(scene: str, seed: int, max_tries: int = 200) -> list[tuple[SceneObject, np.ndarray]]:
+    """[(object, [x, y, z, yaw])] for `scene`, a pure function of (scene, seed)."""
+    if scene not in SCENES:
+        raise SceneError(f"unknown scene {scene!r}; known scenes: {sorted(SCENES)}")
+    rng = np.random.default_rng(int(seed))
+    placed: list[tuple[SceneObject, np.ndarray]] = []
+    for obj in SCENES[scene]:
+        x0, x1, y0, y1 = obj.region
+        for _ in range(max_tries):
+            x, y = rng.uniform(x0, x1), rng.uniform(y0, y1)
+            yaw = rng.uniform(*obj.yaw) if obj.yaw[0] < obj.yaw[1] else obj.yaw[0]
+            if all(np.hypot(x - p[0], y - p[1]) > obj.radius + o.radius + 0.02 for o, p in placed):
+                placed.append((obj, np.array([x, y, TABLE_HEIGHT + obj.rest_z * obj.scale, yaw])))
+                break
+        else:
+            raise SceneError(f"scene {scene!r}: no free place for {obj.name!r} after {max_tries} tries (seed {seed})")
+    return placed
