@@ -9,7 +9,9 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/DimStats.msg"
   "msg/HybridAction.msg"
   "msg/NormStats.msg"
+  "srv/FreezeStats.srv"
   "srv/GetNormStats.srv"
+  "srv/MarkChecklistItem.srv"
   DEPENDENCIES std_msgs
 )
 

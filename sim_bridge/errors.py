@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from fan_ros.core.errors import FanError
 
-__all__ = ["SimError", "SceneError", "RendererError"]
+__all__ = ["SimError", "SceneError", "RendererError", "TaskError"]
 
 
 class SimError(FanError):
@@ -17,3 +17,7 @@ class SceneError(SimError, ValueError):
 
 class RendererError(SimError, RuntimeError):
     """The requested renderer cannot be used here (for example EGL without its libraries)."""
+
+
+class TaskError(SimError, ValueError):
+    """An unknown task, or a controller that returned something other than 14 finite joint targets."""

@@ -6,6 +6,9 @@ Publishes (relative names, so namespaces and remaps work):
   /clock                                               rosgraph_msgs/Clock, every physics step
   cam_{front,head,left_wrist,right_wrist}/color/image_raw, .../color/camera_info   rgb8 at camera_rate_hz
   diagnostics                                          diagnostic_msgs/DiagnosticArray, every second of sim time
+  sim/score                                            std_msgs/Float64 (reliable, latched), with `task` set: the
+                                                       task's running rubric score [0, 100], every second of sim
+                                                       time and once more at shutdown
 Subscribes left/joint_ctrl_single, right/joint_ctrl_single (sensor_msgs/JointState). Positions are mapped by
 name (joint1..joint6, gripper; a command may name a subset, the rest keep their targets); a message with
 unknown or duplicate names, names and positions of different lengths, or a non-finite position is rejected
@@ -28,6 +31,9 @@ during the hold), or when lockstep_timeout_s of wall time have passed since the 
 `lockstep_timeouts` on diagnostics; 0 waits forever). With real_time_factor > 0 a period also lasts at least
 its share of wall time. Runs are bitwise reproducible when every period is released by exactly one command per
 active arm (answer the state stamped t_k with a command stamped t_k) and none by the timeout.
+
+task (non-empty, one of sim_bridge.tasks.TASKS): the world is reset with that task from `seed` (the task picks its
+scene), and its stepwise rubric is updated at every control boundary (control_rate_hz), in either mode.
 
 record_dir (non-empty): records everything the node publishes and receives, log time = sim time, into
 record_dir/sim_bridge.mcap (joint states, commands, /clock, diagnostics) and record_dir/sim_bridge_images.mcap
@@ -52,6 +58,7 @@ from rclpy.node import Node
 from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image, JointState
+from std_msgs.msg import Float64
 
 from fan_ros.core.errors import FanError
 from fan_ros.nodes._run import use_default_dds_profile
@@ -61,6 +68,7 @@ from fan_ros.ros.params import ParameterError, declare
 from fan_ros.ros.recorder import NodeRecorder
 
 from .scenes import DEFAULT_SCENE, SCENES
+from .tasks import TASKS, get_task
 from .world import ARMS, CAMERAS, JOINT_NAMES, PHYSICS_HZ, BimanualWorld
 
 __all__ = ["SimBridgeNode", "main", "Schedule"]
@@ -75,6 +83,7 @@ _IMAGE_TYPE = typename_of(Image)
 _CAMERA_INFO_TYPE = typename_of(CameraInfo)
 _CLOCK_TYPE = typename_of(Clock)
 _DIAGNOSTICS_TYPE = typename_of(DiagnosticArray)
+_SCORE_TYPE = typename_of(Float64)
 
 
 class Schedule:
@@ -125,9 +134,17 @@ class SimBridgeNode(Node):
         # node_kwargs (context, parameter_overrides, ...) go to rclpy's Node, for in-process use and tests
         super().__init__("sim_bridge", **node_kwargs)
         d = self._declare_parameters()
+        self.task = get_task(d["task"]) if d["task"] else None
+        if self.task is not None and d["scene"] != self.task.scene:
+            if d["scene"] != DEFAULT_SCENE:
+                self.get_logger().warning(f"task {self.task.name!r} uses scene {self.task.scene!r}; "
+                                          f"ignoring scene={d['scene']!r}")
+            d["scene"] = self.task.scene
         self.world = BimanualWorld(d["seed"], d["scene"], camera_width=d["camera_width"],
                                    camera_height=d["camera_height"], renderer=d["renderer"])
         try:
+            if self.task is not None:
+                self.task.reset(self.world, d["seed"])
             self._setup(d)
         except BaseException:
             self.world.close()
@@ -158,6 +175,8 @@ class SimBridgeNode(Node):
             "record_dir": declare(self, "record_dir", "",
                                   "Folder for the MCAP recordings ('' = do not record): sim_bridge.mcap (states, "
                                   "commands, clock, diagnostics) and sim_bridge_images.mcap (cameras)"),
+            "task": declare(self, "task", "", f"Task to reset the world with and score on sim/score ('' = no task), "
+                                              f"one of {sorted(TASKS)}; it picks its own scene"),
             "renderer": declare(self, "renderer", "auto", "Camera renderer: auto (TINY up to 160x120, where it is "
                                                            "faster; EGL above if it loads, else TINY), egl or tiny"),
         }
@@ -176,6 +195,8 @@ class SimBridgeNode(Node):
             raise ParameterError(f"active_arms must be a non-empty subset of {list(ARMS)}, got {d['active_arms']}")
         if d["scene"] not in SCENES:
             raise ParameterError(f"scene must be one of {sorted(SCENES)}, got {d['scene']!r}")
+        if d["task"] and d["task"] not in TASKS:
+            raise ParameterError(f"task must be '' or one of {sorted(TASKS)}, got {d['task']!r}")
         return d
 
     # -- set-up ---------------------------------------------------------------------------------------------
@@ -192,6 +213,9 @@ class SimBridgeNode(Node):
                             for arm in ARMS}
         self._clock_pub = self.create_publisher(Clock, "/clock", qos.CLOCK)
         self._diag_pub = self.create_publisher(DiagnosticArray, "diagnostics", qos.DIAGNOSTICS)
+        self.rubric = self.task.rubric() if self.task is not None else None
+        self._score_pub = (self.create_publisher(Float64, "sim/score", qos.LATCHED)
+                           if self.task is not None else None)
         self._cameras: dict[str, tuple] = {}
         if self._camera_schedule is not None:
             for cam in CAMERAS:
@@ -209,7 +233,7 @@ class SimBridgeNode(Node):
         if d["record_dir"]:
             folder = Path(d["record_dir"])
             meta = {
-                "kind": "sim_bridge", "node": self.get_fully_qualified_name(), "scene": d["scene"],
+                "kind": "sim_bridge", "node": self.get_fully_qualified_name(), "scene": d["scene"], "task": d["task"],
                 "seed": int(d["seed"]), "lockstep": self.lockstep, "control_rate_hz": self.control_rate_hz,
                 "real_time_factor": self.rtf, "physics_hz": PHYSICS_HZ, "state_rate_hz": d["state_rate_hz"],
                 "camera_rate_hz": d["camera_rate_hz"], "camera_size": [d["camera_width"], d["camera_height"]],
@@ -247,7 +271,7 @@ class SimBridgeNode(Node):
             period = 0.0
         self._tick_timer = self.create_timer(period, self._tick)
         self.get_logger().info(
-            f"sim_bridge up: scene={d['scene']} seed={d['seed']} renderer={self.world.renderer}"
+            f"sim_bridge up: scene={d['scene']} task={d['task'] or '(none)'} seed={d['seed']} renderer={self.world.renderer}"
             f"{' (' + self.world.renderer_note + ')' if self.world.renderer_note else ''} "
             f"cameras={list(self._cameras) or 'off'} {d['camera_width']}x{d['camera_height']}@{d['camera_rate_hz']}Hz "
             f"lockstep={self.lockstep} real_time_factor={self.rtf} "
@@ -289,6 +313,7 @@ class SimBridgeNode(Node):
         if self._camera_schedule is not None and self._camera_schedule.due(n):
             self._publish_cameras(stamp, t_ns)
         if n % DIAGNOSTICS_STEPS == 0:
+            self._publish_score(t_ns)
             self._publish_diagnostics(stamp, t_ns)
 
     def _publish_cameras(self, stamp: Time, t_ns: int) -> None:
@@ -307,6 +332,10 @@ class SimBridgeNode(Node):
             info.header.stamp = stamp
             self._publish(info_pub, info_topic, _CAMERA_INFO_TYPE, info, rec, t_ns)
         self._camera_frames += 1
+
+    def _publish_score(self, t_ns: int) -> None:
+        if self._score_pub is not None:
+            self._publish(self._score_pub, "sim/score", _SCORE_TYPE, Float64(data=self.rubric.score), self.recorder, t_ns)
 
     def _publish_diagnostics(self, stamp: Time, t_ns: int) -> None:
         now = time.monotonic()
@@ -340,6 +369,12 @@ class SimBridgeNode(Node):
                 "lockstep": self.lockstep, "lockstep_timeouts": self._lockstep_timeouts,
                 "real_time_factor_measured": f"{measured_rtf:.3f}", "overruns": self._overruns,
             }))
+        if self.task is not None:
+            array.status.append(diagnostic_status(
+                "sim_bridge: task", "sim_bridge", DiagnosticStatus.OK, f"{self.task.name}: {self.rubric.score:g}", {
+                    "task": self.task.name, "score": f"{self.rubric.score:g}", "stages": self.rubric.summary(),
+                    "horizon_s": f"{self.task.horizon_s:g}",
+                }))
         self._publish(self._diag_pub, "diagnostics", _DIAGNOSTICS_TYPE, array, self.recorder, t_ns)
 
     # -- commands -------------------------------------------------------------------------------------------
@@ -395,6 +430,8 @@ class SimBridgeNode(Node):
         self.world.step()
         n = self.world.steps
         boundary = self._control_schedule.due(n)
+        if boundary and self.rubric is not None:
+            self.rubric.update(self.task.observe(self.world))
         self._emit(n, boundary=boundary and self.lockstep)
         return boundary
 
@@ -473,6 +510,9 @@ class SimBridgeNode(Node):
         timer = getattr(self, "_tick_timer", None)
         if timer is not None:
             timer.cancel()
+        if getattr(self, "_score_pub", None) is not None and not getattr(self, "_closed", False):
+            self._final_score()
+        self._closed = True
         for name in ("recorder", "image_recorder"):
             rec = getattr(self, name, None)
             if rec is not None:
@@ -481,6 +521,18 @@ class SimBridgeNode(Node):
         world = getattr(self, "world", None)
         if world is not None:
             world.close()
+
+    def _final_score(self) -> None:
+        """Score the state the world ended in; publish (if the context is still up), record and log it."""
+        self.rubric.update(self.task.observe(self.world))
+        t_ns = self.world.sim_time_ns
+        msg = Float64(data=self.rubric.score)
+        if self.recorder is not None:
+            self.recorder.record_raw("sim/score", _SCORE_TYPE, serialize_message(msg), t_ns)
+        if self.context.ok():
+            self._score_pub.publish(msg)
+        self.get_logger().info(f"task {self.task.name}: final score {self.rubric.score:g} at sim time "
+                               f"{self.world.sim_time:.2f} s ({self.rubric.summary()})")
 
     def destroy_node(self) -> None:
         self.close()
@@ -494,8 +546,11 @@ def _interrupt(signum, frame) -> None:
 def main(args: list[str] | None = None) -> int:
     use_default_dds_profile()  # 16 MiB shared memory for camera frames, unless the user chose a profile
     rclpy.init(args=args)
-    # SIGTERM (launch, a test harness) ends the node like Ctrl-C does, so the recordings get their footers.
+    # SIGTERM (launch, a test harness) and Ctrl-C end the node the same way: a KeyboardInterrupt out of spin
+    # while the context is still valid (rclpy's own SIGINT handler shuts the context down first, and the next
+    # publish then raises), so the recordings get their footers and the final sim/score goes out.
     signal.signal(signal.SIGTERM, _interrupt)
+    signal.signal(signal.SIGINT, _interrupt)
     node = None
     code = 0
     try:

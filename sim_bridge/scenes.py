@@ -57,13 +57,16 @@ SCENES: dict[str, tuple[SceneObject, ...]] = {
         _button("button", (0.22, 0.30, -0.45, 0.45)),
     ),
     "press_button": (_button("button", (0.28, 0.42, -0.40, -0.18)),),
-    "push_box": (_cube("box", (0.28, 0.38, -0.38, -0.20), scale=1.5),),
+    # the 6 cm box stays in front of the right gripper's READY_POSE footprint, whose fingertips hang 5.4 cm up
+    "push_box": (_cube("box", (0.24, 0.31, -0.40, -0.22), scale=1.5),),
     "stack_bowls": (
         _bowl("bowl_a", (0.28, 0.42, -0.42, -0.28), scale=0.85),
         _bowl("bowl_b", (0.28, 0.42, -0.18, -0.05)),
     ),
+    # the can (12 cm tall) stays in front of the left gripper's READY_POSE footprint (x 0.37..0.41,
+    # y 0.255..0.345), which it would otherwise intersect at reset
     "place_cola": (
-        _cola("cola", (0.28, 0.40, 0.15, 0.38)),
+        _cola("cola", (0.24, 0.32, 0.16, 0.40)),
         _bowl("bowl", (0.28, 0.40, -0.38, -0.15)),
     ),
 }

@@ -56,6 +56,8 @@ _FINGER_MAX_VELOCITY = 0.1
 _BUTTON_SPRING_FORCE = 3.0
 #: The button counts as pressed when its cap is pushed down this far (m; travel 0.01).
 BUTTON_PRESSED_DEPTH = 0.006
+#: Half the gripper opening range: the finger positions inverse_kinematics assumes (they do not move the tcp).
+FINGER_STROKE_HALF = 0.035 / 2
 
 
 @functools.lru_cache(maxsize=1)
@@ -388,6 +390,26 @@ class BimanualWorld:
         state = p.getLinkState(body, self._link_index[arm][link], computeForwardKinematics=True,
                                physicsClientId=self._cid)
         return np.array(state[4]), np.array(state[5])
+
+    def inverse_kinematics(self, arm: str, position: Sequence[float], orientation: Sequence[float],
+                           seed: Sequence[float], link: str = "tcp", iterations: int = 3) -> np.ndarray:
+        """joint1..6 (rad, clamped to the limits) that put `link` at the world `position` / `orientation`
+        (quaternion xyzw), by PyBullet's damped least squares started from `seed` (joint1..6), not from the
+        arm's current state: a pure function of its arguments, so a scripted expert built on it is
+        deterministic and does not chase its own tracking error. Sub-millimetre within the workspace."""
+        body = self._arm(arm)
+        if link not in self._link_index[arm]:
+            raise SimError(f"{arm}: unknown link {link!r}; links are {sorted(self._link_index[arm])}")
+        # with currentPositions given, PyBullet takes the target in the base's (inertial) frame
+        base_pos, base_orn = p.getBasePositionAndOrientation(body, physicsClientId=self._cid)
+        inv_pos, inv_orn = p.invertTransform(base_pos, base_orn)
+        local_pos, local_orn = p.multiplyTransforms(inv_pos, inv_orn, list(position), list(orientation))
+        current = [float(v) for v in seed[:6]] + [FINGER_STROKE_HALF, FINGER_STROKE_HALF]
+        for _ in range(int(iterations)):
+            current = list(p.calculateInverseKinematics(
+                body, self._link_index[arm][link], local_pos, local_orn, currentPositions=current,
+                maxNumIterations=100, residualThreshold=1e-7, physicsClientId=self._cid))
+        return np.clip(np.array(current[:6]), self._limits[:6, 0], self._limits[:6, 1])
 
     def object_poses(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
         """Object name -> (world position, quaternion xyzw) of its base."""

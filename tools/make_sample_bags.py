@@ -1,11 +1,12 @@
 #!/usr/bin/env python3
 """Make the small sample bags under bags/: a calibration set of 8 trajectories and a few task bags.
 
-Until the simulator replaces them, the motions are synthetic: smooth minimum-jerk joint trajectories through
-random waypoints, recorded the way the live pipeline records them (30 Hz `teleop/action` HybridAction,
-100 Hz per-arm `left|right/joint_states_single`, `fan/episode` markers). The calibration trajectories walk the
-paper's checklist over the whole workspace; each task moves in its own, narrower per-joint ranges (some tasks
-wide in a few joints, narrow in others), the way real tasks differ. Deterministic: same seed, same bytes.
+Until the simulator replaces them, the motions are synthetic and tracked perfectly, recorded the way the live
+pipeline records them (30 Hz `teleop/action` HybridAction, 100 Hz per-arm `left|right/joint_states_single`,
+`fan/episode` markers). The calibration set is the scripted routine of `fan_ros.core.calibration` (the 8
+trajectories `teleop source:=scripted` plays, walking config/calibration/checklist.yaml); each task moves
+through random waypoints in its own, narrower per-joint ranges (some tasks wide in a few joints, narrow in
+others), the way real tasks differ. Deterministic: same seed, same bytes.
 
     python tools/make_sample_bags.py [-o bags] [--seed 0]
 """
@@ -26,30 +27,19 @@ from fan_ros.bagio.samples import EPISODE_TOPIC  # noqa: E402
 from fan_ros.bagio.typestore import fan_typestore  # noqa: E402
 from fan_ros.bagio.writer import BagWriter  # noqa: E402
 from fan_ros.config import load_embodiment  # noqa: E402
+from fan_ros.core.calibration import HOME, calibration_routine, min_jerk  # noqa: E402
 
 ACTION_HZ = 30.0
 STATE_HZ = 100.0
 T0_NS = 1_700_000_000 * 10**9
 
-#: Paper's checklist (primitives P and motion ranges R), walked by the calibration trajectories.
-CHECKLIST = [
-    "reach", "grasp", "push", "pick", "place", "rotate",
-    "regions_and_heights", "motion_directions", "wrist_motions", "gripper_open_close", "single_arm", "bimanual",
-]
-
 # Per-task motion ranges: joint -> (center, half-width) in rad, gripper (lo, hi) in m, speed scale.
-HOME = np.array([0.0, 1.2, -1.2, 0.0, 0.3, 0.0])
 TASKS = {
     "stack_bowls": dict(bimanual=False, half=[0.35, 0.25, 0.25, 0.15, 0.3, 0.2], center=[0.1, 1.3, -1.3, 0, 0.4, 0], speed=1.0),
     "press_button": dict(bimanual=False, half=[0.05, 0.12, 0.1, 0.03, 0.08, 0.02], center=[0.0, 1.0, -1.0, 0, 0.6, 0], speed=0.5),
     "push_box": dict(bimanual=False, half=[0.6, 0.15, 0.15, 0.05, 0.1, 0.05], center=[0.0, 1.4, -1.1, 0, 0.2, 0], speed=1.4),
     "place_cola": dict(bimanual=True, half=[0.3, 0.3, 0.2, 0.4, 0.2, 0.9], center=[0.2, 1.2, -1.2, 0.1, 0.3, 0.3], speed=1.0),
 }
-
-
-def min_jerk(q0: np.ndarray, q1: np.ndarray, steps: int) -> np.ndarray:
-    s = np.linspace(0.0, 1.0, steps + 1)[1:, None]
-    return q0 + (q1 - q0) * (10 * s**3 - 15 * s**4 + 6 * s**5)
 
 
 def arm_path(rng, lo: np.ndarray, hi: np.ndarray, waypoints: int, speed: float, start: np.ndarray) -> np.ndarray:
@@ -137,25 +127,19 @@ def main(argv=None) -> int:
     embodiment = load_embodiment()
     store = fan_typestore()
     out = Path(args.output)
-    lo_all, hi_all = embodiment.lower_limits, embodiment.upper_limits
     for sub in ("calibration/sample", "tasks"):
         if (out / sub).exists():
             shutil.rmtree(out / sub)
 
-    # Calibration: 8 trajectories over the workspace (with a margin inside the joint limits), each walking
-    # a share of the checklist; single-arm and bimanual coordination both appear.
-    cal_lo = np.array([-1.6, 0.4, -2.4, -1.2, -1.1, -1.6])
-    cal_hi = np.array([1.6, 2.4, -0.3, 1.2, 1.1, 1.6])
-    for i in range(8):
-        rng = np.random.default_rng([args.seed, 1000 + i])
-        bimanual = i % 2 == 1
-        items = [CHECKLIST[(2 * i + k) % 10] for k in range(3)] + (["bimanual"] if bimanual else ["single_arm"])
-        q = trajectory(rng, embodiment, cal_lo, cal_hi, speed=1.2, waypoints=10, bimanual=bimanual, toggles=6)
+    # Calibration: the 8 scripted trajectories of the core's routine (each combines several primitives; together
+    # they cover every checklist item; single-arm ones keep the left arm still).
+    for traj in calibration_routine(embodiment, seed=args.seed):
+        i = traj.index
         path = out / "calibration" / "sample" / f"trajectory_{i:02d}.mcap"
-        meta = {"kind": "calibration", "session": "sample", "trajectory": i, "checklist": items, "generator": "tools/make_sample_bags.py"}
+        meta = {"kind": "calibration", "session": "sample", **traj.metadata(), "generator": "tools/make_sample_bags.py"}
         with BagWriter(path, metadata=meta) as writer:
-            write_episode(writer, embodiment, q, T0_NS + i * 10**11, 0, bimanual, store)
-        print(f"wrote {path} ({len(q)} steps, {', '.join(items)})")
+            write_episode(writer, embodiment, traj.positions, T0_NS + i * 10**11, 0, not traj.single_arm, store)
+        print(f"wrote {path} ({len(traj.positions)} steps, {traj.name}: {', '.join(traj.items)})")
 
     for t_index, (task, spec) in enumerate(TASKS.items()):
         center, half = np.array(spec["center"]), np.array(spec["half"])

@@ -6,8 +6,9 @@ re-serializes the decoded message with sentinel numbers in every float array (an
 they sit, and keeps the bytes everywhere else as a template. A message of the same length whose bytes equal
 the template outside those regions has, by construction, the same names, lengths and other fields, so its
 arrays are read straight from the bytes. Any other message is decoded by rosbags, one by one. A layout whose
-re-serialization does not reproduce the original bytes (say, non-zero padding from another writer) is never
-used: those messages all take the rosbags path. Results are identical either way; only the speed differs.
+re-serialization differs from the original bytes in anything but padding is never used: those messages all
+take the rosbags path. Alignment padding and trailing bytes, which carry no value
+(rmw_fastrtps leaves junk there), are ignored. Results are identical either way; only the speed differs.
 """
 
 from __future__ import annotations
@@ -19,6 +20,8 @@ from typing import Any, Sequence
 import numpy as np
 
 from rosbags.typesys.store import Typestore
+
+from .typestore import deserialize_cdr
 
 __all__ = ["BatchDecoder", "DecodedGroup"]
 
@@ -57,12 +60,24 @@ class BatchDecoder:
 
     def _learn(self, data: bytes) -> _Layout | None:
         store, typename = self.store, self.typename
-        msg = store.deserialize_cdr(data, typename)
-        if bytes(store.serialize_cdr(msg, typename)) != data:
-            return None  # another writer's byte-level choices: only rosbags can read these safely
+        msg = deserialize_cdr(store, data, typename)
+        canonical = bytes(store.serialize_cdr(msg, typename))
+        if len(canonical) > len(data):
+            return None
+        # Bytes that do not survive a decode/encode round trip carry no field value: alignment padding (rosbags
+        # writes zeros, rmw_fastrtps leaves whatever was in its buffer) and trailing bytes after the last field.
+        # Their positions follow from the layout, so they are "don't care" for every message of this layout.
+        # Anything else that differs means a writer we do not understand: only rosbags may read it.
+        original = np.frombuffer(data, dtype=np.uint8)
+        reencoded = np.frombuffer(canonical, dtype=np.uint8)
+        variable = np.zeros(len(data), dtype=bool)
+        differs = np.flatnonzero(original[: len(canonical)] != reencoded)
+        if np.any(reencoded[differs] != 0):
+            return None
+        variable[differs] = True
+        variable[len(canonical):] = True
         little = data[1] == 1  # CDR encapsulation: 0x0001 little endian, 0x0000 big endian
         rng = np.random.default_rng(len(data))
-        variable = np.zeros(len(data), dtype=bool)
         probe = msg
         sentinels: dict[str, bytes] = {}
         fields: dict[str, tuple[int, int, np.dtype]] = {}
@@ -81,7 +96,7 @@ class BatchDecoder:
             sentinels["header.stamp"] = (np.array([0x5A3B2C1D], "<i4" if little else ">i4").tobytes()
                                          + np.array([0x1F2E3D4C], "<u4" if little else ">u4").tobytes())
         probed = bytes(store.serialize_cdr(probe, typename))
-        if len(probed) != len(data):
+        if len(probed) != len(canonical):
             return None
         for name, pattern in sentinels.items():
             offset = probed.find(pattern)
@@ -98,7 +113,7 @@ class BatchDecoder:
         return _Layout(template, fixed, fields, msg)
 
     def _slow(self, data: bytes) -> DecodedGroup:
-        msg = self.store.deserialize_cdr(data, self.typename)
+        msg = deserialize_cdr(self.store, data, self.typename)
         self.slow += 1
         arrays = {f: np.asarray(getattr(msg, f), dtype=np.float64)[None, :] for f in self.fields}
         return DecodedGroup(np.zeros(0, dtype=np.int64), msg, arrays)

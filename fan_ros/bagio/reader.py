@@ -20,7 +20,7 @@ from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
 from .errors import BagError, MessageTypeError, TopicError, TruncatedBagError
-from .typestore import fan_typestore, register_schema
+from .typestore import deserialize_cdr, fan_typestore, register_schema
 from .writer import METADATA_NAME
 
 __all__ = [
@@ -184,7 +184,7 @@ def decode(message: RawMessage) -> Any:
             raise MessageTypeError(f"{message.source}: topic {message.topic} has unknown type {message.typename!r} and no schema")
         register_schema(store, message.typename, message.schema, message.source)
     try:
-        return store.deserialize_cdr(message.data, message.typename)
+        return deserialize_cdr(store, message.data, message.typename)
     except Exception as exc:  # a damaged payload; name where it is
         raise MessageTypeError(
             f"{message.source}: cannot decode a {message.typename} on {message.topic} at t={message.log_time_ns} ns ({exc})"

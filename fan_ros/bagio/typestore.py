@@ -11,12 +11,13 @@ import functools
 import sys
 from pathlib import Path
 
+from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
 from .errors import MessageTypeError
 
-__all__ = ["msg_specs_dir", "fan_typestore", "schema_text", "register_schema", "INTERFACE_PACKAGE"]
+__all__ = ["msg_specs_dir", "fan_typestore", "schema_text", "register_schema", "deserialize_cdr", "INTERFACE_PACKAGE"]
 
 INTERFACE_PACKAGE = "fan_ros_msgs"
 
@@ -63,3 +64,24 @@ def register_schema(store: Typestore, typename: str, text: str, source: str) -> 
         store.register(get_types_from_msg(text, typename))
     except Exception as exc:  # rosbags raises several parser errors; all mean the same to the user
         raise MessageTypeError(f"{source}: cannot parse the embedded schema of {typename}: {exc}") from exc
+
+
+#: Bytes a message may carry after its last field. rosbags accepts 3 (CDR alignment); rclpy on Jazzy
+#: (rmw_fastrtps, Fast CDR 2) leaves up to 8 after a message that ends in an empty float64 sequence, e.g. a
+#: JointState without velocity and effort, so every bag a live node records has them.
+MAX_TRAILING_BYTES = 8
+
+
+def deserialize_cdr(store: Typestore, data: bytes | memoryview, typename: str) -> object:
+    """`store.deserialize_cdr`, but accepting up to MAX_TRAILING_BYTES after the message (see above)."""
+    try:
+        return store.deserialize_cdr(data, typename)
+    except SerdeError as exc:
+        if "size mismatch" not in str(exc):
+            raise
+        msgdef = store.get_msgdef(typename)
+        func = msgdef.deserialize_cdr_le if data[1] else msgdef.deserialize_cdr_be
+        message, pos = func(memoryview(data)[4:], 0, msgdef.cls, store)
+        if len(data) - (pos + 4) > MAX_TRAILING_BYTES:
+            raise
+        return message

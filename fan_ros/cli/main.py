@@ -21,11 +21,12 @@ typical session:
   fan_ros stats export config/stats/my_cal.json --format openpi -o assets/piper   # train under FAN
   fan_ros bag info bags/tasks/push_box.mcap
   fan_ros bag recover crashed.mcap -o recovered.mcap
+  fan_ros sim demos --task press_button -n 20 -o bags/demos                      # expert demonstrations
 """
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from . import bag_cmd, run_cmd, stats_cmd
+    from . import bag_cmd, run_cmd, sim_cmd, stats_cmd
 
     parser = argparse.ArgumentParser(
         prog="fan_ros",
@@ -38,6 +39,7 @@ def build_parser() -> argparse.ArgumentParser:
     stats_cmd.register(sub)
     bag_cmd.register(sub)
     run_cmd.register(sub)
+    sim_cmd.register(sub)
     return parser
 
 

@@ -2,6 +2,7 @@
 
 from .embodiment import Embodiment
 from .errors import (
+    CalibrationError,
     DegenerateDimensionWarning,
     DimensionError,
     EmbodimentError,
@@ -20,7 +21,7 @@ from .statistics import QUANTILE_LEVELS, KeyStats, StreamingStats, compute_key_s
 from .stats_file import FORMAT, NormStats, fingerprint_of, sha256_file
 
 __all__ = [
-    "Embodiment", "DegenerateDimensionWarning", "DimensionError", "EmbodimentError", "FanError",
+    "Embodiment", "CalibrationError", "DegenerateDimensionWarning", "DimensionError", "EmbodimentError", "FanError",
     "FingerprintMismatchError", "MissingKeyError", "NonFiniteError", "ProtocolError", "StatsFileError",
     "average_score", "backward_transfer", "final_scores", "forward_transfer", "score_matrix", "task_order_sensitivity",
     "DEFAULT_EPS", "QuantileNormalizer", "EXPANSION_FACTOR", "Episode", "Protocol", "ProtocolPlanner", "StagePlan",

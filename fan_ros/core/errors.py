@@ -11,6 +11,7 @@ __all__ = [
     "FingerprintMismatchError",
     "EmbodimentError",
     "ProtocolError",
+    "CalibrationError",
     "DegenerateDimensionWarning",
 ]
 
@@ -48,6 +49,10 @@ class EmbodimentError(FanError, ValueError):
 
 class ProtocolError(FanError, ValueError):
     """A normalization protocol was asked for something it cannot answer (unknown name, missing data)."""
+
+
+class CalibrationError(FanError, ValueError):
+    """A calibration checklist is malformed, or names an item it does not define."""
 
 
 class DegenerateDimensionWarning(UserWarning):

@@ -35,7 +35,11 @@ def use_default_dds_profile() -> None:
 
 
 def run_node(make: Callable[[], Node], args: Sequence[str] | None = None) -> int:
-    """Create the node with `make`, spin until shutdown; a startup error is logged and exits with status 1."""
+    """Create the node with `make`, spin until shutdown; a startup error is logged and exits with status 1.
+
+    A node that finishes a job by itself (e.g. teleop's scripted run) sets `exit_code` and shuts the context
+    down (`rclpy.try_shutdown()`); that code is the process's exit status.
+    """
     use_default_dds_profile()
     rclpy.init(args=args)
     # SIGTERM (e.g. from a test or launch) shuts down like Ctrl-C, so recordings get their footer.
@@ -52,6 +56,7 @@ def run_node(make: Callable[[], Node], args: Sequence[str] | None = None) -> int
         pass
     finally:
         if node is not None:
+            code = code or int(getattr(node, "exit_code", 0) or 0)
             close = getattr(node, "close", None)
             if close is not None:
                 close()

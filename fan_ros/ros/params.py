@@ -14,7 +14,8 @@ class ParameterError(ValueError):
     """A parameter has a value the node cannot work with; the message names the parameter."""
 
 
-def declare(node: Node, name: str, default: Any, description: str, *, read_only: bool = False) -> Any:
-    """Declare `name` with a description and return its value."""
-    descriptor = ParameterDescriptor(description=description, read_only=read_only)
+def declare(node: Node, name: str, default: Any, description: str, *, read_only: bool = False,
+            dynamic_typing: bool = False) -> Any:
+    """Declare `name` with a description and return its value (`dynamic_typing`: any type, e.g. 3 or '0,3')."""
+    descriptor = ParameterDescriptor(description=description, read_only=read_only, dynamic_typing=dynamic_typing)
     return node.declare_parameter(name, default, descriptor).value

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-__all__ = ["STATE", "COMMAND", "ACTION", "IMAGE", "CLOCK", "LATCHED", "DIAGNOSTICS"]
+__all__ = ["STATE", "COMMAND", "ACTION", "IMAGE", "CLOCK", "LATCHED", "DIAGNOSTICS", "EVENTS"]
 
 #: Joint states from the driver or the bridge (200 Hz): every sample matters for recording.
 STATE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -23,3 +23,5 @@ LATCHED = QoSProfile(
 )
 #: diagnostics.
 DIAGNOSTICS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
+#: Sparse events that must not be lost (calibrate/checklist): reliable, a deep queue.
+EVENTS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE)

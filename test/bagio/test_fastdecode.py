@@ -57,19 +57,27 @@ def test_mixed_layouts_decode_exactly_like_rosbags():
     assert decoder.fast > 150 and decoder.slow > 0  # both paths were exercised
 
 
-def test_nonzero_padding_from_another_writer_is_never_read_fast():
+def test_junk_in_alignment_padding_is_ignored_and_other_differences_are_not():
     store = fan_typestore()
     good = joint_state(store, ["a", "b"], [1.0, 2.0], frame="f")  # 'f\\0' then padding before the names count
-    raw = bytearray(good)
-    # find a padding byte: re-serialising must reproduce it, so corrupting one makes the layout unusable
     header_end = 4 + 8 + 4 + 2  # encapsulation, stamp, frame_id length, 'f\\0'
-    assert raw[header_end] == 0
-    raw[header_end] = 0xAB
+    assert good[header_end] == 0
+    padded = []
+    for i in range(3):  # rmw_fastrtps leaves whatever was in its buffer in the padding
+        raw = bytearray(joint_state(store, ["a", "b"], [1.0 + i, 2.0], frame="f"))
+        raw[header_end] = 0xAB + i
+        padded.append(bytes(raw) + b"\x07" * 4)  # and trailing bytes after the last field
     decoder = BatchDecoder(store, STATE, ("position",))
-    groups = decoder.decode([bytes(raw)] * 3)
-    assert decoder.fast == 0 and decoder.slow == 3
-    for g in groups:
-        np.testing.assert_array_equal(g.arrays["position"][0], [1.0, 2.0])
+    got = flatten(decoder.decode(padded), 3)
+    assert decoder.fast == 3 and decoder.slow == 0
+    for i, (names, position) in enumerate(got):
+        assert names == ["a", "b"]
+        np.testing.assert_array_equal(position, [1.0 + i, 2.0])
+    # a byte that does carry a value (here the frame id's character) is never ignored
+    other = bytearray(padded[0])
+    other[16] = ord("g")
+    groups = decoder.decode([bytes(other)])
+    assert groups[0].msg.header.frame_id == "g"
 
 
 def test_big_endian_messages_decode_correctly():

@@ -209,3 +209,73 @@ def test_lockstep_waits_for_peers_then_advances_on_the_timeout_alone(ros_domain)
         bridge.destroy_node()
         silent.destroy_node()
         rclpy.try_shutdown(context=context)
+
+
+def test_task_parameter_scores_the_run_on_sim_score_diagnostics_and_the_recording(ros_domain, tmp_path):
+    """The expert drives the bridge over the wire in lockstep; sim/score climbs to what an offline rollout
+    gives, at 1 Hz of sim time, and the final score is recorded at shutdown."""
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64
+
+    from fan_ros.bagio.reader import read_messages
+    from fan_ros.ros import qos
+    from sim_bridge.node import Schedule, SimBridgeNode
+    from sim_bridge.world import JOINT_NAMES
+
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=ros_domain)
+    bridge = SimBridgeNode(context=context, parameter_overrides=[
+        Parameter("lockstep", value=True), Parameter("camera_rate_hz", value=0.0),
+        Parameter("lockstep_timeout_s", value=0.0), Parameter("task", value="press_button"),
+        Parameter("seed", value=4), Parameter("real_time_factor", value=0.0), Parameter("renderer", value="tiny"),
+        Parameter("record_dir", value=str(tmp_path))])
+    commander = rclpy.create_node("expert_commander", context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(bridge)
+    executor.add_node(commander)
+    publishers = {arm: commander.create_publisher(JointState, f"{arm}/joint_ctrl_single", qos.COMMAND)
+                  for arm in ("left", "right")}
+    scores, diagnostics = [], []
+    commander.create_subscription(Float64, "sim/score", lambda m: scores.append(m.data), qos.LATCHED)
+    commander.create_subscription(DiagnosticArray, "diagnostics", diagnostics.append, qos.DIAGNOSTICS)
+    periods = 181  # through sim time 6 s: the score of the 5.5 s task goes out at t = 6 s
+    boundaries = {Schedule(30.0).step_of(k) * 5_000_000 for k in range(periods)}
+    last = [0]
+
+    def on_state(arm, msg):
+        t = _stamp_ns(msg.header.stamp)
+        last[0] = max(last[0], t)
+        if t in boundaries:
+            target = bridge.task.expert(bridge.world)  # in-process: the scripted expert reads the bridge's world
+            i = 0 if arm == "left" else 7
+            cmd = JointState(name=list(JOINT_NAMES), position=[float(v) for v in target[i:i + 7]])
+            cmd.header.stamp = msg.header.stamp
+            publishers[arm].publish(cmd)
+
+    for arm in ("left", "right"):
+        commander.create_subscription(JointState, f"{arm}/joint_states_single",
+                                      lambda msg, arm=arm: on_state(arm, msg), qos.STATE)
+    try:
+        deadline = time.monotonic() + 30
+        while (last[0] < 6_000_000_000 or len(scores) < 7) and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        assert bridge._lockstep_timeouts == 0
+        status = next(s for d in reversed(diagnostics) for s in d.status if s.name == "sim_bridge: task")
+    finally:
+        executor.shutdown()
+        bridge.destroy_node()
+        commander.destroy_node()
+        rclpy.try_shutdown(context=context)
+    assert scores[0] == 0.0 and scores[-1] == 100.0 and scores == sorted(scores)  # at t = 0, 1, ..., 6 s
+    values = {kv.key: kv.value for kv in status.values}
+    assert values["task"] == "press_button" and values["score"] == "100" and "press +50" in values["stages"]
+    recorded = [m for m in read_messages(tmp_path / "sim_bridge.mcap", topics=["/sim/score"])]
+    assert len(recorded) == len(scores) + 1  # and once more at shutdown
+    from fan_ros.bagio.typestore import fan_typestore
+
+    final = fan_typestore().deserialize_cdr(recorded[-1].data, recorded[-1].typename)
+    assert final.data == 100.0

@@ -1,0 +1,154 @@
+"""`fan_ros sim`: the simulated task suite (sim_bridge): list the tasks, record expert demonstrations as bags.
+
+sim_bridge (and so pybullet) is imported only inside the commands, so the rest of the CLI runs without it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from ..config import load_embodiment
+
+#: Log time of the first episode (ns): a fixed epoch, so the same command writes the same bytes.
+T0_NS = 1_700_000_000 * 10**9
+#: Gap between consecutive episodes in a bag (ns).
+EPISODE_GAP_NS = 10**9
+
+EPILOG = """\
+examples:
+  fan_ros sim tasks
+  fan_ros sim demos --task press_button -n 20 -o bags/demos          # -> bags/demos/press_button.mcap
+  fan_ros stats compute bags/demos/press_button.mcap --protocol dataset -o /tmp/q_press.json
+"""
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    sim = sub.add_parser("sim", help="the simulated task suite: list tasks, record expert demonstrations",
+                         description=__doc__, epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ssub = sim.add_subparsers(dest="sim_command", metavar="ACTION", required=True)
+    p = ssub.add_parser("tasks", help="list the tasks: single-arm or bimanual, horizon, scene, rubric")
+    p.add_argument("--json", action="store_true", help="print the list as JSON")
+    p.set_defaults(func=cmd_tasks)
+    p = ssub.add_parser(
+        "demos", help="run N scripted-expert episodes of a task and write them as one MCAP bag, DIR/TASK.mcap",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Records what a teleoperated dataset holds: `teleop/action` HybridAction at 30 Hz (the hybrid "
+        "action of the expert's joint targets against the measured position at each control step; single-arm tasks "
+        "with the left seven dims clamped to zero), `left|right/joint_states_single` JointState at every 200 Hz "
+        "physics step, and a `fan/episode` UInt32 at each episode start. Episode i uses seed SEED + i.",
+    )
+    p.add_argument("--task", required=True, help="task name (see `fan_ros sim tasks`)")
+    p.add_argument("-n", "--episodes", type=int, default=10, help="number of episodes (default 10)")
+    p.add_argument("-o", "--output", required=True, metavar="DIR", help="folder for TASK.mcap")
+    p.add_argument("--seed", type=int, default=0, help="seed of the first episode (default 0)")
+    p.add_argument("--force", action="store_true", help="overwrite an existing DIR/TASK.mcap")
+    p.add_argument("--embodiment", default="piper_x_bimanual", help="embodiment name or YAML path")
+    p.set_defaults(func=cmd_demos)
+
+
+def cmd_tasks(args: argparse.Namespace) -> int:
+    from sim_bridge.tasks import CONTROL_HZ, TASKS
+
+    rows = []
+    for name, cls in TASKS.items():
+        task = cls()
+        rows.append({"name": name, "single_arm": task.single_arm, "horizon": task.horizon,
+                     "horizon_s": task.horizon_s, "control_hz": CONTROL_HZ, "scene": task.scene,
+                     "description": task.description, "rubric": task.rubric_text(),
+                     "perturbation": task.perturbation})
+    if args.json:
+        print(json.dumps(rows, indent=2))
+        return 0
+    print(f"{'task':<14}{'single_arm':>11}{'horizon':>9}  {'scene':<14}description")
+    for r in rows:
+        print(f"{r['name']:<14}{str(r['single_arm']):>11}{r['horizon']:>9}  {r['scene']:<14}{r['description']}")
+        print(f"{'':<14}{'':>11}{r['horizon_s']:>8.1f}s  rubric: {r['rubric']}")
+    return 0
+
+
+def write_demonstrations(path: Path, task, trajectories: Sequence, embodiment, *, seed: int,
+                         overwrite: bool = False) -> int:
+    """One bag of `trajectories` (sim_bridge.tasks.Trajectory, recorded with record_states) in the
+    demonstrations layout; returns the number of messages written."""
+    from sim_bridge.tasks import control_step
+    from sim_bridge.world import ARMS, JOINT_NAMES, STEP_NS
+
+    from ..bagio.samples import EPISODE_TOPIC
+    from ..bagio.typestore import fan_typestore
+    from ..bagio.writer import BagWriter
+
+    types = fan_typestore().types
+    JointState, Header, Stamp = (types["sensor_msgs/msg/JointState"], types["std_msgs/msg/Header"],
+                                 types["builtin_interfaces/msg/Time"])
+    HybridAction, UInt32 = types["fan_ros_msgs/msg/HybridAction"], types["std_msgs/msg/UInt32"]
+    names = list(embodiment.names)
+    width = len(JOINT_NAMES)
+    meta = {
+        "kind": "demonstrations", "task": task.name, "episodes": len(trajectories), "seed": seed,
+        "episode_seeds": [t.seed for t in trajectories], "scores": [t.score for t in trajectories],
+        "single_arm": task.single_arm, "horizon": task.horizon, "control_hz": 30, "state_rate_hz": 200,
+        "scene": task.scene, "perturbation": task.perturbation, "rubric": task.rubric_text(),
+        "embodiment": embodiment.name, "generator": "fan_ros sim demos", "log_time": "fixed epoch + sim time",
+    }
+
+    def header(t_ns: int):
+        return Header(stamp=Stamp(sec=t_ns // 10**9, nanosec=t_ns % 10**9), frame_id="")
+
+    t0 = T0_NS
+    with BagWriter(path, metadata=meta, overwrite=overwrite, fsync=False) as writer:
+        for episode, traj in enumerate(trajectories):
+            writer.write(EPISODE_TOPIC, UInt32(data=episode), t0)
+            action_at = {control_step(k): k for k in range(traj.steps)}  # physics step -> control step
+            for n, state in zip(traj.state_steps, traj.states):
+                t_ns = t0 + int(n) * STEP_NS
+                for i, arm in enumerate(ARMS):
+                    sl = slice(width * i, width * (i + 1))
+                    writer.write(f"{arm}/joint_states_single", JointState(
+                        header=header(t_ns), name=list(JOINT_NAMES), position=state[0, sl].copy(),
+                        velocity=state[1, sl].copy(), effort=state[2, sl].copy()), t_ns)
+                k = action_at.get(int(n))
+                if k is not None:
+                    action = embodiment.hybrid_action(traj.targets[k], traj.q[k])
+                    if task.single_arm:
+                        action = embodiment.clamp_single_arm(action)
+                    writer.write("teleop/action", HybridAction(
+                        header=header(t_ns), names=names, values=np.asarray(action, dtype=np.float64),
+                        normalized=False, stats_fingerprint=""), t_ns)
+            t0 += int(traj.state_steps[-1]) * STEP_NS + EPISODE_GAP_NS
+        return writer.message_count
+
+
+def cmd_demos(args: argparse.Namespace) -> int:
+    from sim_bridge.tasks import expert_controller, get_task, rollout
+    from sim_bridge.world import BimanualWorld
+
+    from ..core.errors import FanError
+
+    if args.episodes < 1:
+        raise FanError(f"-n/--episodes must be at least 1, got {args.episodes}")
+    embodiment = load_embodiment(args.embodiment)
+    task = get_task(args.task)
+    path = Path(args.output) / f"{task.name}.mcap"
+    if path.exists() and not args.force:
+        raise FanError(f"{path}: exists already; pass --force to overwrite it")
+    started = time.monotonic()
+    trajectories = []
+    with BimanualWorld(args.seed, task.scene, renderer="tiny") as world:
+        for i in range(args.episodes):
+            seed = args.seed + i
+            score, traj = rollout(world, task, seed, expert_controller(task, world), record_states=True)
+            trajectories.append(traj)
+            print(f"episode {i:3d}  seed {seed:5d}  score {score:5.1f}  ({traj.steps} steps; "
+                  f"{', '.join(name for name, _ in traj.stages) or 'no stage reached'})", flush=True)
+    count = write_demonstrations(path, task, trajectories, embodiment, seed=args.seed, overwrite=args.force)
+    scores = np.array([t.score for t in trajectories])
+    print(f"{task.name}: expert score mean {scores.mean():.1f} (min {scores.min():.1f}, max {scores.max():.1f}) "
+          f"over {len(scores)} episodes")
+    print(f"wrote {path} ({count} messages, {len(trajectories)} episodes, {time.monotonic() - started:.1f} s)")
+    return 0

@@ -1,0 +1,553 @@
+"""The task suite: scripted experts, randomised initial states and stepwise score rubrics (no rclpy).
+
+A `Task` names a scene, says whether it is single-arm (the right arm works, the left stays at READY_POSE and
+its seven action dims are clamped to zero) and its horizon in control steps at CONTROL_HZ = 30. Per episode:
+
+    task.reset(world, seed)      # world.reset(seed, task.scene): objects placed from the seed (see perturbation)
+    task.expert(world)           # the next 14-D joint-position target [joint1..6 rad, gripper m] x (left, right)
+    task.observe(world)          # a Frame: what the rubric looks at, taken at every control step
+    task.score(world, history)   # [0, 100] from the stepwise rubric over the frames, plus the world's final state
+
+`rollout(world, task, seed, controller)` is the one control loop for experts and learned policies alike: at each
+control boundary t_k (physics step ceil(k * 200 / 30), as the bridge's lockstep mode) the controller maps an
+observation dict to 14 targets, which go through `world.set_joint_targets` (clamped to the limits), and physics
+runs at 200 Hz to t_{k+1}. Single-arm tasks hold the left arm at READY_POSE whatever the controller says, as
+the policy node does. Same world, task, seed and controller: the same trajectory, bitwise.
+
+The experts move the tool centre point (`tcp`, between the fingertips, pointing down) along minimum-jerk
+Cartesian segments, solving IK (`BimanualWorld.inverse_kinematics`, PyBullet's solver seeded with the previous
+target, not the measured state) at every control step, and use joint-space segments to return to READY_POSE.
+Goals that depend on where an object is are read from the world when their segment starts.
+
+Rubrics are stepwise as in the paper: stage i counts only once stage i-1 has been reached (in an earlier frame),
+and the score is the sum of the points of the stages reached. Tasks differ in their motion ranges the way real
+ones do: press_button moves the right arm a few centimetres with a fixed wrist; place_cola sweeps both arms'
+joint1 through large angles and opens and closes both grippers.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable, Mapping, Sequence
+
+import numpy as np
+
+from .assets_gen import BUTTON_BASE, BUTTON_CAP, COLA, FINGER, GRIPPER_BODY, TABLE_HEIGHT, TCP_X
+from .errors import TaskError
+from .scenes import SCENES
+from .world import ARM_BASES, ARMS, BUTTON_PRESSED_DEPTH, PHYSICS_HZ, READY_POSE, BimanualWorld
+
+__all__ = [
+    "CONTROL_HZ", "Frame", "Stage", "Rubric", "Task", "TASKS", "get_task", "Trajectory", "rollout",
+    "control_step", "expert_controller", "hold_controller", "ready_controller", "down_orientation",
+]
+
+CONTROL_HZ = 30
+#: The fingertips are this far below the tcp when the gripper points down (m).
+TIP_BELOW_TCP = GRIPPER_BODY[0] + FINGER[0] - TCP_X
+_T = TABLE_HEIGHT
+_READY14 = np.concatenate([READY_POSE, READY_POSE])
+
+
+def control_step(k: int) -> int:
+    """The physics step of control boundary k: ceil(k * 200 / 30), exact."""
+    return -(-k * PHYSICS_HZ // CONTROL_HZ)
+
+
+def down_orientation(yaw: float) -> tuple[float, float, float, float]:
+    """Quaternion (xyzw) of the tcp pointing straight down, its approach direction (-y axis) at `yaw` about
+    world z (yaw 0: facing +x, as at READY_POSE); the fingers then close along (-sin yaw, cos yaw, 0)."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    m = np.array([[0.0, -c, -s], [0.0, -s, c], [-1.0, 0.0, 0.0]])  # columns: tcp x, y, z in the world
+    w = math.sqrt(max(0.0, 1.0 + m[0, 0] + m[1, 1] + m[2, 2])) / 2
+    x = math.copysign(math.sqrt(max(0.0, 1.0 + m[0, 0] - m[1, 1] - m[2, 2])) / 2, m[2, 1] - m[1, 2])
+    y = math.copysign(math.sqrt(max(0.0, 1.0 - m[0, 0] + m[1, 1] - m[2, 2])) / 2, m[0, 2] - m[2, 0])
+    z = math.copysign(math.sqrt(max(0.0, 1.0 - m[0, 0] - m[1, 1] + m[2, 2])) / 2, m[1, 0] - m[0, 1])
+    return (x, y, z, w)
+
+
+def _facing(arm: str, xy: Sequence[float]) -> float:
+    """Yaw that faces the point xy from the arm's base (the natural wrist orientation there)."""
+    bx, by, _ = ARM_BASES[arm]
+    return math.atan2(xy[1] - by, xy[0] - bx)
+
+
+def _min_jerk(s: float) -> float:
+    s = min(1.0, max(0.0, s))
+    return s * s * s * (10 - 15 * s + 6 * s * s)
+
+
+# -- observation frames and rubrics -------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Frame:
+    """What a rubric sees at one control step."""
+
+    t: float  # sim time since reset (s)
+    q: np.ndarray  # (14,) measured joint positions, left then right
+    tcp: Mapping[str, np.ndarray]  # arm -> world tcp position
+    objects: Mapping[str, tuple[np.ndarray, np.ndarray]]  # name -> (position of its base/COM, quaternion xyzw)
+    button_depth: float | None
+
+    def gripper(self, arm: str) -> float:
+        return float(self.q[6 if arm == "left" else 13])
+
+
+@dataclass(frozen=True)
+class Stage:
+    name: str
+    points: float
+    reached: Callable[[Frame], bool]
+    description: str
+
+
+class Rubric:
+    """Stepwise: stages are reached in order, at most one per frame; O(1) memory, so a node can run it live."""
+
+    def __init__(self, stages: Sequence[Stage]) -> None:
+        self.stages = tuple(stages)
+        self.reached: list[tuple[str, float]] = []  # (stage name, sim time reached)
+
+    def update(self, frame: Frame) -> None:
+        k = len(self.reached)
+        if k < len(self.stages) and self.stages[k].reached(frame):
+            self.reached.append((self.stages[k].name, frame.t))
+
+    @property
+    def score(self) -> float:
+        return float(sum(s.points for s in self.stages[:len(self.reached)]))
+
+    def summary(self) -> str:
+        return ", ".join(f"{s.name} {'+' if i < len(self.reached) else '-'}{s.points:g}"
+                         for i, s in enumerate(self.stages))
+
+
+# -- the scripted expert ------------------------------------------------------------------------------------
+Pose = tuple  # (position (3,), yaw, gripper opening)
+
+
+@dataclass(frozen=True)
+class Move:
+    """One segment of an arm's script: to a Cartesian tcp pose (`pose`, or `goal(world)` evaluated when the
+    segment starts), to joint positions (`joints`, 7 values), or a hold (neither) for `duration` seconds.
+    A Cartesian segment may follow a joint segment only when that one ends at READY_POSE (whose tcp pose the
+    script knows)."""
+
+    duration: float
+    pose: Pose | None = None
+    goal: Callable[[BimanualWorld], Pose] | None = None
+    joints: np.ndarray | None = None
+
+
+class _ArmScript:
+    def __init__(self, world: BimanualWorld, arm: str, moves: Sequence[Move]) -> None:
+        self.world, self.arm, self.moves = world, arm, list(moves)
+        pos, _ = world.link_pose(arm, "tcp")
+        ready_pose = (pos, 0.0, float(READY_POSE[6]))  # READY_POSE faces +x
+        self._ready_pose = ready_pose
+        self.q = READY_POSE.copy()  # the last target (7,)
+        self.pose: Pose = ready_pose  # where the tcp is meant to be (Cartesian segments start here)
+        self.index = -1
+        self.t0 = self.t1 = 0.0
+        self._from_q = self.q.copy()
+        self._from_pose: Pose = ready_pose
+        self._to_pose: Pose | None = None
+        self._to_q: np.ndarray | None = None
+
+    def _begin(self, index: int, t0: float) -> None:
+        move = self.moves[index]
+        self.index, self.t0, self.t1 = index, t0, t0 + move.duration
+        self._from_q, self._from_pose = self.q.copy(), self.pose
+        self._to_q, self._to_pose = None, None
+        if move.joints is not None:
+            self._to_q = np.asarray(move.joints, dtype=np.float64)
+        elif move.goal is not None or move.pose is not None:
+            pose = move.goal(self.world) if move.goal is not None else move.pose
+            self._to_pose = (np.asarray(pose[0], dtype=np.float64), float(pose[1]), float(pose[2]))
+
+    def target(self, t: float) -> np.ndarray:
+        while t >= self.t1 and self.index + 1 < len(self.moves):
+            if self.index >= 0:
+                self._finish()
+            self._begin(self.index + 1, self.t1)
+        if self.index < 0:
+            return self.q.copy()
+        s = _min_jerk((t - self.t0) / max(self.t1 - self.t0, 1e-9))
+        if self._to_q is not None:
+            self.q = self._from_q + s * (self._to_q - self._from_q)
+        elif self._to_pose is not None:
+            (p0, y0, g0), (p1, y1, g1) = self._from_pose, self._to_pose
+            pos, yaw, grip = p0 + s * (p1 - p0), y0 + s * (y1 - y0), g0 + s * (g1 - g0)
+            joints = self.world.inverse_kinematics(self.arm, pos, down_orientation(yaw), self.q[:6])
+            self.q = np.append(joints, grip)
+            self.pose = (pos, yaw, grip)
+        if t >= self.t1 and self.index + 1 == len(self.moves):
+            self._finish()
+        return self.q.copy()
+
+    def _finish(self) -> None:
+        if self._to_q is not None:
+            self.q = self._to_q.copy()
+            if np.allclose(self._to_q, READY_POSE):
+                self.pose = self._ready_pose
+        elif self._to_pose is not None:
+            self.pose = self._to_pose
+
+
+# -- tasks --------------------------------------------------------------------------------------------------
+class Task:
+    """A task of the suite; subclasses define the script (`_plan`) and the rubric (`stages`)."""
+
+    name: str = ""
+    scene: str = ""
+    single_arm: bool = True
+    horizon: int = 0  # control steps at CONTROL_HZ
+    description: str = ""
+
+    def __init__(self) -> None:
+        self._scripts: dict[str, _ArmScript] = {}
+
+    @property
+    def horizon_s(self) -> float:
+        return self.horizon / CONTROL_HZ
+
+    @property
+    def perturbation(self) -> dict[str, dict[str, tuple[float, float]]]:
+        """Where reset may put each object: its centre's x and y (world, m) and yaw (rad) ranges, uniform."""
+        return {o.name: {"x": o.region[:2], "y": o.region[2:], "yaw": o.yaw} for o in SCENES[self.scene]}
+
+    def stages(self) -> tuple[Stage, ...]:
+        raise NotImplementedError
+
+    def rubric(self) -> Rubric:
+        return Rubric(self.stages())
+
+    def _plan(self, world: BimanualWorld) -> dict[str, list[Move]]:
+        raise NotImplementedError
+
+    def reset(self, world: BimanualWorld, seed: int) -> None:
+        """Rebuild the world for this task: arms at READY_POSE, objects placed from `seed`."""
+        world.reset(int(seed), self.scene)
+        self._scripts = {arm: _ArmScript(world, arm, moves) for arm, moves in self._plan(world).items()}
+
+    def expert(self, world: BimanualWorld) -> np.ndarray:
+        """The 14 joint-position targets the scripted expert commands now, for the next control period."""
+        if not self._scripts:
+            raise TaskError(f"{self.name}: expert() before reset()")
+        t = world.sim_time + 1.0 / CONTROL_HZ
+        out = _READY14.copy()
+        for k, arm in enumerate(ARMS):
+            if arm in self._scripts and not (self.single_arm and arm == "left"):
+                out[7 * k:7 * k + 7] = self._scripts[arm].target(t)
+        return out
+
+    def observe(self, world: BimanualWorld) -> Frame:
+        q = np.concatenate([world.joint_positions(arm) for arm in ARMS])
+        return Frame(world.sim_time, q, {arm: world.link_pose(arm, "tcp")[0] for arm in ARMS},
+                     world.object_poses(), world.button_depth())
+
+    def score(self, world: BimanualWorld, history: Sequence[Frame]) -> float:
+        """Score of an episode in [0, 100]: the rubric over `history` and the world's state now."""
+        rubric = self.rubric()
+        for frame in history:
+            rubric.update(frame)
+        rubric.update(self.observe(world))
+        return rubric.score
+
+    def rubric_text(self) -> str:
+        return "; ".join(f"{s.name} {s.points:g}: {s.description}" for s in self.stages())
+
+
+def _ready_joints(gripper: float = float(READY_POSE[6])) -> np.ndarray:
+    q = READY_POSE.copy()
+    q[6] = gripper
+    return q
+
+
+class PressButton(Task):
+    """Single-arm: the right arm closes its gripper, hovers above the button, presses it and retreats."""
+
+    name, scene, single_arm = "press_button", "press_button", True
+    horizon = 165  # 5.5 s
+    description = "right arm presses the button with closed fingers and retreats; left arm stays at ready"
+    CAP_TOP = BUTTON_BASE[2] + BUTTON_CAP[1]  # above the table
+    PRESS = 0.009  # how far the expert pushes the cap down (travel 0.01, pressed at 0.006)
+
+    def _cap(self, frame_or_world) -> np.ndarray:
+        objects = frame_or_world.objects if isinstance(frame_or_world, Frame) else frame_or_world.object_poses()
+        x, y = objects["button"][0][:2]
+        return np.array([x, y, _T + self.CAP_TOP])
+
+    def _plan(self, world):
+        cap = self._cap(world)
+        yaw = _facing("right", cap[:2])
+        above = (cap + [0, 0, 0.06 + TIP_BELOW_TCP], yaw, 0.0)
+        press = (cap + [0, 0, TIP_BELOW_TCP - self.PRESS], yaw, 0.0)
+        retreat = (cap + [0, 0, 0.08 + TIP_BELOW_TCP], yaw, 0.0)
+        return {"right": [Move(1.2, above), Move(0.4), Move(1.0, press), Move(0.4), Move(0.8, retreat),
+                          Move(1.2, joints=_ready_joints())]}
+
+    def stages(self):
+        def tip(f: Frame) -> np.ndarray:
+            return f.tcp["right"] - [0, 0, TIP_BELOW_TCP]
+
+        def reach(f: Frame) -> bool:
+            cap, t = self._cap(f), tip(f)
+            return (f.gripper("right") < 0.01 and np.hypot(*(t[:2] - cap[:2])) < 0.015
+                    and cap[2] - 0.002 <= t[2] <= cap[2] + 0.08)
+
+        def pressed(f: Frame) -> bool:
+            return f.button_depth is not None and f.button_depth >= BUTTON_PRESSED_DEPTH
+
+        def released(f: Frame) -> bool:
+            return f.button_depth is not None and f.button_depth < 0.002 and tip(f)[2] >= self._cap(f)[2] + 0.03
+
+        return (Stage("reach", 25, reach, "closed fingertips within 1.5 cm (xy) above the cap"),
+                Stage("press", 50, pressed, f"cap pushed down >= {BUTTON_PRESSED_DEPTH * 1000:g} mm"),
+                Stage("release", 25, released, "cap back up (< 2 mm) and fingertips >= 3 cm above it"))
+
+
+class PlaceCola(Task):
+    """Bimanual: the right arm pushes the bowl from its side of the table to the middle while the left arm
+    picks up the cola; the left arm then places the cola in the bowl, releases it, and both arms retreat."""
+
+    name, scene, single_arm = "place_cola", "place_cola", False
+    horizon = 360  # 12 s
+    description = "right arm pushes the bowl to the middle, left arm picks the cola and places it in the bowl"
+    BOWL_GOAL_Y = 0.0
+    PUSH_Z = 0.03  # tcp height above the table while pushing (fingertips 1.5 cm up)
+    PUSH_GAP = 0.072  # tcp behind the bowl's centre at contact (outer wall + half the closed fingers)
+    GRASP_Z = 0.075  # tcp height above the table at the grasp: fingertips at mid-can, gripper body clear of the top
+    CARRY_Z = 0.20
+    PLACE_Z = 0.09  # bowl floor (1 cm) + the can's grasp offset + 5 mm
+
+    def _plan(self, world):
+        objects = world.object_poses()
+        cola, bowl = objects["cola"][0], objects["bowl"][0]
+        bx, by = float(bowl[0]), float(bowl[1])
+        push_yaw = _facing("right", (bx, by))
+        start = np.array([bx, by - self.PUSH_GAP - 0.03, _T + self.PUSH_Z])
+        end = np.array([bx, self.BOWL_GOAL_Y - self.PUSH_GAP, _T + self.PUSH_Z])
+        right = [Move(1.5, (start + [0, 0, 0.07], push_yaw, 0.0)), Move(0.8, (start, push_yaw, 0.0)),
+                 Move(3.0, (end, push_yaw, 0.0)), Move(0.5, (end + [0, -0.02, 0.09], push_yaw, 0.0)),
+                 Move(1.5, joints=_ready_joints())]
+        def cola_at(z: float, gripper: float) -> Callable[[BimanualWorld], Pose]:
+            def goal(w: BimanualWorld) -> Pose:  # where the can is when the segment starts
+                x, y = w.object_poses()["cola"][0][:2]
+                return (np.array([x, y, _T + z]), _facing("left", (x, y)), gripper)
+            return goal
+
+        def bowl_at(z: float) -> Callable[[BimanualWorld], Pose]:
+            def goal(w: BimanualWorld) -> Pose:
+                x, y = w.object_poses()["bowl"][0][:2]
+                return (np.array([x, y, _T + z]), _facing("left", (x, y)), 0.03)
+            return goal
+
+        def opened(w: BimanualWorld) -> Pose:
+            pos, yaw, _ = self._scripts["left"].pose
+            return (pos, yaw, 0.07)
+
+        def lifted(w: BimanualWorld) -> Pose:
+            pos, yaw, _ = self._scripts["left"].pose
+            return (pos + [0, 0, self.CARRY_Z - self.PLACE_Z], yaw, 0.07)
+
+        ready_tcp = world.link_pose("left", "tcp")[0]
+        left = [Move(0.6, (ready_tcp + [0, 0, _T + self.CARRY_Z - ready_tcp[2]], 0.0, 0.07)),  # up, clear of the can
+                Move(1.0, goal=cola_at(self.CARRY_Z, 0.07)), Move(1.0, goal=cola_at(self.GRASP_Z, 0.07)),
+                Move(0.3), Move(0.6, goal=cola_at(self.GRASP_Z, 0.03)),
+                Move(1.0, goal=cola_at(self.CARRY_Z, 0.03)), Move(1.3),
+                Move(1.5, goal=bowl_at(self.CARRY_Z)), Move(1.2, goal=bowl_at(self.PLACE_Z)), Move(0.3),
+                Move(0.5, goal=opened), Move(0.7, goal=lifted), Move(1.5, joints=_ready_joints())]
+        return {"left": left, "right": right}
+
+    def stages(self):
+        half_h = COLA[1] / 2
+
+        def cola(f: Frame) -> tuple[np.ndarray, float]:
+            pos, orn = f.objects["cola"]
+            x, y, z, w = orn
+            up_z = 1 - 2 * (x * x + y * y)  # world z of the can's axis
+            return pos, math.degrees(math.acos(max(-1.0, min(1.0, up_z))))
+
+        def in_bowl(f: Frame) -> bool:
+            (pos, tilt), bowl = cola(f), f.objects["bowl"][0]
+            return (np.hypot(*(pos[:2] - bowl[:2])) < 0.03 and tilt < 15
+                    and pos[2] - half_h < _T + 0.03)
+
+        def bowl_moved(f: Frame) -> bool:
+            return abs(f.objects["bowl"][0][1] - self.BOWL_GOAL_Y) < 0.08
+
+        def lifted(f: Frame) -> bool:
+            pos, _ = cola(f)
+            return pos[2] - half_h > _T + 0.03 and np.hypot(*(f.tcp["left"][:2] - pos[:2])) < 0.03
+
+        def released(f: Frame) -> bool:
+            pos, _ = cola(f)
+            return in_bowl(f) and f.gripper("left") > 0.06 and f.tcp["left"][2] > pos[2] + half_h + 0.05
+
+        return (Stage("bowl_to_middle", 15, bowl_moved, "bowl pushed to within 8 cm of the table's midline"),
+                Stage("grasp_lift", 25, lifted, "cola lifted > 3 cm off the table in the left gripper"),
+                Stage("in_bowl", 40, in_bowl, "cola upright (< 15 deg) resting in the bowl (< 3 cm off-centre)"),
+                Stage("release", 20, released, "still in the bowl, left gripper open, tcp > 5 cm above the can"))
+
+
+class PushBox(Task):
+    """Single-arm: the right arm turns its wrist a quarter turn so the open fingers make a wide pusher, and
+    pushes the box sideways (+y) to the goal line near the table's midline, then retreats."""
+
+    name, scene, single_arm = "push_box", "push_box", True
+    horizon = 240  # 8 s
+    description = "right arm pushes the box 15-35 cm sideways to a goal line, wrist turned 90 deg; left stays at ready"
+    GOAL_Y = -0.05  # where the box's centre is pushed to
+    MOVED_Y = -0.19  # the box starts at y <= -0.22
+    HALF = 0.03  # the box's half size (the 4 cm cube at scale 1.5)
+    PUSH_Z = 0.03  # tcp height while pushing (fingertips 1.5 cm above the table)
+    FINGER_DEPTH = FINGER[1] / 2
+    OPENING = 0.04  # the 6 cm box (or its corner) cannot slip between the fingers
+
+    def _plan(self, world):
+        bx, by = world.object_poses()["box"][0][:2]
+        yaw = _facing("right", (bx, by)) + math.pi / 2  # fingers close along x: a two-point pusher 8 cm wide
+        behind = self.HALF * math.sqrt(2) + self.FINGER_DEPTH + 0.03  # clear of a corner, 3 cm gap
+        start = np.array([bx, by - behind, _T + self.PUSH_Z])
+        end = np.array([bx, self.GOAL_Y - self.HALF - self.FINGER_DEPTH, _T + self.PUSH_Z])
+        g = self.OPENING
+        return {"right": [Move(1.5, (start + [0, 0, 0.08], yaw, g)), Move(0.8, (start, yaw, g)),
+                          Move(3.0, (end, yaw, g)), Move(0.6, (end + [0, -0.03, 0.08], yaw, g)),
+                          Move(1.5, joints=_ready_joints())]}
+
+    def stages(self):
+        def box(f: Frame) -> np.ndarray:
+            return f.objects["box"][0]
+
+        def behind(f: Frame) -> bool:
+            b, tcp = box(f), f.tcp["right"]
+            return (abs(tcp[0] - b[0]) < 0.02 and tcp[1] < b[1] - self.HALF and tcp[2] < _T + 0.05
+                    and 0.03 < f.gripper("right") < 0.05)
+
+        def moving(f: Frame) -> bool:
+            return box(f)[1] > self.MOVED_Y
+
+        def at_goal(f: Frame) -> bool:
+            b = box(f)
+            return abs(b[1] - self.GOAL_Y) < 0.03 and b[2] < _T + self.HALF + 0.01
+
+        def retreated(f: Frame) -> bool:
+            return at_goal(f) and np.linalg.norm(f.tcp["right"] - box(f)) > 0.12
+
+        return (Stage("approach", 20, behind, "half-open fingers low behind the box (-y side), wrist turned"),
+                Stage("push", 30, moving, f"box pushed past y = {self.MOVED_Y} m (3 cm beyond where it may start)"),
+                Stage("at_goal", 40, at_goal, f"box centre within 3 cm of the goal line y = {self.GOAL_Y} m, on the table"),
+                Stage("retreat", 10, retreated, "box at the goal and the tcp > 12 cm from it"))
+
+
+#: The suite: name -> task class.
+TASKS: dict[str, type[Task]] = {t.name: t for t in (PressButton, PushBox, PlaceCola)}
+
+
+def get_task(name: str) -> Task:
+    """A fresh task by name."""
+    if name not in TASKS:
+        raise TaskError(f"unknown task {name!r}; tasks are {sorted(TASKS)}")
+    return TASKS[name]()
+
+
+# -- the control loop ---------------------------------------------------------------------------------------
+Controller = Callable[[dict], np.ndarray]
+
+
+def expert_controller(task: Task, world: BimanualWorld) -> Controller:
+    """The task's scripted expert as a controller (it looks at the world, not only the observation)."""
+    return lambda obs: task.expert(world)
+
+
+def hold_controller(obs: dict) -> np.ndarray:
+    """Do nothing: command the measured position (the arms hold still)."""
+    return np.asarray(obs["q"], dtype=np.float64).copy()
+
+
+def ready_controller(obs: dict) -> np.ndarray:
+    """Do nothing: command READY_POSE for both arms."""
+    return _READY14.copy()
+
+
+@dataclass
+class Trajectory:
+    """One rollout. Control step k: `q[k]` measured at t_k (`times[k]`), `targets[k]` the clamped targets sent
+    then; `q` and `times` have one more row, the state at the end. With record_states, `states` (N, 3, 14:
+    position, velocity, effort) at every physics step, `state_steps` their step numbers (0 = reset)."""
+
+    task: str
+    seed: int
+    single_arm: bool
+    times: np.ndarray
+    q: np.ndarray
+    targets: np.ndarray
+    frames: list[Frame]
+    score: float
+    stages: list[tuple[str, float]]
+    clamped: int = 0
+    states: np.ndarray | None = None
+    state_steps: np.ndarray | None = None
+    images: list[dict[str, np.ndarray]] = field(default_factory=list)
+
+    @property
+    def steps(self) -> int:
+        return len(self.targets)
+
+
+def _joint_state14(world: BimanualWorld) -> np.ndarray:
+    parts = [world.joint_state(arm) for arm in ARMS]
+    return np.stack([np.concatenate([p[i] for p in parts]) for i in range(3)])
+
+
+def rollout(world: BimanualWorld, task: Task, seed: int, controller: Controller, *,
+            horizon: int | None = None, record_states: bool = False,
+            cameras: Sequence[str] = ()) -> tuple[float, Trajectory]:
+    """Reset the world for `task` from `seed` and run `controller` for the task's horizon (or `horizon`)
+    control steps. The observation is {'q': (14,) measured positions, 't': sim time, 'step': k} plus 'images'
+    (camera -> RGB array) when `cameras` are named. Returns (score, trajectory)."""
+    task.reset(world, seed)
+    steps = task.horizon if horizon is None else int(horizon)
+    rubric = task.rubric()
+    times, qs, targets, frames, images = [], [], [], [], []
+    states: list[np.ndarray] = []
+    clamped = 0
+    if record_states:
+        states.append(_joint_state14(world))
+    for k in range(steps):
+        frame = task.observe(world)
+        rubric.update(frame)
+        frames.append(frame)
+        obs: dict = {"q": frame.q.copy(), "t": world.sim_time, "step": k}
+        if cameras:
+            obs["images"] = {cam: world.render(cam) for cam in cameras}
+            images.append(obs["images"])
+        target = np.asarray(controller(obs), dtype=np.float64)
+        if target.shape != (14,) or not np.all(np.isfinite(target)):
+            raise TaskError(f"{task.name}: the controller must return 14 finite joint targets, got "
+                            f"shape {target.shape}" + ("" if target.shape != (14,) else " with non-finite values"))
+        if task.single_arm:
+            target = np.concatenate([READY_POSE, target[7:]])
+        sent = []
+        for i, arm in enumerate(ARMS):
+            values, n = world.set_joint_targets(arm, target[7 * i:7 * i + 7])
+            sent.append(values)
+            clamped += n
+        times.append(world.sim_time)
+        qs.append(frame.q)
+        targets.append(np.concatenate(sent))
+        while world.steps < control_step(k + 1):
+            world.step()
+            if record_states:
+                states.append(_joint_state14(world))
+    final = task.observe(world)
+    rubric.update(final)
+    frames.append(final)
+    times.append(world.sim_time)
+    qs.append(final.q)
+    traj = Trajectory(task.name, int(seed), task.single_arm, np.array(times), np.array(qs), np.array(targets),
+                      frames, rubric.score, list(rubric.reached), clamped,
+                      np.array(states) if record_states else None,
+                      np.arange(len(states)) if record_states else None, images)
+    return rubric.score, traj

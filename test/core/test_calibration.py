@@ -1,0 +1,175 @@
+"""The calibration checklist, live coverage and the scripted routine (fan_ros.core.calibration)."""
+
+import numpy as np
+import pytest
+
+from conftest import ROOT
+from fan_ros.config import read_yaml
+from fan_ros.core.calibration import (
+    HOME,
+    Checklist,
+    LiveCoverage,
+    calibration_routine,
+    routine_coverage,
+)
+from fan_ros.core.errors import CalibrationError, DimensionError, NonFiniteError
+
+CHECKLIST_FILE = ROOT / "config" / "calibration" / "checklist.yaml"
+PAPER_PRIMITIVES = {"reach", "grasp", "push", "pick", "place", "rotate"}
+
+
+@pytest.fixture(scope="module")
+def checklist():
+    return Checklist.from_mapping(read_yaml(CHECKLIST_FILE), str(CHECKLIST_FILE))
+
+
+@pytest.fixture(scope="module")
+def routine(embodiment):
+    return calibration_routine(embodiment)
+
+
+# -- checklist ------------------------------------------------------------------------------------------------
+def test_config_checklist_is_the_papers(checklist):
+    primitives = {i.id for i in checklist.items if i.kind == "primitive"}
+    assert primitives == PAPER_PRIMITIVES
+    groups = {i.group for i in checklist.items if i.kind == "range"}
+    assert groups == {"workspace", "heights", "directions", "wrist", "gripper", "coordination"}
+    assert checklist.trajectories == 8
+    assert {"single_arm", "bimanual_symmetric", "gripper_open_close"} <= set(checklist.required_ids)
+    assert set(checklist.ids) - set(checklist.required_ids)  # some items are optional
+
+
+def test_checklist_rejects_malformed_definitions():
+    good = {"id": "reach", "kind": "primitive", "description": "reach", "required": True}
+    cases = [
+        ([], "non-empty list"),
+        ([{**good, "kind": "gesture"}], "kind 'gesture'"),
+        ([good, good], "duplicate id 'reach'"),
+        ([{**good, "required": "yes"}], "'required' must be true or false"),
+        ([{k: v for k, v in good.items() if k != "description"}], "'description' is missing"),
+        ([{**good, "id": "Reach Out"}], "lower_snake_case"),
+        ([{**good, "colour": "red"}], "unknown key"),
+    ]
+    for items, reason in cases:
+        with pytest.raises(CalibrationError, match=reason) as info:
+            Checklist.from_mapping({"items": items}, "my.yaml")
+        assert "my.yaml" in str(info.value)
+
+
+def test_progress_covered_and_missing(checklist):
+    progress = checklist.progress()
+    assert progress.covered == () and progress.missing_required == checklist.required_ids and not progress.complete
+    assert progress.mark("grasp", trajectory=0, time_s=1.5) is True
+    assert progress.mark("reach", trajectory=1, time_s=0.2) is True
+    assert progress.mark("grasp", trajectory=2, time_s=3.0) is False  # covered before
+    assert progress.covered == ("reach", "grasp")  # checklist order, not marking order
+    assert "grasp" not in progress.missing_required and "push" in progress.missing_required
+    assert [m.trajectory for m in progress.marks("grasp")] == [0, 2]
+    with pytest.raises(CalibrationError, match="'wave' is not an item .*reach, grasp"):
+        progress.mark("wave")
+    for item in checklist.required_ids:
+        progress.mark(item)
+    assert progress.complete and progress.missing_optional  # optional items do not block
+    summary = progress.summary()
+    assert summary["complete"] and summary["required_covered"] == summary["required"] == len(checklist.required_ids)
+    assert summary["marks"]["grasp"][0] == {"trajectory": 0, "time_s": 1.5}
+
+
+# -- live coverage --------------------------------------------------------------------------------------------
+def test_live_coverage_intervals_and_range_share(embodiment):
+    cov = LiveCoverage(embodiment)
+    assert np.all(np.isnan(cov.state_interval[0])) and np.all(cov.range_share == 0)
+    lower, upper = embodiment.lower_limits, embodiment.upper_limits
+    mid = (lower + upper) / 2
+    quarter = (upper - lower) / 4
+    cov.add_states(mid)
+    cov.add_states(np.stack([mid - quarter, mid + quarter / 2]))
+    np.testing.assert_allclose(cov.range_share, 0.375)
+    cov.add_states(upper + 1.0)  # beyond the limits: the share is of [lower, upper] only
+    np.testing.assert_allclose(cov.range_share, 0.75)
+    cov.add_actions(np.zeros(14))
+    cov.add_actions(np.full(14, 0.02))
+    lo, hi = cov.action_interval
+    assert np.all(lo == 0.0) and np.all(hi == 0.02)
+    assert cov.state_count == 4 and cov.action_count == 2
+    summary = cov.summary()["dims"]["right_joint1"]
+    assert summary["range_share"] == pytest.approx(0.75) and summary["action_interval"] == [0.0, 0.02]
+    with pytest.raises(DimensionError):
+        cov.add_states(np.zeros(13))
+    with pytest.raises(NonFiniteError, match="left_joint1"):
+        cov.add_actions(np.r_[np.nan, np.zeros(13)])
+
+
+# -- the scripted routine -------------------------------------------------------------------------------------
+def test_eight_trajectories_cover_every_checklist_item(routine, checklist):
+    assert len(routine) == 8 == checklist.trajectories
+    progress = routine_coverage(routine, checklist)
+    assert progress.covered == checklist.ids  # every item, optional ones too
+    for traj in routine:
+        assert set(traj.items) <= set(checklist.ids)
+        assert len({i for i in traj.items if i in PAPER_PRIMITIVES}) >= 3, f"{traj.name} combines too few primitives"
+        for tag in traj.tags:
+            assert 0.0 <= tag.start_s <= tag.end_s <= traj.duration_s + 1e-9
+    coordination = [t.coordination for t in routine]
+    assert coordination.count("single_arm") == 4 and coordination.count("bimanual") == 4
+
+
+def test_targets_stay_inside_the_joint_limits_with_a_margin(routine, embodiment):
+    grip = embodiment.gripper_mask
+    lower, upper = embodiment.lower_limits, embodiment.upper_limits
+    for traj in routine:
+        q = traj.positions
+        assert q.shape[1] == 14 and np.all(np.isfinite(q))
+        assert np.all(q[:, ~grip] >= lower[~grip] + 0.1 - 1e-12) and np.all(q[:, ~grip] <= upper[~grip] - 0.1 + 1e-12)
+        assert np.all(q[:, grip] >= lower[grip]) and np.all(q[:, grip] <= upper[grip])
+        # smooth: no 30 Hz step larger than the policy's per-step limit
+        assert np.abs(np.diff(q, axis=0)).max() < embodiment.max_joint_delta_per_step
+        assert traj.rate_hz == embodiment.action_rate_hz
+        # each starts and ends at rest, grippers closed
+        rest = np.r_[HOME, 0.0, HOME, 0.0]
+        np.testing.assert_allclose(q[0], rest)
+        np.testing.assert_allclose(q[-1], rest)
+    # both grippers go through their full stroke somewhere, the left one in bimanual trajectories only
+    all_q = np.concatenate([t.positions for t in routine])
+    assert all_q[:, 13].max() == upper[13] and all_q[:, 6].max() == upper[6]
+
+
+def test_single_arm_trajectories_keep_the_left_arm_still(routine, embodiment):
+    left = embodiment.arm_slice("left")
+    for traj in routine:
+        moved = np.ptp(traj.positions[:, left], axis=0).max()
+        if traj.single_arm:
+            assert moved == 0.0 and np.all(traj.positions[:, left][:, :6] == HOME) and np.all(traj.positions[:, 6] == 0.0)
+        else:
+            assert moved > 0.5
+
+
+def test_the_ranges_the_checklist_promises_are_visited(routine, embodiment):
+    """Workspace regions, wrist motions and heights as joint excursions (PiPER-X kinematics in the comments)."""
+    q = np.concatenate([t.positions for t in routine])
+    right = q[:, embodiment.arm_slice("right")]
+    assert right[:, 0].min() < -0.8 and right[:, 0].max() > 0.8  # region_right / region_left (base yaw)
+    assert right[:, 3].min() < -1.2 and right[:, 3].max() > 1.2  # forearm roll
+    assert right[:, 4].min() < -1.1 and right[:, 4].max() > 1.2  # wrist pitch
+    assert right[:, 5].min() < -1.5 and right[:, 5].max() > 1.5  # wrist roll
+    assert right[:, 1].max() > 2.2 and right[:, 1].min() < 1.0  # far/low versus near/high shoulder
+
+
+def test_routine_is_deterministic_and_seeded(embodiment, routine):
+    again = calibration_routine(embodiment)
+    for a, b in zip(routine, again):
+        assert np.array_equal(a.positions, b.positions) and a.tags == b.tags
+    other = calibration_routine(embodiment, seed=1)
+    assert not np.array_equal(other[0].positions[:50], routine[0].positions[:50])
+    assert [t.items for t in other] == [t.items for t in routine]  # a seed varies poses, not the checklist
+
+
+def test_duration_scale_shortens_every_trajectory(embodiment, routine):
+    quick = calibration_routine(embodiment, duration_scale=0.1)
+    for slow, fast in zip(routine, quick):
+        assert fast.duration_s < 0.2 * slow.duration_s
+        assert fast.items == slow.items
+        np.testing.assert_allclose(fast.positions[-1], slow.positions[-1])
+    assert 60 < sum(t.duration_s for t in routine) < 300  # a few minutes of calibration, as teleoperated
+    with pytest.raises(CalibrationError, match="duration_scale"):
+        calibration_routine(embodiment, duration_scale=0.0)

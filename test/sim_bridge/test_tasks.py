@@ -1,0 +1,117 @@
+"""The task suite: scripted experts score high, doing nothing scores zero, rollouts are deterministic, and the
+demonstration bags read back in the dataset layout."""
+
+import numpy as np
+import pybullet as p
+import pytest
+
+from sim_bridge.errors import TaskError
+from sim_bridge.tasks import (TASKS, control_step, expert_controller, get_task, hold_controller, ready_controller,
+                              rollout)
+from sim_bridge.world import READY_POSE, BimanualWorld
+
+SEEDS = range(100, 104)  # the CLI test and `fan_ros sim demos` default use seeds 0.., so these are others
+
+
+@pytest.fixture(scope="module")
+def world():
+    w = BimanualWorld(seed=0, renderer="tiny")
+    yield w
+    w.close()
+
+
+@pytest.mark.parametrize("name", sorted(TASKS))
+def test_expert_scores_high_and_holding_still_scores_zero(world, name):
+    task = get_task(name)
+    scores = [rollout(world, task, seed, expert_controller(task, world))[0] for seed in SEEDS]
+    assert min(scores) >= 90, scores
+    for controller in (hold_controller, ready_controller):
+        score, traj = rollout(world, task, SEEDS[0], controller)
+        assert score == 0 and traj.stages == []
+    assert 0 <= min(scores) <= max(scores) <= 100
+
+
+def test_rollout_is_deterministic_under_a_seed_and_the_score_is_the_rubric_over_the_history(world):
+    task = get_task("press_button")
+    first = rollout(world, task, 7, expert_controller(task, world), record_states=True)[1]
+    other = BimanualWorld(seed=0, renderer="tiny")  # a fresh world: same seed, same run, bitwise
+    try:
+        fresh = get_task("press_button")
+        again = rollout(other, fresh, 7, expert_controller(fresh, other), record_states=True)[1]
+    finally:
+        other.close()
+    for field in ("q", "targets", "states", "times"):
+        assert getattr(first, field).tobytes() == getattr(again, field).tobytes(), field
+    elsewhere = rollout(world, task, 8, expert_controller(task, world), record_states=True)[1]
+    assert not np.array_equal(elsewhere.targets, first.targets)  # another seed, another button position
+    # control at 30 Hz on 200 Hz physics, states at every step; score == the rubric over the frames
+    assert first.steps == task.horizon and len(first.q) == task.horizon + 1
+    assert len(first.states) == control_step(task.horizon) + 1
+    assert task.score(world, elsewhere.frames[:-1]) == elsewhere.score == 100
+
+
+def test_single_arm_tasks_keep_the_left_arm_at_ready_and_bimanual_ones_move_both(world):
+    ranges = {}
+    for name in TASKS:
+        task = get_task(name)
+        _, traj = rollout(world, task, 1, expert_controller(task, world))
+        ranges[name] = np.ptp(traj.q, axis=0)
+        if task.single_arm:
+            assert np.all(traj.targets[:, :7] == READY_POSE)
+            assert np.all(ranges[name][:6] < 1e-3)
+        else:
+            assert np.all(ranges[name][[0, 1, 2, 7, 8, 9]] > 0.1)
+    # per-dimension ranges differ the way real tasks do: a few centimetres of pressing vs a sweep of the wrist
+    assert ranges["push_box"][12] > 10 * ranges["press_button"][12]  # right joint6: wrist turned to push
+    assert ranges["place_cola"][7] > 2 * ranges["press_button"][7]  # right joint1: a 30 cm push vs a reach
+
+
+def test_no_object_touches_an_arm_at_reset(world):
+    for name in TASKS:
+        task = get_task(name)
+        for seed in range(12):
+            task.reset(world, seed)
+            world.step(10)
+            arms = set(world._bodies.values())
+            touching = [c for body in world._objects.values()
+                        for c in p.getContactPoints(bodyA=body, physicsClientId=world._cid) if c[2] in arms]
+            assert not touching, f"{name} seed {seed}"
+
+
+def test_bad_controllers_and_unknown_tasks_are_refused(world):
+    task = get_task("press_button")
+    with pytest.raises(TaskError, match="14 finite"):
+        rollout(world, task, 0, lambda obs: np.zeros(7))
+    with pytest.raises(TaskError, match="non-finite"):
+        rollout(world, task, 0, lambda obs: np.full(14, np.nan))
+    with pytest.raises(TaskError, match="unknown task"):
+        get_task("fold_towel_3000")
+
+
+def test_demonstrations_bag_reads_back_with_its_episodes_and_zero_left_dims(world, embodiment, tmp_path):
+    from fan_ros.bagio.dataset import compute_bag_stats, load_episodes
+    from fan_ros.bagio.reader import bag_info
+    from fan_ros.cli.sim_cmd import write_demonstrations
+
+    bags = {}
+    for name, seeds in (("push_box", (3, 4, 5)), ("place_cola", (3,))):
+        task = get_task(name)
+        trajs = [rollout(world, task, s, expert_controller(task, world), record_states=True)[1] for s in seeds]
+        bags[name] = tmp_path / f"{name}.mcap"
+        write_demonstrations(bags[name], task, trajs, embodiment, seed=seeds[0])
+        episodes = load_episodes(bags[name], embodiment)
+        assert len(episodes) == len(seeds) and {e.task for e in episodes} == {name}
+        for ep, traj in zip(episodes, trajs):
+            assert ep.actions.shape == (task.horizon, 14)
+            assert len(ep.states) == len(traj.states)  # every 200 Hz physics step
+            expected = embodiment.hybrid_action(traj.targets, traj.q[:-1])
+            if task.single_arm:
+                assert np.all(ep.actions[:, :7] == 0.0)  # clamped, exactly
+                expected = embodiment.clamp_single_arm(expected)
+            np.testing.assert_allclose(ep.actions, expected, rtol=0, atol=1e-12)
+    info = bag_info(bags["push_box"])
+    meta = info.metadata["fan_ros"]
+    assert meta["kind"] == "demonstrations" and meta["task"] == "push_box" and meta["episodes"] == 3
+    stats = {n: compute_bag_stats([b], embodiment, protocol="dataset") for n, b in bags.items()}
+    push, cola = (stats[n].key("action").width for n in ("push_box", "place_cola"))
+    assert np.all(push[:7] == 0) and np.all(cola[[0, 1, 2, 6]] > 0.02)  # left arm: still vs working
