@@ -1,4 +1,5 @@
-"""`make demo`: the offline FAN path end to end on the sample bags.
+"""`make demo`: the live pipeline in the simulator (fan_ros.live_demo); with --offline, the offline FAN path
+end to end on the sample bags:
 
 1. freeze q(C) from the calibration bags (`fan_ros stats compute`),
 2. verify its fingerprint (`fan_ros stats verify`),
@@ -32,7 +33,12 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--bags", default=str(ROOT / "bags"), help="sample bags folder (default: bags/)")
     parser.add_argument("-o", "--output", help="output folder (default: build/demo/<time>)")
-    args = parser.parse_args(argv)
+    parser.add_argument("--offline", action="store_true", help="the offline path on the sample bags (default: the live pipeline)")
+    args, rest = parser.parse_known_args(argv)
+    if not args.offline:
+        from .live_demo import main as live
+
+        return live(rest + (["-o", args.output] if args.output else []))
     bags = Path(args.bags)
     out = Path(args.output) if args.output else ROOT / "build" / "demo" / _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
     out.mkdir(parents=True, exist_ok=True)

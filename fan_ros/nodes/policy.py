@@ -18,6 +18,7 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from fan_ros_msgs.msg import HybridAction, NormStats as NormStatsMsg
 from fan_ros_msgs.srv import GetNormStats
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
@@ -43,8 +44,9 @@ class PolicyNode(Node):
         backend = p("backend", "torch", "Policy backend: torch (in-process)", read_only=True)
         self.stats_source = p("stats_source", "server", "Where the statistics come from: server | file", read_only=True)
         stats_file = p("stats_file", "", "Statistics file when stats_source is 'file'", read_only=True)
-        rate = p("control_rate_hz", 30.0, "Control loop rate [Hz] (node clock: sim time under use_sim_time)")
-        self.stale_after = p("stale_after_s", 0.2, "Joint states older than this [s] make the node hold")
+        rate = p("control_rate_hz", 30.0, "Control rate [Hz]: ticks follow the robot's joint states, one per period of "
+                                           "the node clock (sim time under use_sim_time)")
+        self.stale_after = p("stale_after_s", 0.2, "Joint states that stopped arriving this long ago [s, wall clock] make the node hold")
         self.replan_every = p("replan_every", 1, "Run the policy every N ticks, executing its action chunk in between")
         embodiment = p("embodiment", "piper_x_bimanual", "Embodiment name or YAML path", read_only=True)
         single_arm = p("single_arm", "auto", "auto (from the checkpoint) | true | false: keep the left arm still")
@@ -62,8 +64,9 @@ class PolicyNode(Node):
             raise StartupError(f"policy: cannot load checkpoint: {exc}") from exc
         self.expected = self.backend.metadata.fingerprint
         self.single_arm = self.backend.metadata.single_arm if single_arm == "auto" else single_arm in ("true", True)
+        self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.pipeline: ActionPipeline | None = None
-        self.stats_problem = "waiting for statistics from the stats server"
+        self.stats_problem = "stats server not available (waiting for fan/norm_stats or fan/get_norm_stats)"
 
         self.arm_states: dict[str, tuple[np.ndarray, float]] = {}
         self.commands = {arm: self.create_publisher(JointState, f"{arm}/joint_ctrl_single", qos.COMMAND) for arm in self.embodiment.arms}
@@ -86,7 +89,7 @@ class PolicyNode(Node):
             self.create_subscription(NormStatsMsg, "fan/norm_stats", self._on_stats_msg, qos.LATCHED)
             self.client = self.create_client(GetNormStats, "fan/get_norm_stats")
             self._pending = None
-            self.create_timer(1.0, self._ask_server)
+            self.create_timer(1.0, self._ask_server, clock=self.steady)
 
         self.counters = SafetyCounters(self.embodiment.dim)
         self.holds: dict[str, int] = {}
@@ -95,8 +98,16 @@ class PolicyNode(Node):
         self.chunk: np.ndarray | None = None
         self.chunk_step = 0
         self.nonfinite = 0
-        self.create_timer(1.0 / rate, self._tick)
-        self.create_timer(1.0, self._diagnose)
+        # Ticks are paced by the robot: at the first joint state of the pacing arm that is at least one control
+        # period (node clock: sim time under use_sim_time) after the previous tick. A steady-clock watchdog
+        # ticks when no state comes at all, so silence is noticed and held on. (rclpy timers on a ROS clock
+        # that is not running yet at startup may never fire; nothing here depends on them.)
+        self.period = 1.0 / rate
+        self.pacing_arm = self.embodiment.single_arm_active
+        self.next_tick: float | None = None
+        self.last_tick_wall = time.monotonic()
+        self.create_timer(self.period, self._watchdog, clock=self.steady)
+        self.create_timer(1.0, self._diagnose, clock=self.steady)
         self.get_logger().info(f"policy up: checkpoint {checkpoint} trained under {self.expected}; stats from {self.stats_source}")
 
     # -- statistics -----------------------------------------------------------------------------------------
@@ -126,7 +137,8 @@ class PolicyNode(Node):
         if self.pipeline is not None or self._pending is not None:
             return
         if not self.client.service_is_ready():
-            self.stats_problem = self.stats_problem if self.stats_problem.startswith("refusing") else "stats server not available"
+            if not self.stats_problem.startswith("refusing"):
+                self.stats_problem = "stats server not available (waiting for fan/norm_stats or fan/get_norm_stats)"
             return
         self._pending = self.client.call_async(GetNormStats.Request(expected_fingerprint=self.expected))
         self._pending.add_done_callback(self._on_response)
@@ -148,12 +160,24 @@ class PolicyNode(Node):
         except FanError as exc:
             self.get_logger().error(str(exc), throttle_duration_sec=1.0)
             return
-        self.arm_states[arm] = (position, self.get_clock().now().nanoseconds / 1e9)
+        # staleness is judged by arrival on the steady clock: it is about messages that stopped coming
+        self.arm_states[arm] = (position, time.monotonic())
         if self.recorder:
             self.recorder.record(f"{arm}/joint_states_single", msg)
+        if arm == self.pacing_arm:
+            now = self.get_clock().now().nanoseconds / 1e9
+            due = self.next_tick
+            if due is None or now >= due - 1e-9 or now < due - 2 * self.period:  # (a clock reset restarts the schedule)
+                # the next boundary stays on the grid, so ticks average the control rate exactly
+                self.next_tick = (due + self.period) if due is not None and 0 <= now - due < self.period else now + self.period
+                self._tick()
+
+    def _watchdog(self) -> None:
+        if time.monotonic() - self.last_tick_wall > 2 * self.period:
+            self._tick()
 
     def _measured(self) -> tuple[np.ndarray | None, str]:
-        now = self.get_clock().now().nanoseconds / 1e9
+        now = time.monotonic()
         parts = []
         for arm in self.embodiment.arms:
             if arm not in self.arm_states:
@@ -184,6 +208,7 @@ class PolicyNode(Node):
 
     def _tick(self) -> None:
         started = time.perf_counter()
+        self.last_tick_wall = time.monotonic()
         measured, stale = self._measured()
         if self.pipeline is None:
             self._hold(measured, self.stats_problem or "no statistics")

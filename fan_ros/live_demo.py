@@ -1,0 +1,235 @@
+"""`make demo`: the live FAN pipeline end to end on the simulated robot, headless, no arguments.
+
+1. calibrate: the sim bridge (two PiPER-X arms, four cameras), `calibrate` recording, and `teleop` walking the
+   scripted calibration routine through calibrate's services; calibrate freezes q(C) into a stats file;
+2. a policy: expert demonstrations of a task from the simulator, behaviour cloning under the frozen q(C)
+   (the checkpoint carries its fingerprint);
+3. deploy: the bridge with the task, `stats_server` serving the frozen file, `policy` acting at 30 Hz; the
+   task's rubric scores each rollout.
+Every node records its MCAP; everything lands in a fresh build/demo/<time>/. The offline path on the sample
+bags is `python -m fan_ros.demo --offline`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+TASK = "press_button"
+
+
+class Processes:
+    """Nodes started as separate processes, each in its own process group, logged to files."""
+
+    def __init__(self, logs: Path, env: dict[str, str]) -> None:
+        self.logs, self.env, self.running = logs, env, []
+        logs.mkdir(parents=True, exist_ok=True)
+
+    def start(self, name: str, module: str, **params) -> subprocess.Popen:
+        args = [f"{k}:={json.dumps(v) if isinstance(v, bool) else v}" for k, v in params.items()]
+        ros_args = [a for pair in (("-p", x) for x in args) for a in pair]
+        log = open(self.logs / f"{name}.log", "wb")
+        proc = subprocess.Popen([sys.executable, "-m", module, "--ros-args", *ros_args], cwd=ROOT, env=self.env,
+                                stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+        proc.name = name  # type: ignore[attr-defined]
+        self.running.append(proc)
+        return proc
+
+    def stop(self, proc: subprocess.Popen, timeout: float = 15.0) -> int:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGINT)
+            try:
+                proc.wait(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait()
+        if proc in self.running:
+            self.running.remove(proc)
+        return proc.returncode
+
+    def stop_all(self) -> None:
+        for proc in reversed(list(self.running)):
+            self.stop(proc)
+
+    def check_alive(self, *procs: subprocess.Popen) -> None:
+        for proc in procs:
+            if proc.poll() is not None:
+                tail = (self.logs / f"{proc.name}.log").read_text(errors="replace")[-2000:]  # type: ignore[attr-defined]
+                raise SystemExit(f"demo: {proc.name} exited with {proc.returncode}:\n{tail}")  # type: ignore[attr-defined]
+
+
+class Watcher:
+    """An rclpy node in the demo process that reads /clock and sim/score."""
+
+    def __init__(self, domain: int) -> None:
+        import rclpy
+        from rosgraph_msgs.msg import Clock
+        from std_msgs.msg import Float64
+
+        from .ros import qos
+
+        self.rclpy = rclpy
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=domain)
+        self.node = rclpy.create_node("demo_watcher", context=self.context)
+        from rclpy.executors import SingleThreadedExecutor
+
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.sim_time = 0.0
+        self.score: float | None = None
+        self.node.create_subscription(Clock, "/clock", self._clock, qos.CLOCK)
+        self.node.create_subscription(Float64, "sim/score", self._score, qos.LATCHED)
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        self.policy_status = ""
+        self.node.create_subscription(DiagnosticArray, "diagnostics", self._diagnostics, qos.DIAGNOSTICS)
+
+    def _diagnostics(self, msg) -> None:
+        for status in msg.status:
+            if status.name == "policy":
+                self.policy_status = status.message
+
+    def _clock(self, msg) -> None:
+        self.sim_time = msg.clock.sec + msg.clock.nanosec * 1e-9
+
+    def _score(self, msg) -> None:
+        self.score = msg.data
+
+    def spin(self, seconds: float) -> None:
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self.rclpy.try_shutdown(context=self.context)
+
+
+def step(title: str) -> None:
+    print(f"\n=== {title}", flush=True)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("-o", "--output", help="output folder (default: build/demo/<time>)")
+    parser.add_argument("--duration-scale", type=float, default=0.6, help="speed of the calibration routine (<1 faster)")
+    parser.add_argument("--rollouts", type=int, default=2, help="policy rollouts to score")
+    parser.add_argument("--demos", type=int, default=20, help="expert demonstrations to train on")
+    args = parser.parse_args(argv)
+    started = time.monotonic()
+    out = Path(args.output) if args.output else ROOT / "build" / "demo" / _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    out.mkdir(parents=True, exist_ok=True)
+    domain = int(os.environ.get("ROS_DOMAIN_ID") or random.randint(1, 100))
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1",
+               FASTRTPS_DEFAULT_PROFILES_FILE=os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE", str(ROOT / "config" / "fastdds_profile.xml")))
+    procs = Processes(out / "logs", env)
+    watcher = Watcher(domain)
+    cameras = dict(camera_width=96, camera_height=96, camera_rate_hz=10.0)
+    try:
+        step(f"1. calibration in the simulator (ROS_DOMAIN_ID={domain}; logs in {out / 'logs'})")
+        bridge = procs.start("sim_bridge_calibration", "sim_bridge.node", scene="tabletop", seed=0,
+                             record_dir=out / "bags" / "sim_calibration", **cameras)
+        calibrate = procs.start("calibrate", "fan_ros.nodes.calibrate", session="demo", bag_root=out / "bags" / "calibration",
+                                stats_dir=out / "stats")
+        teleop = procs.start("teleop", "fan_ros.nodes.teleop", source="scripted", drive_calibration=True,
+                             freeze_name="demo_calibration", exit_when_done=True, duration_scale=args.duration_scale)
+        deadline = time.monotonic() + 480
+        while teleop.poll() is None:
+            procs.check_alive(bridge, calibrate)
+            if time.monotonic() > deadline:
+                raise SystemExit("demo: the scripted calibration did not finish within 8 minutes")
+            watcher.spin(1.0)
+        if teleop.returncode != 0:
+            procs.check_alive(teleop)
+        procs.running.remove(teleop)
+        procs.stop(calibrate)
+        procs.stop(bridge)
+        stats_file = out / "stats" / "demo_calibration.json"
+        from .core.stats_file import NormStats
+
+        stats = NormStats.load(stats_file)
+        print(f"froze {stats_file}: {stats.fingerprint} from {stats.provenance.get('action_samples')} action samples "
+              f"of {len(stats.provenance.get('bags', []))} trajectories ({time.monotonic() - started:.0f} s so far)")
+
+        step(f"2. a policy for {TASK}: {args.demos} expert demonstrations, behaviour cloning under q(C)")
+        from .cli.main import main as fan_ros
+
+        if fan_ros(["sim", "demos", "--task", TASK, "-n", str(args.demos), "-o", str(out / "demos")]) != 0:
+            raise SystemExit("demo: recording expert demonstrations failed")
+        from .bagio.dataset import load_episodes
+        from .config import load_embodiment
+        from .policy.train import TrainConfig, train_bc
+
+        episodes = load_episodes(out / "demos" / f"{TASK}.mcap", load_embodiment())
+        checkpoint = out / "policy" / TASK
+        _, loss = train_bc(episodes, stats, TrainConfig(chunk=4, steps=1500), stats.protocol, str(checkpoint),
+                           tasks=(TASK,), single_arm=True)
+        print(f"trained {checkpoint} (loss {loss:.4f}) under {stats.fingerprint}")
+
+        step(f"3. deployment: stats_server + policy on {TASK} in the simulator, {args.rollouts} rollouts")
+        from sim_bridge.tasks import get_task
+
+        horizon = get_task(TASK).horizon_s
+        scores = []
+        for rollout in range(args.rollouts):
+            seed = 1000 + rollout
+            watcher.score, watcher.sim_time = None, 0.0
+            record = out / "bags" / f"deployment_{rollout}"
+            # the policy and its statistics first: the simulated task starts the moment the bridge is up
+            watcher.policy_status = ""
+            server = procs.start(f"stats_server_rollout{rollout}", "fan_ros.nodes.stats_server", stats_file=stats_file, record_dir=record)
+            policy = procs.start(f"policy_rollout{rollout}", "fan_ros.nodes.policy", checkpoint=checkpoint, use_sim_time=True,
+                                 record_dir=record)
+            deadline = time.monotonic() + 60
+            # up = its checkpoint is loaded and it listens for joint states (its timers wait for /clock, so it
+            # cannot say so on diagnostics yet); the latched statistics reach it within moments
+            while watcher.node.count_subscribers("right/joint_states_single") < 1:
+                procs.check_alive(server, policy)
+                if time.monotonic() > deadline:
+                    raise SystemExit("demo: the policy did not come up within 60 s")
+                watcher.spin(0.2)
+            watcher.spin(1.5)
+            bridge = procs.start(f"sim_bridge_rollout{rollout}", "sim_bridge.node", task=TASK, seed=seed, record_dir=record, **cameras)
+            deadline = time.monotonic() + 120
+            while watcher.sim_time < horizon + 0.5:
+                procs.check_alive(bridge, server, policy)
+                if time.monotonic() > deadline:
+                    raise SystemExit("demo: the rollout did not reach the task horizon within 2 minutes")
+                watcher.spin(0.2)
+            procs.stop(policy)
+            procs.stop(server)
+            watcher.score = None
+            procs.stop(bridge)  # publishes the final score as it shuts down
+            watcher.spin(1.0)
+            if watcher.score is None:
+                raise SystemExit(f"demo: no final score from the bridge (see {procs.logs})")
+            score = watcher.score
+            scores.append(score)
+            print(f"rollout {rollout} (seed {seed}): score {score:.1f} / 100, bags in {record}")
+        print(f"""
+=== done in {time.monotonic() - started:.0f} s
+calibration bags : {out / 'bags' / 'calibration' / 'demo'}
+frozen stats     : {stats_file}
+fingerprint      : {stats.fingerprint}
+policy           : {checkpoint} (trained under that fingerprint)
+deployment bags  : {out / 'bags'}/deployment_*
+{TASK} score    : {sum(scores) / len(scores):.1f} / 100 mean over {len(scores)} rollouts ({', '.join(f'{s:.0f}' for s in scores)})""")
+        return 0
+    finally:
+        procs.stop_all()
+        watcher.close()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,47 @@
+"""The deployed pipeline on the simulated robot: sim_bridge + stats_server + policy as separate processes."""
+
+import numpy as np
+
+from conftest import ROOT
+from test_policy import SAMPLE, checkpoint, diagnostics_of  # noqa: F401  (the session checkpoint fixture)
+
+
+def test_policy_drives_the_simulated_arms_under_the_served_statistics(launch, probe, checkpoint):  # noqa: F811
+    from diagnostic_msgs.msg import DiagnosticArray
+    from fan_ros_msgs.msg import HybridAction
+    from sensor_msgs.msg import Image, JointState
+    from std_msgs.msg import Float64
+
+    from fan_ros.config import load_embodiment
+    from fan_ros.core.stats_file import NormStats
+    from fan_ros.ros import qos
+
+    fingerprint = NormStats.load(SAMPLE).fingerprint
+    actions = probe.collect(HybridAction, "fan/action", qos.ACTION)
+    states = probe.collect(JointState, "right/joint_states_single", qos.STATE)
+    commands = probe.collect(JointState, "right/joint_ctrl_single", qos.COMMAND)
+    images = probe.collect(Image, "cam_head/color/image_raw", qos.IMAGE)
+    scores = probe.collect(Float64, "sim/score", qos.LATCHED)
+    diagnostics = probe.collect(DiagnosticArray, "diagnostics", qos.DIAGNOSTICS)
+    launch("fan_ros.nodes.stats_server", "-p", f"stats_file:={SAMPLE}")
+    launch("fan_ros.nodes.policy", "-p", f"checkpoint:={checkpoint}", "-p", "use_sim_time:=true")
+    launch("sim_bridge.node", "-p", "task:=press_button", "-p", "seed:=3", "-p", "camera_width:=96", "-p", "camera_height:=96",
+           "-p", "camera_rate_hz:=10.0")
+    probe.spin_until(lambda: len(actions) >= 45 and len(states) >= 200 and images, 60,
+                     "45 policy actions, 200 joint states and an image from the simulator")
+    assert {a.stats_fingerprint for a in actions} == {fingerprint}
+    e = load_embodiment()
+    sent = np.array([[m.position[list(m.name).index(n)] for n in e.arm_joint_names] for m in commands])
+    assert len(sent) >= 45
+    assert np.all(sent >= e.lower_limits[7:] - 1e-12) and np.all(sent <= e.upper_limits[7:] + 1e-12)
+    # the arm really moved where the policy sent it (the simulated driver tracks the commands)
+    first = np.array(states[0].position[:6])
+    last = np.array(states[-1].position[:6])
+    assert np.abs(last - first).max() > 1e-3
+    stamps = np.array([s.header.stamp.sec + s.header.stamp.nanosec * 1e-9 for s in states[-100:]])
+    assert np.allclose(np.diff(stamps), 0.005, atol=1e-6)  # 200 Hz of sim time
+    assert images and (images[-1].width, images[-1].height, images[-1].encoding) == (96, 96, "rgb8")
+    probe.spin_until(lambda: scores, 10, "sim/score")
+    assert 0.0 <= scores[-1].data <= 100.0
+    status, kv = diagnostics_of(probe, diagnostics, predicate=lambda s: s.message == "acting" or "outside" in s.message)
+    assert kv["fingerprint"] == fingerprint and int(kv["ticks"]) > 0
