@@ -20,7 +20,7 @@ from fan_ros_msgs.msg import HybridAction, NormStats as NormStatsMsg
 from fan_ros_msgs.srv import GetNormStats
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from sensor_msgs.msg import JointState
+from sensor_msgs.msg import Image, JointState
 
 from ..config import load_embodiment
 from ..core.deploy import ActionPipeline, SafetyCounters
@@ -51,6 +51,8 @@ class PolicyNode(Node):
         embodiment = p("embodiment", "piper_x_bimanual", "Embodiment name or YAML path", read_only=True)
         single_arm = p("single_arm", "auto", "auto (from the checkpoint) | true | false: keep the left arm still")
         record_dir = p("record_dir", "", "Folder for this node's MCAP recording ('' = do not record)")
+        cameras = p("cameras", [""], "Camera namespaces whose color/image_raw must be fresh to act (e.g. "
+                    "['cam_head', 'cam_left_wrist']); [''] = none. A stale camera holds like a stale joint topic")
         if not checkpoint:
             raise StartupError("policy: parameter 'checkpoint' is required")
         if self.stats_source not in ("server", "file"):
@@ -69,6 +71,10 @@ class PolicyNode(Node):
         self.stats_problem = "stats server not available (waiting for fan/norm_stats or fan/get_norm_stats)"
 
         self.arm_states: dict[str, tuple[np.ndarray, float]] = {}
+        self.cameras = [c for c in cameras if c]
+        self.camera_seen: dict[str, float] = {}
+        for camera in self.cameras:
+            self.create_subscription(Image, f"{camera}/color/image_raw", lambda m, c=camera: self._on_image(c, m), qos.IMAGE)
         self.commands = {arm: self.create_publisher(JointState, f"{arm}/joint_ctrl_single", qos.COMMAND) for arm in self.embodiment.arms}
         for arm in self.embodiment.arms:
             self.create_subscription(JointState, f"{arm}/joint_states_single", lambda m, a=arm: self._on_state(a, m), qos.STATE)
@@ -172,6 +178,13 @@ class PolicyNode(Node):
                 self.next_tick = (due + self.period) if due is not None and 0 <= now - due < self.period else now + self.period
                 self._tick()
 
+    def _on_image(self, camera: str, msg: Image) -> None:
+        if msg.width == 0 or msg.height == 0 or len(msg.data) != msg.step * msg.height:
+            self.get_logger().error(f"{camera}: malformed image ({msg.width}x{msg.height}, {len(msg.data)} bytes)",
+                                    throttle_duration_sec=1.0)
+            return
+        self.camera_seen[camera] = time.monotonic()
+
     def _watchdog(self) -> None:
         if time.monotonic() - self.last_tick_wall > 2 * self.period:
             self._tick()
@@ -186,7 +199,13 @@ class PolicyNode(Node):
             if now - stamp > self.stale_after:
                 return np.concatenate([self.arm_states[a][0] for a in self.embodiment.arms]), f"{arm} joint states stale ({now - stamp:.2f} s)"
             parts.append(position)
-        return np.concatenate(parts), ""
+        measured = np.concatenate(parts)
+        for camera in self.cameras:
+            if camera not in self.camera_seen:
+                return measured, f"no images from {camera} yet"
+            if now - self.camera_seen[camera] > self.stale_after:
+                return measured, f"{camera} images stale ({now - self.camera_seen[camera]:.2f} s)"
+        return measured, ""
 
     def _hold(self, measured: np.ndarray | None, reason: str) -> None:
         self.holds[reason.split(" (")[0]] = self.holds.get(reason.split(" (")[0], 0) + 1

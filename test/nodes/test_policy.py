@@ -156,3 +156,35 @@ def test_beyond_limit_outputs_are_clamped_and_counted(launch, probe, follower, c
     assert np.all(np.abs(values[:, 7:13]) <= e.max_joint_delta_per_step + 1e-12)
     status, kv = diagnostics_of(probe, diagnostics, predicate=lambda s: int(dict((v.key, v.value) for v in s.values).get("clamped:right_joint1", 0)) > 0)
     assert float(kv["saturation:right_joint1"]) > 0.9 and status.level == b"\x01"
+
+
+def test_stale_camera_holds(launch, probe, follower, checkpoint):
+    from sensor_msgs.msg import Image
+
+    from fan_ros.ros import qos
+
+    publisher = probe.node.create_publisher(Image, "cam_test/color/image_raw", qos.IMAGE)
+    camera = {"on": True}
+
+    def frame():
+        if camera["on"]:
+            msg = Image(width=4, height=2, encoding="rgb8", step=12)
+            msg.data = bytes(24)
+            publisher.publish(msg)
+
+    probe.node.create_timer(0.05, frame)
+    actions, diagnostics = subscribe_all(probe)
+    launch("fan_ros.nodes.stats_server", "-p", f"stats_file:={SAMPLE}")
+    launch("fan_ros.nodes.policy", "-p", f"checkpoint:={checkpoint}", "-p", "cameras:=['cam_test']", "-p", "stale_after_s:=0.2")
+    probe.spin_until(lambda: len(actions) >= 10, 30, "the policy acting with a fresh camera")
+    camera["on"] = False
+    probe.spin_for(0.6)
+    count = len(actions)
+    status, _ = diagnostics_of(probe, diagnostics, predicate=lambda s: "cam_test images stale" in s.message, what="a camera hold")
+    assert status.level == b"\x02"
+    probe.spin_for(0.5)
+    assert len(actions) == count
+    held = np.array(follower.commands["right"][-3:])
+    assert np.allclose(held, held[0], atol=1e-6)
+    camera["on"] = True
+    probe.spin_until(lambda: len(actions) > count + 5, 10, "acting again once the camera is back")
