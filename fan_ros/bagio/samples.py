@@ -28,7 +28,7 @@ from typing import Iterator, Sequence
 
 import numpy as np
 
-from ..core.embodiment import Embodiment
+from ..core.embodiment import Embodiment, by_name
 from ..core.errors import DimensionError, NonFiniteError
 from .errors import MessageTypeError, TopicError
 from .fastdecode import BatchDecoder
@@ -151,18 +151,6 @@ def choose_topics(
     if derived and len(states) == 1:
         raise TopicError(f"{path}: actions derived from per-arm commands need the per-arm '{DRIVER_STATE}' topics")
     return TopicChoice(actions, states, derived)
-
-
-def _mapped(names: Sequence[str], values: np.ndarray, order: Sequence[str], what: str) -> np.ndarray:
-    """Columns of `values` (n, len(names)) reordered to `order`, by name; a missing name is an error."""
-    names = list(names)
-    if len(names) != values.shape[1]:
-        raise DimensionError(f"{what}: {len(names)} names but {values.shape[1]} values")
-    index = {n: i for i, n in enumerate(names)}
-    missing = [n for n in order if n not in index]
-    if missing:
-        raise DimensionError(f"{what}: dimension(s) {missing} missing (message has {names})")
-    return values[:, [index[n] for n in order]]
 
 
 def _check_finite(rows: np.ndarray, times: np.ndarray, names: Sequence[str], what: str) -> None:
@@ -309,11 +297,11 @@ class _Extractor:
                 at = f"{what} message at t={int(times[idx[0]])} ns"
                 values = group.arrays[field]
                 if typename == STATE_TYPE:
-                    rows[idx] = _mapped(group.msg.name, values, order, at)
+                    rows[idx] = by_name(group.msg.name, values, order, at)
                 elif typename == HYBRID_ACTION:
                     if group.msg.normalized:
                         raise MessageTypeError(f"{at}: action is normalized; statistics must be computed from physical actions")
-                    rows[idx] = _mapped(group.msg.names, values, order, at)
+                    rows[idx] = by_name(group.msg.names, values, order, at)
                 else:
                     if values.shape[1] != len(order):
                         raise DimensionError(

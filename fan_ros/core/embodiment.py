@@ -13,7 +13,23 @@ import numpy as np
 
 from .errors import DimensionError, EmbodimentError, MissingKeyError
 
-__all__ = ["Embodiment"]
+__all__ = ["Embodiment", "by_name"]
+
+
+def by_name(names: Sequence[str], values: np.ndarray, order: Sequence[str], what: str) -> np.ndarray:
+    """`values` (..., len(names)) with its last axis reordered to `order`, matched by name, never by position.
+
+    A length mismatch or a name of `order` that `names` lacks is an error naming `what`.
+    """
+    names = list(names)
+    values = np.asarray(values, dtype=np.float64)
+    if values.ndim == 0 or len(names) != values.shape[-1]:
+        raise DimensionError(f"{what}: {len(names)} names but {values.shape[-1] if values.ndim else 0} values")
+    index = {n: i for i, n in enumerate(names)}
+    missing = [n for n in order if n not in index]
+    if missing:
+        raise MissingKeyError(f"{what}: dimension(s) {missing} missing (message has {names})")
+    return values[..., [index[n] for n in order]]
 
 
 @dataclass(frozen=True)

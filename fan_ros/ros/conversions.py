@@ -11,7 +11,9 @@ from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from fan_ros_msgs.msg import DimStats, HybridAction, NormStats as NormStatsMsg
 from sensor_msgs.msg import JointState
 
-from ..core.errors import DimensionError, MissingKeyError, NonFiniteError, StatsFileError
+from ..core.embodiment import by_name
+from ..core.errors import DimensionError, StatsFileError
+from ..core.normalizer import check_finite
 from ..core.statistics import KeyStats
 from ..core.stats_file import FORMAT, NormStats
 
@@ -41,16 +43,8 @@ def stamp_ns(stamp: Time) -> int:
 
 def joint_positions(msg: JointState, names: Sequence[str], what: str) -> np.ndarray:
     """Positions of `names`, by name; a missing name, a length mismatch or a non-finite value is an error."""
-    if len(msg.name) != len(msg.position):
-        raise DimensionError(f"{what}: {len(msg.name)} names but {len(msg.position)} positions")
-    index = {n: i for i, n in enumerate(msg.name)}
-    missing = [n for n in names if n not in index]
-    if missing:
-        raise MissingKeyError(f"{what}: joint(s) {missing} missing (message has {list(msg.name)})")
-    values = np.array([msg.position[index[n]] for n in names], dtype=np.float64)
-    if not np.all(np.isfinite(values)):
-        bad = [n for n, v in zip(names, values) if not np.isfinite(v)]
-        raise NonFiniteError(f"{what}: non-finite position for {bad}")
+    values = by_name(msg.name, np.asarray(msg.position, dtype=np.float64), names, what)
+    check_finite(values, names, what)
     return values
 
 
@@ -78,15 +72,8 @@ def hybrid_action_msg(values: np.ndarray, names: Sequence[str], *, normalized: b
 
 def hybrid_action_values(msg: HybridAction, names: Sequence[str], what: str) -> np.ndarray:
     """The action's values in `names` order, by name."""
-    if len(msg.names) != len(msg.values):
-        raise DimensionError(f"{what}: {len(msg.names)} names but {len(msg.values)} values")
-    index = {n: i for i, n in enumerate(msg.names)}
-    missing = [n for n in names if n not in index]
-    if missing:
-        raise MissingKeyError(f"{what}: action dimension(s) {missing} missing")
-    values = np.array([msg.values[index[n]] for n in names], dtype=np.float64)
-    if not np.all(np.isfinite(values)):
-        raise NonFiniteError(f"{what}: non-finite action value")
+    values = by_name(msg.names, np.asarray(msg.values, dtype=np.float64), names, what)
+    check_finite(values, names, what)
     return values
 
 
