@@ -83,6 +83,15 @@ def test_scripted_calibration_drives_calibrate_to_a_frozen_stats_file(launch, pr
     probe.spin_until(lambda: diagnostics and any(s.name == "calibrate: checklist" and s.level == b"\x00" for s in diagnostics[-1].status),
                      5, "a complete checklist on diagnostics")
     assert calibrate.stop() == 0
+    # and the stats server serves exactly that coordinate system
+    from fan_ros_msgs.srv import GetNormStats
+
+    launch("fan_ros.nodes.stats_server", "-p", f"stats_file:={frozen}")
+    server = probe.node.create_client(GetNormStats, "fan/get_norm_stats")
+    probe.spin_until(server.service_is_ready, 20, "fan/get_norm_stats")
+    served = server.call_async(GetNormStats.Request(expected_fingerprint=stats.fingerprint))
+    probe.spin_until(served.done, 10, "the stats server's answer")
+    assert served.result().success and served.result().stats.fingerprint == stats.fingerprint
 
 
 def test_scripted_waits_for_joint_states_and_holds_when_they_go_stale(launch, probe, embodiment):
