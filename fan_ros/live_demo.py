@@ -184,7 +184,7 @@ def main(argv: list[str] | None = None) -> int:
         scores = []
         for rollout in range(args.rollouts):
             seed = 1000 + rollout
-            watcher.score, watcher.sim_time = None, 0.0
+            watcher.score = None
             record = out / "bags" / f"deployment_{rollout}"
             # the policy and its statistics first: the simulated task starts the moment the bridge is up
             watcher.policy_status = ""
@@ -200,6 +200,7 @@ def main(argv: list[str] | None = None) -> int:
                     raise SystemExit("demo: the policy did not come up within 60 s")
                 watcher.spin(0.2)
             watcher.spin(1.5)
+            watcher.sim_time = 0.0  # after the spins above drained any /clock left over from an earlier bridge
             bridge = procs.start(f"sim_bridge_rollout{rollout}", "sim_bridge.node", task=TASK, seed=seed, record_dir=record, **cameras)
             deadline = time.monotonic() + 120
             while watcher.sim_time < horizon + 0.5:
@@ -216,7 +217,12 @@ def main(argv: list[str] | None = None) -> int:
                 raise SystemExit(f"demo: no final score from the bridge (see {procs.logs})")
             score = watcher.score
             scores.append(score)
-            print(f"rollout {rollout} (seed {seed}): score {score:.1f} / 100, bags in {record}")
+            from .bagio.reader import bag_info
+
+            acted = bag_info(record / "policy.mcap").topics.get("/fan/action")
+            if acted is None or acted.count == 0:
+                raise SystemExit(f"demo: the policy never acted in rollout {rollout} (see {procs.logs})")
+            print(f"rollout {rollout} (seed {seed}): score {score:.1f} / 100 after {acted.count} policy actions, bags in {record}")
         print(f"""
 === done in {time.monotonic() - started:.0f} s
 calibration bags : {out / 'bags' / 'calibration' / 'demo'}
