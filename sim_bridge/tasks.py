@@ -323,7 +323,7 @@ class PlaceCola(Task):
 
     def _plan(self, world):
         objects = world.object_poses()
-        cola, bowl = objects["cola"][0], objects["bowl"][0]
+        bowl = objects["bowl"][0]
         bx, by = float(bowl[0]), float(bowl[1])
         push_yaw = _facing("right", (bx, by))
         start = np.array([bx, by - self.PUSH_GAP - 0.03, _T + self.PUSH_Z])

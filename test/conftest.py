@@ -87,8 +87,9 @@ class NodeProcess:
         )
 
     def output(self) -> str:
-        self._log_file.flush()
-        return self.log.read_text(errors="replace")
+        if not self._log_file.closed:
+            self._log_file.flush()
+        return f"--- {self.name} (exit {self.proc.returncode}) log:\n" + self.log.read_text(errors="replace")[-4000:]
 
     def wait(self, timeout: float) -> int:
         return self.proc.wait(timeout=timeout)

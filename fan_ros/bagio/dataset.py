@@ -12,7 +12,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterator, Sequence
 
-import numpy as np
 
 from ..core.embodiment import Embodiment
 from ..core.errors import ProtocolError

@@ -19,7 +19,7 @@ from mcap.records import Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
-from .errors import BagError, MessageTypeError, TopicError, TruncatedBagError
+from .errors import BagError, MessageTypeError, TruncatedBagError
 from .typestore import deserialize_cdr, fan_typestore, register_schema
 from .writer import METADATA_NAME
 

@@ -4,11 +4,9 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import warnings
 from pathlib import Path
 
-import numpy as np
 
 from ..config import load_embodiment
 from ..core.errors import DegenerateDimensionWarning, StatsFileError
@@ -156,7 +154,7 @@ def cmd_show(args: argparse.Namespace) -> int:
 def cmd_verify(args: argparse.Namespace) -> int:
     stats = NormStats.load(args.stats)  # refuses a file whose numbers do not match its fingerprint
     if args.fingerprint:
-        stats.require_fingerprint(args.fingerprint, f"--fingerprint")
+        stats.require_fingerprint(args.fingerprint, "--fingerprint")
     print(f"{args.stats}: OK {stats.fingerprint} ({stats.protocol}, {stats.action.count} action samples)")
     return 0
 
@@ -209,6 +207,6 @@ def cmd_protocols(args: argparse.Namespace) -> int:
         warnings.simplefilter("ignore", DegenerateDimensionWarning)
         report = protocols_report(Path(args.calibration), [Path(s) for s in args.stream], Path(args.output),
                                   load_embodiment(args.embodiment), seed=args.seed)
-    print(report["markdown_path"] and Path(report["markdown_path"]).read_text())
+    print(Path(report["markdown_path"]).read_text())
     print(f"wrote {args.output}/report.json, report.md, intervals.png and stats/")
     return 0

@@ -139,7 +139,7 @@ def test_records_trajectories_reports_coverage_and_refuses_bad_freezes(rig, prob
     r = call(probe, c["freeze"], FreezeStats.Request(name="partial.json", force=True))
     assert not r.success and "exists already" in r.message and "never overwritten" in r.message
     assert hashlib.sha256(frozen.read_bytes()).hexdigest() == before
-    assert calibrate.stop() == 0
+    assert calibrate.stop() == 0, calibrate.output()
 
 
 def test_kill_9_mid_trajectory_loses_at_most_a_second(rig, probe, tmp_path, embodiment):
@@ -179,4 +179,4 @@ def test_kill_9_mid_trajectory_loses_at_most_a_second(rig, probe, tmp_path, embo
     # (not through the services: DDS discovery still lists the killed server for a while)
     probe.spin_until(lambda: "next trajectory 1" in again.output(), 20, "the restarted calibrate")
     assert "1/25 covered" in again.output()  # the mark made before the crash, from the recovered bag
-    assert again.stop() == 0
+    assert again.stop() == 0, again.output()

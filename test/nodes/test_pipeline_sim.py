@@ -2,7 +2,6 @@
 
 import numpy as np
 
-from conftest import ROOT
 from test_policy import SAMPLE, checkpoint, diagnostics_of  # noqa: F401  (the session checkpoint fixture)
 
 

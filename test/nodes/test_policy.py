@@ -1,7 +1,6 @@
 """policy as a real process against a real stats_server and a joint-state follower: what crosses the wire,
 and the faults it must survive (no server, other statistics, NaN output, stale joints, beyond-limit output)."""
 
-import json
 import shutil
 import subprocess
 import sys
@@ -78,7 +77,7 @@ def test_acts_under_the_served_statistics_within_limits(launch, probe, follower,
     assert np.all(np.abs(values[:, 7:13]) <= e.max_joint_delta_per_step + 1e-12)
     status, kv = diagnostics_of(probe, diagnostics, predicate=lambda s: s.level == b"\x00")
     assert kv["acting"] == "True" and float(kv["tick_ms_p99"]) > 0
-    assert policy.stop() == 0
+    assert policy.stop() == 0, policy.output()
     from fan_ros.bagio.reader import bag_info
 
     info = bag_info(tmp_path / "rec" / "policy.mcap")

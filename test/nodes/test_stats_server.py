@@ -1,7 +1,6 @@
 """stats_server as a real process: serves the verified file, refuses missing/malformed/tampered ones."""
 
 import json
-import shutil
 
 from conftest import ROOT
 
@@ -36,7 +35,7 @@ def test_serves_the_frozen_file_latched_and_by_service(launch, probe, tmp_path):
     assert ok.success and ok.stats.fingerprint == expected.fingerprint
     wrong = call("sha256:" + "0" * 64)
     assert not wrong.success and expected.fingerprint in wrong.message
-    assert server.stop() == 0
+    assert server.stop() == 0, server.output()
     from fan_ros.bagio.reader import bag_info
 
     info = bag_info(tmp_path / "rec" / "stats_server.mcap")

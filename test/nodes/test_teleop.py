@@ -82,7 +82,7 @@ def test_scripted_calibration_drives_calibrate_to_a_frozen_stats_file(launch, pr
     assert hashlib.sha256(frozen.read_bytes()).hexdigest() == before
     probe.spin_until(lambda: diagnostics and any(s.name == "calibrate: checklist" and s.level == b"\x00" for s in diagnostics[-1].status),
                      5, "a complete checklist on diagnostics")
-    assert calibrate.stop() == 0
+    assert calibrate.stop() == 0, calibrate.output()
     # and the stats server serves exactly that coordinate system
     from fan_ros_msgs.srv import GetNormStats
 

@@ -75,7 +75,7 @@ def test_bridge_process_publishes_states_images_clamps_and_records(launch, probe
     assert int(values["commands_rejected"]) == 1 and "joint2" not in values["last_clamped_joints"]
     assert abs(left[-1].position[1] - 1.745) < 1e-2
     # images of the configured size, stamped with sim time at 10 Hz; camera_info to match
-    for cam, frames in images.items():
+    for frames in images.values():
         msg = frames[-1]
         assert (msg.height, msg.width, msg.encoding, msg.step, len(msg.data)) == (96, 96, "rgb8", 288, 96 * 96 * 3)
         assert _stamp_ns(msg.header.stamp) % 100_000_000 == 0
