@@ -171,7 +171,7 @@ def main(argv: list[str] | None = None) -> int:
         from .config import load_embodiment
         from .policy.train import TrainConfig, train_bc
 
-        episodes = load_episodes(out / "demos" / f"{TASK}.mcap", load_embodiment())
+        episodes = load_episodes(out / "demos" / f"{TASK}.mcap", load_embodiment(), at_actions=True)
         checkpoint = out / "policy" / TASK
         _, loss = train_bc(episodes, stats, TrainConfig(chunk=4, steps=1500), stats.protocol, str(checkpoint),
                            tasks=(TASK,), single_arm=True)

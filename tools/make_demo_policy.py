@@ -34,7 +34,7 @@ def main(argv=None) -> int:
     parser.add_argument("--single-arm", action="store_true", help="mark the policy single-arm (left arm held still)")
     args = parser.parse_args(argv)
     stats = NormStats.load(args.stats)
-    episodes = load_episodes(args.task_bag, load_embodiment())
+    episodes = load_episodes(args.task_bag, load_embodiment(), at_actions=True)
     task = task_name(args.task_bag)
     _, loss = train_bc(episodes, stats, TrainConfig(chunk=args.chunk, steps=args.steps, seed=args.seed), stats.protocol,
                        args.output, tasks=(task,), single_arm=args.single_arm)

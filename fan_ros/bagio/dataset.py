@@ -129,13 +129,18 @@ def task_name(path: str | os.PathLike[str]) -> str:
 
 
 def load_episodes(path: str | os.PathLike[str], embodiment: Embodiment, task: str | None = None,
-                  action_topic: str | None = None, state_topic: str | None = None) -> list[Episode]:
-    """A task's episodes: one per bag in a folder, or split at `fan/episode` markers inside a bag."""
+                  action_topic: str | None = None, state_topic: str | None = None,
+                  at_actions: bool = False) -> list[Episode]:
+    """A task's episodes: one per bag in a folder, or split at `fan/episode` markers inside a bag.
+
+    States are every state message by default (what statistics use); with `at_actions`, the latest state at
+    each action, one per action (what a policy is trained on: the observation the action was taken from).
+    """
     path = Path(path)
     task = task or task_name(path)
     episodes: list[Episode] = []
     for bag in bag_files([path]):
-        samples = extract_samples(bag, embodiment, action_topic=action_topic, state_topic=state_topic)
+        samples = extract_samples(bag, embodiment, action_topic=action_topic, state_topic=state_topic, at_actions=at_actions)
         for actions, states in split_episodes(samples):
             if len(actions) and len(states):
                 episodes.append(Episode(task, actions, states, str(bag)))

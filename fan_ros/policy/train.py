@@ -35,7 +35,10 @@ def chunk_targets(actions: np.ndarray, chunk: int) -> np.ndarray:
 
 
 def _align(episode: Episode) -> tuple[np.ndarray, np.ndarray]:
-    """States at the actions: the episode's states resampled to its action count (both are time-ordered)."""
+    """(states, actions) one per action: as loaded with `at_actions`, or else the episode's states resampled
+    to its action count (both are time-ordered; an approximation, so prefer at_actions)."""
+    if len(episode.states) == len(episode.actions):
+        return episode.states, episode.actions
     index = np.linspace(0, len(episode.states) - 1, len(episode.actions)).round().astype(int)
     return episode.states[index], episode.actions
 

@@ -80,3 +80,15 @@ def test_bag_info_describes_a_recording(fan_ros_cli):
     assert "teleop/action" in out and "fan_ros_msgs/msg/HybridAction" in out
     assert re.search(r"^teleop/action\s+1000\s+fan_ros_msgs/msg/HybridAction", out, re.M)
     assert re.search(r"^left/joint_states_single\s+3305\s+sensor_msgs/msg/JointState", out, re.M)
+
+
+def test_episodes_at_actions_pair_each_action_with_its_state(embodiment):
+    path = ROOT / "bags" / "tasks" / "press_button.mcap"
+    every = load_episodes(path, embodiment)
+    paired = load_episodes(path, embodiment, at_actions=True)
+    assert len(paired) == len(every) == 10
+    for a, b in zip(every, paired):
+        np.testing.assert_array_equal(a.actions, b.actions)
+        assert len(b.states) == len(b.actions) < len(a.states)
+        # each paired state is one of the recorded states of that episode
+        assert all((a.states == row).all(axis=1).any() for row in b.states[:: max(1, len(b.states) // 10)])
