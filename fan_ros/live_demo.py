@@ -14,106 +14,64 @@ from __future__ import annotations
 
 import argparse
 import datetime as _dt
-import json
 import os
 import random
-import signal
-import subprocess
 import sys
 import time
 from pathlib import Path
+
+from .ros.processes import NodeProcess, SideNode, ros_env, ros_params
 
 ROOT = Path(__file__).resolve().parents[1]
 TASK = "press_button"
 
 
 class Processes:
-    """Nodes started as separate processes, each in its own process group, logged to files."""
+    """The demo's nodes, each a NodeProcess (own process group, log file), stopped in reverse at the end."""
 
     def __init__(self, logs: Path, env: dict[str, str]) -> None:
         self.logs, self.env, self.running = logs, env, []
-        logs.mkdir(parents=True, exist_ok=True)
 
-    def start(self, name: str, module: str, **params) -> subprocess.Popen:
-        args = [f"{k}:={json.dumps(v) if isinstance(v, bool) else v}" for k, v in params.items()]
-        ros_args = [a for pair in (("-p", x) for x in args) for a in pair]
-        log = open(self.logs / f"{name}.log", "wb")
-        proc = subprocess.Popen([sys.executable, "-m", module, "--ros-args", *ros_args], cwd=ROOT, env=self.env,
-                                stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
-        proc.name = name  # type: ignore[attr-defined]
-        self.running.append(proc)
-        return proc
+    def start(self, name: str, module: str, **params) -> NodeProcess:
+        process = NodeProcess(module, ros_params(**params), self.env, self.logs / f"{name}.log", name)
+        self.running.append(process)
+        return process
 
-    def stop(self, proc: subprocess.Popen, timeout: float = 15.0) -> int:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGINT)
-            try:
-                proc.wait(timeout=timeout)
-            except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait()
-        if proc in self.running:
-            self.running.remove(proc)
-        return proc.returncode
+    def stop(self, process: NodeProcess, timeout: float = 15.0) -> int | None:
+        if process in self.running:
+            self.running.remove(process)
+        return process.stop(timeout=timeout)
 
     def stop_all(self) -> None:
-        for proc in reversed(list(self.running)):
-            self.stop(proc)
+        for process in reversed(list(self.running)):
+            self.stop(process)
 
-    def check_alive(self, *procs: subprocess.Popen) -> None:
-        for proc in procs:
-            if proc.poll() is not None:
-                tail = (self.logs / f"{proc.name}.log").read_text(errors="replace")[-2000:]  # type: ignore[attr-defined]
-                raise SystemExit(f"demo: {proc.name} exited with {proc.returncode}:\n{tail}")  # type: ignore[attr-defined]
+    def check_alive(self, *processes: NodeProcess) -> None:
+        for process in processes:
+            if process.returncode is not None:
+                raise SystemExit(f"demo: {process.name} exited:\n{process.output()}")
 
 
-class Watcher:
+class Watcher(SideNode):
     """An rclpy node in the demo process that reads /clock and sim/score."""
 
     def __init__(self, domain: int) -> None:
-        import rclpy
         from rosgraph_msgs.msg import Clock
         from std_msgs.msg import Float64
 
         from .ros import qos
 
-        self.rclpy = rclpy
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context, domain_id=domain)
-        self.node = rclpy.create_node("demo_watcher", context=self.context)
-        from rclpy.executors import SingleThreadedExecutor
-
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
+        super().__init__(domain, "demo_watcher")
         self.sim_time = 0.0
         self.score: float | None = None
         self.node.create_subscription(Clock, "/clock", self._clock, qos.CLOCK)
         self.node.create_subscription(Float64, "sim/score", self._score, qos.LATCHED)
-        from diagnostic_msgs.msg import DiagnosticArray
-
-        self.policy_status = ""
-        self.node.create_subscription(DiagnosticArray, "diagnostics", self._diagnostics, qos.DIAGNOSTICS)
-
-    def _diagnostics(self, msg) -> None:
-        for status in msg.status:
-            if status.name == "policy":
-                self.policy_status = status.message
 
     def _clock(self, msg) -> None:
         self.sim_time = msg.clock.sec + msg.clock.nanosec * 1e-9
 
     def _score(self, msg) -> None:
         self.score = msg.data
-
-    def spin(self, seconds: float) -> None:
-        deadline = time.monotonic() + seconds
-        while time.monotonic() < deadline:
-            self.executor.spin_once(timeout_sec=0.05)
-
-    def close(self) -> None:
-        self.executor.shutdown()
-        self.node.destroy_node()
-        self.rclpy.try_shutdown(context=self.context)
 
 
 def step(title: str) -> None:
@@ -131,9 +89,7 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.output) if args.output else ROOT / "build" / "demo" / _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
     out.mkdir(parents=True, exist_ok=True)
     domain = int(os.environ.get("ROS_DOMAIN_ID") or random.randint(1, 100))
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1",
-               FASTRTPS_DEFAULT_PROFILES_FILE=os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE", str(ROOT / "config" / "fastdds_profile.xml")))
-    procs = Processes(out / "logs", env)
+    procs = Processes(out / "logs", ros_env(domain))
     watcher = Watcher(domain)
     cameras = dict(camera_width=96, camera_height=96, camera_rate_hz=10.0)
     try:
@@ -145,14 +101,14 @@ def main(argv: list[str] | None = None) -> int:
         teleop = procs.start("teleop", "fan_ros.nodes.teleop", source="scripted", drive_calibration=True,
                              freeze_name="demo_calibration", exit_when_done=True, duration_scale=args.duration_scale)
         deadline = time.monotonic() + 480
-        while teleop.poll() is None:
+        while teleop.returncode is None:
             procs.check_alive(bridge, calibrate)
             if time.monotonic() > deadline:
                 raise SystemExit("demo: the scripted calibration did not finish within 8 minutes")
-            watcher.spin(1.0)
+            watcher.spin_for(1.0)
         if teleop.returncode != 0:
             procs.check_alive(teleop)
-        procs.running.remove(teleop)
+        procs.stop(teleop)
         procs.stop(calibrate)
         procs.stop(bridge)
         stats_file = out / "stats" / "demo_calibration.json"
@@ -187,7 +143,6 @@ def main(argv: list[str] | None = None) -> int:
             watcher.score = None
             record = out / "bags" / f"deployment_{rollout}"
             # the policy and its statistics first: the simulated task starts the moment the bridge is up
-            watcher.policy_status = ""
             server = procs.start(f"stats_server_rollout{rollout}", "fan_ros.nodes.stats_server", stats_file=stats_file, record_dir=record)
             policy = procs.start(f"policy_rollout{rollout}", "fan_ros.nodes.policy", checkpoint=checkpoint, use_sim_time=True,
                                  record_dir=record)
@@ -198,8 +153,8 @@ def main(argv: list[str] | None = None) -> int:
                 procs.check_alive(server, policy)
                 if time.monotonic() > deadline:
                     raise SystemExit("demo: the policy did not come up within 60 s")
-                watcher.spin(0.2)
-            watcher.spin(1.5)
+                watcher.spin_for(0.2)
+            watcher.spin_for(1.5)
             watcher.sim_time = 0.0  # after the spins above drained any /clock left over from an earlier bridge
             bridge = procs.start(f"sim_bridge_rollout{rollout}", "sim_bridge.node", task=TASK, seed=seed, record_dir=record, **cameras)
             deadline = time.monotonic() + 120
@@ -207,12 +162,12 @@ def main(argv: list[str] | None = None) -> int:
                 procs.check_alive(bridge, server, policy)
                 if time.monotonic() > deadline:
                     raise SystemExit("demo: the rollout did not reach the task horizon within 2 minutes")
-                watcher.spin(0.2)
+                watcher.spin_for(0.2)
             procs.stop(policy)
             procs.stop(server)
             watcher.score = None
             procs.stop(bridge)  # publishes the final score as it shuts down
-            watcher.spin(1.0)
+            watcher.spin_for(1.0)
             if watcher.score is None:
                 raise SystemExit(f"demo: no final score from the bridge (see {procs.logs})")
             score = watcher.score

@@ -48,8 +48,6 @@ def fan_ros_cli():
 # -- ROS integration harness: real executables as separate processes, each test in its own ROS domain -----
 import itertools
 import os
-import signal
-import time
 
 _domains = itertools.count()
 
@@ -65,52 +63,9 @@ def ros_domain() -> int:
 
 
 def ros_env(domain: int, **extra: str) -> dict[str, str]:
-    env = dict(os.environ)
-    env.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")
-    profile = ROOT / "config" / "fastdds_profile.xml"
-    if profile.is_file():
-        env.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(profile))
-    env.update(extra)
-    return env
+    from fan_ros.ros.processes import ros_env as env_for
 
-
-class NodeProcess:
-    """One executable started as `python -m MODULE --ros-args ...` in its own process group."""
-
-    def __init__(self, module: str, ros_args: list[str], domain: int, log_dir: Path, name: str | None = None) -> None:
-        self.name = name or module.rsplit(".", 1)[-1]
-        self.log = log_dir / f"{self.name}.log"
-        self._log_file = open(self.log, "wb")
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", module, "--ros-args", *ros_args], cwd=ROOT, env=ros_env(domain),
-            stdout=self._log_file, stderr=subprocess.STDOUT, start_new_session=True,
-        )
-
-    def output(self) -> str:
-        if not self._log_file.closed:
-            self._log_file.flush()
-        return f"--- {self.name} (exit {self.proc.returncode}) log:\n" + self.log.read_text(errors="replace")[-4000:]
-
-    def wait(self, timeout: float) -> int:
-        return self.proc.wait(timeout=timeout)
-
-    def stop(self, sig: int = signal.SIGINT, timeout: float = 10.0) -> int | None:
-        """Signal the whole process group, then SIGKILL it if it has not exited in `timeout`."""
-        if self.proc.poll() is None:
-            try:
-                os.killpg(self.proc.pid, sig)
-                self.proc.wait(timeout=timeout)
-            except subprocess.TimeoutExpired:
-                os.killpg(self.proc.pid, signal.SIGKILL)
-                self.proc.wait(timeout=5)
-            except ProcessLookupError:
-                pass
-        try:  # children of the node, if any, go too
-            os.killpg(self.proc.pid, signal.SIGKILL)
-        except (ProcessLookupError, PermissionError):
-            pass
-        self._log_file.close()
-        return self.proc.returncode
+    return env_for(domain, **extra)
 
 
 @pytest.fixture
@@ -118,8 +73,11 @@ def launch(ros_domain, tmp_path):
     """launch(module, *ros_args) -> NodeProcess; every process is stopped (by process group) at teardown."""
     started: list[NodeProcess] = []
 
-    def start(module: str, *ros_args: str, name: str | None = None) -> NodeProcess:
-        process = NodeProcess(module, list(ros_args), ros_domain, tmp_path, name)
+    from fan_ros.ros.processes import NodeProcess
+
+    def start(module: str, *ros_args: str, name: str | None = None):
+        name = name or module.rsplit(".", 1)[-1]
+        process = NodeProcess(module, list(ros_args), ros_env(ros_domain), tmp_path / f"{name}.log", name)
         started.append(process)
         return process
 
@@ -129,42 +87,21 @@ def launch(ros_domain, tmp_path):
 
 
 class RosProbe:
-    """An rclpy node inside the test process, in the test's domain, with helpers to wait for things."""
+    """The test's own rclpy node (fan_ros.ros.processes.SideNode) in the test's domain, plus `collect`."""
 
     def __init__(self, domain: int) -> None:
-        import rclpy
-        from rclpy.executors import SingleThreadedExecutor
+        from fan_ros.ros.processes import SideNode
 
-        self.rclpy = rclpy
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context, domain_id=domain)
-        self.node = rclpy.create_node("test_probe", context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-
-    def spin_until(self, predicate, timeout: float, what: str = "condition") -> None:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if predicate():
-                return
-            self.executor.spin_once(timeout_sec=0.05)
-        if not predicate():
-            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
-
-    def spin_for(self, seconds: float) -> None:
-        deadline = time.monotonic() + seconds
-        while time.monotonic() < deadline:
-            self.executor.spin_once(timeout_sec=0.05)
+        self._side = SideNode(domain, "test_probe")
+        self.node = self._side.node
+        self.spin_until = self._side.spin_until
+        self.spin_for = self._side.spin_for
+        self.close = self._side.close
 
     def collect(self, msg_type, topic: str, qos) -> list:
         received: list = []
         self.node.create_subscription(msg_type, topic, received.append, qos)
         return received
-
-    def close(self) -> None:
-        self.executor.shutdown()
-        self.node.destroy_node()
-        self.rclpy.try_shutdown(context=self.context)
 
 
 @pytest.fixture
