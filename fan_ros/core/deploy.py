@@ -94,7 +94,7 @@ class ActionPipeline:
         delta = ~self.gripper
         action[delta] = np.clip(action[delta], -self.max_delta, self.max_delta)
         targets = self.embodiment.joint_targets(action, measured)
-        targets = np.clip(targets, self.lower, self.upper)
+        targets = self.embodiment.within_limits(targets)
         if self.single_arm:  # the inactive arm stays exactly where it is, gripper included
             inactive = ~self.embodiment.single_arm_mask
             targets[inactive] = np.clip(measured[inactive], self.lower[inactive], self.upper[inactive])
@@ -106,5 +106,4 @@ class ActionPipeline:
 
     def hold(self, measured: np.ndarray) -> np.ndarray:
         """Targets that keep the robot where it is."""
-        measured = self.embodiment.check_vector(measured, "measured state")
-        return np.clip(measured, self.lower, self.upper)
+        return self.embodiment.within_limits(measured)

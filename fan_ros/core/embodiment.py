@@ -166,6 +166,10 @@ class Embodiment:
         measured = self.check_vector(measured, "measured state")
         return np.where(self.gripper_mask, action, measured + action)
 
+    def within_limits(self, positions: np.ndarray) -> np.ndarray:
+        """Joint positions and gripper openings (..., D) clamped to the limits (the driver's soft limits are not enough)."""
+        return np.clip(self.check_vector(positions, "joint positions"), self.lower_limits, self.upper_limits)
+
     def clamp_single_arm(self, action: np.ndarray) -> np.ndarray:
         """Zero the inactive arm's dims, as the paper does for single-arm tasks."""
         action = self.check_vector(action, "action")

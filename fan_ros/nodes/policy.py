@@ -214,8 +214,7 @@ class PolicyNode(Node):
         self.hold_reason = reason
         self.chunk = None
         if measured is not None:  # without any measurement there is nothing safe to command; the driver holds
-            targets = np.clip(measured, self.embodiment.lower_limits, self.embodiment.upper_limits)
-            self._publish_targets(targets)
+            self._publish_targets(self.embodiment.within_limits(measured))
 
     def _publish_targets(self, targets: np.ndarray) -> None:
         stamp = self.get_clock().now().to_msg()

@@ -249,7 +249,7 @@ class Teleop(Node):
     # -- output ---------------------------------------------------------------------------------------------
     def _send(self, command: np.ndarray, *, action: bool = True, single_arm: bool = False) -> None:
         """Publish the per-arm commands (clamped to the joint limits) and, unless holding, teleop/action."""
-        command = np.clip(np.asarray(command, dtype=np.float64), self.emb.lower_limits, self.emb.upper_limits)
+        command = self.emb.within_limits(command)
         stamp = self.get_clock().now().to_msg()
         for arm in self.emb.arms:
             msg = joint_state(self.arm_names, command[self.emb.arm_slice(arm)], stamp)
@@ -552,7 +552,7 @@ class Teleop(Node):
             command = measured.copy()
             for arm, values in self.latest_command.items():
                 command[self.emb.arm_slice(arm)] = values
-            self.last_command = np.clip(command, self.emb.lower_limits, self.emb.upper_limits)
+            self.last_command = self.emb.within_limits(command)
             self._send_action(self.emb.hybrid_action(self.last_command, measured), bool(self.single_arm), stamp)
         if self.replay_index >= len(self.events):
             self._finish(0, f"replayed {len(self.events)} {self.replay_mode}")
