@@ -390,6 +390,16 @@ class BimanualWorld:
                                physicsClientId=self._cid)
         return np.array(state[4]), np.array(state[5])
 
+    def forward_kinematics(self, arm: str, positions: np.ndarray, link: str = "tcp") -> np.ndarray:
+        """World positions (T, 3) of an arm's link for joint positions (T, 7), as a robot computes its tcp from
+        its joint states. Resets the arm to each row: use a world kept for this (it moves the arm)."""
+        positions = np.atleast_2d(np.asarray(positions, dtype=np.float64))
+        out = np.empty((len(positions), 3))
+        for i, q in enumerate(positions):
+            self._reset_arm(arm, q)
+            out[i] = self.link_pose(arm, link)[0]
+        return out
+
     def inverse_kinematics(self, arm: str, position: Sequence[float], orientation: Sequence[float],
                            seed: Sequence[float], link: str = "tcp", iterations: int = 3) -> np.ndarray:
         """joint1..6 (rad, clamped to the limits) that put `link` at the world `position` / `orientation`
