@@ -12,7 +12,7 @@ import yaml
 from .core.embodiment import Embodiment
 from .core.errors import EmbodimentError
 
-__all__ = ["config_dir", "load_embodiment", "DEFAULT_EMBODIMENT", "read_yaml"]
+__all__ = ["config_dir", "load_embodiment", "load_layout", "DEFAULT_EMBODIMENT", "read_yaml"]
 
 DEFAULT_EMBODIMENT = "piper_x_bimanual"
 
@@ -48,3 +48,17 @@ def load_embodiment(name_or_path: str | os.PathLike[str] = DEFAULT_EMBODIMENT) -
     if path.suffix not in (".yaml", ".yml"):
         path = config_dir() / "embodiment" / f"{name_or_path}.yaml"
     return Embodiment.from_mapping(read_yaml(path), str(path))
+
+
+def load_layout(name_or_path: str | os.PathLike[str], embodiment: Embodiment | None = None):
+    """A peer layout (fan_ros.core.layout.PeerLayout) by name (config/openpi/<name>_layout.yaml) or by path."""
+    from .core.layout import PeerLayout
+
+    path = Path(name_or_path)
+    if path.suffix not in (".yaml", ".yml"):
+        path = config_dir() / "openpi" / f"{name_or_path}_layout.yaml"
+        if not path.is_file():
+            known = sorted(p.name[: -len("_layout.yaml")] for p in (config_dir() / "openpi").glob("*_layout.yaml"))
+            raise FileNotFoundError(f"{path}: no such layout (known layouts: {known}, or give a .yaml path)")
+    embodiment = embodiment or load_embodiment()
+    return PeerLayout.from_mapping(read_yaml(path), embodiment.names, embodiment.gripper_mask, str(path))

@@ -1,0 +1,169 @@
+"""What crosses the wire between the robot (policy node) and a policy server speaking openpi's protocol.
+
+The observation is openpi's ALOHA dict: `state` (14,), `images` {peer camera key: uint8 (3, H, W)}, `prompt`;
+the reply holds `actions` (H, 14). Both sides agree on two things, checked through the server's metadata:
+- the layout (core.layout.PeerLayout): the wire is always in the peer's conventions;
+- who normalizes (`normalization`):
+  * 'node': the robot normalizes the state and denormalizes the actions; the server's model sees and emits
+    normalized values and the server applies no statistics (identity);
+  * 'server': the wire carries physical values; the server normalizes with the frozen statistics.
+  In both modes the statistics are the frozen FAN file, carried into the peer layout (PeerLayout.peer_stats),
+  so a norm_stats.json exported with the same layout normalizes exactly like the node does.
+
+`OpenpiCodec` is used by both ends, mirror-symmetric: the robot encodes observations and decodes actions,
+the server (`fan_ros serve`) decodes observations and encodes actions. Internally every chunk handed to the
+robot's deploy pipeline is FAN-normalized in FAN's own layout, whatever the wire carried.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Mapping
+
+import numpy as np
+
+from .errors import DimensionError, MissingKeyError, NonFiniteError
+from .layout import PeerLayout
+from .normalizer import check_finite
+from .stats_file import NormStats
+
+__all__ = ["OpenpiCodec", "NORMALIZATION_MODES", "METADATA_KEYS", "check_server_metadata"]
+
+NORMALIZATION_MODES = ("node", "server")
+
+#: The keys of the server metadata FAN relies on (an openpi server gets them from its TrainConfig's
+#: policy_metadata; `fan_ros serve` sends them itself).
+METADATA_KEYS = {
+    "fingerprint": "fan_stats_fingerprint",
+    "normalization": "fan_normalization",
+    "layout": "fan_layout",
+    "layout_fingerprint": "fan_layout_fingerprint",
+}
+
+
+def check_server_metadata(metadata: Any, *, stats_fingerprint: str, normalization: str, layout: PeerLayout) -> str:
+    """'' when a server with this metadata may drive the robot under these statistics, else why not.
+
+    The stats fingerprint is required (a server that does not say under which statistics its model acts is
+    refused); normalization and layout, when the server states them, must equal ours."""
+    if not isinstance(metadata, Mapping):
+        return f"server metadata is not a mapping ({type(metadata).__name__})"
+    served = metadata.get(METADATA_KEYS["fingerprint"])
+    if not served:
+        return (f"server metadata has no '{METADATA_KEYS['fingerprint']}': it does not say which statistics its model "
+                "was trained under (openpi: set policy_metadata in the TrainConfig)")
+    if served != stats_fingerprint:
+        return f"server's model was trained under {served} but the statistics here are {stats_fingerprint}"
+    mode = metadata.get(METADATA_KEYS["normalization"])
+    if mode is not None and mode != normalization:
+        return f"server normalizes in mode '{mode}' but this node is configured with normalization '{normalization}'"
+    theirs = metadata.get(METADATA_KEYS["layout_fingerprint"])
+    if theirs is not None and theirs != layout.fingerprint:
+        return (f"server speaks layout '{metadata.get(METADATA_KEYS['layout'], '?')}' ({theirs}) but this node uses "
+                f"'{layout.name}' ({layout.fingerprint})")
+    return ""
+
+
+class OpenpiCodec:
+    """Observation/action conversion for one (statistics, layout, normalization) agreement.
+
+    `stats` may be None only for normalization 'node' with an identity layout (nothing to convert)."""
+
+    def __init__(self, stats: NormStats | None, layout: PeerLayout, normalization: str) -> None:
+        if normalization not in NORMALIZATION_MODES:
+            raise ValueError(f"normalization must be one of {NORMALIZATION_MODES}, not {normalization!r}")
+        self.layout = layout
+        self.normalization = normalization
+        self.stats = stats
+        self.passthrough = normalization == "node" and layout.is_identity
+        if stats is None and not self.passthrough:
+            raise ValueError(f"statistics are needed for normalization '{normalization}' with layout '{layout.name}'")
+        self.dim = len(layout.names)
+        if stats is not None:
+            peer = layout.peer_stats(stats)
+            self.fan_state = stats.normalizer("state", warn=False)
+            self.fan_action = stats.normalizer("action", warn=False)
+            self.peer_state = peer.normalizer("state", warn=False)
+            self.peer_action = peer.normalizer("action", warn=False)
+
+    @property
+    def fingerprint(self) -> str | None:
+        return None if self.stats is None else self.stats.fingerprint
+
+    # -- robot side -----------------------------------------------------------------------------------------
+    def encode_observation(self, state: np.ndarray, images: Mapping[str, np.ndarray], prompt: str) -> dict[str, Any]:
+        """Physical state (14,) in FAN's layout and HWC uint8 images by our camera name -> the wire dict."""
+        if self.stats is None:
+            raise ValueError("the robot side needs the statistics to encode observations")
+        state = self._vector(state, "state")
+        if self.passthrough:
+            wire = self.fan_state.normalize(state)
+        else:
+            wire = self.layout.to_peer(state)
+            if self.normalization == "node":
+                wire = self.peer_state.normalize(wire)
+        out_images = {}
+        for ours, peer in self.layout.cameras:
+            if ours not in images:
+                raise MissingKeyError(f"observation: no image from camera '{ours}' (the layout maps it to '{peer}')")
+            image = np.asarray(images[ours])
+            if image.dtype != np.uint8 or image.ndim != 3 or image.shape[2] != 3:
+                raise DimensionError(f"camera '{ours}': expected an (H, W, 3) uint8 image, got {image.shape} {image.dtype}")
+            out_images[peer] = np.ascontiguousarray(image.transpose(2, 0, 1))
+        return {"state": np.asarray(wire, dtype=np.float64), "images": out_images, "prompt": str(prompt)}
+
+    def decode_actions(self, reply: Any) -> np.ndarray:
+        """The server's reply -> (H, 14) actions, FAN-normalized in FAN's layout (what the deploy pipeline takes)."""
+        if not isinstance(reply, Mapping) or "actions" not in reply:
+            raise MissingKeyError(f"server reply has no 'actions' (keys: {sorted(reply) if isinstance(reply, Mapping) else type(reply).__name__})")
+        actions = np.asarray(reply["actions"], dtype=np.float64)
+        if actions.ndim == 1:
+            actions = actions[None, :]
+        if actions.ndim != 2 or actions.shape[1] != self.dim or actions.shape[0] < 1:
+            raise DimensionError(f"server reply 'actions' has shape {actions.shape}; expected (H, {self.dim})")
+        if not np.all(np.isfinite(actions)):
+            raise NonFiniteError("server reply 'actions' holds NaN or Inf")
+        if self.passthrough:
+            return actions
+        physical = actions if self.normalization == "server" else self.peer_action.denormalize(actions)
+        return self.fan_action.normalize(self.layout.from_peer(physical))
+
+    # -- server side ----------------------------------------------------------------------------------------
+    def decode_observation(self, observation: Any) -> dict[str, Any]:
+        """The wire dict -> what a fan_ros backend takes: 'state' FAN-normalized (14,), 'images' by our camera
+        name (as sent, CHW uint8), 'prompt', and any other keys passed through unchanged."""
+        if not isinstance(observation, Mapping):
+            raise DimensionError(f"observation must be a mapping, got {type(observation).__name__}")
+        if "state" not in observation:
+            raise MissingKeyError(f"observation has no 'state' (keys: {sorted(observation)})")
+        wire = self._vector(observation["state"], "observation 'state'")
+        if self.passthrough:
+            state = wire
+        else:
+            physical = wire if self.normalization == "server" else self.peer_state.denormalize(wire)
+            state = self.fan_state.normalize(self.layout.from_peer(physical))
+        by_peer = {peer: ours for ours, peer in self.layout.cameras}
+        images = observation.get("images", {})
+        if not isinstance(images, Mapping):
+            raise DimensionError("observation 'images' must be a mapping of camera key -> image")
+        out = {k: v for k, v in observation.items() if k not in ("state", "images")}
+        out["state"] = state
+        out["images"] = {by_peer.get(str(k), str(k)): v for k, v in images.items()}
+        return out
+
+    def encode_actions(self, normalized: np.ndarray) -> dict[str, Any]:
+        """A backend's (H, 14) FAN-normalized chunk -> the wire reply."""
+        chunk = np.asarray(normalized, dtype=np.float64)
+        if chunk.ndim != 2 or chunk.shape[1] != self.dim:
+            raise DimensionError(f"policy output has shape {chunk.shape}; expected (H, {self.dim})")
+        check_finite(chunk, self.layout.names, "policy output")
+        if self.passthrough:
+            return {"actions": chunk}
+        peer = self.layout.to_peer(self.fan_action.denormalize(chunk))
+        return {"actions": peer if self.normalization == "server" else self.peer_action.normalize(peer)}
+
+    def _vector(self, values: Any, what: str) -> np.ndarray:
+        arr = np.asarray(values, dtype=np.float64).reshape(-1) if np.ndim(values) <= 1 else None
+        if arr is None or arr.shape != (self.dim,):
+            raise DimensionError(f"{what}: expected {self.dim} values, got shape {np.shape(values)}")
+        check_finite(arr, self.layout.names, what)
+        return arr
