@@ -158,3 +158,97 @@ class FollowerRobot:
 @pytest.fixture
 def follower(probe):
     return FollowerRobot(probe)
+
+
+# -- `fan_ros serve` as a real process (openpi's websocket protocol), for the openpi backend tests -----------
+import signal
+import socket
+import time
+import urllib.request
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that nothing listens on right now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class ServeProcess:
+    """`fan_ros serve CHECKPOINT --host 127.0.0.1 --port PORT ...` in its own process group, log to a file."""
+
+    def __init__(self, checkpoint, port: int, log: Path, *args: str) -> None:
+        self.port = port
+        self.url = f"ws://127.0.0.1:{port}"
+        self.log = log
+        self._log_file = open(log, "ab")
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "fan_ros.cli.main", "serve", str(checkpoint), "--host", "127.0.0.1", "--port", str(port), *args],
+            cwd=ROOT, stdout=self._log_file, stderr=subprocess.STDOUT, start_new_session=True,
+        )
+
+    def output(self) -> str:
+        self._log_file.flush()
+        return f"--- fan_ros serve (exit {self.proc.poll()}) log:\n" + self.log.read_text(errors="replace")[-4000:]
+
+    def healthy(self) -> bool:
+        try:
+            with urllib.request.urlopen(f"http://127.0.0.1:{self.port}/healthz", timeout=1.0) as response:
+                return response.status == 200
+        except OSError:
+            return False
+
+    def wait_healthy(self, timeout: float = 60.0) -> "ServeProcess":
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if self.proc.poll() is not None:
+                raise AssertionError(f"fan_ros serve exited early\n{self.output()}")
+            if self.healthy():
+                return self
+            time.sleep(0.2)
+        raise AssertionError(f"fan_ros serve not healthy after {timeout} s\n{self.output()}")
+
+    def stop(self, sig: int = signal.SIGINT, timeout: float = 10.0) -> int | None:
+        if self.proc.poll() is None:
+            try:
+                os.killpg(self.proc.pid, sig)
+                self.proc.wait(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                os.killpg(self.proc.pid, signal.SIGKILL)
+                self.proc.wait(timeout=5)
+            except ProcessLookupError:
+                pass
+        try:
+            os.killpg(self.proc.pid, signal.SIGKILL)
+        except (ProcessLookupError, PermissionError):
+            pass
+        self._log_file.close()
+        return self.proc.returncode
+
+
+@pytest.fixture
+def fan_serve(tmp_path):
+    """fan_serve(checkpoint, *args, port=None) -> ServeProcess (healthy); all are stopped at teardown."""
+    started: list[ServeProcess] = []
+
+    def start(checkpoint, *args: str, port: int | None = None, wait: bool = True) -> ServeProcess:
+        server = ServeProcess(checkpoint, port or free_port(), tmp_path / f"serve_{len(started)}.log", *args)
+        started.append(server)
+        return server.wait_healthy() if wait else server
+
+    yield start
+    for server in reversed(started):
+        server.stop()
+
+
+def make_mlp_checkpoint(folder: Path, fingerprint: str, chunk: int = 4, seed: int = 0, single_arm: bool = True) -> Path:
+    """A small deterministic (MLP) checkpoint with random weights under `fingerprint` (no training needed)."""
+    import torch
+
+    from fan_ros.policy.checkpoint import CheckpointMetadata, save_checkpoint
+    from fan_ros.policy.models import build_model
+
+    torch.manual_seed(seed)
+    model = build_model({"kind": "mlp", "state_dim": 14, "action_dim": 14, "chunk": chunk, "hidden": 32, "layers": 2})
+    save_checkpoint(folder, model.state_dict(), CheckpointMetadata(fingerprint, "FAN", model.config(), ("press_button",), single_arm))
+    return folder

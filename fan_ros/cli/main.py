@@ -22,11 +22,12 @@ typical session:
   fan_ros bag info bags/tasks/push_box.mcap
   fan_ros bag recover crashed.mcap -o recovered.mcap
   fan_ros sim demos --task press_button -n 20 -o bags/demos                      # expert demonstrations
+  fan_ros serve build/policies/press_button --port 8000                          # openpi protocol server
 """
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from . import bag_cmd, run_cmd, sim_cmd, stats_cmd
+    from . import bag_cmd, run_cmd, serve_cmd, sim_cmd, stats_cmd
 
     parser = argparse.ArgumentParser(
         prog="fan_ros",
@@ -40,6 +41,7 @@ def build_parser() -> argparse.ArgumentParser:
     bag_cmd.register(sub)
     run_cmd.register(sub)
     sim_cmd.register(sub)
+    serve_cmd.register(sub)
     return parser
 
 

@@ -1,0 +1,53 @@
+"""`fan_ros serve`: serve a fan_ros checkpoint over openpi's websocket protocol."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "serve", formatter_class=argparse.RawDescriptionHelpFormatter,
+        help="serve a checkpoint over openpi's websocket protocol (for `policy` with backend:=openpi)",
+        description="Serve a fan_ros policy checkpoint over openpi's websocket protocol (msgpack with numpy arrays, "
+        "metadata with the statistics' fingerprint on connect, GET /healthz, errors as a text frame), so a robot PC "
+        "runs `policy` with backend:=openpi against a model on another machine; openpi-client talks to it too.",
+        epilog="""\
+normalization (choose the same on the robot; the robot refuses a server that says otherwise):
+  node    the robot normalizes the state and denormalizes the actions; this server applies no statistics
+  server  the wire carries physical values; this server normalizes with --stats (the checkpoint's statistics)
+layout: the wire's conventions (config/openpi/<name>_layout.yaml or a path): 'fan' (default, FAN's own) or
+'aloha' (openpi's ALOHA signs and 0=open..1=closed gripper). A non-identity layout needs --stats in node mode too.
+
+examples:
+  fan_ros serve build/policies/press_button --port 8000
+  fan_ros serve build/policies/press_button --normalization server --stats config/stats/sample_calibration.json \\
+      --layout aloha --host 0.0.0.0
+  curl http://localhost:8000/healthz
+""")
+    p.add_argument("checkpoint", metavar="CHECKPOINT", help="checkpoint folder (model.safetensors + metadata.json)")
+    p.add_argument("--port", type=int, default=8000, help="TCP port (default 8000; 0 = any free port, printed)")
+    p.add_argument("--host", default="0.0.0.0", help="address to listen on (default 0.0.0.0, every interface)")
+    p.add_argument("--normalization", choices=("node", "server"), default="node", help="who normalizes (default node)")
+    p.add_argument("--stats", metavar="STATS.json", help="the frozen statistics (fingerprint must equal the checkpoint's)")
+    p.add_argument("--layout", default="fan", help="wire layout name or YAML path (default fan)")
+    p.set_defaults(func=cmd_serve)
+
+
+def cmd_serve(args: argparse.Namespace) -> int:
+    from ..config import load_layout
+    from ..core.stats_file import NormStats
+    from ..policy.serving import ServedPolicy, serve
+
+    stats = NormStats.load(args.stats) if args.stats else None
+    policy = ServedPolicy(args.checkpoint, args.normalization, load_layout(args.layout), stats)
+    meta = policy.metadata
+
+    def ready(port: int) -> None:
+        print(f"fan_ros serve: {args.checkpoint} on ws://{args.host}:{port} (statistics {meta['fan_stats_fingerprint']}, "
+              f"normalization {args.normalization}, layout {meta['fan_layout']}, horizon {meta['action_horizon']}); "
+              f"GET /healthz", flush=True)
+
+    serve(policy, args.host, args.port, ready)
+    print("fan_ros serve: stopped", flush=True)
+    return 0

@@ -1,0 +1,128 @@
+"""`fan_ros serve`: a fan_ros checkpoint behind openpi's websocket protocol, for a robot PC on another machine.
+
+The protocol is openpi's (`openpi.serving.websocket_policy_server`, spoken by `openpi-client`):
+- on connect the server sends its metadata, msgpack-packed with openpi_client.msgpack_numpy;
+- each request is a packed observation dict, each reply the packed dict with an `actions` array (H, 14) and
+  `server_timing` {`infer_ms`: the model's own time};
+- an error is answered with the traceback as a text frame, then the connection is closed (1011);
+- `GET /healthz` answers 200 OK (a plain HTTP request, no websocket).
+The metadata carries what the robot checks before acting: `fan_stats_fingerprint` (the checkpoint's),
+`fan_normalization`, `fan_layout` and `fan_layout_fingerprint`, plus the action horizon and dims.
+
+The model runs through `make_backend("torch", checkpoint=...)`, unchanged: `ServedPolicy` converts the wire
+(peer layout; normalized or physical) to what the backend takes (FAN-normalized, FAN layout) and back with
+core.wire.OpenpiCodec. Inference runs in a worker thread, one request at a time, so `/healthz` stays live.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import http
+import threading
+import time
+import traceback
+from typing import Any, Callable
+
+from ..core.layout import PeerLayout
+from ..core.stats_file import NormStats
+from ..core.wire import METADATA_KEYS, OpenpiCodec
+from .backends import make_backend
+from .checkpoint import CheckpointError
+
+__all__ = ["ServedPolicy", "serve"]
+
+
+class ServedPolicy:
+    """A checkpoint under one (normalization, layout) agreement; `infer(observation) -> reply dict`."""
+
+    def __init__(self, checkpoint: str, normalization: str, layout: PeerLayout, stats: NormStats | None = None) -> None:
+        if normalization not in ("node", "server"):
+            raise ValueError(f"--normalization must be 'node' or 'server', not {normalization!r}")
+        self.backend = make_backend("torch", checkpoint=checkpoint)
+        meta = self.backend.metadata
+        if stats is not None:
+            stats.require_fingerprint(meta.fingerprint, f"checkpoint {checkpoint}")
+        if stats is None and not (normalization == "node" and layout.is_identity):
+            need = "--normalization server" if normalization == "server" else f"layout '{layout.name}' (not the identity)"
+            raise CheckpointError(f"{need} needs --stats FILE: the frozen statistics {meta.fingerprint} the model was trained under")
+        self.codec = OpenpiCodec(stats, layout, normalization)
+        self.checkpoint = str(checkpoint)
+        self._lock = threading.Lock()
+        self.metadata: dict[str, Any] = {
+            METADATA_KEYS["fingerprint"]: meta.fingerprint,
+            METADATA_KEYS["normalization"]: normalization,
+            METADATA_KEYS["layout"]: layout.name,
+            METADATA_KEYS["layout_fingerprint"]: layout.fingerprint,
+            "server": "fan_ros serve",
+            "protocol": meta.protocol,
+            "tasks": list(meta.tasks),
+            "single_arm": meta.single_arm,
+            "embodiment": meta.embodiment,
+            "action_dim": len(layout.names),
+            "action_horizon": int(meta.model.get("chunk", 1)),
+            "names": list(layout.names),
+            "cameras": [peer for _, peer in layout.cameras],
+            "model": dict(meta.model),
+        }
+
+    def infer(self, observation: Any) -> dict[str, Any]:
+        inputs = self.codec.decode_observation(observation)
+        if "task" not in inputs and inputs.get("prompt"):
+            inputs["task"] = inputs["prompt"]  # fan_ros models name their task; the prompt carries it
+        with self._lock:
+            started = time.perf_counter()
+            chunk = self.backend.infer(inputs)
+            infer_ms = (time.perf_counter() - started) * 1e3
+        reply = self.codec.encode_actions(chunk)
+        reply["server_timing"] = {"infer_ms": infer_ms}
+        return reply
+
+
+async def _serve(policy: ServedPolicy, host: str, port: int, ready: Callable[[int], None], stop: asyncio.Event) -> None:
+    import websockets
+    import websockets.asyncio.server as ws_server
+    from openpi_client import msgpack_numpy
+
+    def health(connection: Any, request: Any) -> Any:
+        if request.path == "/healthz":
+            return connection.respond(http.HTTPStatus.OK, "OK\n")
+        return None
+
+    async def handler(websocket: Any) -> None:
+        packer = msgpack_numpy.Packer()
+        await websocket.send(packer.pack(policy.metadata))
+        while True:
+            try:
+                observation = msgpack_numpy.unpackb(await websocket.recv())
+                reply = await asyncio.to_thread(policy.infer, observation)
+                await websocket.send(packer.pack(reply))
+            except websockets.ConnectionClosed:
+                return
+            except Exception:  # noqa: BLE001 - every failure goes back to the client as openpi's servers do
+                text = traceback.format_exc()
+                print(f"fan_ros serve: request from {websocket.remote_address} failed:\n{text}", flush=True)
+                try:
+                    await websocket.send(text)
+                    await websocket.close(code=1011, reason="Internal server error. Traceback included in previous frame.")
+                except websockets.ConnectionClosed:
+                    pass
+                return
+
+    async with ws_server.serve(handler, host, port, compression=None, max_size=None, process_request=health) as server:
+        bound = next(iter(server.sockets)).getsockname()[1]
+        ready(bound)
+        await stop.wait()
+
+
+def serve(policy: ServedPolicy, host: str = "0.0.0.0", port: int = 8000, ready: Callable[[int], None] | None = None) -> None:
+    """Serve until interrupted (SIGINT/SIGTERM end it cleanly)."""
+    import signal
+
+    async def main() -> None:
+        stop = asyncio.Event()
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, stop.set)
+        await _serve(policy, host, port, ready or (lambda p: None), stop)
+
+    asyncio.run(main())

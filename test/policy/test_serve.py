@@ -1,0 +1,88 @@
+"""`fan_ros serve` as a real process, spoken to with the real openpi-client: metadata with the fingerprint,
+actions equal to the model run in-process (both normalization modes, FAN and ALOHA layouts), GET /healthz,
+errors as a text frame, refused configurations."""
+
+import numpy as np
+import pytest
+from openpi_client.websocket_client_policy import WebsocketClientPolicy
+
+from conftest import ROOT, make_mlp_checkpoint, run_fan_ros
+
+SAMPLE = ROOT / "config" / "stats" / "sample_calibration.json"
+
+
+@pytest.fixture(scope="module")
+def stats():
+    from fan_ros.core.stats_file import NormStats
+
+    return NormStats.load(SAMPLE)
+
+
+@pytest.fixture(scope="module")
+def mlp(tmp_path_factory, stats):
+    return make_mlp_checkpoint(tmp_path_factory.mktemp("serve") / "mlp", stats.fingerprint)
+
+
+def observation(state, size=(3, 16, 16)):
+    cams = ("cam_high", "cam_low", "cam_left_wrist", "cam_right_wrist")
+    return {"state": state, "images": {c: np.zeros(size, np.uint8) for c in cams}, "prompt": "press_button"}
+
+
+def local_chunk(checkpoint, normalized_state):
+    from fan_ros.policy.backends import make_backend
+
+    return make_backend("torch", checkpoint=str(checkpoint)).infer({"state": normalized_state})
+
+
+def test_node_mode_serves_the_models_own_chunk(fan_serve, mlp, stats):
+    server = fan_serve(mlp)
+    client = WebsocketClientPolicy(host=server.url)
+    meta = client.get_server_metadata()
+    assert meta["fan_stats_fingerprint"] == stats.fingerprint
+    assert (meta["fan_normalization"], meta["fan_layout"], meta["action_horizon"], meta["action_dim"]) == ("node", "fan", 4, 14)
+    normalized = np.linspace(-0.9, 0.9, 14)
+    reply = client.infer(observation(normalized))
+    assert reply["actions"].shape == (4, 14)
+    assert np.allclose(reply["actions"], local_chunk(mlp, normalized), rtol=0, atol=1e-6)
+    assert reply["server_timing"]["infer_ms"] > 0
+    assert server.healthy()
+
+
+def test_server_mode_with_the_aloha_layout_speaks_physical_peer_values(fan_serve, mlp, stats, embodiment):
+    from fan_ros.config import load_layout
+
+    layout = load_layout("aloha", embodiment)
+    server = fan_serve(mlp, "--normalization", "server", "--stats", str(SAMPLE), "--layout", "aloha")
+    client = WebsocketClientPolicy(host=server.url)
+    meta = client.get_server_metadata()
+    assert (meta["fan_normalization"], meta["fan_layout"], meta["fan_layout_fingerprint"]) == ("server", "aloha", layout.fingerprint)
+    physical = 0.5 * (embodiment.lower_limits + embodiment.upper_limits)
+    reply = client.infer(observation(layout.to_peer(physical)))
+    fan_chunk = local_chunk(mlp, stats.normalizer("state", warn=False).normalize(physical))
+    expected = layout.to_peer(stats.normalizer("action", warn=False).denormalize(fan_chunk))
+    assert np.allclose(reply["actions"], expected, rtol=0, atol=1e-6)
+
+
+def test_a_bad_observation_comes_back_as_a_text_frame_and_the_server_keeps_serving(fan_serve, mlp):
+    server = fan_serve(mlp)
+    client = WebsocketClientPolicy(host=server.url)
+    with pytest.raises(RuntimeError, match="observation has no 'state'"):
+        client.infer({"images": {}})
+    assert server.proc.poll() is None and server.healthy()
+    again = WebsocketClientPolicy(host=server.url)  # a new connection is served as before
+    assert again.infer(observation(np.zeros(14)))["actions"].shape == (4, 14)
+
+
+def test_refused_configurations(mlp, tmp_path, stats):
+    from fan_ros.core.stats_file import NormStats
+
+    other = NormStats(stats.action.expanded(2.5), stats.state, "FAN-exp", {"derived_from": stats.fingerprint})
+    other_path = other.save(tmp_path / "other.json")
+    code, _, err = run_fan_ros("serve", mlp, "--normalization", "server", "--stats", other_path, "--port", "0")
+    assert code == 2 and "refusing to mix coordinate systems" in err and other.fingerprint in err
+    code, _, err = run_fan_ros("serve", mlp, "--normalization", "server", "--port", "0")
+    assert code == 2 and "needs --stats" in err
+    code, _, err = run_fan_ros("serve", mlp, "--layout", "aloha", "--port", "0")
+    assert code == 2 and "needs --stats" in err
+    code, _, err = run_fan_ros("serve", tmp_path / "nothing", "--port", "0")
+    assert code == 2 and "metadata.json" in err
