@@ -297,6 +297,42 @@ def button_urdf() -> str:
     return "".join(parts)
 
 
+#: The cup stand-in of hang_cup: a ring (its handle) of RING_SEGMENTS boxes around a circle of RING_RADIUS
+#: (the wire's centre line), the wire RING_WIRE = (radial width, height).
+RING_RADIUS, RING_WIRE, RING_SEGMENTS = 0.035, (0.008, 0.012), 16
+#: The mug rack: a post on a base plate and one peg from the post's side, tilted up RACK_PEG_TILT towards +y.
+RACK_BASE = (0.10, 0.10, 0.012)
+RACK_POST = (0.012, 0.20)  # radius, height above the base plate's bottom
+RACK_PEG = (0.0065, 0.10)  # radius, length from the post's axis
+RACK_PEG_Z = 0.09  # the peg's root (on the post's axis) above the rack's bottom
+RACK_PEG_TILT = math.radians(30)
+
+
+def ring_urdf() -> str:
+    rw, rh = RING_WIRE
+    seg = 2 * RING_RADIUS * math.tan(math.pi / RING_SEGMENTS) + 0.001  # segments overlap slightly at the joints
+    shapes = [Shape("box", (rw, seg, rh), (RING_RADIUS * math.cos(a), RING_RADIUS * math.sin(a), 0), (0, 0, a),
+                    rgba=(0.25, 0.45, 0.85, 1.0))
+              for a in (2 * math.pi * i / RING_SEGMENTS for i in range(RING_SEGMENTS))]
+    inertia = Shape("cylinder", (RING_RADIUS, rh))
+    return _single("ring", 0.04, shapes, inertia,
+                   comment=f"A ring (the cup's handle; r {RING_RADIUS * 100:g} cm), origin at its centre, segment 0 at +x; ")
+
+
+def rack_urdf() -> str:
+    bx, by, bz = RACK_BASE
+    r, h = RACK_POST
+    pr, pl = RACK_PEG
+    t = RACK_PEG_TILT
+    wood = (0.45, 0.30, 0.18, 1.0)
+    shapes = [Shape("box", RACK_BASE, (0, 0, bz / 2), rgba=wood),
+              Shape("cylinder", (r, h - bz), (0, 0, bz + (h - bz) / 2), rgba=wood),
+              # the peg's axis: from (0, 0, RACK_PEG_Z) along (0, cos t, sin t)
+              Shape("cylinder", (pr, pl), (0, pl / 2 * math.cos(t), RACK_PEG_Z + pl / 2 * math.sin(t)),
+                    (-(math.pi / 2 - t), 0, 0), rgba=SILVER)]
+    return _single("rack", 0.0, shapes, comment="A mug rack (loaded fixed): post and one peg, origin at its bottom centre; ")
+
+
 def generate() -> dict[str, str]:
     """file name -> text of every asset."""
     return {
@@ -307,6 +343,8 @@ def generate() -> dict[str, str]:
         "cola.urdf": cola_urdf(),
         "bowl.urdf": bowl_urdf(),
         "button.urdf": button_urdf(),
+        "ring.urdf": ring_urdf(),
+        "rack.urdf": rack_urdf(),
     }
 
 

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .assets_gen import BOWL_RADIUS, BUTTON_BASE, COLA, CUBE, TABLE_HEIGHT
+from .assets_gen import (BOWL_RADIUS, BUTTON_BASE, COLA, CUBE, RACK_BASE, RING_RADIUS, RING_WIRE, TABLE_HEIGHT)
 from .errors import SceneError
 
 __all__ = ["SceneObject", "SCENES", "DEFAULT_SCENE", "sample_layout", "TABLE_HEIGHT"]
@@ -29,6 +29,10 @@ class SceneObject:
     scale: float = 1.0
     fixed: bool = False
     yaw: tuple[float, float] = (-np.pi, np.pi)
+    #: Articulated objects: the dry friction (N m, or N for a prismatic joint) of every joint but a button's,
+    #: and the links whose world poses `object_poses()` reports after the object's own, as 'name_link'.
+    joint_friction: float = 0.0
+    parts: tuple[str, ...] = ()
 
 
 def _cube(name: str, region, scale: float = 1.0) -> SceneObject:
@@ -62,6 +66,13 @@ SCENES: dict[str, tuple[SceneObject, ...]] = {
     "stack_bowls": (
         _bowl("bowl_a", (0.28, 0.42, -0.42, -0.28), scale=0.85),
         _bowl("bowl_b", (0.28, 0.42, -0.18, -0.05)),
+    ),
+    # the ring lies flat in front of the right arm; the rack stands nearer the midline, its peg (9-14 cm up)
+    # pointing -y, back towards the ring (yaw pi)
+    "hang_cup": (
+        SceneObject("cup", "ring.urdf", (0.27, 0.34, -0.34, -0.27), RING_RADIUS + RING_WIRE[0], RING_WIRE[1] / 2),
+        SceneObject("rack", "rack.urdf", (0.33, 0.40, -0.13, -0.10), 0.5 * RACK_BASE[0] * 2 ** 0.5, 0.0,
+                    fixed=True, yaw=(np.pi, np.pi)),
     ),
     # the can (12 cm tall) stays in front of the left gripper's READY_POSE footprint (x 0.37..0.41,
     # y 0.255..0.345), which it would otherwise intersect at reset

@@ -33,7 +33,8 @@ from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
-from .assets_gen import BUTTON_BASE, BUTTON_CAP, COLA, FINGER, GRIPPER_BODY, TABLE_HEIGHT, TCP_X
+from .assets_gen import (BUTTON_BASE, BUTTON_CAP, COLA, FINGER, GRIPPER_BODY, RACK_PEG, RACK_PEG_TILT, RACK_PEG_Z,
+                         RACK_POST, RING_RADIUS, RING_SEGMENTS, RING_WIRE, TABLE_HEIGHT, TCP_X)
 from .errors import TaskError
 from .scenes import SCENES
 from .world import ARM_BASES, ARMS, BUTTON_PRESSED_DEPTH, PHYSICS_HZ, READY_POSE, BimanualWorld
@@ -41,6 +42,7 @@ from .world import ARM_BASES, ARMS, BUTTON_PRESSED_DEPTH, PHYSICS_HZ, READY_POSE
 __all__ = [
     "CONTROL_HZ", "Frame", "Stage", "Rubric", "Task", "TASKS", "get_task", "Trajectory", "rollout",
     "control_step", "expert_controller", "hold_controller", "ready_controller", "down_orientation",
+    "tool_orientation",
 ]
 
 CONTROL_HZ = 30
@@ -67,6 +69,22 @@ def down_orientation(yaw: float) -> tuple[float, float, float, float]:
     return (x, y, z, w)
 
 
+def tool_orientation(yaw: float, roll: float = 0.0) -> tuple[float, float, float, float]:
+    """`down_orientation(yaw)` turned by `roll` (rad) about the horizontal approach direction (cos yaw,
+    sin yaw, 0): positive roll tips the fingers' pointing direction towards +90 deg of yaw (to the left of the
+    approach). About the radial direction this is the forearm roll, joint4's motion."""
+    down = down_orientation(yaw)
+    if roll == 0.0:
+        return down
+    c, s = math.cos(yaw), math.sin(yaw)
+    h = math.sin(roll / 2)
+    r = (c * h, s * h, 0.0, math.cos(roll / 2))  # axis-angle quaternion
+    x1, y1, z1, w1 = r
+    x2, y2, z2, w2 = down
+    return (w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2, w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+            w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2, w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2)
+
+
 def _facing(arm: str, xy: Sequence[float]) -> float:
     """Yaw that faces the point xy from the arm's base (the natural wrist orientation there)."""
     bx, by, _ = ARM_BASES[arm]
@@ -88,6 +106,7 @@ class Frame:
     tcp: Mapping[str, np.ndarray]  # arm -> world tcp position
     objects: Mapping[str, tuple[np.ndarray, np.ndarray]]  # name -> (position of its base/COM, quaternion xyzw)
     button_depth: float | None
+    joints: Mapping[str, float] = field(default_factory=dict)  # 'object.joint' -> angle (rad) / position (m)
 
     def gripper(self, arm: str) -> float:
         return float(self.q[6 if arm == "left" else 13])
@@ -123,13 +142,15 @@ class Rubric:
 
 
 # -- the scripted expert ------------------------------------------------------------------------------------
-Pose = tuple  # (position (3,), yaw, gripper opening)
+Pose = tuple  # (position (3,), yaw, gripper opening) or (position, yaw, gripper, roll): see tool_orientation
 
 
 @dataclass(frozen=True)
 class Move:
     """One segment of an arm's script: to a Cartesian tcp pose (`pose`, or `goal(world)` evaluated when the
-    segment starts), to joint positions (`joints`, 7 values), or a hold (neither) for `duration` seconds.
+    segment starts), along a Cartesian curve (`path(world)`, made when the segment starts, maps the
+    minimum-jerk phase s in [0, 1] to a pose; it should start where the tcp is), to joint positions
+    (`joints`, 7 values), or a hold (none of them) for `duration` seconds.
     A Cartesian segment may follow a joint segment only when that one ends at READY_POSE (whose tcp pose the
     script knows)."""
 
@@ -137,13 +158,20 @@ class Move:
     pose: Pose | None = None
     goal: Callable[[BimanualWorld], Pose] | None = None
     joints: np.ndarray | None = None
+    path: Callable[[BimanualWorld], Callable[[float], Pose]] | None = None
+
+
+def _pose4(pose: Pose) -> Pose:
+    """(position float64 (3,), yaw, gripper, roll) of a 3- or 4-tuple pose."""
+    roll = float(pose[3]) if len(pose) > 3 else 0.0
+    return (np.asarray(pose[0], dtype=np.float64), float(pose[1]), float(pose[2]), roll)
 
 
 class _ArmScript:
     def __init__(self, world: BimanualWorld, arm: str, moves: Sequence[Move]) -> None:
         self.world, self.arm, self.moves = world, arm, list(moves)
         pos, _ = world.link_pose(arm, "tcp")
-        ready_pose = (pos, 0.0, float(READY_POSE[6]))  # READY_POSE faces +x
+        ready_pose = (pos, 0.0, float(READY_POSE[6]), 0.0)  # READY_POSE faces +x
         self._ready_pose = ready_pose
         self.q = READY_POSE.copy()  # the last target (7,)
         self.pose: Pose = ready_pose  # where the tcp is meant to be (Cartesian segments start here)
@@ -153,17 +181,21 @@ class _ArmScript:
         self._from_pose: Pose = ready_pose
         self._to_pose: Pose | None = None
         self._to_q: np.ndarray | None = None
+        self._path: Callable[[float], Pose] | None = None
 
     def _begin(self, index: int, t0: float) -> None:
         move = self.moves[index]
         self.index, self.t0, self.t1 = index, t0, t0 + move.duration
         self._from_q, self._from_pose = self.q.copy(), self.pose
-        self._to_q, self._to_pose = None, None
+        self._to_q, self._to_pose, self._path = None, None, None
         if move.joints is not None:
             self._to_q = np.asarray(move.joints, dtype=np.float64)
+        elif move.path is not None:
+            self._path = move.path(self.world)
+            self._to_pose = _pose4(self._path(1.0))
         elif move.goal is not None or move.pose is not None:
             pose = move.goal(self.world) if move.goal is not None else move.pose
-            self._to_pose = (np.asarray(pose[0], dtype=np.float64), float(pose[1]), float(pose[2]))
+            self._to_pose = _pose4(pose)
 
     def target(self, t: float) -> np.ndarray:
         while t >= self.t1 and self.index + 1 < len(self.moves):
@@ -176,11 +208,14 @@ class _ArmScript:
         if self._to_q is not None:
             self.q = self._from_q + s * (self._to_q - self._from_q)
         elif self._to_pose is not None:
-            (p0, y0, g0), (p1, y1, g1) = self._from_pose, self._to_pose
-            pos, yaw, grip = p0 + s * (p1 - p0), y0 + s * (y1 - y0), g0 + s * (g1 - g0)
-            joints = self.world.inverse_kinematics(self.arm, pos, down_orientation(yaw), self.q[:6])
+            if self._path is not None:
+                pos, yaw, grip, roll = _pose4(self._path(s))
+            else:
+                (p0, y0, g0, r0), (p1, y1, g1, r1) = self._from_pose, self._to_pose
+                pos, yaw, grip, roll = p0 + s * (p1 - p0), y0 + s * (y1 - y0), g0 + s * (g1 - g0), r0 + s * (r1 - r0)
+            joints = self.world.inverse_kinematics(self.arm, pos, tool_orientation(yaw, roll), self.q[:6])
             self.q = np.append(joints, grip)
-            self.pose = (pos, yaw, grip)
+            self.pose = (pos, yaw, grip, roll)
         if t >= self.t1 and self.index + 1 == len(self.moves):
             self._finish()
         return self.q.copy()
@@ -244,7 +279,7 @@ class Task:
     def observe(self, world: BimanualWorld) -> Frame:
         q = np.concatenate([world.joint_positions(arm) for arm in ARMS])
         return Frame(world.sim_time, q, {arm: world.link_pose(arm, "tcp")[0] for arm in ARMS},
-                     world.object_poses(), world.button_depth())
+                     world.object_poses(), world.button_depth(), world.object_joints())
 
     def score(self, world: BimanualWorld, history: Sequence[Frame]) -> float:
         """Score of an episode in [0, 100]: the rubric over `history` and the world's state now."""
@@ -344,11 +379,11 @@ class PlaceCola(Task):
             return goal
 
         def opened(w: BimanualWorld) -> Pose:
-            pos, yaw, _ = self._scripts["left"].pose
+            pos, yaw, _, _ = self._scripts["left"].pose
             return (pos, yaw, 0.07)
 
         def lifted(w: BimanualWorld) -> Pose:
-            pos, yaw, _ = self._scripts["left"].pose
+            pos, yaw, _, _ = self._scripts["left"].pose
             return (pos + [0, 0, self.CARRY_Z - self.PLACE_Z], yaw, 0.07)
 
         ready_tcp = world.link_pose("left", "tcp")[0]
@@ -441,8 +476,116 @@ class PushBox(Task):
                 Stage("retreat", 10, retreated, "box at the goal and the tcp > 12 cm from it"))
 
 
+def _axis(orn: Sequence[float], k: int) -> np.ndarray:
+    """World direction of the local axis k (0 x, 1 y, 2 z) of a body with quaternion `orn` (xyzw)."""
+    x, y, z, w = orn
+    if k == 0:
+        return np.array([1 - 2 * (y * y + z * z), 2 * (x * y + z * w), 2 * (x * z - y * w)])
+    if k == 1:
+        return np.array([2 * (x * y - z * w), 1 - 2 * (x * x + z * z), 2 * (y * z + x * w)])
+    return np.array([2 * (x * z + y * w), 2 * (y * z - x * w), 1 - 2 * (x * x + y * y)])
+
+
+def _objects(frame_or_world) -> Mapping[str, tuple[np.ndarray, np.ndarray]]:
+    return frame_or_world.objects if isinstance(frame_or_world, Frame) else frame_or_world.object_poses()
+
+
+def _yaw_of(orn: Sequence[float]) -> float:
+    ax = _axis(orn, 0)
+    return math.atan2(ax[1], ax[0])
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+class HangCup(Task):
+    """Single-arm: the right arm pinches the cup's ring (its handle) at the rim, lifts it, rolls the forearm
+    60 deg so the ring stands square to the rack's upward-tilted peg (held at its bottom, the ring above the
+    fingers), threads it onto the peg, lets it drop onto the peg and backs off along the peg."""
+
+    name, scene, single_arm = "hang_cup", "hang_cup", True
+    horizon = 300  # 10 s
+    description = "right arm lifts the cup by its ring handle, rolls it 60 deg and hangs it on the rack's peg"
+    GRASP_Z = TIP_BELOW_TCP + 0.003  # tcp above the table at the grasp: fingertips 3 mm up, across the wire
+    ROLL = math.pi / 2 - RACK_PEG_TILT  # the ring's axis then lies along the peg (+60 deg: fingers to +y)
+    ON_PEG = 0.075  # where along the peg (from the post's axis) the ring is threaded to
+    PAST_CENTRE = 0.05  # the peg passes this far above the grasp point (the ring's centre: 0.035, top: 0.066)
+
+    def _peg(self, frame_or_world) -> tuple[np.ndarray, np.ndarray]:
+        """(root on the post's axis, unit direction) of the peg, in the world."""
+        pos, orn = _objects(frame_or_world)["rack"]
+        yaw = _yaw_of(orn)
+        t = RACK_PEG_TILT
+        d = np.array([-math.sin(yaw) * math.cos(t), math.cos(yaw) * math.cos(t), math.sin(t)])  # rack's +y, up
+        return np.asarray(pos) + [0, 0, RACK_PEG_Z], d
+
+    def _plan(self, world):
+        objects = world.object_poses()
+        centre, orn = objects["cup"]
+        ring_yaw = _yaw_of(orn)
+        # the segment (a flat face to pinch) nearest the ring's -y side
+        step = 2 * math.pi / RING_SEGMENTS
+        k = round(_wrap(-math.pi / 2 - ring_yaw) / step)
+        a = ring_yaw + k * step
+        rim = np.array([centre[0] + RING_RADIUS * math.cos(a), centre[1] + RING_RADIUS * math.sin(a), _T + self.GRASP_Z])
+        yaw = _wrap(a + math.pi / 2)  # fingers close along the ring's radius there
+        root, d = self._peg(world)
+        r = self.ROLL
+        # carried at yaw 0, the ring's centre is +y of the grasp point; rolled by r about x it is at
+        # R * (0, cos r, sin r) from it (above), and the ring's axis lies along the peg
+        towards = np.array([0.0, math.cos(r), math.sin(r)])
+        hang = root + self.ON_PEG * d - self.PAST_CENTRE * towards
+        before = hang + 0.06 * d
+        g_open, g_closed = 0.035, 0.0
+        lift = rim + [0, 0, 0.10]
+        return {"right": [
+            Move(1.2, (rim + [0, 0, 0.06], yaw, g_open)), Move(0.8, (rim, yaw, g_open)), Move(0.2),
+            Move(0.6, (rim, yaw, g_closed)), Move(0.2),
+            Move(1.0, (lift, 0.0, g_closed)),
+            Move(1.5, (before, 0.0, g_closed, r)), Move(0.3),
+            Move(1.0, (hang, 0.0, g_closed, r)), Move(0.2),
+            Move(0.5, (hang, 0.0, 0.05, r)), Move(0.3),
+            Move(0.8, (hang + 0.07 * d, 0.0, 0.05, r)),
+            Move(0.6, (hang + 0.07 * d + [0, -0.03, 0.05], 0.0, 0.05, 0.0)),
+            Move(1.2, joints=_ready_joints())]}
+
+    def stages(self):
+        def ring(f: Frame) -> tuple[np.ndarray, np.ndarray]:
+            pos, orn = f.objects["cup"]
+            return np.asarray(pos), _axis(orn, 2)
+
+        def lifted(f: Frame) -> bool:
+            c, _ = ring(f)
+            return c[2] > _T + RING_WIRE[1] / 2 + 0.03 and np.linalg.norm(f.tcp["right"] - c) < RING_RADIUS + 0.02
+
+        def threaded(f: Frame) -> bool:
+            """The peg's axis passes through the ring's hole, between the post and the peg's tip."""
+            c, n = ring(f)
+            root, d = self._peg(f)
+            dn = float(d @ n)
+            if abs(dn) < 0.2:
+                return False
+            t = float((c - root) @ n) / dn
+            x = root + t * d
+            return RACK_POST[0] < t < RACK_PEG[1] and np.linalg.norm(x - c) < RING_RADIUS
+
+        def hung(f: Frame) -> bool:
+            c, _ = ring(f)
+            return (threaded(f) and f.gripper("right") > 0.02 and c[2] - RING_RADIUS > _T + 0.01
+                    and np.linalg.norm(f.tcp["right"] - c) > RING_RADIUS + 0.01)
+
+        def retreated(f: Frame) -> bool:
+            return hung(f) and np.linalg.norm(f.tcp["right"] - ring(f)[0]) > 0.10
+
+        return (Stage("grasp_lift", 25, lifted, "ring lifted > 3 cm off the table at the right tcp"),
+                Stage("threaded", 25, threaded, "the peg passes through the ring's hole"),
+                Stage("hung", 35, hung, "ring on the peg, off the table, gripper open and clear of it"),
+                Stage("retreat", 15, retreated, "still hanging, tcp > 10 cm from the ring"))
+
+
 #: The suite: name -> task class.
-TASKS: dict[str, type[Task]] = {t.name: t for t in (PressButton, PushBox, PlaceCola)}
+TASKS: dict[str, type[Task]] = {t.name: t for t in (PressButton, PushBox, PlaceCola, HangCup)}
 
 
 def get_task(name: str) -> Task:

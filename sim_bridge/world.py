@@ -198,6 +198,8 @@ class BimanualWorld:
         self._link_index: dict[str, dict[str, int]] = {}
         self._targets: dict[str, np.ndarray] = {}
         self._objects: dict[str, int] = {}
+        self._parts: dict[str, list[tuple[str, int]]] = {}  # object -> [(reported name, link index)]
+        self._object_joints: dict[str, tuple[int, int]] = {}  # 'object.joint' -> (body, joint index)
         self._button_joint: int | None = None
         self._steps = 0
         self.scene = scene
@@ -282,6 +284,8 @@ class BimanualWorld:
                 p.changeDynamics(body, links[finger], lateralFriction=1.5, physicsClientId=cid)
             self._reset_arm(arm, READY_POSE)
         self._objects.clear()
+        self._parts.clear()
+        self._object_joints.clear()
         self._button_joint = None
         for obj, (x, y, z, yaw) in layout:
             orn = p.getQuaternionFromEuler((0.0, 0.0, float(yaw)))
@@ -293,8 +297,29 @@ class BimanualWorld:
                 # the cap's spring: a weak position motor holding it up
                 p.setJointMotorControl2(body, 0, p.POSITION_CONTROL, targetPosition=0.0,
                                         force=_BUTTON_SPRING_FORCE, positionGain=0.2, physicsClientId=cid)
+            self._articulate(obj, body)
         self._steps = 0
         self.seed, self.scene = seed, scene
+
+    def _articulate(self, obj, body: int) -> None:
+        """Index an object's movable joints ('object.joint') and the links it reports as parts; joints other
+        than the button's get a velocity motor of force `obj.joint_friction` (N m or N) at zero speed: a dry
+        friction that keeps a hinge where it was left, instead of PyBullet's default motor that locks it."""
+        links = {}
+        for j in range(p.getNumJoints(body, physicsClientId=self._cid)):
+            info = p.getJointInfo(body, j, physicsClientId=self._cid)
+            links[info[12].decode()] = j
+            if info[2] == p.JOINT_FIXED:
+                continue
+            self._object_joints[f"{obj.name}.{info[1].decode()}"] = (body, j)
+            if obj.urdf != "button.urdf":
+                p.changeDynamics(body, j, lateralFriction=0.8, physicsClientId=self._cid)
+                p.setJointMotorControl2(body, j, p.VELOCITY_CONTROL, targetVelocity=0.0,
+                                        force=float(obj.joint_friction), physicsClientId=self._cid)
+        for link in obj.parts:
+            if link not in links:
+                raise SimError(f"scene object {obj.name!r} ({obj.urdf}) has no link {link!r} to report")
+            self._parts.setdefault(obj.name, []).append((f"{obj.name}_{link}", links[link]))
 
     def _reset_arm(self, arm: str, pose: np.ndarray) -> None:
         body, joints = self._bodies[arm], self._joint_index[arm]
@@ -421,12 +446,21 @@ class BimanualWorld:
         return np.clip(np.array(current[:6]), self._limits[:6, 0], self._limits[:6, 1])
 
     def object_poses(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-        """Object name -> (world position, quaternion xyzw) of its base."""
+        """Object name -> (world position, quaternion xyzw) of its base, in the scene's order; an articulated
+        object's parts (SceneObject.parts) follow it as 'object_link' -> the link frame's world pose."""
         out = {}
         for name, body in self._objects.items():
             pos, orn = p.getBasePositionAndOrientation(body, physicsClientId=self._cid)
             out[name] = (np.array(pos), np.array(orn))
+            for part, link in self._parts.get(name, ()):  # an articulated object's moving parts, right after it
+                state = p.getLinkState(body, link, computeForwardKinematics=True, physicsClientId=self._cid)
+                out[part] = (np.array(state[4]), np.array(state[5]))
         return out
+
+    def object_joints(self) -> dict[str, float]:
+        """'object.joint' -> position (rad or m) of every movable joint of the scene's objects."""
+        return {name: float(p.getJointState(body, j, physicsClientId=self._cid)[0])
+                for name, (body, j) in self._object_joints.items()}
 
     def button_depth(self) -> float | None:
         """How far the button's cap is pushed down (m), None if the scene has no button."""
