@@ -248,6 +248,7 @@ def floor_urdf() -> str:
 CUBE = 0.04
 COLA = (0.033, 0.12)
 BOWL_RADIUS, BOWL_HEIGHT, BOWL_WALL = 0.07, 0.05, 0.008
+BOWL_FLOOR_R = 0.045  # the floor disc's radius; the wall slabs stand on its rim, leaning out 20 deg
 BUTTON_BASE = (0.08, 0.08, 0.03)
 BUTTON_CAP = (0.025, 0.015)
 BUTTON_TRAVEL = 0.01
@@ -268,16 +269,16 @@ def cola_urdf() -> str:
 def bowl_urdf() -> str:
     """A bowl-like shape: a disc and a ring of 12 slanted wall slabs (a compound of boxes, convex pieces)."""
     color = (0.95, 0.85, 0.35, 1.0)
-    shapes = [Shape("cylinder", (0.045, 0.01), (0, 0, 0.005), rgba=color)]
+    shapes = [Shape("cylinder", (BOWL_FLOOR_R, 0.01), (0, 0, 0.005), rgba=color)]
     n = 12
     slant = math.radians(20)  # walls lean outwards
     for i in range(n):
         a = 2 * math.pi * i / n
-        r = 0.045 + BOWL_HEIGHT / 2 * math.sin(slant) + BOWL_WALL / 2
+        r = BOWL_FLOOR_R + BOWL_HEIGHT / 2 * math.sin(slant) + BOWL_WALL / 2
         width = 2 * math.pi * (r + 0.01) / n
         shapes.append(Shape("box", (BOWL_WALL, width, BOWL_HEIGHT),
                             (r * math.cos(a), r * math.sin(a), BOWL_HEIGHT / 2),
-                            (0, -slant, a), rgba=color))
+                            (0, slant, a), rgba=color))  # +slant about the slab's tangent: the top leans out
     inertia = Shape("cylinder", (BOWL_RADIUS, BOWL_HEIGHT), (0, 0, BOWL_HEIGHT / 3))
     return _single("bowl", 0.12, shapes, inertia, comment="A bowl (r 7 cm, h 5 cm), origin at its base centre; ")
 

@@ -33,7 +33,7 @@ from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
-from .assets_gen import (BUTTON_BASE, BUTTON_CAP, COLA, FINGER, GRIPPER_BODY, RACK_PEG, RACK_PEG_TILT, RACK_PEG_Z,
+from .assets_gen import (BOWL_FLOOR_R, BOWL_HEIGHT, BOWL_WALL, BUTTON_BASE, BUTTON_CAP, COLA, FINGER, GRIPPER_BODY, RACK_PEG, RACK_PEG_TILT, RACK_PEG_Z,
                          RACK_POST, RING_RADIUS, RING_SEGMENTS, RING_WIRE, TABLE_HEIGHT, TCP_X)
 from .errors import TaskError
 from .scenes import SCENES
@@ -584,8 +584,82 @@ class HangCup(Task):
                 Stage("retreat", 15, retreated, "still hanging, tcp > 10 cm from the ring"))
 
 
+class StackBowls(Task):
+    """Single-arm: the right arm pinches the small bowl's wall (one finger inside, one outside), lifts it over
+    the big bowl, lowers it until it is just above the big bowl's rim, lets it drop in and retreats."""
+
+    name, scene, single_arm = "stack_bowls", "stack_bowls", True
+    horizon = 240  # 8 s
+    description = "right arm picks the small bowl by its wall and stacks it into the big bowl; left stays at ready"
+    SCALE = 0.85  # the small bowl's scale in the scene
+    TIP_Z = 0.015  # fingertips above the small bowl's base at the grasp (its floor is 8.5 mm thick)
+    CARRY = 0.09  # the small bowl's base above the table while carried (the big one is 5 cm tall)
+    DROP = 0.04  # its base above the table when let go: 3 cm above the big bowl's floor, fingers above its rim
+    LEAN = math.radians(20)  # the bowls' walls lean out this much
+
+    def _wall_radius(self, h: float) -> float:
+        """Radius of the small bowl's wall centre line at height h above its base (scaled, the slabs lean 20 deg)."""
+        slant = math.radians(20)
+        rc = BOWL_FLOOR_R + BOWL_HEIGHT / 2 * math.sin(slant) + BOWL_WALL / 2
+        return self.SCALE * rc + (h - self.SCALE * BOWL_HEIGHT / 2) * math.tan(slant)
+
+    def _plan(self, world):
+        objects = world.object_poses()
+        (a, orn_a), (b, _) = objects["bowl_a"], objects["bowl_b"]
+        bowl_yaw = _yaw_of(orn_a)
+        facing = _facing("right", a[:2])
+        step = 2 * math.pi / 12  # the bowl's 12 wall slabs: pinch the one on the bowl's right, seen from the arm
+        k = round(_wrap(facing - math.pi / 2 - bowl_yaw) / step)
+        ang = bowl_yaw + k * step
+        yaw = _wrap(ang + math.pi / 2)
+        # the fingers tip inwards by the wall's lean (a roll about the wall's tangent), so the pads lie flat on
+        # the slab and hold the bowl level instead of letting it swing about the pinch
+        roll = self.LEAN
+        z0 = self.TIP_Z + TIP_BELOW_TCP * math.cos(roll)  # tcp above the bowl's base at the grasp
+        offset = self._wall_radius(z0) * np.array([math.cos(ang), math.sin(ang), 0.0])
+        grasp = np.array([a[0], a[1], _T]) + offset + [0, 0, z0]
+        out = 0.03 * np.array([math.cos(ang), math.sin(ang), 0.0])  # the open fingers come down clear of the wall
+        over = np.array([b[0], b[1], _T + self.CARRY + z0]) + offset
+        drop = np.array([b[0], b[1], _T + self.DROP + z0]) + offset
+        g = 0.04
+        return {"right": [
+            Move(1.2, (grasp + [0, 0, 0.06], yaw, g, roll)), Move(0.8, (grasp, yaw, g, roll)), Move(0.2),
+            Move(0.6, (grasp, yaw, 0.0, roll)), Move(0.2),
+            Move(0.8, (grasp + [0, 0, self.CARRY + 0.01], yaw, 0.0, roll)),
+            Move(1.2, (over, yaw, 0.0, roll)), Move(0.8, (drop, yaw, 0.0, roll)), Move(0.2),
+            Move(0.5, (drop, yaw, 0.05, roll)), Move(0.6, (drop + out + [0, 0, 0.06], yaw, 0.05, 0.0)),
+            Move(1.2, joints=_ready_joints())]}
+
+    def stages(self):
+        def bowls(f: Frame) -> tuple[np.ndarray, np.ndarray, float]:
+            (a, orn), (b, _) = f.objects["bowl_a"], f.objects["bowl_b"]
+            tilt = math.degrees(math.acos(max(-1.0, min(1.0, float(_axis(orn, 2)[2])))))
+            return np.asarray(a), np.asarray(b), tilt
+
+        def lifted(f: Frame) -> bool:
+            a, _, _ = bowls(f)
+            return a[2] > _T + 0.03 and np.linalg.norm(f.tcp["right"] - a) < 0.09
+
+        def above(f: Frame) -> bool:
+            a, b, _ = bowls(f)
+            return np.hypot(*(a[:2] - b[:2])) < 0.025 and a[2] > b[2] + 0.03
+
+        def stacked(f: Frame) -> bool:
+            a, b, tilt = bowls(f)
+            return np.hypot(*(a[:2] - b[:2])) < 0.02 and b[2] + 0.004 < a[2] < b[2] + 0.03 and tilt < 20
+
+        def released(f: Frame) -> bool:
+            a, _, _ = bowls(f)
+            return stacked(f) and f.gripper("right") > 0.03 and f.tcp["right"][2] > a[2] + 0.08
+
+        return (Stage("grasp_lift", 25, lifted, "small bowl lifted > 3 cm off the table at the right tcp"),
+                Stage("above", 20, above, "small bowl carried over the big one (< 2.5 cm off-centre)"),
+                Stage("stacked", 40, stacked, "small bowl resting in the big one, upright (< 20 deg), < 2 cm off-centre"),
+                Stage("release", 15, released, "still stacked, gripper open, tcp > 8 cm above the small bowl's base"))
+
+
 #: The suite: name -> task class.
-TASKS: dict[str, type[Task]] = {t.name: t for t in (PressButton, PushBox, PlaceCola, HangCup)}
+TASKS: dict[str, type[Task]] = {t.name: t for t in (PressButton, PushBox, StackBowls, HangCup, PlaceCola)}
 
 
 def get_task(name: str) -> Task:

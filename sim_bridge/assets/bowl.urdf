@@ -5,29 +5,29 @@
     <inertial><origin xyz="0 0 0.016667" rpy="0 0 0"/><mass value="0.12"/><inertia ixx="1.720e-04" ixy="0" ixz="0" iyy="1.720e-04" iyz="0" izz="2.940e-04"/></inertial>
     <visual><origin xyz="0 0 0.005" rpy="0 0 0"/><geometry><cylinder radius="0.045" length="0.01"/></geometry><material name="base_m0"><color rgba="0.95 0.85 0.35 1"/></material></visual>
     <collision><origin xyz="0 0 0.005" rpy="0 0 0"/><geometry><cylinder radius="0.045" length="0.01"/></geometry></collision>
-    <visual><origin xyz="0.057551 0 0.025" rpy="0 -0.349066 0"/><geometry><box size="0.008 0.035369 0.05"/></geometry><material name="base_m1"><color rgba="0.95 0.85 0.35 1"/></material></visual>
-    <collision><origin xyz="0.057551 0 0.025" rpy="0 -0.349066 0"/><geometry><box size="0.008 0.035369 0.05"/></geometry></collision>
-    <visual><origin xyz="0.04984 0.028775 0.025" rpy="0 -0.349066 0.523599"/><geometry><box size="0.008 0.035369 0.05"/></geometry><material name="base_m2"><color rgba="0.95 0.85 0.35 1"/></material></visual>
-    <collision><origin xyz="0.04984 0.028775 0.025" rpy="0 -0.349066 0.523599"/><geometry><box size="0.008 0.035369 0.05"/></geometry></collision>
-    <visual><origin xyz="0.028775 0.04984 0.025" rpy="0 -0.349066 1.047198"/><geometry><box size="0.008 0.035369 0.05"/></geometry><material name="base_m3"><color rgba="0.95 0.85 0.35 1"/></material></visual>
-    <collision><origin xyz="0.028775 0.04984 0.025" rpy="0 -0.349066 1.047198"/><geometry><box size="0.008 0.035369 0.05"/></geometry></collision>
-    <visual><origin xyz="0 0.057551 0.025" rpy="0 -0.349066 1.570796"/><geometry><box size="0.008 0.035369 0.05"/></geometry><material name="base_m4"><color rgba="0.95 0.85 0.35 1"/></material></visual>
-    <collision><origin xyz="0 0.057551 0.025" rpy="0 -0.349066 1.570796"/><geometry><box size="0.008 0.035369 0.05"/></geometry></collision>
-    <visual><origin xyz="-0.028775 0.04984 0.025" rpy="0 -0.349066 2.094395"/><geometry><box size="0.008 0.035369 0.05"/></geometry><material name="base_m5"><color rgba="0.95 0.85 0.35 1"/></material></visual>
-    <collision><origin xyz="-0.028775 0.04984 0.025" rpy="0 -0.349066 2.094395"/><geometry><box size="0.008 0.035369 0.05"/></geometry></collision>
-    <visual><origin xyz="-0.04984 0.028775 0.025" rpy="0 -0.349066 2.617994"/><geometry><box size="0.008 0.035369 0.05"/></geometry><material name="base_m6"><color rgba="0.95 0.85 0.35 1"/></material></visual>
-    <collision><origin xyz="-0.04984 0.028775 0.025" rpy="0 -0.349066 2.617994"/><geometry><box size="0.008 0.035369 0.05"/></geometry></collision>
-    <visual><origin xyz="-0.057551 0 0.025" rpy="0 -0.349066 3.141593"/><geometry><box size="0.008 0.035369 0.05"/></geometry><material name="base_m7"><color rgba="0.95 0.85 0.35 1"/></material></visual>
-    <collision><origin xyz="-0.057551 0 0.025" rpy="0 -0.349066 3.141593"/><geometry><box size="0.008 0.035369 0.05"/></geometry></collision>
-    <visual><origin xyz="-0.04984 -0.028775 0.025" rpy="0 -0.349066 3.665191"/><geometry><box size="0.008 0.035369 0.05"/></geometry><material name="base_m8"><color rgba="0.95 0.85 0.35 1"/></material></visual>
-    <collision><origin xyz="-0.04984 -0.028775 0.025" rpy="0 -0.349066 3.665191"/><geometry><box size="0.008 0.035369 0.05"/></geometry></collision>
-    <visual><origin xyz="-0.028775 -0.04984 0.025" rpy="0 -0.349066 4.18879"/><geometry><box size="0.008 0.035369 0.05"/></geometry><material name="base_m9"><color rgba="0.95 0.85 0.35 1"/></material></visual>
-    <collision><origin xyz="-0.028775 -0.04984 0.025" rpy="0 -0.349066 4.18879"/><geometry><box size="0.008 0.035369 0.05"/></geometry></collision>
-    <visual><origin xyz="0 -0.057551 0.025" rpy="0 -0.349066 4.712389"/><geometry><box size="0.008 0.035369 0.05"/></geometry><material name="base_m10"><color rgba="0.95 0.85 0.35 1"/></material></visual>
-    <collision><origin xyz="0 -0.057551 0.025" rpy="0 -0.349066 4.712389"/><geometry><box size="0.008 0.035369 0.05"/></geometry></collision>
-    <visual><origin xyz="0.028775 -0.04984 0.025" rpy="0 -0.349066 5.235988"/><geometry><box size="0.008 0.035369 0.05"/></geometry><material name="base_m11"><color rgba="0.95 0.85 0.35 1"/></material></visual>
-    <collision><origin xyz="0.028775 -0.04984 0.025" rpy="0 -0.349066 5.235988"/><geometry><box size="0.008 0.035369 0.05"/></geometry></collision>
-    <visual><origin xyz="0.04984 -0.028775 0.025" rpy="0 -0.349066 5.759587"/><geometry><box size="0.008 0.035369 0.05"/></geometry><material name="base_m12"><color rgba="0.95 0.85 0.35 1"/></material></visual>
-    <collision><origin xyz="0.04984 -0.028775 0.025" rpy="0 -0.349066 5.759587"/><geometry><box size="0.008 0.035369 0.05"/></geometry></collision>
+    <visual><origin xyz="0.057551 0 0.025" rpy="0 0.349066 0"/><geometry><box size="0.008 0.035369 0.05"/></geometry><material name="base_m1"><color rgba="0.95 0.85 0.35 1"/></material></visual>
+    <collision><origin xyz="0.057551 0 0.025" rpy="0 0.349066 0"/><geometry><box size="0.008 0.035369 0.05"/></geometry></collision>
+    <visual><origin xyz="0.04984 0.028775 0.025" rpy="0 0.349066 0.523599"/><geometry><box size="0.008 0.035369 0.05"/></geometry><material name="base_m2"><color rgba="0.95 0.85 0.35 1"/></material></visual>
+    <collision><origin xyz="0.04984 0.028775 0.025" rpy="0 0.349066 0.523599"/><geometry><box size="0.008 0.035369 0.05"/></geometry></collision>
+    <visual><origin xyz="0.028775 0.04984 0.025" rpy="0 0.349066 1.047198"/><geometry><box size="0.008 0.035369 0.05"/></geometry><material name="base_m3"><color rgba="0.95 0.85 0.35 1"/></material></visual>
+    <collision><origin xyz="0.028775 0.04984 0.025" rpy="0 0.349066 1.047198"/><geometry><box size="0.008 0.035369 0.05"/></geometry></collision>
+    <visual><origin xyz="0 0.057551 0.025" rpy="0 0.349066 1.570796"/><geometry><box size="0.008 0.035369 0.05"/></geometry><material name="base_m4"><color rgba="0.95 0.85 0.35 1"/></material></visual>
+    <collision><origin xyz="0 0.057551 0.025" rpy="0 0.349066 1.570796"/><geometry><box size="0.008 0.035369 0.05"/></geometry></collision>
+    <visual><origin xyz="-0.028775 0.04984 0.025" rpy="0 0.349066 2.094395"/><geometry><box size="0.008 0.035369 0.05"/></geometry><material name="base_m5"><color rgba="0.95 0.85 0.35 1"/></material></visual>
+    <collision><origin xyz="-0.028775 0.04984 0.025" rpy="0 0.349066 2.094395"/><geometry><box size="0.008 0.035369 0.05"/></geometry></collision>
+    <visual><origin xyz="-0.04984 0.028775 0.025" rpy="0 0.349066 2.617994"/><geometry><box size="0.008 0.035369 0.05"/></geometry><material name="base_m6"><color rgba="0.95 0.85 0.35 1"/></material></visual>
+    <collision><origin xyz="-0.04984 0.028775 0.025" rpy="0 0.349066 2.617994"/><geometry><box size="0.008 0.035369 0.05"/></geometry></collision>
+    <visual><origin xyz="-0.057551 0 0.025" rpy="0 0.349066 3.141593"/><geometry><box size="0.008 0.035369 0.05"/></geometry><material name="base_m7"><color rgba="0.95 0.85 0.35 1"/></material></visual>
+    <collision><origin xyz="-0.057551 0 0.025" rpy="0 0.349066 3.141593"/><geometry><box size="0.008 0.035369 0.05"/></geometry></collision>
+    <visual><origin xyz="-0.04984 -0.028775 0.025" rpy="0 0.349066 3.665191"/><geometry><box size="0.008 0.035369 0.05"/></geometry><material name="base_m8"><color rgba="0.95 0.85 0.35 1"/></material></visual>
+    <collision><origin xyz="-0.04984 -0.028775 0.025" rpy="0 0.349066 3.665191"/><geometry><box size="0.008 0.035369 0.05"/></geometry></collision>
+    <visual><origin xyz="-0.028775 -0.04984 0.025" rpy="0 0.349066 4.18879"/><geometry><box size="0.008 0.035369 0.05"/></geometry><material name="base_m9"><color rgba="0.95 0.85 0.35 1"/></material></visual>
+    <collision><origin xyz="-0.028775 -0.04984 0.025" rpy="0 0.349066 4.18879"/><geometry><box size="0.008 0.035369 0.05"/></geometry></collision>
+    <visual><origin xyz="0 -0.057551 0.025" rpy="0 0.349066 4.712389"/><geometry><box size="0.008 0.035369 0.05"/></geometry><material name="base_m10"><color rgba="0.95 0.85 0.35 1"/></material></visual>
+    <collision><origin xyz="0 -0.057551 0.025" rpy="0 0.349066 4.712389"/><geometry><box size="0.008 0.035369 0.05"/></geometry></collision>
+    <visual><origin xyz="0.028775 -0.04984 0.025" rpy="0 0.349066 5.235988"/><geometry><box size="0.008 0.035369 0.05"/></geometry><material name="base_m11"><color rgba="0.95 0.85 0.35 1"/></material></visual>
+    <collision><origin xyz="0.028775 -0.04984 0.025" rpy="0 0.349066 5.235988"/><geometry><box size="0.008 0.035369 0.05"/></geometry></collision>
+    <visual><origin xyz="0.04984 -0.028775 0.025" rpy="0 0.349066 5.759587"/><geometry><box size="0.008 0.035369 0.05"/></geometry><material name="base_m12"><color rgba="0.95 0.85 0.35 1"/></material></visual>
+    <collision><origin xyz="0.04984 -0.028775 0.025" rpy="0 0.349066 5.759587"/><geometry><box size="0.008 0.035369 0.05"/></geometry></collision>
   </link>
 </robot>
