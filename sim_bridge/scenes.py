@@ -13,7 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .assets_gen import (BOWL_RADIUS, BUTTON_BASE, COLA, CUBE, RACK_BASE, RING_RADIUS, RING_WIRE, TABLE_HEIGHT)
+from .assets_gen import (BOWL_RADIUS, BUTTON_BASE, COLA, CUBE, RACK_BASE, RING_RADIUS, RING_WIRE, TABLE_HEIGHT, TOWEL,
+                         TSHIRT_TORSO)
 from .errors import SceneError
 
 __all__ = ["SceneObject", "SCENES", "DEFAULT_SCENE", "sample_layout", "TABLE_HEIGHT"]
@@ -73,6 +74,16 @@ SCENES: dict[str, tuple[SceneObject, ...]] = {
         SceneObject("cup", "ring.urdf", (0.27, 0.34, -0.34, -0.27), RING_RADIUS + RING_WIRE[0], RING_WIRE[1] / 2),
         SceneObject("rack", "rack.urdf", (0.33, 0.40, -0.13, -0.10), 0.5 * RACK_BASE[0] * 2 ** 0.5, 0.0,
                     fixed=True, yaw=(np.pi, np.pi)),
+    ),
+    # the towel's hinge (its origin) in front of the right arm, the flap on the arm's side (-x) with its grip
+    "fold_towel": (
+        SceneObject("towel", "towel.urdf", (0.33, 0.37, -0.33, -0.27), TOWEL[0] + 0.02, 0.0, fixed=True,
+                    yaw=(-0.2, 0.2), joint_friction=0.01, parts=("flap",)),
+    ),
+    # the T-shirt lies across the midline, a sleeve towards each arm
+    "fold_tshirt": (
+        SceneObject("tshirt", "tshirt.urdf", (0.31, 0.37, -0.03, 0.03), TSHIRT_TORSO[1] / 2, 0.0, fixed=True,
+                    yaw=(-0.12, 0.12), joint_friction=0.01, parts=("left_flap", "right_flap")),
     ),
     # the can (12 cm tall) stays in front of the left gripper's READY_POSE footprint (x 0.37..0.41,
     # y 0.255..0.345), which it would otherwise intersect at reset

@@ -33,7 +33,8 @@ from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
-from .assets_gen import (BOWL_FLOOR_R, BOWL_HEIGHT, BOWL_WALL, BUTTON_BASE, BUTTON_CAP, COLA, FINGER, GRIPPER_BODY, RACK_PEG, RACK_PEG_TILT, RACK_PEG_Z,
+from .assets_gen import (BOWL_FLOOR_R, BOWL_HEIGHT, BOWL_WALL, BUTTON_BASE, BUTTON_CAP, COLA, FINGER, FOLD_THICKNESS,
+                         GRIP_GAP, GRIPPER_BODY, TOWEL, TSHIRT_SLEEVE, TSHIRT_TORSO, RACK_PEG, RACK_PEG_TILT, RACK_PEG_Z,
                          RACK_POST, RING_RADIUS, RING_SEGMENTS, RING_WIRE, TABLE_HEIGHT, TCP_X)
 from .errors import TaskError
 from .scenes import SCENES
@@ -658,8 +659,126 @@ class StackBowls(Task):
                 Stage("release", 15, released, "still stacked, gripper open, tcp > 8 cm above the small bowl's base"))
 
 
+def _rotate(v: np.ndarray, axis: np.ndarray, angle: float) -> np.ndarray:
+    """v turned by `angle` about the unit `axis` (Rodrigues)."""
+    c, s_ = math.cos(angle), math.sin(angle)
+    return v * c + np.cross(axis, v) * s_ + axis * float(axis @ v) * (1 - c)
+
+
+def _local_to_world(pos: np.ndarray, yaw: float, local: Sequence[float]) -> np.ndarray:
+    c, s_ = math.cos(yaw), math.sin(yaw)
+    x, y, z = local
+    return np.asarray(pos, dtype=np.float64) + [c * x - s_ * y, s_ * x + c * y, z]
+
+
+@dataclass(frozen=True)
+class _Hinge:
+    """A folding plate of a fold asset, in the asset's frame: its hinge line (a point and the axis, positive
+    angles fold), the swivel's axis point on its free edge at angle 0, the joint's and the flap part's names."""
+
+    joint: str
+    part: str
+    point: tuple[float, float, float]
+    axis: tuple[float, float, float]
+    swivel: tuple[float, float, float]
+
+    def world(self, frame_or_world, obj: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(hinge point, unit axis, swivel point at angle 0) in the world, from the object's base pose."""
+        pos, orn = _objects(frame_or_world)[obj]
+        yaw = _yaw_of(orn)
+        h = _local_to_world(pos, yaw, self.point)
+        a = _local_to_world(np.zeros(3), yaw, self.axis)
+        return h, a, _local_to_world(pos, yaw, self.swivel)
+
+    def swivel_at(self, frame: Frame, obj: str) -> np.ndarray:
+        """Where the swivel (the grip's foot) is now, from the hinge's angle."""
+        h, a, j0 = self.world(frame, obj)
+        return h + _rotate(j0 - h, a, frame.joints[f"{obj}.{self.joint}"])
+
+
+#: The fingertips this far above the swivel's axis when holding a grip (the tab stands 4 cm above it).
+_GRIP_TIP = 0.008
+_GRIP_TCP = _GRIP_TIP + TIP_BELOW_TCP
+
+
+def _fold_moves(task: Task, obj: str, hinge: _Hinge, arm: str, fold_s: float, *, lead: float = 0.0,
+                wait: float = 0.0, yaw: float | None = None) -> list[Move]:
+    """Reach the grip, close on it, carry it round the hinge from angle 0 to pi in `fold_s` seconds (the tcp
+    on the half circle the swivel runs on, pointing down), let go, lift off and return to READY_POSE.
+    `lead` waits before reaching, `wait` after the grasp (to let the other arm go first)."""
+    def at(theta: float, grip: float) -> Callable[[BimanualWorld], Pose]:
+        def goal(w: BimanualWorld) -> Pose:
+            h, a, j0 = hinge.world(w, obj)
+            g_yaw = _yaw_of(_objects(w)[obj][1]) if yaw is None else yaw
+            return (h + _rotate(j0 - h, a, theta) + [0, 0, _GRIP_TCP], g_yaw, grip)
+        return goal
+
+    def fold(w: BimanualWorld) -> Callable[[float], Pose]:
+        h, a, j0 = hinge.world(w, obj)
+        g_yaw = _yaw_of(_objects(w)[obj][1]) if yaw is None else yaw
+        return lambda s: (h + _rotate(j0 - h, a, math.pi * s) + [0, 0, _GRIP_TCP], g_yaw, 0.0)
+
+    def lifted(w: BimanualWorld) -> Pose:
+        pos, y, g, r = task._scripts[arm].pose
+        return (pos + [0, 0, 0.06], y, 0.045, r)
+
+    moves = [Move(lead)] if lead > 0 else []
+    above = at(0.0, 0.045)
+    moves += [Move(1.2, goal=lambda w: (above(w)[0] + [0, 0, 0.05],) + above(w)[1:]), Move(0.7, goal=above),
+              Move(0.2), Move(0.5, goal=at(0.0, 0.0)), Move(0.2 + wait),
+              Move(fold_s, path=fold), Move(0.3), Move(0.4, goal=at(math.pi, 0.045)),
+              Move(0.6, goal=lifted), Move(1.2, joints=_ready_joints())]
+    return moves
+
+
+def _fold_stages(obj: str, hinges: Sequence[tuple[str, _Hinge]]) -> dict[str, Callable[[Frame], bool]]:
+    """Per arm: 'lifted', 'past_vertical', 'folded', 'clear' checks of its plate."""
+    out: dict[str, Callable[[Frame], bool]] = {}
+    for arm, hinge in hinges:
+        key = f"{obj}.{hinge.joint}"
+
+        def lifted(f: Frame, key=key, hinge=hinge, arm=arm) -> bool:
+            near = np.linalg.norm(f.tcp[arm] - hinge.swivel_at(f, obj) - [0, 0, _GRIP_TCP]) < 0.03
+            return f.joints[key] > 0.3 and near
+
+        def past_vertical(f: Frame, key=key) -> bool:
+            return f.joints[key] > math.pi / 2
+
+        def folded(f: Frame, key=key) -> bool:
+            return f.joints[key] > math.pi - 0.1
+
+        def clear(f: Frame, key=key, hinge=hinge, arm=arm) -> bool:
+            return (folded(f) and f.gripper(arm) > 0.03
+                    and np.linalg.norm(f.tcp[arm] - hinge.swivel_at(f, obj)) > 0.07)
+
+        for name, fn in (("lifted", lifted), ("past_vertical", past_vertical), ("folded", folded), ("clear", clear)):
+            out[f"{arm}_{name}"] = fn
+    return out
+
+
+class FoldTowel(Task):
+    """Single-arm: the right arm takes the grip on the towel's free edge (the half nearer the arm), carries it
+    up and over the hinge on a half circle away from the arm, lays the half down on the other, lets go."""
+
+    name, scene, single_arm = "fold_towel", "fold_towel", True
+    horizon = 270  # 9 s
+    description = "right arm folds the towel's near half over onto its far half by the edge's grip; left at ready"
+    HINGE = _Hinge("hinge", "towel_flap", (0.0, 0.0, FOLD_THICKNESS), (0.0, 1.0, 0.0),
+                   (-(TOWEL[0] + GRIP_GAP), 0.0, FOLD_THICKNESS / 2))
+
+    def _plan(self, world):
+        return {"right": _fold_moves(self, "towel", self.HINGE, "right", 3.0)}
+
+    def stages(self):
+        c = _fold_stages("towel", [("right", self.HINGE)])
+        return (Stage("grasp_lift", 20, c["right_lifted"], "flap lifted > 17 deg by its grip in the right gripper"),
+                Stage("past_vertical", 25, c["right_past_vertical"], "flap carried past vertical"),
+                Stage("folded", 35, c["right_folded"], "flap folded flat onto the other half (> 174 deg)"),
+                Stage("release", 20, c["right_clear"], "still folded, gripper open, tcp > 7 cm from the grip's foot"))
+
+
 #: The suite: name -> task class.
-TASKS: dict[str, type[Task]] = {t.name: t for t in (PressButton, PushBox, StackBowls, HangCup, PlaceCola)}
+TASKS: dict[str, type[Task]] = {t.name: t for t in (PressButton, PushBox, StackBowls, HangCup, FoldTowel, PlaceCola)}
 
 
 def get_task(name: str) -> Task:
