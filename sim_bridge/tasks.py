@@ -777,8 +777,43 @@ class FoldTowel(Task):
                 Stage("release", 20, c["right_clear"], "still folded, gripper open, tcp > 7 cm from the grip's foot"))
 
 
+class FoldTShirt(Task):
+    """Bimanual: each arm takes the grip on its sleeve's edge; the right folds its sleeve over the torso first,
+    the left follows while the right lets go and lifts off (the two grips end a centimetre apart)."""
+
+    name, scene, single_arm = "fold_tshirt", "fold_tshirt", False
+    horizon = 330  # 11 s
+    description = "both arms fold the T-shirt's sleeves in over its torso by their grips, right first, then left"
+    _TY = TSHIRT_TORSO[1] / 2
+    _OUT = TSHIRT_TORSO[1] / 2 + TSHIRT_SLEEVE[0] + GRIP_GAP
+    HINGES = {"left": _Hinge("left_hinge", "tshirt_left_flap", (0.0, _TY, FOLD_THICKNESS), (1.0, 0.0, 0.0),
+                             (0.0, _OUT, FOLD_THICKNESS / 2)),
+              "right": _Hinge("right_hinge", "tshirt_right_flap", (0.0, -_TY, FOLD_THICKNESS), (-1.0, 0.0, 0.0),
+                              (0.0, -_OUT, FOLD_THICKNESS / 2))}
+
+    def _plan(self, world):
+        return {"right": _fold_moves(self, "tshirt", self.HINGES["right"], "right", 2.5),
+                "left": _fold_moves(self, "tshirt", self.HINGES["left"], "left", 2.5, wait=2.0)}
+
+    def stages(self):
+        c = _fold_stages("tshirt", list(self.HINGES.items()))
+
+        def held(f: Frame) -> bool:
+            return all(f.gripper(arm) < 0.02 and np.linalg.norm(
+                f.tcp[arm] - h.swivel_at(f, "tshirt") - [0, 0, _GRIP_TCP]) < 0.03 for arm, h in self.HINGES.items())
+
+        def both(f: Frame) -> bool:
+            return c["right_folded"](f) and c["left_folded"](f)
+
+        return (Stage("grasp", 20, held, "both sleeves' grips closed on, each in its arm's gripper"),
+                Stage("right_folded", 25, c["right_folded"], "right sleeve folded flat over the torso (> 174 deg)"),
+                Stage("left_folded", 35, both, "left sleeve folded too, the right one still folded"),
+                Stage("release", 20, lambda f: c["right_clear"](f) and c["left_clear"](f),
+                      "both folded, both grippers open and > 7 cm from the grips' feet"))
+
+
 #: The suite: name -> task class.
-TASKS: dict[str, type[Task]] = {t.name: t for t in (PressButton, PushBox, StackBowls, HangCup, FoldTowel, PlaceCola)}
+TASKS: dict[str, type[Task]] = {t.name: t for t in (PressButton, PushBox, StackBowls, HangCup, FoldTowel, PlaceCola, FoldTShirt)}
 
 
 def get_task(name: str) -> Task:
