@@ -399,6 +399,25 @@ def tshirt_urdf() -> str:
     return "".join(parts)
 
 
+APPLE_RADIUS, ORANGE_RADIUS = 0.026, 0.028
+
+
+def _fruit(name: str, radius: float, mass: float, rgba) -> str:
+    """A sphere, origin at its centre, with a little rolling friction so it settles where it lands."""
+    text = _single(name, mass, [Shape("sphere", (radius,), rgba=rgba)],
+                   comment=f"A fruit stand-in (sphere r {radius * 100:g} cm), origin at its centre; ")
+    contact = '    <contact><rolling_friction value="0.002"/><spinning_friction value="0.002"/></contact>\n'
+    return text.replace("  </link>\n", contact + "  </link>\n", 1)
+
+
+def apple_urdf() -> str:
+    return _fruit("apple", APPLE_RADIUS, 0.08, (0.80, 0.10, 0.10, 1.0))
+
+
+def orange_urdf() -> str:
+    return _fruit("orange", ORANGE_RADIUS, 0.09, (0.95, 0.55, 0.10, 1.0))
+
+
 def generate() -> dict[str, str]:
     """file name -> text of every asset."""
     return {
@@ -413,6 +432,8 @@ def generate() -> dict[str, str]:
         "rack.urdf": rack_urdf(),
         "towel.urdf": towel_urdf(),
         "tshirt.urdf": tshirt_urdf(),
+        "apple.urdf": apple_urdf(),
+        "orange.urdf": orange_urdf(),
     }
 
 

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .assets_gen import (BOWL_RADIUS, BUTTON_BASE, COLA, CUBE, RACK_BASE, RING_RADIUS, RING_WIRE, TABLE_HEIGHT, TOWEL,
+from .assets_gen import (APPLE_RADIUS, BOWL_RADIUS, ORANGE_RADIUS, BUTTON_BASE, COLA, CUBE, RACK_BASE, RING_RADIUS, RING_WIRE, TABLE_HEIGHT, TOWEL,
                          TSHIRT_TORSO)
 from .errors import SceneError
 
@@ -84,6 +84,13 @@ SCENES: dict[str, tuple[SceneObject, ...]] = {
     "fold_tshirt": (
         SceneObject("tshirt", "tshirt.urdf", (0.31, 0.37, -0.03, 0.03), TSHIRT_TORSO[1] / 2, 0.0, fixed=True,
                     yaw=(-0.12, 0.12), joint_friction=0.01, parts=("left_flap", "right_flap")),
+    ),
+    # a fruit in front of each arm (x <= 0.33: clear of the READY_POSE fingertips 5.4 cm up), the basket (the
+    # bowl at 1.3: r 9 cm, 6.5 cm tall) on the midline between them
+    "place_fruits": (
+        SceneObject("apple", "apple.urdf", (0.26, 0.33, 0.18, 0.32), APPLE_RADIUS, APPLE_RADIUS, yaw=(0.0, 0.0)),
+        SceneObject("orange", "orange.urdf", (0.26, 0.33, -0.32, -0.18), ORANGE_RADIUS, ORANGE_RADIUS, yaw=(0.0, 0.0)),
+        _bowl("basket", (0.38, 0.43, -0.03, 0.03), scale=1.3),
     ),
     # the can (12 cm tall) stays in front of the left gripper's READY_POSE footprint (x 0.37..0.41,
     # y 0.255..0.345), which it would otherwise intersect at reset

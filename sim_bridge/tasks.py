@@ -33,8 +33,8 @@ from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
-from .assets_gen import (BOWL_FLOOR_R, BOWL_HEIGHT, BOWL_WALL, BUTTON_BASE, BUTTON_CAP, COLA, FINGER, FOLD_THICKNESS,
-                         GRIP_GAP, GRIPPER_BODY, TOWEL, TSHIRT_SLEEVE, TSHIRT_TORSO, RACK_PEG, RACK_PEG_TILT, RACK_PEG_Z,
+from .assets_gen import (APPLE_RADIUS, BOWL_FLOOR_R, BOWL_HEIGHT, BOWL_WALL, BUTTON_BASE, BUTTON_CAP, COLA, FINGER, FOLD_THICKNESS,
+                         GRIP_GAP, GRIPPER_BODY, ORANGE_RADIUS, TOWEL, TSHIRT_SLEEVE, TSHIRT_TORSO, RACK_PEG, RACK_PEG_TILT, RACK_PEG_Z,
                          RACK_POST, RING_RADIUS, RING_SEGMENTS, RING_WIRE, TABLE_HEIGHT, TCP_X)
 from .errors import TaskError
 from .scenes import SCENES
@@ -812,8 +812,71 @@ class FoldTShirt(Task):
                       "both folded, both grippers open and > 7 cm from the grips' feet"))
 
 
+class PlaceFruits(Task):
+    """Bimanual: each arm picks the fruit in front of it; the right puts the orange in the basket's -y half and
+    backs off, then the left puts the apple in the +y half; both return to READY_POSE."""
+
+    name, scene, single_arm = "place_fruits", "place_fruits", False
+    horizon = 330  # 11 s
+    description = "both arms pick a fruit each and place them in the basket, right then left"
+    BASKET_SCALE = 1.3
+    RIM = BOWL_HEIGHT * 1.3  # the basket's rim above the table
+    OFFSET = 0.035  # each fruit's drop point from the basket's centre, towards its arm
+
+    def _plan(self, world):
+        def fruit_at(name: str, arm: str, dz: float, grip: float) -> Callable[[BimanualWorld], Pose]:
+            def goal(w: BimanualWorld) -> Pose:
+                c = w.object_poses()[name][0]
+                return (np.array([c[0], c[1], c[2] + dz]), _facing(arm, c[:2]), grip)
+            return goal
+
+        def basket_at(arm: str, radius: float, grip: float, dz: float = 0.0) -> Callable[[BimanualWorld], Pose]:
+            side = 1.0 if arm == "left" else -1.0
+
+            def goal(w: BimanualWorld) -> Pose:
+                b = w.object_poses()["basket"][0]
+                xy = np.array([b[0], b[1] + side * self.OFFSET])
+                # the fruit's centre above the rim by 1.5 cm + the fingertips' drop below the centre
+                return (np.array([xy[0], xy[1], _T + self.RIM + radius + 0.01 + dz]), _facing(arm, xy), grip)
+            return goal
+
+        def script(arm: str, fruit: str, radius: float, wait: float) -> list[Move]:
+            hold = 0.02
+            return [Move(1.2, goal=fruit_at(fruit, arm, 0.07, 0.07)),
+                    Move(0.8, goal=fruit_at(fruit, arm, 0.0, 0.07)), Move(0.2),
+                    Move(0.6, goal=fruit_at(fruit, arm, 0.0, hold)), Move(0.2),
+                    Move(0.8, goal=fruit_at(fruit, arm, 0.12, hold)), Move(wait),
+                    Move(1.4, goal=basket_at(arm, radius, hold, 0.03)), Move(0.6, goal=basket_at(arm, radius, hold)),
+                    Move(0.2), Move(0.4, goal=basket_at(arm, radius, 0.06)),
+                    Move(0.6, goal=basket_at(arm, radius, 0.06, 0.08)), Move(1.2, joints=_ready_joints())]
+
+        return {"right": script("right", "orange", ORANGE_RADIUS, 0.1),
+                "left": script("left", "apple", APPLE_RADIUS, 2.6)}
+
+    def stages(self):
+        fruits = (("orange", ORANGE_RADIUS, "right"), ("apple", APPLE_RADIUS, "left"))
+
+        def lifted(f: Frame) -> bool:
+            return all(f.objects[n][0][2] > _T + r + 0.03 for n, r, _ in fruits)
+
+        def inside(f: Frame, name: str, radius: float) -> bool:
+            c, b = f.objects[name][0], f.objects["basket"][0]
+            return np.hypot(*(c[:2] - b[:2])) < 0.065 and c[2] - radius < b[2] + 0.03
+
+        def clear(f: Frame) -> bool:
+            return all(inside(f, n, r) and f.gripper(arm) > 0.05 and np.linalg.norm(f.tcp[arm] - f.objects[n][0]) > 0.08
+                       for n, r, arm in fruits)
+
+        return (Stage("grasp_lift", 20, lifted, "both fruits lifted > 3 cm off the table at once"),
+                Stage("orange_in", 30, lambda f: inside(f, "orange", ORANGE_RADIUS),
+                      "orange resting in the basket (< 6.5 cm off-centre, < 3 cm over its floor)"),
+                Stage("both_in", 30, lambda f: inside(f, "orange", ORANGE_RADIUS) and inside(f, "apple", APPLE_RADIUS),
+                      "the apple in the basket too"),
+                Stage("release", 20, clear, "both in, both grippers open, each tcp > 8 cm from its fruit"))
+
+
 #: The suite: name -> task class.
-TASKS: dict[str, type[Task]] = {t.name: t for t in (PressButton, PushBox, StackBowls, HangCup, FoldTowel, PlaceCola, FoldTShirt)}
+TASKS: dict[str, type[Task]] = {t.name: t for t in (PressButton, PushBox, StackBowls, HangCup, FoldTowel, PlaceCola, PlaceFruits, FoldTShirt)}
 
 
 def get_task(name: str) -> Task:
