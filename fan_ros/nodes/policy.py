@@ -1,10 +1,12 @@
 """policy: at a fixed rate, state -> normalize -> policy -> denormalize -> safe per-arm joint commands.
 
-It acts only under the coordinate system its checkpoint was trained in: the statistics come from the stats
+It acts only under the coordinate system its policy was trained in: the statistics come from the stats
 server (`fan/get_norm_stats`, or the latched `fan/norm_stats`) or a file, and when their fingerprint differs
-from the checkpoint's, or there are none, the node refuses and holds. It also holds (re-commands the measured
-position) when joint states go stale or the policy output is not finite; every hold has a reason on
-`diagnostics`, with per-dim saturation, clamp counts and loop timing.
+from the checkpoint's (backend torch) or from the one the policy server's metadata states (backend openpi),
+or there are none, the node refuses and holds. It also holds (re-commands the measured position) when joint
+states or cameras go stale, the policy output is not finite, or the policy server is away (it reconnects with
+backoff; the network call never blocks the control loop, fan_ros.policy.remote); every hold has a reason on
+`diagnostics`, with per-dim saturation, clamp counts, loop timing and the server connection.
 """
 
 from __future__ import annotations
@@ -22,11 +24,12 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import Image, JointState
 
-from ..config import load_embodiment
+from ..config import load_embodiment, load_layout
 from ..core.deploy import ActionPipeline, SafetyCounters
 from ..core.errors import FanError, NonFiniteError, StatsFileError
 from ..core.stats_file import NormStats
 from ..policy.backends import make_backend
+from ..policy.remote import LocalPolicy, RemotePolicy
 from ..ros import qos
 from ..ros.conversions import diagnostic_status, hybrid_action_msg, joint_positions, joint_state, norm_stats_from_msg
 from ..ros.params import declare
@@ -40,8 +43,19 @@ class PolicyNode(Node):
     def __init__(self) -> None:
         super().__init__("policy")
         p = lambda *a, **k: declare(self, *a, **k)  # noqa: E731
-        checkpoint = p("checkpoint", "", "Policy checkpoint folder (model.safetensors + metadata.json)", read_only=True)
-        backend = p("backend", "torch", "Policy backend: torch (in-process)", read_only=True)
+        checkpoint = p("checkpoint", "", "Policy checkpoint folder (model.safetensors + metadata.json); backend torch", read_only=True)
+        backend = p("backend", "torch", "Policy backend: torch (a checkpoint in this process) | openpi (a policy server "
+                    "speaking openpi's websocket protocol: openpi's serve_policy or fan_ros serve)", read_only=True)
+        server_url = p("server_url", "", "openpi: the policy server, ws://HOST:PORT", read_only=True)
+        normalization = p("normalization", "", "openpi, required: node (this node normalizes, the server is identity) | "
+                          "server (physical values on the wire, the server normalizes with the frozen statistics)", read_only=True)
+        layout = p("layout", "fan", "openpi: wire conventions, config/openpi/<name>_layout.yaml or a path: fan (FAN's own) | "
+                   "aloha (openpi's ALOHA joint signs, gripper 0=open..1=closed, camera keys)", read_only=True)
+        self.prompt = p("prompt", "", "openpi: the prompt sent with every observation (fan_ros serve: the task name)")
+        reconnect_min = p("reconnect_min_s", 0.25, "openpi: first reconnect delay [s]; doubles per failed attempt", read_only=True)
+        reconnect_max = p("reconnect_max_s", 5.0, "openpi: largest reconnect delay [s]", read_only=True)
+        request_timeout = p("request_timeout_s", 2.0, "openpi: a reply later than this drops the connection (hold, reconnect) [s]",
+                            read_only=True)
         self.stats_source = p("stats_source", "server", "Where the statistics come from: server | file", read_only=True)
         stats_file = p("stats_file", "", "Statistics file when stats_source is 'file'", read_only=True)
         rate = p("control_rate_hz", 30.0, "Control rate [Hz]: ticks follow the robot's joint states, one per period of "
@@ -49,30 +63,55 @@ class PolicyNode(Node):
         self.stale_after = p("stale_after_s", 0.2, "Joint states that stopped arriving this long ago [s, wall clock] make the node hold")
         self.replan_every = p("replan_every", 1, "Run the policy every N ticks, executing its action chunk in between")
         embodiment = p("embodiment", "piper_x_bimanual", "Embodiment name or YAML path", read_only=True)
-        single_arm = p("single_arm", "auto", "auto (from the checkpoint) | true | false: keep the left arm still")
+        single_arm = p("single_arm", "auto", "auto (from the checkpoint, or the policy server's metadata 'single_arm') | "
+                       "true | false: keep the left arm still")
         record_dir = p("record_dir", "", "Folder for this node's MCAP recording ('' = do not record)")
         cameras = p("cameras", [""], "Camera namespaces whose color/image_raw must be fresh to act (e.g. "
                     "['cam_head', 'cam_left_wrist']); [''] = none. A stale camera holds like a stale joint topic")
-        if not checkpoint:
-            raise StartupError("policy: parameter 'checkpoint' is required")
+        if backend not in ("torch", "openpi"):
+            raise StartupError(f"policy: parameter 'backend' must be 'torch' or 'openpi', not {backend!r}")
+        if backend == "torch" and not checkpoint:
+            raise StartupError("policy: parameter 'checkpoint' is required with backend 'torch'")
+        if backend == "openpi" and not server_url:
+            raise StartupError("policy: parameter 'server_url' (ws://HOST:PORT) is required with backend 'openpi'")
+        if backend == "openpi" and normalization not in ("node", "server"):
+            raise StartupError("policy: parameter 'normalization' must be chosen explicitly with backend 'openpi': "
+                               f"'node' or 'server', not {normalization!r}")
         if self.stats_source not in ("server", "file"):
             raise StartupError(f"policy: parameter 'stats_source' must be 'server' or 'file', not {self.stats_source!r}")
         if rate <= 0 or self.stale_after <= 0 or self.replan_every < 1:
             raise StartupError("policy: control_rate_hz and stale_after_s must be > 0 and replan_every >= 1")
         self.embodiment = load_embodiment(embodiment)
-        try:
-            self.backend = make_backend(backend, checkpoint=checkpoint)
-        except (FanError, ValueError) as exc:
-            raise StartupError(f"policy: cannot load checkpoint: {exc}") from exc
-        self.expected = self.backend.metadata.fingerprint
-        self.single_arm = self.backend.metadata.single_arm if single_arm == "auto" else single_arm in ("true", True)
+        if backend == "torch":
+            try:
+                self.runner = LocalPolicy(make_backend(backend, checkpoint=checkpoint))
+            except (FanError, ValueError) as exc:
+                raise StartupError(f"policy: cannot load checkpoint: {exc}") from exc
+            # the checkpoint names its coordinate system: other statistics are refused when they arrive
+            self.expected: str | None = self.runner.backend.metadata.fingerprint
+            auto_single_arm = self.runner.backend.metadata.single_arm
+        else:
+            try:
+                peer_layout = load_layout(layout, self.embodiment)
+                self.runner = RemotePolicy(server_url, peer_layout, normalization, prompt=self.prompt,
+                                           log=lambda m: self.get_logger().info(m), backoff_min_s=reconnect_min,
+                                           backoff_max_s=reconnect_max, request_timeout_s=request_timeout)
+            except (FanError, ValueError, FileNotFoundError) as exc:
+                raise StartupError(f"policy: backend openpi: {exc}") from exc
+            self.expected = None  # the server's metadata names it; checked against the statistics at every tick
+            auto_single_arm = False
+        if single_arm not in ("auto", "true", "false", True, False):
+            raise StartupError(f"policy: parameter 'single_arm' must be auto, true or false, not {single_arm!r}")
+        self.single_arm = auto_single_arm if single_arm == "auto" else single_arm in ("true", True)
+        self.single_arm_from_server = backend == "openpi" and single_arm == "auto"  # the metadata's 'single_arm'
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.pipeline: ActionPipeline | None = None
         self.stats_problem = "stats server not available (waiting for fan/norm_stats or fan/get_norm_stats)"
 
         self.arm_states: dict[str, tuple[np.ndarray, float]] = {}
-        self.cameras = [c for c in cameras if c]
+        self.cameras = list(dict.fromkeys([c for c in cameras if c] + self.runner.cameras))
         self.camera_seen: dict[str, float] = {}
+        self.images: dict[str, Image] = {}
         for camera in self.cameras:
             self.create_subscription(Image, f"{camera}/color/image_raw", lambda m, c=camera: self._on_image(c, m), qos.IMAGE)
         self.commands = {arm: self.create_publisher(JointState, f"{arm}/joint_ctrl_single", qos.COMMAND) for arm in self.embodiment.arms}
@@ -84,7 +123,8 @@ class PolicyNode(Node):
         self.recorder = None
         if record_dir:
             self.recorder = NodeRecorder(self, Path(record_dir) / "policy.mcap",
-                                         {"kind": "deployment", "checkpoint": str(checkpoint), "checkpoint_fingerprint": self.expected})
+                                         {"kind": "deployment", "backend": backend, "checkpoint": str(checkpoint),
+                                          "checkpoint_fingerprint": self.expected or "", "server_url": server_url})
 
         if self.stats_source == "file":
             try:
@@ -103,6 +143,7 @@ class PolicyNode(Node):
         self.tick_ms: deque[float] = deque(maxlen=600)
         self.chunk: np.ndarray | None = None
         self.chunk_step = 0
+        self.ticks_total = 0
         self.nonfinite = 0
         # Ticks are paced by the robot: at the first joint state of the pacing arm that is at least one control
         # period (node clock: sim time under use_sim_time) after the previous tick. A steady-clock watchdog
@@ -114,19 +155,23 @@ class PolicyNode(Node):
         self.last_tick_wall = time.monotonic()
         self.create_timer(self.period, self._watchdog, clock=self.steady)
         self.create_timer(1.0, self._diagnose, clock=self.steady)
-        self.get_logger().info(f"policy up: checkpoint {checkpoint} trained under {self.expected}; stats from {self.stats_source}")
+        where = f"checkpoint {checkpoint} trained under {self.expected}" if backend == "torch" else \
+            f"policy server {server_url} (normalization {normalization}, layout {layout})"
+        self.get_logger().info(f"policy up: {where}; stats from {self.stats_source}")
 
     # -- statistics -----------------------------------------------------------------------------------------
     def _accept(self, stats: NormStats, where: str) -> None:
-        if stats.fingerprint != self.expected:
+        if self.expected is not None and stats.fingerprint != self.expected:
             self.pipeline = None
             self.stats_problem = (f"refusing to act: {where} serves {stats.fingerprint} but the checkpoint was "
                                   f"trained under {self.expected}")
             self.get_logger().error(self.stats_problem)
             return
         if self.pipeline is None:
-            self.get_logger().info(f"statistics {stats.fingerprint} from {where} match the checkpoint")
+            self.get_logger().info(f"statistics {stats.fingerprint} from {where} "
+                                   + ("match the checkpoint" if self.expected else "accepted (the server's metadata must match)"))
         self.pipeline = ActionPipeline(stats, self.embodiment, single_arm=self.single_arm)
+        self.runner.set_stats(stats)
         self.stats_problem = ""
 
     def _on_stats_msg(self, msg: NormStatsMsg) -> None:
@@ -146,7 +191,7 @@ class PolicyNode(Node):
             if not self.stats_problem.startswith("refusing"):
                 self.stats_problem = "stats server not available (waiting for fan/norm_stats or fan/get_norm_stats)"
             return
-        self._pending = self.client.call_async(GetNormStats.Request(expected_fingerprint=self.expected))
+        self._pending = self.client.call_async(GetNormStats.Request(expected_fingerprint=self.expected or ""))
         self._pending.add_done_callback(self._on_response)
 
     def _on_response(self, future) -> None:
@@ -184,6 +229,7 @@ class PolicyNode(Node):
                                     throttle_duration_sec=1.0)
             return
         self.camera_seen[camera] = time.monotonic()
+        self.images[camera] = msg
 
     def _watchdog(self) -> None:
         if time.monotonic() - self.last_tick_wall > 2 * self.period:
@@ -224,26 +270,67 @@ class PolicyNode(Node):
             if self.recorder:
                 self.recorder.record(f"{arm}/joint_ctrl_single", msg)
 
+    def _camera_frames(self) -> dict[str, np.ndarray]:
+        """The latest frame of each camera as (H, W, 3) uint8 (rgb8; bgr8 is reordered)."""
+        frames = {}
+        for camera, msg in self.images.items():
+            rows = np.frombuffer(msg.data, dtype=np.uint8).reshape(msg.height, msg.step)
+            image = rows[:, : msg.width * 3].reshape(msg.height, msg.width, 3)
+            frames[camera] = image[..., ::-1] if msg.encoding == "bgr8" else image
+        return frames
+
+    def _next_action(self, measured: np.ndarray) -> np.ndarray | None:
+        """The normalized action for this tick from the current chunk, asking the policy for the next chunk when
+        due. A chunk is aligned to the tick of its observation (steps that passed while it was computed are
+        skipped); while a remote request is in flight the current chunk goes on, and None means hold."""
+        arrived = self.runner.take()
+        if arrived is not None:
+            chunk, tick = arrived
+            if self.ticks_total - tick < len(chunk):
+                self.chunk, self.chunk_step = chunk, self.ticks_total - tick
+        if (self.chunk is None or self.chunk_step >= min(self.replan_every, len(self.chunk))) and not self.runner.pending:
+            self.runner.request(measured, self._camera_frames() if self.runner.cameras else {}, self.ticks_total)
+            arrived = self.runner.take()  # an in-process backend answers at once
+            if arrived is not None:
+                self.chunk, self.chunk_step = arrived[0], self.ticks_total - arrived[1]
+        if self.chunk is None or self.chunk_step >= len(self.chunk):
+            self.chunk = None
+            return None
+        normalized = self.chunk[self.chunk_step]
+        self.chunk_step += 1
+        return normalized
+
     def _tick(self) -> None:
         started = time.perf_counter()
         self.last_tick_wall = time.monotonic()
+        self.ticks_total += 1
         measured, stale = self._measured()
+        refusal = self.runner.refusal() if self.pipeline is not None else ""
+        if self.single_arm_from_server and self.pipeline is not None and not refusal:
+            served = self.runner.single_arm
+            if served is not None and served != self.pipeline.single_arm:
+                self.single_arm = served
+                self.pipeline = ActionPipeline(self.pipeline.stats, self.embodiment, single_arm=served)
         if self.pipeline is None:
             self._hold(measured, self.stats_problem or "no statistics")
         elif stale:
             self._hold(measured if measured is not None and not stale.startswith("no joint") else None, stale)
+        elif refusal:
+            self._hold(measured, refusal)
         else:
             try:
-                if self.chunk is None or self.chunk_step >= min(self.replan_every, len(self.chunk)):
-                    self.chunk = self.backend.infer({"state": self.pipeline.normalize_state(measured)})
-                    self.chunk_step = 0
-                normalized = self.chunk[self.chunk_step]
-                self.chunk_step += 1
-                command = self.pipeline.command(normalized, measured)
+                normalized = self._next_action(measured)
+                command = self.pipeline.command(normalized, measured) if normalized is not None else None
             except NonFiniteError as exc:
                 self.nonfinite += 1
                 self._hold(measured, f"policy output not finite ({exc})")
+            except FanError as exc:
+                self._hold(measured, f"policy output malformed ({exc})")
             else:
+                if command is None:
+                    self._hold(measured, "waiting for the policy's next chunk")
+                    self.tick_ms.append((time.perf_counter() - started) * 1e3)
+                    return
                 self.hold_reason = ""
                 self.counters.add(command)
                 self._publish_targets(command.targets)
@@ -262,10 +349,12 @@ class PolicyNode(Node):
         names = self.embodiment.names
         ticks = np.array(self.tick_ms) if self.tick_ms else np.zeros(1)
         saturation = self.counters.saturation_share()
+        fingerprint = self.expected or (self.pipeline.fingerprint if self.pipeline is not None else "")
         values = {
-            "fingerprint": self.expected, "acting": self.pipeline is not None and not self.hold_reason,
+            "fingerprint": fingerprint, "acting": self.pipeline is not None and not self.hold_reason,
             "ticks": self.counters.ticks, "nonfinite_outputs": self.nonfinite,
             "tick_ms_median": f"{np.median(ticks):.3f}", "tick_ms_p99": f"{np.percentile(ticks, 99):.3f}",
+            **self.runner.status(),
             **{f"hold:{k}": v for k, v in self.holds.items()},
             **{f"saturation:{n}": f"{s:.4f}" for n, s in zip(names, saturation)},
             **{f"clamped:{n}": int(c) for n, c in zip(names, self.counters.clamped)},
@@ -278,12 +367,13 @@ class PolicyNode(Node):
             level, message = (OK, "acting")
         array = DiagnosticArray()
         array.header.stamp = self.get_clock().now().to_msg()
-        array.status = [diagnostic_status("policy", self.expected, level, message, values)]
+        array.status = [diagnostic_status("policy", fingerprint, level, message, values)]
         self.diagnostics.publish(array)
         if self.recorder:
             self.recorder.record("diagnostics", array)
 
     def close(self) -> None:
+        self.runner.close()
         if self.recorder:
             self.recorder.close()
 

@@ -60,6 +60,7 @@ class OpenpiConnection:
         self._request: tuple[Callable[[], dict], Any] | None = None
         self._in_flight_since: float | None = None
         self._reply: Reply | None = None
+        self._drop_requested = ""
         self.connections = 0
         self.failed_attempts = 0
         self.last_error = ""
@@ -84,7 +85,8 @@ class OpenpiConnection:
 
     @property
     def metadata(self) -> Any:
-        return self._metadata if self._client is not None else None
+        with self._lock:
+            return self._metadata if self._client is not None else None
 
     @property
     def pending(self) -> bool:
@@ -108,6 +110,14 @@ class OpenpiConnection:
         with self._lock:
             reply, self._reply = self._reply, None
         return reply
+
+    def drop(self, reason: str) -> None:
+        """Close the connection (e.g. a refused server) and connect again after the longest backoff, so a
+        server that was replaced or restarted is seen; the thread does it, never the caller."""
+        with self._lock:
+            if self._client is not None and not self._drop_requested:
+                self._drop_requested = reason
+                self._lock.notify_all()
 
     def check_timeout(self) -> bool:
         """Drop a connection whose reply is overdue (the thread then reconnects); True when it did."""
@@ -164,8 +174,14 @@ class OpenpiConnection:
                     delay = min(2.0 * delay, self.backoff_max_s)
                 continue
             with self._lock:
-                if self._request is None:
+                if self._request is None and not self._drop_requested:
                     self._lock.wait(timeout=0.1)
+                reason, self._drop_requested = self._drop_requested, ""
+            if reason:
+                self._drop(reason)
+                self._stop.wait(self.backoff_max_s)
+                continue
+            with self._lock:
                 if self._request is None:
                     continue
                 (build, tag), self._request = self._request, None
@@ -208,6 +224,7 @@ class RemotePolicy:
             raise ValueError(f"normalization must be 'node' or 'server', not {normalization!r}")
         self.connection = OpenpiConnection(url, log=log, **connection).start()
         self.last_error = ""
+        self.refused = ""
         self.errors = 0
 
     @property
@@ -236,13 +253,20 @@ class RemotePolicy:
         if self.codec is None:
             return "no statistics"
         self.connection.check_timeout()
-        if not self.connection.connected:
+        metadata = self.connection.metadata
+        if metadata is None:
+            if self.refused and self.connection.last_error == self.refused:
+                return f"refusing to act: policy server {self.connection.url}: {self.refused} (will connect again to check)"
             error = f"; last error: {self.connection.last_error}" if self.connection.last_error else ""
             return (f"policy server {self.connection.url} not connected (reconnecting with backoff, "
                     f"{self.connection.failed_attempts} failed attempts{error})")
-        problem = check_server_metadata(self.connection.metadata, stats_fingerprint=self.codec.fingerprint or "",
+        problem = check_server_metadata(metadata, stats_fingerprint=self.codec.fingerprint or "",
                                         normalization=self.normalization, layout=self.layout)
-        return f"refusing to act: policy server {self.connection.url}: {problem}" if problem else ""
+        self.refused = problem
+        if problem:
+            self.connection.drop(problem)
+            return f"refusing to act: policy server {self.connection.url}: {problem}"
+        return ""
 
     def request(self, state: np.ndarray, images: Mapping[str, np.ndarray], tick: int) -> bool:
         codec, prompt, size = self.codec, self.prompt, self.layout.image_size
