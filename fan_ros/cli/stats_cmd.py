@@ -57,9 +57,19 @@ examples:
     p.add_argument("--json", action="store_true", help="print the file's provenance as JSON too")
     p.set_defaults(func=cmd_show)
 
-    p = ssub.add_parser("verify", help="check a stats file's fingerprint (refuses edited files); exit 0 when intact")
+    p = ssub.add_parser("verify", formatter_class=R, help="check a stats file's fingerprint (refuses edited files); exit 0 when intact",
+                        epilog="""\
+--against DIR: a training asset folder (openpi: DIR/norm_stats.json, LeRobot: DIR/stats.json or DIR/meta/stats.json)
+must hold exactly these statistics (every number, bit for bit, as `stats export` writes them); otherwise exit 1
+naming each differing key, field and dimension. Give the --layout the export used (default fan).
+
+examples:
+  fan_ros stats verify config/stats/sample_calibration.json --against assets/pi05_piper/piper
+  fan_ros stats verify config/stats/sample_calibration.json --against assets/piper --layout aloha""")
     p.add_argument("stats", metavar="STATS.json")
     p.add_argument("--fingerprint", help="also require this fingerprint (e.g. from a checkpoint)")
+    p.add_argument("--against", metavar="DIR", help="a training asset folder that must hold exactly these statistics")
+    p.add_argument("--layout", default="fan", help="layout the assets are in (config/openpi/<name>_layout.yaml; default fan)")
     p.set_defaults(func=cmd_verify)
 
     p = ssub.add_parser("export", formatter_class=R, help="write openpi's norm_stats.json or LeRobot's stats.json",
@@ -70,6 +80,8 @@ Both get DIR/fan_ros_norm_stats.json beside them, the frozen file with its finge
     p.add_argument("stats", metavar="STATS.json")
     p.add_argument("--format", choices=sorted(FORMATS), required=True)
     p.add_argument("-o", "--output", required=True, metavar="DIR")
+    p.add_argument("--layout", default="fan", help="write the statistics in a peer layout (e.g. aloha: the exact image of the "
+                   "frozen numbers under its joint signs and gripper map); default fan, FAN's own")
     p.set_defaults(func=cmd_export)
 
     p = ssub.add_parser("import", help="turn an openpi norm_stats.json or LeRobot stats.json into a stats file")
@@ -156,21 +168,57 @@ def cmd_verify(args: argparse.Namespace) -> int:
     if args.fingerprint:
         stats.require_fingerprint(args.fingerprint, "--fingerprint")
     print(f"{args.stats}: OK {stats.fingerprint} ({stats.protocol}, {stats.action.count} action samples)")
+    if args.against:
+        from ..config import load_layout
+        from ..core.interop import compare_assets
+
+        target, fmt = _asset_file(Path(args.against))
+        try:
+            data = json.loads(target.read_text())
+        except json.JSONDecodeError as exc:
+            raise StatsFileError(f"{target}: not valid JSON ({exc})") from exc
+        layout = load_layout(args.layout)
+        differences = compare_assets(layout.peer_stats(stats), data, fmt)
+        if differences:
+            print(f"{target}: does NOT hold the frozen statistics {stats.fingerprint} (layout {layout.name}); "
+                  f"{len(differences)} difference(s):")
+            for line in differences:
+                print(f"  {line}")
+            return 1
+        print(f"{target}: holds exactly the frozen statistics {stats.fingerprint} ({fmt} format, layout {layout.name})")
     return 0
 
 
+def _asset_file(folder: Path) -> tuple[Path, str]:
+    """The statistics file of a training asset folder and its format."""
+    candidates = [(folder / "norm_stats.json", "openpi"), (folder / "stats.json", "lerobot"), (folder / "meta" / "stats.json", "lerobot")]
+    found = [(p, f) for p, f in candidates if p.is_file()]
+    if not folder.is_dir():
+        raise StatsFileError(f"{folder}: no such folder")
+    if len(found) != 1:
+        raise StatsFileError(f"{folder}: expected exactly one of norm_stats.json (openpi), stats.json or meta/stats.json "
+                             f"(LeRobot); found {[str(p) for p, _ in found] or 'none'}")
+    return found[0]
+
+
 def cmd_export(args: argparse.Namespace) -> int:
+    from ..config import load_layout
+
     stats = NormStats.load(args.stats)
+    layout = load_layout(args.layout)
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
-    data = to_openpi(stats) if args.format == "openpi" else to_lerobot(stats)
+    peer = layout.peer_stats(stats)
+    data = to_openpi(peer) if args.format == "openpi" else to_lerobot(peer)
     target = out / FORMATS[args.format]
     target.write_text(json.dumps(data, indent=2) + "\n")
     sidecar = out / SIDECAR
     if sidecar.exists() and NormStats.load(sidecar).fingerprint != stats.fingerprint:
         raise StatsFileError(f"{sidecar}: holds other statistics; export into an empty folder")
     sidecar.write_text(stats.dumps())
-    print(f"wrote {target} and {sidecar} ({stats.fingerprint})")
+    if not layout.is_identity:
+        (out / "fan_ros_layout.json").write_text(json.dumps(layout.to_json(), indent=2) + "\n")
+    print(f"wrote {target} and {sidecar} ({stats.fingerprint}, layout {layout.name})")
     return 0
 
 

@@ -20,7 +20,7 @@ from .normalizer import DEFAULT_EPS
 from .statistics import KeyStats
 from .stats_file import NormStats
 
-__all__ = ["to_openpi", "from_openpi", "to_lerobot", "from_lerobot", "OPENPI_KEYS", "LEROBOT_KEYS"]
+__all__ = ["to_openpi", "from_openpi", "to_lerobot", "from_lerobot", "compare_assets", "OPENPI_KEYS", "LEROBOT_KEYS"]
 
 #: Our key -> the peer's key.
 OPENPI_KEYS = {"state": "state", "action": "actions"}
@@ -105,3 +105,39 @@ def from_lerobot(data: Any, names: Sequence[str] | Mapping[str, Sequence[str]], 
             _vector(entry, "min", where, dim), _vector(entry, "max", where, dim), count,
         )
     return NormStats(keys["action"], keys["state"], protocol, {"imported_from": "lerobot", "source": source}, DEFAULT_EPS)
+
+
+def compare_assets(stats: NormStats, data: Any, fmt: str) -> list[str]:
+    """Every difference between `stats` and a peer's statistics file `data` ('openpi' or 'lerobot'), one line
+    each naming the key, field and dimension; [] when the file holds exactly these numbers (as exported)."""
+    expected = to_openpi(stats)["norm_stats"] if fmt == "openpi" else to_lerobot(stats)
+    if fmt == "openpi":
+        if not isinstance(data, Mapping) or not isinstance(data.get("norm_stats"), Mapping):
+            return ["not an openpi norm_stats.json (no 'norm_stats' object)"]
+        data = data["norm_stats"]
+    elif not isinstance(data, Mapping):
+        return ["not a LeRobot stats.json (expected an object)"]
+    out: list[str] = []
+    for key, fields in expected.items():
+        ours = "state" if key in ("state", "observation.state") else "action"
+        names = stats.key(ours).names
+        if key not in data or not isinstance(data[key], Mapping):
+            out.append(f"{key}: missing")
+            continue
+        for field, values in fields.items():
+            if field == "count":
+                continue  # bookkeeping, not a coordinate
+            if field not in data[key]:
+                out.append(f"{key}.{field}: missing")
+                continue
+            try:
+                theirs = np.asarray(data[key][field], dtype=np.float64).reshape(-1)
+            except (TypeError, ValueError):
+                out.append(f"{key}.{field}: not numbers")
+                continue
+            if theirs.shape != (len(values),):
+                out.append(f"{key}.{field}: {theirs.size} values, expected {len(values)}")
+                continue
+            for i in np.flatnonzero(theirs != np.asarray(values)):
+                out.append(f"{key}.{field}[{names[i]}]: {theirs[i]!r} in the assets, {values[i]!r} expected")
+    return out
