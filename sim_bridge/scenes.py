@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .assets_gen import (APPLE_RADIUS, BOWL_RADIUS, ORANGE_RADIUS, BUTTON_BASE, COLA, CUBE, RACK_BASE, RING_RADIUS, RING_WIRE, TABLE_HEIGHT, TOWEL,
+from .assets_gen import (APPLE_RADIUS, BOWL_RADIUS, BREAD, TOASTER, ORANGE_RADIUS, BUTTON_BASE, COLA, CUBE, RACK_BASE, RING_RADIUS, RING_WIRE, TABLE_HEIGHT, TOWEL,
                          TSHIRT_TORSO)
 from .errors import SceneError
 
@@ -91,6 +91,12 @@ SCENES: dict[str, tuple[SceneObject, ...]] = {
         SceneObject("apple", "apple.urdf", (0.26, 0.33, 0.18, 0.32), APPLE_RADIUS, APPLE_RADIUS, yaw=(0.0, 0.0)),
         SceneObject("orange", "orange.urdf", (0.26, 0.33, -0.32, -0.18), ORANGE_RADIUS, ORANGE_RADIUS, yaw=(0.0, 0.0)),
         _bowl("basket", (0.38, 0.43, -0.03, 0.03), scale=1.3),
+    ),
+    # the slice stands in front of the left arm (its width along y), the toaster on the midline, lever to -y
+    "cook_bread": (
+        SceneObject("bread", "bread.urdf", (0.26, 0.32, 0.18, 0.28), 0.04, BREAD[2] / 2, yaw=(-0.2, 0.2)),
+        SceneObject("toaster", "toaster.urdf", (0.38, 0.42, -0.03, 0.03), 0.5 * float(np.hypot(*TOASTER[:2])), 0.0,
+                    fixed=True, yaw=(0.0, 0.0), joint_friction=1.0, parts=("lever",)),
     ),
     # the can (12 cm tall) stays in front of the left gripper's READY_POSE footprint (x 0.37..0.41,
     # y 0.255..0.345), which it would otherwise intersect at reset

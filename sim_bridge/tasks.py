@@ -33,7 +33,8 @@ from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
-from .assets_gen import (APPLE_RADIUS, BOWL_FLOOR_R, BOWL_HEIGHT, BOWL_WALL, BUTTON_BASE, BUTTON_CAP, COLA, FINGER, FOLD_THICKNESS,
+from .assets_gen import (APPLE_RADIUS, BOWL_FLOOR_R, BREAD, LEVER_TOP_Z, LEVER_TRAVEL, TOASTER, TOASTER_LEVER,
+                         TOASTER_SLOT, BOWL_HEIGHT, BOWL_WALL, BUTTON_BASE, BUTTON_CAP, COLA, FINGER, FOLD_THICKNESS,
                          GRIP_GAP, GRIPPER_BODY, ORANGE_RADIUS, TOWEL, TSHIRT_SLEEVE, TSHIRT_TORSO, RACK_PEG, RACK_PEG_TILT, RACK_PEG_Z,
                          RACK_POST, RING_RADIUS, RING_SEGMENTS, RING_WIRE, TABLE_HEIGHT, TCP_X)
 from .errors import TaskError
@@ -875,8 +876,79 @@ class PlaceFruits(Task):
                 Stage("release", 20, clear, "both in, both grippers open, each tcp > 8 cm from its fruit"))
 
 
+class CookBread(Task):
+    """Bimanual: the left arm, its wrist turned a quarter turn, pinches the standing slice across its faces at
+    its centre, carries it over the toaster, turns it along the slot, lowers its bottom into the slot and lets
+    it drop in; then the right arm pushes the toaster's lever down with closed fingers; both return to READY_POSE."""
+
+    name, scene, single_arm = "cook_bread", "cook_bread", False
+    horizon = 330  # 11 s
+    description = "left arm drops the bread slice into the toaster's slot, then the right arm pushes the lever down"
+    HOLD = BREAD[2] / 2  # the tcp at the slice's centre: pinched through its centre of mass, it does not swing
+    CLEAR = 0.02  # the slice's bottom above the toaster's top while carried
+    INTO = 0.012  # the slice's bottom this far into the slot when let go (the fingertips 3 mm above the top)
+    LEVER_DOWN = 0.025  # counts as pressed (travel 0.035)
+
+    def _plan(self, world):
+        objects = world.object_poses()
+        bread, b_orn = objects["bread"]
+        toaster = objects["toaster"][0]
+        half = BREAD[2] / 2
+        b_yaw = _yaw_of(b_orn)
+        grasp = np.asarray(bread) + [0, 0, half - self.HOLD]
+        top = _T + TOASTER[2]
+        over = np.array([toaster[0], toaster[1], top + self.CLEAR + 2 * half - self.HOLD])
+        into = over - [0, 0, self.CLEAR + self.INTO]
+        g_open, g_hold, g_let = 0.05, 0.0, 0.05
+        b_yaw = _wrap(b_yaw - math.pi / 2)  # the fingers close across the slice's faces (its local x)
+        slot_yaw = -math.pi / 2  # the slot runs along y: the fingers close along x
+        ready_tcp = world.link_pose("left", "tcp")[0]
+        left = [Move(0.5, (ready_tcp + [0, 0, 0.05], 0.0, g_open)),  # up first: the slice is taller than the fingertips
+                Move(1.0, (grasp + [0, 0, 0.05], b_yaw, g_open)), Move(0.7, (grasp, b_yaw, g_open)), Move(0.2),
+                Move(0.5, (grasp, b_yaw, g_hold)), Move(0.2),
+                Move(0.9, (grasp + [0, 0, over[2] - grasp[2]], b_yaw, g_hold)),
+                Move(1.3, (over, slot_yaw, g_hold)), Move(0.7, (into, slot_yaw, g_hold)), Move(0.2),
+                Move(0.4, (into, slot_yaw, g_let)), Move(0.8, (into + [0, 0, 0.09], slot_yaw, g_let)),
+                Move(1.2, joints=_ready_joints())]
+        knob = _local_to_world(toaster, 0.0, (0.0, -(TOASTER[1] / 2 + TOASTER_LEVER[1] / 2),
+                                              LEVER_TOP_Z + TOASTER_LEVER[2] / 2))
+        yaw = _facing("right", knob[:2])
+        above = knob + [0, 0, TIP_BELOW_TCP + 0.04]
+        press = knob + [0, 0, TIP_BELOW_TCP - LEVER_TRAVEL - 0.002]
+        right = [Move(4.6), Move(1.3, (above, yaw, 0.0)), Move(0.3), Move(1.0, (press, yaw, 0.0)), Move(0.3),
+                 Move(0.8, (above + [0, 0, 0.03], yaw, 0.0)), Move(1.2, joints=_ready_joints())]
+        return {"left": left, "right": right}
+
+    def stages(self):
+        def bread(f: Frame) -> tuple[np.ndarray, float]:
+            pos, orn = f.objects["bread"]
+            tilt = math.degrees(math.acos(max(-1.0, min(1.0, float(_axis(orn, 2)[2])))))
+            return np.asarray(pos), tilt
+
+        def lifted(f: Frame) -> bool:
+            c, _ = bread(f)
+            return c[2] - BREAD[2] / 2 > _T + 0.03
+
+        def in_slot(f: Frame) -> bool:
+            (c, tilt), t = bread(f), f.objects["toaster"][0]
+            return (abs(c[0] - t[0]) < 0.015 and abs(c[1] - t[1]) < 0.03 and tilt < 20
+                    and c[2] - BREAD[2] / 2 < t[2] + TOASTER_SLOT[2] + 0.01)
+
+        def lever(f: Frame) -> bool:
+            return in_slot(f) and f.joints["toaster.lever_joint"] < -self.LEVER_DOWN
+
+        def clear(f: Frame) -> bool:
+            c = f.objects["bread"][0]
+            return lever(f) and f.gripper("left") > 0.04 and all(np.linalg.norm(f.tcp[a] - c) > 0.10 for a in ARMS)
+
+        return (Stage("grasp_lift", 20, lifted, "slice lifted > 3 cm off the table"),
+                Stage("in_slot", 35, in_slot, "slice down in the slot, upright (< 20 deg)"),
+                Stage("lever_down", 30, lever, f"lever pushed down >= {self.LEVER_DOWN * 100:g} cm, the slice in the slot"),
+                Stage("release", 15, clear, "still in, lever down, left gripper open, both tcps > 10 cm from the slice"))
+
+
 #: The suite: name -> task class.
-TASKS: dict[str, type[Task]] = {t.name: t for t in (PressButton, PushBox, StackBowls, HangCup, FoldTowel, PlaceCola, PlaceFruits, FoldTShirt)}
+TASKS: dict[str, type[Task]] = {t.name: t for t in (PressButton, PushBox, StackBowls, HangCup, FoldTowel, CookBread, PlaceCola, PlaceFruits, FoldTShirt)}
 
 
 def get_task(name: str) -> Task:
