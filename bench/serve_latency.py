@@ -37,7 +37,10 @@ def small_checkpoint(folder: Path) -> Path:
 
     stats = NormStats.load(ROOT / "config" / "stats" / "sample_calibration.json")
     torch.manual_seed(0)
-    model = build_model({"kind": "flow", "state_dim": 14, "action_dim": 14, "chunk": 8})
+    try:  # the flow-matching head where the models have it (pi0-like: integration steps per chunk), else the MLP
+        model = build_model({"kind": "flow", "state_dim": 14, "action_dim": 14, "chunk": 8})
+    except ValueError:
+        model = build_model({"kind": "mlp", "state_dim": 14, "action_dim": 14, "chunk": 8})
     save_checkpoint(folder, model.state_dict(), CheckpointMetadata(stats.fingerprint, "FAN", model.config(), ("press_button",), True))
     return folder
 
@@ -50,7 +53,7 @@ def stats_ms(values) -> str:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("-n", type=int, default=300, help="inferences to time (after 20 warm-up ones)")
-    parser.add_argument("--checkpoint", help="checkpoint folder (default: a fresh flow-matching policy, chunk 8)")
+    parser.add_argument("--checkpoint", help="checkpoint folder (default: a fresh flow-matching policy, chunk 8, random weights)")
     args = parser.parse_args(argv)
 
     from openpi_client.websocket_client_policy import WebsocketClientPolicy
@@ -99,7 +102,7 @@ def main(argv=None) -> int:
                 local.append(time.perf_counter() - started)
         payload = sum(v.nbytes for v in images.values())
         print(f"fan_ros serve over loopback, {args.n} inferences, four 224x224x3 uint8 images ({payload / 1e6:.2f} MB/request), "
-              f"chunk {reply['actions'].shape}")
+              f"model {backend.metadata.model['kind']}, chunk {reply['actions'].shape}")
         print(f"  round trip (openpi-client)      {stats_ms(round_trips)}")
         print(f"  model forward inside the server {stats_ms(server_forward)}")
         print(f"  model forward in this process   {stats_ms(local)}")
