@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .assets_gen import (APPLE_RADIUS, BOWL_RADIUS, BREAD, TOASTER, ORANGE_RADIUS, BUTTON_BASE, COLA, CUBE, RACK_BASE, RING_RADIUS, RING_WIRE, TABLE_HEIGHT, TOWEL,
+from .assets_gen import (APPLE_RADIUS, BAG, BOWL_RADIUS, BREAD, TOASTER, ORANGE_RADIUS, BUTTON_BASE, COLA, CUBE, RACK_BASE, RING_RADIUS, RING_WIRE, TABLE_HEIGHT, TOWEL,
                          TSHIRT_TORSO)
 from .errors import SceneError
 
@@ -97,6 +97,12 @@ SCENES: dict[str, tuple[SceneObject, ...]] = {
         SceneObject("bread", "bread.urdf", (0.26, 0.32, 0.18, 0.28), 0.04, BREAD[2] / 2, yaw=(-0.2, 0.2)),
         SceneObject("toaster", "toaster.urdf", (0.38, 0.42, -0.03, 0.03), 0.5 * float(np.hypot(*TOASTER[:2])), 0.0,
                     fixed=True, yaw=(0.0, 0.0), joint_friction=1.0, parts=("lever",)),
+    ),
+    # the bag right of the midline, its flap's hinge on the right arm's side; the item in front of the left arm
+    "pack_bag": (
+        SceneObject("bag", "bag.urdf", (0.34, 0.40, -0.16, -0.12), 0.5 * float(np.hypot(*BAG[:2])), 0.0, fixed=True,
+                    yaw=(0.0, 0.0), joint_friction=0.01, parts=("flap",)),
+        _cube("item", (0.26, 0.33, 0.15, 0.28)),
     ),
     # the can (12 cm tall) stays in front of the left gripper's READY_POSE footprint (x 0.37..0.41,
     # y 0.255..0.345), which it would otherwise intersect at reset

@@ -33,8 +33,8 @@ from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
-from .assets_gen import (APPLE_RADIUS, BOWL_FLOOR_R, BREAD, LEVER_TOP_Z, LEVER_TRAVEL, TOASTER, TOASTER_LEVER,
-                         TOASTER_SLOT, BOWL_HEIGHT, BOWL_WALL, BUTTON_BASE, BUTTON_CAP, COLA, FINGER, FOLD_THICKNESS,
+from .assets_gen import (APPLE_RADIUS, BAG, BAG_FIN, BAG_FLAP_T, BAG_WALL, BOWL_FLOOR_R, BREAD, LEVER_TOP_Z, LEVER_TRAVEL, TOASTER, TOASTER_LEVER,
+                         TOASTER_SLOT, BOWL_HEIGHT, BOWL_WALL, BUTTON_BASE, BUTTON_CAP, COLA, CUBE, FINGER, FOLD_THICKNESS,
                          GRIP_GAP, GRIPPER_BODY, ORANGE_RADIUS, TOWEL, TSHIRT_SLEEVE, TSHIRT_TORSO, RACK_PEG, RACK_PEG_TILT, RACK_PEG_Z,
                          RACK_POST, RING_RADIUS, RING_SEGMENTS, RING_WIRE, TABLE_HEIGHT, TCP_X)
 from .errors import TaskError
@@ -947,8 +947,100 @@ class CookBread(Task):
                 Stage("release", 15, clear, "still in, lever down, left gripper open, both tcps > 10 cm from the slice"))
 
 
+class PackBag(Task):
+    """Bimanual: the right arm takes the fin on the bag's flap and lifts the flap 60 deg about its hinge, the
+    wrist rolling with it (the fin is rigid), and holds it there; the left arm picks the item and drops it into
+    the uncovered half of the opening; the right arm lowers the flap shut, lets go, and both retreat."""
+
+    name, scene, single_arm = "pack_bag", "pack_bag", False
+    horizon = 390  # 13 s
+    description = "right arm holds the bag's flap open (wrist rolled 60 deg), left drops the item in, right closes it"
+    OPEN = math.radians(60)
+    FIN_TCP = 0.02  # the tcp this far above the flap along the fin (the fingertips 5 mm above the flap)
+    IS_OPEN = math.radians(45)
+    IS_SHUT = 0.1
+
+    def _flap_tcp(self, world_or_frame, theta: float) -> np.ndarray:
+        """The right tcp on the fin with the flap at `theta`."""
+        pos, orn = _objects(world_or_frame)["bag"]
+        yaw = _yaw_of(orn)
+        hinge = _local_to_world(pos, yaw, (0.0, -BAG[1] / 2, BAG[2]))
+        axis = _local_to_world(np.zeros(3), yaw, (1.0, 0.0, 0.0))
+        grip = _local_to_world(np.zeros(3), yaw, (0.0, BAG[1] - BAG_FIN[1] / 2, BAG_FLAP_T + self.FIN_TCP))
+        return hinge + _rotate(grip, axis, theta)
+
+    def _plan(self, world):
+        objects = world.object_poses()
+        yaw = _yaw_of(objects["bag"][1])
+
+        def flap_path(theta0: float, theta1: float) -> Callable[[BimanualWorld], Callable[[float], Pose]]:
+            def make(w: BimanualWorld) -> Callable[[float], Pose]:
+                def at(s_: float) -> Pose:
+                    theta = theta0 + s_ * (theta1 - theta0)
+                    return (self._flap_tcp(w, theta), yaw, 0.0, theta)
+                return at
+            return make
+
+        fin = self._flap_tcp(world, 0.0)
+        ready_r = world.link_pose("right", "tcp")[0]
+        right = [Move(0.6, (ready_r + [0, 0, fin[2] + 0.05 - ready_r[2]], 0.0, 0.04)),
+                 Move(1.0, (fin + [0, 0, 0.05], yaw, 0.04)), Move(0.6, (fin, yaw, 0.04)), Move(0.2),
+                 Move(0.5, (fin, yaw, 0.0)), Move(0.2),
+                 Move(2.0, path=flap_path(0.0, self.OPEN)),  # ends at 5.1 s
+                 Move(3.1),  # holds while the left arm drops the item in and lifts off
+                 Move(2.0, path=flap_path(self.OPEN, 0.0)), Move(0.2),
+                 Move(0.4, (fin, yaw, 0.04)), Move(0.6, (fin + [0, 0, 0.06], yaw, 0.04)),
+                 Move(1.2, joints=_ready_joints())]
+
+        item, i_orn = objects["item"]
+        facing = _facing("left", item[:2])
+        quarter = math.pi / 2  # the cube can be pinched on any pair of faces: take the one nearest facing - 90 deg
+        i_yaw = _yaw_of(i_orn)
+        g_yaw = i_yaw + quarter * round(_wrap(facing - quarter - i_yaw) / quarter)
+        bag = objects["bag"][0]
+        drop_xy = _local_to_world(bag, yaw, (0.0, BAG[1] / 4, 0.0))[:2]  # the middle of the uncovered half
+        drop = np.array([drop_xy[0], drop_xy[1], _T + BAG[2] + 0.01 + CUBE / 2])
+        ready_l = world.link_pose("left", "tcp")[0]
+        left = [Move(0.5, (ready_l + [0, 0, 0.04], 0.0, 0.07)),
+                Move(1.0, (np.asarray(item) + [0, 0, 0.06], g_yaw, 0.07)), Move(0.7, (np.asarray(item), g_yaw, 0.07)),
+                Move(0.2), Move(0.5, (np.asarray(item), g_yaw, 0.0)), Move(0.2),
+                Move(0.8, (np.asarray(item) + [0, 0, 0.12], g_yaw, 0.0)), Move(1.2),  # ready at 5.1 s
+                Move(1.3, (drop + [0, 0, 0.05], -quarter, 0.0)), Move(0.6, (drop, -quarter, 0.0)), Move(0.1),
+                Move(0.4, (drop, -quarter, 0.05)), Move(0.6, (drop + [0, 0, 0.08], -quarter, 0.05)),
+                Move(1.2, joints=_ready_joints())]
+        return {"left": left, "right": right}
+
+    def stages(self):
+        def flap(f: Frame) -> float:
+            return f.joints["bag.flap_hinge"]
+
+        def opened(f: Frame) -> bool:
+            return flap(f) > self.IS_OPEN
+
+        def in_bag(f: Frame) -> bool:
+            (c, _), (b, orn) = f.objects["item"], f.objects["bag"]
+            d = np.asarray(c) - b
+            yaw = _yaw_of(orn)
+            lx = math.cos(yaw) * d[0] + math.sin(yaw) * d[1]
+            ly = -math.sin(yaw) * d[0] + math.cos(yaw) * d[1]
+            inner = (BAG[0] / 2 - BAG_WALL, BAG[1] / 2 - BAG_WALL)
+            return abs(lx) < inner[0] and abs(ly) < inner[1] and d[2] < BAG[2] - CUBE / 2
+
+        def shut(f: Frame) -> bool:
+            return in_bag(f) and flap(f) < self.IS_SHUT
+
+        def clear(f: Frame) -> bool:
+            return (shut(f) and f.gripper("right") > 0.03
+                    and np.linalg.norm(f.tcp["right"] - self._flap_tcp(f, flap(f))) > 0.05)
+
+        return (Stage("open", 20, opened, "flap lifted > 45 deg by its fin"),
+                Stage("in_bag", 35, in_bag, "item inside the bag, below its rim"),
+                Stage("closed", 30, shut, "flap lowered shut (< 6 deg) over the item"),
+                Stage("release", 15, clear, "still shut, right gripper open and > 5 cm from the fin"))
+
+
 #: The suite: name -> task class.
-TASKS: dict[str, type[Task]] = {t.name: t for t in (PressButton, PushBox, StackBowls, HangCup, FoldTowel, CookBread, PlaceCola, PlaceFruits, FoldTShirt)}
+TASKS: dict[str, type[Task]] = {t.name: t for t in (PressButton, PushBox, StackBowls, HangCup, FoldTowel, CookBread, PlaceCola, PlaceFruits, FoldTShirt, PackBag)}
 
 
 def get_task(name: str) -> Task:
