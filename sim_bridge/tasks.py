@@ -620,7 +620,8 @@ class StackBowls(Task):
         z0 = self.TIP_Z + TIP_BELOW_TCP * math.cos(roll)  # tcp above the bowl's base at the grasp
         offset = self._wall_radius(z0) * np.array([math.cos(ang), math.sin(ang), 0.0])
         grasp = np.array([a[0], a[1], _T]) + offset + [0, 0, z0]
-        out = 0.03 * np.array([math.cos(ang), math.sin(ang), 0.0])  # the open fingers come down clear of the wall
+        # let go and back off along the wall's lean (the fingers' axis), so the inner finger does not drag it
+        back = 0.06 * np.array([math.sin(roll) * math.cos(ang), math.sin(roll) * math.sin(ang), math.cos(roll)])
         over = np.array([b[0], b[1], _T + self.CARRY + z0]) + offset
         drop = np.array([b[0], b[1], _T + self.DROP + z0]) + offset
         g = 0.04
@@ -629,7 +630,8 @@ class StackBowls(Task):
             Move(0.6, (grasp, yaw, 0.0, roll)), Move(0.2),
             Move(0.8, (grasp + [0, 0, self.CARRY + 0.01], yaw, 0.0, roll)),
             Move(1.2, (over, yaw, 0.0, roll)), Move(0.8, (drop, yaw, 0.0, roll)), Move(0.2),
-            Move(0.5, (drop, yaw, 0.05, roll)), Move(0.6, (drop + out + [0, 0, 0.06], yaw, 0.05, 0.0)),
+            Move(0.5, (drop, yaw, 0.05, roll)), Move(0.5, (drop + back, yaw, 0.05, roll)),
+            Move(0.3, (drop + back + [0, 0, 0.03], yaw, 0.05, 0.0)),
             Move(1.2, joints=_ready_joints())]}
 
     def stages(self):

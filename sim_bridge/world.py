@@ -447,14 +447,15 @@ class BimanualWorld:
 
     def object_poses(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
         """Object name -> (world position, quaternion xyzw) of its base, in the scene's order; an articulated
-        object's parts (SceneObject.parts) follow it as 'object_link' -> the link frame's world pose."""
+        object's parts (SceneObject.parts) follow it as 'object_link' -> the link's pose (its centre of mass
+        frame, as PyBullet reports a base's)."""
         out = {}
         for name, body in self._objects.items():
             pos, orn = p.getBasePositionAndOrientation(body, physicsClientId=self._cid)
             out[name] = (np.array(pos), np.array(orn))
             for part, link in self._parts.get(name, ()):  # an articulated object's moving parts, right after it
                 state = p.getLinkState(body, link, computeForwardKinematics=True, physicsClientId=self._cid)
-                out[part] = (np.array(state[4]), np.array(state[5]))
+                out[part] = (np.array(state[0]), np.array(state[1]))  # its centre of mass, as a base's
         return out
 
     def object_joints(self) -> dict[str, float]:

@@ -64,6 +64,51 @@ def test_single_arm_tasks_keep_the_left_arm_at_ready_and_bimanual_ones_move_both
     # per-dimension ranges differ the way real tasks do: a few centimetres of pressing vs a sweep of the wrist
     assert ranges["push_box"][12] > 10 * ranges["press_button"][12]  # right joint6: wrist turned to push
     assert ranges["place_cola"][7] > 2 * ranges["press_button"][7]  # right joint1: a 30 cm push vs a reach
+    # the forearm roll (joint4): hang_cup turns the ring 60 deg to the peg, pack_bag's wrist rolls with the flap
+    # it holds, stack_bowls tips the fingers to the bowl's wall; the translation-only tasks leave it still
+    roll = {name: r[10] for name, r in ranges.items()}
+    assert roll["hang_cup"] > 0.8 and roll["pack_bag"] > 0.8 and roll["stack_bowls"] > 0.25, roll
+    for name in ("press_button", "push_box", "place_cola", "fold_towel", "fold_tshirt", "place_fruits", "cook_bread"):
+        assert roll[name] < 0.05 and ranges[name][3] < 0.05, (name, roll[name])
+    # fold_towel: a half circle in the arm's own vertical plane (shoulder and elbow sweep, joint1 barely moves);
+    # fold_tshirt: each arm's half circle runs across its base line (joint1 sweeps on both arms)
+    assert ranges["fold_towel"][8] > 0.5 and ranges["fold_towel"][9] > 0.5 and ranges["fold_towel"][7] < 0.2
+    assert ranges["fold_tshirt"][0] > 0.5 and ranges["fold_tshirt"][7] > 0.5
+    # cook_bread: the left wrist turns a quarter turn to pinch the slice, the right presses the lever, wrist fixed
+    assert ranges["cook_bread"][5] > 1.0 and ranges["cook_bread"][12] < 0.05
+    # place_fruits: two pick-and-places, joint1 sweeps on both arms, both wrists barely turn
+    assert ranges["place_fruits"][0] > 0.4 and ranges["place_fruits"][7] > 0.4
+    assert ranges["place_fruits"][5] < 0.15 and ranges["place_fruits"][12] < 0.15
+
+
+def test_frames_report_at_most_four_object_poses_in_scene_order_and_the_hinge_angles(world):
+    from sim_bridge.scenes import SCENES
+
+    for name in TASKS:
+        task = get_task(name)
+        task.reset(world, 0)
+        frame = task.observe(world)
+        names = list(frame.objects)
+        assert len(names) <= 4, (name, names)
+        expected = [n for o in SCENES[task.scene] for n in (o.name, *(f"{o.name}_{part}" for part in o.parts))]
+        assert names == expected, name
+        assert all(abs(v) < 1e-6 for v in frame.joints.values()), (name, frame.joints)  # hinges shut, levers up
+    task = get_task("fold_towel")
+    _, traj = rollout(world, task, 3, expert_controller(task, world))
+    angles = [f.joints["towel.hinge"] for f in traj.frames]
+    assert angles[0] == 0.0 and max(angles) > 3.0  # folded over by the end
+    start, end = (traj.frames[k].objects["towel_flap"][0] for k in (0, -1))
+    assert end[2] > start[2] + 0.005 and np.linalg.norm(end - start) > 0.08  # its centre went over the hinge
+
+
+def test_articulated_rollouts_are_bitwise_deterministic(world):
+    task = get_task("pack_bag")
+    first = rollout(world, task, 5, expert_controller(task, world))[1]
+    again = rollout(world, task, 5, expert_controller(task, world))[1]
+    for field in ("q", "targets", "times"):
+        assert getattr(first, field).tobytes() == getattr(again, field).tobytes(), field
+    assert [f.joints for f in first.frames] == [f.joints for f in again.frames]
+    assert first.score == again.score == 100
 
 
 def test_no_object_touches_an_arm_at_reset(world):
