@@ -317,7 +317,8 @@ def ring_urdf() -> str:
               for a in (2 * math.pi * i / RING_SEGMENTS for i in range(RING_SEGMENTS))]
     inertia = Shape("cylinder", (RING_RADIUS, rh))
     return _single("ring", 0.04, shapes, inertia,
-                   comment=f"A ring (the cup's handle; r {RING_RADIUS * 100:g} cm), origin at its centre, segment 0 at +x; ")
+                   comment=f"A ring (the cup's handle; r {RING_RADIUS * 100:g} cm), origin at its centre, "
+                           "segment 0 at +x; ")
 
 
 def rack_urdf() -> str:
@@ -331,7 +332,8 @@ def rack_urdf() -> str:
               # the peg's axis: from (0, 0, RACK_PEG_Z) along (0, cos t, sin t)
               Shape("cylinder", (pr, pl), (0, pl / 2 * math.cos(t), RACK_PEG_Z + pl / 2 * math.sin(t)),
                     (-(math.pi / 2 - t), 0, 0), rgba=SILVER)]
-    return _single("rack", 0.0, shapes, comment="A mug rack (loaded fixed): post and one peg, origin at its bottom centre; ")
+    return _single("rack", 0.0, shapes,
+                   comment="A mug rack (loaded fixed): post and one peg, origin at its bottom centre; ")
 
 
 # Folding stand-ins (a towel, a T-shirt): rigid plates on hinges. A plate folds over its hinge onto the part it

@@ -13,8 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .assets_gen import (APPLE_RADIUS, BAG, BOWL_RADIUS, BREAD, TOASTER, ORANGE_RADIUS, BUTTON_BASE, COLA, CUBE, RACK_BASE, RING_RADIUS, RING_WIRE, TABLE_HEIGHT, TOWEL,
-                         TSHIRT_TORSO)
+from .assets_gen import (APPLE_RADIUS, BAG, BOWL_RADIUS, BREAD, BUTTON_BASE, COLA, CUBE, ORANGE_RADIUS, RACK_BASE,
+                         RING_RADIUS, RING_WIRE, TABLE_HEIGHT, TOASTER, TOWEL, TSHIRT_TORSO)
 from .errors import SceneError
 
 __all__ = ["SceneObject", "SCENES", "DEFAULT_SCENE", "sample_layout", "TABLE_HEIGHT"]

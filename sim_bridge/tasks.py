@@ -20,9 +20,16 @@ target, not the measured state) at every control step, and use joint-space segme
 Goals that depend on where an object is are read from the world when their segment starts.
 
 Rubrics are stepwise as in the paper: stage i counts only once stage i-1 has been reached (in an earlier frame),
-and the score is the sum of the points of the stages reached. Tasks differ in their motion ranges the way real
-ones do: press_button moves the right arm a few centimetres with a fixed wrist; place_cola sweeps both arms'
-joint1 through large angles and opens and closes both grippers.
+and the score is the sum of the points of the stages reached.
+
+The suite is the paper's ten tasks as rigid-body analogues (deformables become hinged plates). Single-arm:
+stack_bowls, hang_cup, press_button, fold_towel, push_box; bimanual: cook_bread, place_cola, place_fruits,
+fold_tshirt, pack_bag. They differ in their motion ranges the way real ones do: press_button moves the right arm
+a few centimetres with a fixed wrist; push_box and cook_bread (left) turn the wrist (joint6) a quarter turn;
+hang_cup and pack_bag (right) roll the forearm (joint4) 60 deg with the object they hold (`tool_orientation`'s
+roll), stack_bowls 20 deg; fold_towel sweeps shoulder and elbow through a half circle in the arm's own plane,
+fold_tshirt and place_fruits sweep both arms' joint1; place_cola does both. Hinged objects report their joint
+angles in `Frame.joints` and their moving plates as extra object poses (at most four poses per scene).
 """
 
 from __future__ import annotations
@@ -33,10 +40,11 @@ from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
-from .assets_gen import (APPLE_RADIUS, BAG, BAG_FIN, BAG_FLAP_T, BAG_WALL, BOWL_FLOOR_R, BREAD, LEVER_TOP_Z, LEVER_TRAVEL, TOASTER, TOASTER_LEVER,
-                         TOASTER_SLOT, BOWL_HEIGHT, BOWL_WALL, BUTTON_BASE, BUTTON_CAP, COLA, CUBE, FINGER, FOLD_THICKNESS,
-                         GRIP_GAP, GRIPPER_BODY, ORANGE_RADIUS, TOWEL, TSHIRT_SLEEVE, TSHIRT_TORSO, RACK_PEG, RACK_PEG_TILT, RACK_PEG_Z,
-                         RACK_POST, RING_RADIUS, RING_SEGMENTS, RING_WIRE, TABLE_HEIGHT, TCP_X)
+from .assets_gen import (APPLE_RADIUS, BAG, BAG_FIN, BAG_FLAP_T, BAG_WALL, BOWL_FLOOR_R, BOWL_HEIGHT, BOWL_WALL,
+                         BREAD, BUTTON_BASE, BUTTON_CAP, COLA, CUBE, FINGER, FOLD_THICKNESS, GRIPPER_BODY, GRIP_GAP,
+                         LEVER_TOP_Z, LEVER_TRAVEL, ORANGE_RADIUS, RACK_PEG, RACK_PEG_TILT, RACK_PEG_Z, RACK_POST,
+                         RING_RADIUS, RING_SEGMENTS, RING_WIRE, TABLE_HEIGHT, TCP_X, TOASTER, TOASTER_LEVER,
+                         TOASTER_SLOT, TOWEL, TSHIRT_SLEEVE, TSHIRT_TORSO)
 from .errors import TaskError
 from .scenes import SCENES
 from .world import ARM_BASES, ARMS, BUTTON_PRESSED_DEPTH, PHYSICS_HZ, READY_POSE, BimanualWorld
@@ -530,7 +538,8 @@ class HangCup(Task):
         step = 2 * math.pi / RING_SEGMENTS
         k = round(_wrap(-math.pi / 2 - ring_yaw) / step)
         a = ring_yaw + k * step
-        rim = np.array([centre[0] + RING_RADIUS * math.cos(a), centre[1] + RING_RADIUS * math.sin(a), _T + self.GRASP_Z])
+        rim = np.array([centre[0] + RING_RADIUS * math.cos(a), centre[1] + RING_RADIUS * math.sin(a),
+                        _T + self.GRASP_Z])
         yaw = _wrap(a + math.pi / 2)  # fingers close along the ring's radius there
         root, d = self._peg(world)
         r = self.ROLL
@@ -658,7 +667,8 @@ class StackBowls(Task):
 
         return (Stage("grasp_lift", 25, lifted, "small bowl lifted > 3 cm off the table at the right tcp"),
                 Stage("above", 20, above, "small bowl carried over the big one (< 2.5 cm off-centre)"),
-                Stage("stacked", 40, stacked, "small bowl resting in the big one, upright (< 20 deg), < 2 cm off-centre"),
+                Stage("stacked", 40, stacked,
+                      "small bowl resting in the big one, upright (< 20 deg), < 2 cm off-centre"),
                 Stage("release", 15, released, "still stacked, gripper open, tcp > 8 cm above the small bowl's base"))
 
 
@@ -945,8 +955,10 @@ class CookBread(Task):
 
         return (Stage("grasp_lift", 20, lifted, "slice lifted > 3 cm off the table"),
                 Stage("in_slot", 35, in_slot, "slice down in the slot, upright (< 20 deg)"),
-                Stage("lever_down", 30, lever, f"lever pushed down >= {self.LEVER_DOWN * 100:g} cm, the slice in the slot"),
-                Stage("release", 15, clear, "still in, lever down, left gripper open, both tcps > 10 cm from the slice"))
+                Stage("lever_down", 30, lever,
+                      f"lever pushed down >= {self.LEVER_DOWN * 100:g} cm, the slice in the slot"),
+                Stage("release", 15, clear,
+                      "still in, lever down, left gripper open, both tcps > 10 cm from the slice"))
 
 
 class PackBag(Task):
@@ -1042,7 +1054,9 @@ class PackBag(Task):
 
 
 #: The suite: name -> task class.
-TASKS: dict[str, type[Task]] = {t.name: t for t in (PressButton, PushBox, StackBowls, HangCup, FoldTowel, CookBread, PlaceCola, PlaceFruits, FoldTShirt, PackBag)}
+#: The paper's five single-arm tasks, then its five bimanual ones (each in Stream 1's order).
+TASKS: dict[str, type[Task]] = {t.name: t for t in (StackBowls, HangCup, PressButton, FoldTowel, PushBox,
+                                                     CookBread, PlaceCola, PlaceFruits, FoldTShirt, PackBag)}
 
 
 def get_task(name: str) -> Task:
