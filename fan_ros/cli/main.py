@@ -23,11 +23,12 @@ typical session:
   fan_ros bag recover crashed.mcap -o recovered.mcap
   fan_ros sim demos --task press_button -n 20 -o bags/demos                      # expert demonstrations
   fan_ros serve build/policies/press_button --port 8000                          # openpi protocol server
+  fan_ros study --quick --out build/study/quick                                  # the continual-learning study
 """
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from . import bag_cmd, run_cmd, serve_cmd, sim_cmd, stats_cmd
+    from . import bag_cmd, run_cmd, serve_cmd, sim_cmd, stats_cmd, study_cmd
 
     parser = argparse.ArgumentParser(
         prog="fan_ros",
@@ -42,6 +43,7 @@ def build_parser() -> argparse.ArgumentParser:
     run_cmd.register(sub)
     sim_cmd.register(sub)
     serve_cmd.register(sub)
+    study_cmd.register(sub)
     return parser
 
 

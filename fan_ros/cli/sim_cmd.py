@@ -19,6 +19,15 @@ from ..config import load_embodiment
 T0_NS = 1_700_000_000 * 10**9
 #: Gap between consecutive episodes in a bag (ns).
 EPISODE_GAP_NS = 10**9
+#: The scene's object poses at each control step (geometry_msgs/PoseArray, order = metadata `objects`).
+OBJECT_POSES_TOPIC = "sim/object_poses"
+
+
+def scene_object_names(scene: str) -> list[str]:
+    """The objects of a scene in their fixed order (the order of sim_bridge.scenes.SCENES)."""
+    from sim_bridge.scenes import SCENES
+
+    return [o.name for o in SCENES[scene]]
 
 EPILOG = """\
 examples:
@@ -41,7 +50,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="Records what a teleoperated dataset holds: `teleop/action` HybridAction at 30 Hz (the hybrid "
         "action of the expert's joint targets against the measured position at each control step; single-arm tasks "
         "with the left seven dims clamped to zero), `left|right/joint_states_single` JointState at every 200 Hz "
-        "physics step, and a `fan/episode` UInt32 at each episode start. Episode i uses seed SEED + i.",
+        "physics step, `sim/object_poses` PoseArray at each control step (the scene's objects in the order the bag "
+        "metadata's `objects` lists; what the study's low-dimensional policy sees instead of images), and a "
+        "`fan/episode` UInt32 at each episode start. Episode i uses seed SEED + i.",
     )
     p.add_argument("--task", required=True, help="task name (see `fan_ros sim tasks`)")
     p.add_argument("-n", "--episodes", type=int, default=10, help="number of episodes (default 10)")
@@ -87,13 +98,17 @@ def write_demonstrations(path: Path, task, trajectories: Sequence, embodiment, *
     JointState, Header, Stamp = (types["sensor_msgs/msg/JointState"], types["std_msgs/msg/Header"],
                                  types["builtin_interfaces/msg/Time"])
     HybridAction, UInt32 = types["fan_ros_msgs/msg/HybridAction"], types["std_msgs/msg/UInt32"]
+    PoseArray, Pose = types["geometry_msgs/msg/PoseArray"], types["geometry_msgs/msg/Pose"]
+    Point, Quaternion = types["geometry_msgs/msg/Point"], types["geometry_msgs/msg/Quaternion"]
+    objects = scene_object_names(task.scene)
     names = list(embodiment.names)
     width = len(JOINT_NAMES)
     meta = {
         "kind": "demonstrations", "task": task.name, "episodes": len(trajectories), "seed": seed,
         "episode_seeds": [t.seed for t in trajectories], "scores": [t.score for t in trajectories],
         "single_arm": task.single_arm, "horizon": task.horizon, "control_hz": 30, "state_rate_hz": 200,
-        "scene": task.scene, "perturbation": task.perturbation, "rubric": task.rubric_text(),
+        "scene": task.scene, "objects": objects, "object_poses_topic": OBJECT_POSES_TOPIC,
+        "perturbation": task.perturbation, "rubric": task.rubric_text(),
         "embodiment": embodiment.name, "generator": "fan_ros sim demos", "log_time": "fixed epoch + sim time",
     }
 
@@ -120,35 +135,50 @@ def write_demonstrations(path: Path, task, trajectories: Sequence, embodiment, *
                     writer.write("teleop/action", HybridAction(
                         header=header(t_ns), names=names, values=np.asarray(action, dtype=np.float64),
                         normalized=False, stats_fingerprint=""), t_ns)
+                    poses = traj.frames[k].objects
+                    writer.write(OBJECT_POSES_TOPIC, PoseArray(header=Header(stamp=header(t_ns).stamp, frame_id="world"), poses=[
+                        Pose(position=Point(x=float(poses[o][0][0]), y=float(poses[o][0][1]), z=float(poses[o][0][2])),
+                             orientation=Quaternion(x=float(poses[o][1][0]), y=float(poses[o][1][1]),
+                                                    z=float(poses[o][1][2]), w=float(poses[o][1][3])))
+                        for o in objects]), t_ns)
             t0 += int(traj.state_steps[-1]) * STEP_NS + EPISODE_GAP_NS
         return writer.message_count
 
 
-def cmd_demos(args: argparse.Namespace) -> int:
+def record_demonstrations(task_name: str, episodes: int, seed: int, path: Path, embodiment, *,
+                          overwrite: bool = False, log=print) -> tuple[Path, np.ndarray]:
+    """Run `episodes` scripted-expert rollouts of a task (seeds seed, seed + 1, ...) and write them as one bag;
+    returns (path, expert scores)."""
     from sim_bridge.tasks import expert_controller, get_task, rollout
     from sim_bridge.world import BimanualWorld
 
     from ..core.errors import FanError
 
-    if args.episodes < 1:
-        raise FanError(f"-n/--episodes must be at least 1, got {args.episodes}")
-    embodiment = load_embodiment(args.embodiment)
-    task = get_task(args.task)
-    path = Path(args.output) / f"{task.name}.mcap"
-    if path.exists() and not args.force:
+    if episodes < 1:
+        raise FanError(f"-n/--episodes must be at least 1, got {episodes}")
+    task = get_task(task_name)
+    if path.exists() and not overwrite:
         raise FanError(f"{path}: exists already; pass --force to overwrite it")
     started = time.monotonic()
     trajectories = []
-    with BimanualWorld(args.seed, task.scene, renderer="tiny") as world:
-        for i in range(args.episodes):
-            seed = args.seed + i
-            score, traj = rollout(world, task, seed, expert_controller(task, world), record_states=True)
+    with BimanualWorld(seed, task.scene, renderer="tiny") as world:
+        for i in range(episodes):
+            score, traj = rollout(world, task, seed + i, expert_controller(task, world), record_states=True)
             trajectories.append(traj)
-            print(f"episode {i:3d}  seed {seed:5d}  score {score:5.1f}  ({traj.steps} steps; "
-                  f"{', '.join(name for name, _ in traj.stages) or 'no stage reached'})", flush=True)
-    count = write_demonstrations(path, task, trajectories, embodiment, seed=args.seed, overwrite=args.force)
+            log(f"episode {i:3d}  seed {seed + i:5d}  score {score:5.1f}  ({traj.steps} steps; "
+                f"{', '.join(name for name, _ in traj.stages) or 'no stage reached'})")
+    count = write_demonstrations(path, task, trajectories, embodiment, seed=seed, overwrite=overwrite)
     scores = np.array([t.score for t in trajectories])
-    print(f"{task.name}: expert score mean {scores.mean():.1f} (min {scores.min():.1f}, max {scores.max():.1f}) "
-          f"over {len(scores)} episodes")
-    print(f"wrote {path} ({count} messages, {len(trajectories)} episodes, {time.monotonic() - started:.1f} s)")
+    log(f"{task.name}: expert score mean {scores.mean():.1f} (min {scores.min():.1f}, max {scores.max():.1f}) "
+        f"over {len(scores)} episodes")
+    log(f"wrote {path} ({count} messages, {len(trajectories)} episodes, {time.monotonic() - started:.1f} s)")
+    return path, scores
+
+
+def cmd_demos(args: argparse.Namespace) -> int:
+    from sim_bridge.tasks import get_task
+
+    path = Path(args.output) / f"{get_task(args.task).name}.mcap"
+    record_demonstrations(args.task, args.episodes, args.seed, path, load_embodiment(args.embodiment),
+                          overwrite=args.force, log=lambda line: print(line, flush=True))
     return 0

@@ -54,12 +54,17 @@ class Protocol(str, Enum):
 
 @dataclass(frozen=True)
 class Episode:
-    """One trajectory: per-step hybrid actions and states (T, D), with where it came from."""
+    """One trajectory: per-step hybrid actions and states (T, D), with where it came from.
+
+    `context` optionally holds further per-action observation features (T_actions, F) that are not
+    normalized by the action statistics (in the simulated study: object poses, episode phase); statistics
+    never look at it."""
 
     task: str
     actions: np.ndarray
     states: np.ndarray
     source: str = ""
+    context: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         actions = np.asarray(self.actions, dtype=np.float64)
@@ -68,6 +73,12 @@ class Episode:
             raise DimensionError(f"episode of {self.task} ({self.source}): actions and states must be non-empty (T, D)")
         object.__setattr__(self, "actions", actions)
         object.__setattr__(self, "states", states)
+        if self.context is not None:
+            context = np.asarray(self.context, dtype=np.float64)
+            if context.ndim != 2 or len(context) != len(actions):
+                raise DimensionError(f"episode of {self.task} ({self.source}): context must be (T, F) with one row "
+                                     f"per action ({len(actions)}), got shape {context.shape}")
+            object.__setattr__(self, "context", context)
 
 
 def stats_from_episodes(

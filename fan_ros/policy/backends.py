@@ -8,6 +8,7 @@ from typing import Any, Mapping, Protocol
 import numpy as np
 
 from .checkpoint import CheckpointError, CheckpointMetadata, load_metadata, load_tensors
+from .features import ObservationSpec, encode_observations
 
 __all__ = ["Backend", "TorchBackend", "make_backend", "BACKENDS"]
 
@@ -34,13 +35,20 @@ class TorchBackend:
         except RuntimeError as exc:
             raise CheckpointError(f"{checkpoint}: weights do not fit the model in metadata.json ({exc})") from exc
         self.model.eval()
+        self.spec = ObservationSpec.from_json(self.metadata.model.get("observation"), int(self.metadata.model["state_dim"]))
+        self.task = self.metadata.tasks[0] if self.metadata.tasks else ""
         torch.set_num_threads(1)  # one control loop, small model: threads only add jitter
         self._torch = torch
 
     def infer(self, observation: Mapping[str, Any]) -> np.ndarray:
-        state = np.asarray(observation["state"], dtype=np.float32)[None, :]
+        """observation: 'state' normalized (14,), plus 'context' (context_dim,) and 'task' when the model's
+        observation spec has them (the task defaults to the checkpoint's first task)."""
+        context = observation.get("context")
+        obs = encode_observations(self.spec, np.asarray(observation["state"])[None, :],
+                                  None if context is None else np.asarray(context)[None, :],
+                                  str(observation.get("task") or self.task))
         with self._torch.inference_mode():
-            out = self.model(self._torch.from_numpy(state))
+            out = self.model.act(self._torch.from_numpy(obs))
         return out[0].numpy().astype(np.float64)
 
 

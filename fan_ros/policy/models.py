@@ -1,45 +1,170 @@
-"""Small policies. `MlpPolicy`: normalized state -> a chunk of normalized actions (regression head).
+"""Small policies: an observation vector -> a chunk of normalized 14-D actions.
 
-Issue-4 work adds the flow-matching head; every model maps normalized inputs to normalized outputs, so the
-coordinate system is entirely the statistics' business.
+Two action heads share one interface, `act(obs) -> (B, chunk, action_dim)`:
+
+- `FlowMatchingPolicy` (the default, and the study's): like pi0/pi0.5 it predicts an action chunk by flow
+  matching from unit Gaussian noise *in normalized space*. Training draws x_t = t * noise + (1 - t) * actions
+  and regresses the velocity noise - actions; acting integrates that field from t = 1 (pure noise) to t = 0
+  with a fixed number of Euler steps. Because the noise has unit scale in every dimension, the coordinate
+  system matters the way it does in a VLA: targets far outside [-1, 1] (under-coverage) are far from where the
+  noise starts and need large, hard-to-learn velocities; compressed targets (over-coverage) sit in a sliver of
+  the noise's range, so the same velocity error is a larger share of the signal and a larger physical error.
+- `MlpPolicy` (regression): observation -> chunk by mean-squared error, kept to compare: an MSE regressor is
+  nearly indifferent to an affine rescaling of its targets, which hides the effect the study exists to show.
+
+Every model sees normalized inputs and produces normalized outputs; the statistics own the coordinate system.
 """
 
 from __future__ import annotations
 
+import math
 from typing import Any, Mapping
 
 import torch
 from torch import nn
 
-__all__ = ["MlpPolicy", "build_model"]
+__all__ = ["MlpPolicy", "FlowMatchingPolicy", "build_model", "HEADS"]
+
+
+def _mlp(width_in: int, width_out: int, hidden: int, layers: int) -> nn.Sequential:
+    blocks: list[nn.Module] = []
+    width = width_in
+    for _ in range(layers):
+        blocks += [nn.Linear(width, hidden), nn.GELU()]
+        width = hidden
+    blocks.append(nn.Linear(width, width_out))
+    return nn.Sequential(*blocks)
 
 
 class MlpPolicy(nn.Module):
+    """Regression head: (B, state_dim) -> (B, chunk, action_dim), trained by MSE."""
+
+    kind = "mlp"
+
     def __init__(self, state_dim: int, action_dim: int, chunk: int = 1, hidden: int = 128, layers: int = 2) -> None:
         super().__init__()
         self.state_dim, self.action_dim, self.chunk = state_dim, action_dim, chunk
-        blocks: list[nn.Module] = []
-        width = state_dim
-        for _ in range(layers):
-            blocks += [nn.Linear(width, hidden), nn.GELU()]
-            width = hidden
-        blocks.append(nn.Linear(width, action_dim * chunk))
-        self.net = nn.Sequential(*blocks)
+        self.hidden, self.layers = hidden, layers
+        self.net = _mlp(state_dim, action_dim * chunk, hidden, layers)
 
     def forward(self, state: torch.Tensor) -> torch.Tensor:
         """(B, state_dim) -> (B, chunk, action_dim)."""
         return self.net(state).view(-1, self.chunk, self.action_dim)
 
+    def loss(self, obs: torch.Tensor, targets: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
+        return torch.nn.functional.mse_loss(self(obs), targets)
+
+    def act(self, obs: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
+        return self(obs)
+
     def config(self) -> dict[str, Any]:
-        hidden = self.net[0].out_features
-        layers = sum(isinstance(m, nn.Linear) for m in self.net) - 1
-        return {"kind": "mlp", "state_dim": self.state_dim, "action_dim": self.action_dim, "chunk": self.chunk,
-                "hidden": hidden, "layers": layers}
+        return {"kind": self.kind, "state_dim": self.state_dim, "action_dim": self.action_dim, "chunk": self.chunk,
+                "hidden": self.hidden, "layers": self.layers}
+
+
+class _FiLMBlock(nn.Module):
+    """Residual MLP block whose normalized input is scaled and shifted by the flow time (FiLM): the velocity
+    (x_t - a) / t depends multiplicatively on t, which a plain MLP over [obs, x_t, t] learns poorly."""
+
+    def __init__(self, hidden: int, time_width: int) -> None:
+        super().__init__()
+        self.norm = nn.LayerNorm(hidden, elementwise_affine=False)
+        self.film = nn.Linear(time_width, 2 * hidden)
+        self.mlp = nn.Sequential(nn.Linear(hidden, hidden), nn.GELU(), nn.Linear(hidden, hidden))
+
+    def forward(self, h: torch.Tensor, time: torch.Tensor) -> torch.Tensor:
+        scale, shift = self.film(time).chunk(2, dim=1)
+        return h + self.mlp(self.norm(h) * (1 + scale) + shift)
+
+
+class FlowMatchingPolicy(nn.Module):
+    """Flow-matching head: a velocity field v(x_t, t | obs) over flattened action chunks (pi0 convention:
+    t = 1 is noise, t = 0 the data; x_t = t * noise + (1 - t) * actions, target velocity noise - actions).
+    The network: [obs, x_t] -> hidden, `layers` residual blocks FiLM-conditioned on a sinusoidal embedding
+    of t, -> velocity."""
+
+    kind = "flow"
+    TIME_FEATURES = 32
+
+    PREDICTIONS = ("velocity", "sample")
+
+    def __init__(self, state_dim: int, action_dim: int, chunk: int = 8, hidden: int = 256, layers: int = 3,
+                 integration_steps: int = 10, prediction: str = "sample") -> None:
+        super().__init__()
+        if integration_steps < 1:
+            raise ValueError(f"integration_steps must be >= 1, got {integration_steps}")
+        if prediction not in self.PREDICTIONS:
+            raise ValueError(f"prediction must be one of {self.PREDICTIONS}, got {prediction!r}")
+        self.prediction = prediction
+        self.state_dim, self.action_dim, self.chunk = state_dim, action_dim, chunk
+        self.hidden, self.layers, self.integration_steps = hidden, layers, integration_steps
+        width = action_dim * chunk
+        self.inp = nn.Linear(state_dim + width, hidden)
+        self.time_mlp = nn.Sequential(nn.Linear(self.TIME_FEATURES, hidden), nn.GELU())
+        self.blocks = nn.ModuleList(_FiLMBlock(hidden, hidden) for _ in range(layers))
+        self.out = nn.Sequential(nn.LayerNorm(hidden), nn.Linear(hidden, width))
+        frequencies = torch.exp(torch.linspace(0.0, math.log(1000.0), self.TIME_FEATURES // 2))
+        self.register_buffer("frequencies", frequencies, persistent=False)
+
+    def _time(self, t: torch.Tensor) -> torch.Tensor:
+        angles = t[:, None] * self.frequencies[None, :]
+        return self.time_mlp(torch.cat([torch.sin(angles), torch.cos(angles)], dim=1))
+
+    def velocity(self, obs: torch.Tensor, x_t: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+        """(B, state_dim), (B, chunk * action_dim), (B,) -> (B, chunk * action_dim)."""
+        time = self._time(t)
+        h = self.inp(torch.cat([obs, x_t], dim=1))
+        for block in self.blocks:
+            h = block(h, time)
+        if self.prediction == "sample":  # the network predicts the clean chunk; its velocity is (x_t - a) / t
+            return (x_t - self.out(h)) / t[:, None]
+        return x_t + self.out(h)  # at t = 1 the velocity is x_t - a: the skip leaves the network -a to learn
+
+    def loss(self, obs: torch.Tensor, targets: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
+        actions = targets.reshape(len(targets), -1)
+        noise = torch.randn(actions.shape, generator=generator, dtype=actions.dtype)
+        # pi0 samples t from Beta(1.5, 1), more weight on the noisy end: for u ~ U(0, 1), t = u^(2/3) has
+        # exactly that density (1.5 t^0.5), drawn from our generator (torch's Beta sampler ignores generators)
+        u = torch.rand(len(actions), generator=generator, dtype=actions.dtype)
+        t = 0.999 * u.pow(2.0 / 3.0) + 0.001
+        x_t = t[:, None] * noise + (1.0 - t[:, None]) * actions
+        velocity = self.velocity(obs, x_t, t)
+        if self.prediction == "sample":  # the velocity loss weighted by t^2: the clean chunk's squared error
+            return torch.mean(((velocity - (noise - actions)) * t[:, None]) ** 2)
+        return torch.nn.functional.mse_loss(velocity, noise - actions)
+
+    def act(self, obs: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
+        """Integrate from unit Gaussian noise (t = 1) to actions (t = 0) with `integration_steps` Euler steps."""
+        x = torch.randn((len(obs), self.chunk * self.action_dim), generator=generator, dtype=obs.dtype)
+        dt = 1.0 / self.integration_steps
+        for i in range(self.integration_steps):
+            t = torch.full((len(obs),), 1.0 - i * dt, dtype=obs.dtype)
+            x = x - dt * self.velocity(obs, x, t)
+        return x.view(-1, self.chunk, self.action_dim)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.act(obs)
+
+    def config(self) -> dict[str, Any]:
+        return {"kind": self.kind, "state_dim": self.state_dim, "action_dim": self.action_dim, "chunk": self.chunk,
+                "hidden": self.hidden, "layers": self.layers, "integration_steps": self.integration_steps,
+                "prediction": self.prediction}
+
+
+HEADS = {"flow": FlowMatchingPolicy, "mlp": MlpPolicy}
 
 
 def build_model(config: Mapping[str, Any]) -> nn.Module:
+    """The model a checkpoint's metadata describes (weights are loaded separately)."""
     kind = config.get("kind")
-    if kind == "mlp":
-        return MlpPolicy(int(config["state_dim"]), int(config["action_dim"]), int(config.get("chunk", 1)),
-                         int(config.get("hidden", 128)), int(config.get("layers", 2)))
-    raise ValueError(f"unknown model kind {kind!r} in checkpoint metadata")
+    try:
+        if kind == "mlp":
+            return MlpPolicy(int(config["state_dim"]), int(config["action_dim"]), int(config.get("chunk", 1)),
+                             int(config.get("hidden", 128)), int(config.get("layers", 2)))
+        if kind == "flow":
+            return FlowMatchingPolicy(int(config["state_dim"]), int(config["action_dim"]), int(config.get("chunk", 8)),
+                                      int(config.get("hidden", 256)), int(config.get("layers", 3)),
+                                      int(config.get("integration_steps", 10)), str(config.get("prediction", "sample")))
+    except KeyError as exc:
+        raise ValueError(f"model config of kind {kind!r} lacks {exc.args[0]!r}") from exc
+    raise ValueError(f"unknown model kind {kind!r} in checkpoint metadata; known kinds: {sorted(HEADS)}")

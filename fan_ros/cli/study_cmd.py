@@ -1,0 +1,175 @@
+"""`fan_ros study`: the continual-learning study in simulation, and `fan_ros train`: one task's policy.
+
+The study runs task streams x normalization protocols x seeds (fan_ros.study.runner) and writes, into --out,
+results.json (every run's score matrix c, single-task references, AS/BWT/FWT), results.md (the paper's
+tables, task-order sensitivity, the coverage ablation) and PNG plots. `--report results.json` re-derives the
+tables and plots from a results file alone.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+from ..core.errors import FanError
+
+EPILOG = """\
+examples:
+  fan_ros study --quick --out build/study/quick               # two 2-task streams, 6 protocols, a few minutes
+  fan_ros study --out bench/results/study --seeds 0,1 --jobs 2  # the paper's four streams
+  fan_ros study --streams "A=press_button,push_box" "B=push_box,press_button" --protocols FAN ANS-I
+  fan_ros study --report bench/results/study/results.json      # tables and plots from a results file
+  fan_ros train bags/demos/press_button.mcap --stats config/stats/sample_calibration.json -o build/policies/pb
+"""
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("study", help="continual-learning study in simulation: streams x protocols x seeds -> AS/BWT/FWT",
+                       description=__doc__, epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--quick", action="store_true", help="a small configuration (two 2-task streams, 1 seed, short "
+                   "training, 3 rollouts) that runs in a few minutes; other options override it")
+    p.add_argument("--streams", nargs="+", metavar="NAME=T1,T2,..", help="streams to run (default: the paper's "
+                   "SA-1 SA-2 BI-1 BI-2); a bare paper name selects that stream")
+    p.add_argument("--protocols", nargs="+", help="protocols (default: ANS-I ANS-II ANS-III ANS-IV FAN FAN-exp)")
+    p.add_argument("--seeds", help="comma-separated study seeds (default 0,1)")
+    p.add_argument("--demos", type=int, help="expert demonstrations per task (default 40)")
+    p.add_argument("--rollouts", type=int, help="rollouts per (checkpoint, task) score (default 10)")
+    p.add_argument("--steps", type=int, help="optimizer steps per stage and per single-task reference (default 3000)")
+    p.add_argument("--head", choices=("flow", "mlp"), help="action head: flow matching (default) or MSE regression")
+    p.add_argument("--calibration", help="q(C) statistics file (default config/stats/sample_calibration.json)")
+    p.add_argument("--jobs", type=int, help="worker processes (default 2)")
+    p.add_argument("--cache", help="folder for the demonstration bags (default build/study/cache)")
+    p.add_argument("--out", default="build/study/latest", help="results folder (default build/study/latest)")
+    p.add_argument("--report", metavar="RESULTS_JSON", help="only re-derive results.md and plots from this file")
+    p.set_defaults(func=cmd_study)
+
+    p = sub.add_parser("train", help="train one task's policy from a demonstrations bag under a stats file",
+                       epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter,
+                       description="Behaviour cloning under frozen statistics; the checkpoint (safetensors + JSON "
+                       "metadata) carries the statistics' fingerprint, the protocol and the observation spec. Bags "
+                       "from `fan_ros sim demos` give the policy the simulator's context (tcp and object poses, "
+                       "phase); other bags train on the joint state alone.")
+    p.add_argument("bag", help="demonstrations bag (.mcap or rosbag2 folder)")
+    p.add_argument("--stats", required=True, help="statistics file to normalize with (e.g. the frozen q(C))")
+    p.add_argument("-o", "--output", required=True, help="new checkpoint folder (never overwritten)")
+    p.add_argument("--head", choices=("flow", "mlp"), default="flow")
+    p.add_argument("--steps", type=int, default=3000)
+    p.add_argument("--chunk", type=int, default=8)
+    p.add_argument("--hidden", type=int, default=256)
+    p.add_argument("--layers", type=int, default=3)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--state-only", action="store_true", help="ignore the simulator's context even if the bag has it")
+    p.set_defaults(func=cmd_train)
+
+
+def _config(args: argparse.Namespace):
+    from ..study.runner import PAPER_STREAMS, QUICK_STREAMS, StudyConfig
+
+    config = StudyConfig()
+    if args.quick:
+        config = replace(config, streams=dict(QUICK_STREAMS), seeds=(0,), demos=8, rollouts=3,
+                         train=replace(config.train, steps=300, hidden=128, layers=2), ablation_streams=("Q-2",))
+    if args.streams:
+        streams = {}
+        for item in args.streams:
+            if "=" in item:
+                name, tasks = item.split("=", 1)
+                streams[name.strip()] = tuple(t.strip() for t in tasks.split(",") if t.strip())
+            elif item in PAPER_STREAMS:
+                streams[item] = PAPER_STREAMS[item]
+            else:
+                raise FanError(f"--streams: {item!r} is neither NAME=T1,T2,.. nor one of {sorted(PAPER_STREAMS)}")
+        config = replace(config, streams=streams)
+    changes = {}
+    if args.protocols:
+        changes["protocols"] = tuple(args.protocols)
+    if args.seeds:
+        try:
+            changes["seeds"] = tuple(int(s) for s in args.seeds.split(","))
+        except ValueError as exc:
+            raise FanError(f"--seeds must be comma-separated integers, got {args.seeds!r}") from exc
+    for key in ("demos", "rollouts", "calibration", "jobs", "cache"):
+        if getattr(args, key) is not None:
+            changes[key] = getattr(args, key)
+    train = config.train
+    if args.steps is not None:
+        train = replace(train, steps=args.steps)
+    if args.head is not None:
+        train = replace(train, head=args.head)
+    return replace(config, train=train, **changes)
+
+
+def _write_report(results: dict, out: Path, command: str) -> None:
+    from ..study.report import markdown, plot
+
+    (out / "results.md").write_text(markdown(results, command))
+    for path in plot(results, out):
+        print(f"wrote {path}")
+    print(f"wrote {out / 'results.md'}")
+
+
+def cmd_study(args: argparse.Namespace) -> int:
+    from ..study.report import recompute
+
+    if args.report:
+        path = Path(args.report)
+        try:
+            results = json.loads(path.read_text())
+        except (OSError, json.JSONDecodeError) as exc:
+            raise FanError(f"{path}: cannot read study results ({exc})") from exc
+        if not isinstance(results, dict) or results.get("format") != "fan_ros/study@1":
+            raise FanError(f"{path}: not a fan_ros study results file (format fan_ros/study@1 expected)")
+        for run in results["runs"]:
+            run.update(recompute(run))
+        _write_report(results, path.parent, results.get("command", ""))
+        return 0
+    from ..study.runner import run_study, write_results
+
+    config = _config(args)
+    command = "fan_ros study " + " ".join(shlex.quote(a) for a in sys.argv[2:]) if sys.argv[1:2] == ["study"] else ""
+    started = time.monotonic()
+    results = run_study(config, log=lambda line: print(line, flush=True))
+    results["command"] = command
+    out = Path(args.out)
+    print(f"wrote {write_results(results, out)} ({(time.monotonic() - started) / 60:.1f} min)")
+    _write_report(results, out, command)
+    print((out / "results.md").read_text())
+    return 0
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    from ..bagio.dataset import load_episodes, task_name
+    from ..bagio.reader import bag_files, bag_info
+    from ..config import load_embodiment
+    from ..core.stats_file import NormStats
+    from ..policy.features import ObservationSpec
+    from ..policy.train import TrainConfig, train_bc
+
+    embodiment = load_embodiment()
+    stats = NormStats.load(args.stats)
+    bag = Path(args.bag)
+    meta = bag_info(bag_files([bag])[0]).metadata.get("fan_ros", {})
+    task = task_name(bag)
+    if meta.get("objects") is not None and not args.state_only:
+        from ..study.context import CONTEXT_DIM, CONTEXT_LAYOUT
+        from ..study.demos import load_demos
+        from ..study.runner import TASK_VOCABULARY
+
+        episodes = load_demos(bag, embodiment)
+        vocabulary = TASK_VOCABULARY if task in TASK_VOCABULARY else (task,)
+        spec = ObservationSpec(len(embodiment.names), CONTEXT_DIM, CONTEXT_LAYOUT, vocabulary)
+    else:
+        episodes = load_episodes(bag, embodiment, at_actions=True)
+        spec = ObservationSpec(len(embodiment.names))
+    config = TrainConfig(head=args.head, chunk=args.chunk, hidden=args.hidden, layers=args.layers, steps=args.steps,
+                         seed=args.seed)
+    learner, loss = train_bc(episodes, stats, config, stats.protocol, args.output, tasks=(task,),
+                             single_arm=bool(meta.get("single_arm", False)), spec=spec)
+    print(f"wrote {args.output}: {task}, {len(episodes)} episodes, {args.head} head, final loss {loss:.5f}, "
+          f"observation {spec.dim} dims, trained under {stats.fingerprint}")
+    return 0

@@ -1,0 +1,212 @@
+"""What the study's results say: metrics recomputed from the score matrices, the paper's tables, task-order
+sensitivity, the coverage ablation, and plots. Everything here is derived from results.json alone, so anyone
+can recompute it (`fan_ros study report results.json`)."""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from ..core import metrics
+from ..core.errors import FanError
+
+__all__ = ["recompute", "summarize", "markdown", "plot", "PAPER_TABLE"]
+
+#: The paper's averages (Table: overall performance, and Fig. task-order sensitivity) for comparison.
+PAPER_TABLE = {
+    "FAN": {"AS": 95.3}, "ANS-I": {"AS": 62.0}, "ANS-II": {"AS": 77.0}, "ANS-III": {"AS": 25.9, "FWT": -75.6},
+    "ANS-IV": {"AS": 59.0, "BWT": -22.7},
+}
+PAPER_ORDER_SENSITIVITY = {"FAN": 4.2, "baselines": (17.5, 48.5)}
+METRICS = ("AS", "BWT", "FWT")
+
+
+def recompute(run: Mapping[str, Any]) -> dict[str, float | None]:
+    """AS/BWT/FWT of one run from its score matrix and single-task references."""
+    k = len(run["tasks"])
+    return {"AS": metrics.average_score(run["scores"]),
+            "BWT": metrics.backward_transfer(run["scores"]) if k > 1 else None,
+            "FWT": metrics.forward_transfer(run["scores"], run["single_task"]) if k > 1 else None}
+
+
+def _mean_std(values: Sequence[float]) -> tuple[float, float]:
+    v = np.asarray([x for x in values if x is not None], dtype=float)
+    return (float(v.mean()), float(v.std(ddof=1)) if len(v) > 1 else 0.0) if len(v) else (float("nan"), 0.0)
+
+
+def _pairs(streams: Mapping[str, Sequence[str]]) -> list[tuple[str, str]]:
+    """Streams over the same set of tasks in different orders, in the order they are listed."""
+    names = list(streams)
+    out = []
+    for i, a in enumerate(names):
+        for b in names[i + 1:]:
+            if set(streams[a]) == set(streams[b]) and list(streams[a]) != list(streams[b]):
+                out.append((a, b))
+    return out
+
+
+def summarize(results: Mapping[str, Any]) -> dict[str, Any]:
+    runs = results["runs"]
+    if not runs:
+        raise FanError("results hold no runs")
+    streams = {k: list(v) for k, v in results["config"]["streams"].items()}
+    protocols = list(dict.fromkeys(r["protocol"] for r in runs))
+    table: dict[str, dict[str, dict[str, Any]]] = {m: defaultdict(dict) for m in METRICS}
+    for protocol in protocols:
+        for metric in METRICS:
+            per_stream = []
+            for stream in streams:
+                values = [recompute(r)[metric] for r in runs if r["protocol"] == protocol and r["stream"] == stream]
+                mean, std = _mean_std(values)
+                table[metric][protocol][stream] = {"mean": mean, "std": std, "seeds": len(values)}
+                per_stream.append(mean)
+            table[metric][protocol]["Avg"] = {"mean": float(np.nanmean(per_stream)) if per_stream else float("nan")}
+    # task-order sensitivity: seed-averaged final scores, matched by task identity across each stream pair
+    order: dict[str, Any] = {}
+    for protocol in protocols:
+        finals: dict[str, dict[str, float]] = {}
+        for stream in streams:
+            rows = [metrics.final_scores(r["scores"], r["tasks"]) for r in runs
+                    if r["protocol"] == protocol and r["stream"] == stream]
+            if rows:
+                finals[stream] = {t: float(np.mean([row[t] for row in rows])) for t in rows[0]}
+        signed: dict[str, float] = {}
+        for a, b in _pairs(streams):
+            if a in finals and b in finals:
+                signed.update(metrics.task_order_sensitivity(finals[a], finals[b])[1])
+        if signed:
+            order[protocol] = {"mean_abs": float(np.mean(np.abs(list(signed.values())))), "signed": signed}
+    # coverage ablation: the fixed-statistics protocols on the ablation streams
+    ablation: dict[str, Any] = {}
+    fixed = {"ANS-II": "q(D_1)", "FAN": "q(C)", "FAN-exp": "q(C_exp)"}
+    for stream in results["config"].get("ablation_streams", []):
+        if stream not in streams:
+            continue
+        ablation[stream] = {label: {m: table[m][p][stream] for m in ("AS", "FWT")}
+                            for p, label in fixed.items() if p in protocols}
+    return {"protocols": protocols, "streams": list(streams), "table": {m: dict(v) for m, v in table.items()},
+            "task_order_sensitivity": order, "coverage_ablation": ablation,
+            "stream_pairs": _pairs(streams)}
+
+
+def _cell(entry: Mapping[str, Any]) -> str:
+    if entry is None or not np.isfinite(entry.get("mean", float("nan"))):
+        return "-"
+    if "std" in entry and entry.get("seeds", 0) > 1:
+        return f"{entry['mean']:.1f} ± {entry['std']:.1f}"
+    return f"{entry['mean']:.1f}"
+
+
+def markdown(results: Mapping[str, Any], command: str = "") -> str:
+    s = summarize(results)
+    cfg = results["config"]
+    seeds = cfg["seeds"]
+    lines = ["# fan_ros study results", ""]
+    if command:
+        lines += [f"Command: `{command}`", ""]
+    timing = results.get("timing", {})
+    lines += [f"Simulator {results.get('simulator')}, q(C) {results.get('calibration_fingerprint')}; "
+              f"{len(seeds)} seed(s) {list(seeds)}; {cfg['demos']} demonstrations per task; {cfg['rollouts']} rollouts "
+              f"per score; head {cfg['train']['head']} ({cfg['train'].get('prediction', '')}), chunk {cfg['train']['chunk']}, "
+              f"{cfg['train']['steps']} steps per stage, batch {cfg['train']['batch_size']}. Wall time "
+              f"{timing.get('wall_seconds', float('nan')) / 60:.1f} min on {timing.get('jobs')} jobs; training "
+              f"{timing.get('training_samples_per_second_median') or float('nan'):,.0f} samples/s (median per stage).",
+              "", "Cells: mean ± sample std over seeds. Metrics are recomputed from the score matrices in results.json.", ""]
+    for metric, title in (("AS", "Average Score (AS, higher is better)"), ("BWT", "Backward Transfer (BWT)"),
+                          ("FWT", "Forward Transfer (FWT)")):
+        lines += [f"## {title}", "", "| Method | " + " | ".join(s["streams"]) + " | Avg. |",
+                  "|---|" + "---:|" * (len(s["streams"]) + 1)]
+        for p in s["protocols"]:
+            row = s["table"][metric][p]
+            lines.append(f"| {p} | " + " | ".join(_cell(row[st]) for st in s["streams"]) + f" | {_cell(row['Avg'])} |")
+        lines.append("")
+    if s["task_order_sensitivity"]:
+        pairs = ", ".join(f"{a} vs {b}" for a, b in s["stream_pairs"])
+        lines += ["## Task-order sensitivity", "", f"Mean absolute difference of seed-averaged final scores, tasks "
+                  f"matched by identity ({pairs}; signed = second stream minus first).", "",
+                  "| Method | mean abs diff | signed per task |", "|---|---:|---|"]
+        for p, v in s["task_order_sensitivity"].items():
+            signed = ", ".join(f"{t} {d:+.0f}" for t, d in v["signed"].items())
+            lines.append(f"| {p} | {v['mean_abs']:.1f} | {signed} |")
+        lines.append("")
+    if s["coverage_ablation"]:
+        lines += ["## Coverage ablation (fixed statistics)", "", "| Stream | Statistics | AS | FWT |", "|---|---|---:|---:|"]
+        for stream, entries in s["coverage_ablation"].items():
+            for label, v in entries.items():
+                lines.append(f"| {stream} | {label} | {_cell(v['AS'])} | {_cell(v['FWT'])} |")
+        lines.append("")
+    lines += ["## Single-task references (own q(D_j), from scratch)", "", "| Task | score per seed |", "|---|---|"]
+    by_task: dict[str, list[float]] = defaultdict(list)
+    for entry in results.get("single_task", []):
+        by_task[entry["task"]].append(entry["score"])
+    for task, values in sorted(by_task.items()):
+        lines.append(f"| {task} | {', '.join(f'{v:.0f}' for v in values)} |")
+    lines += ["", f"Paper (real robot, pi0.5): AS average FAN {PAPER_TABLE['FAN']['AS']}, ANS-II {PAPER_TABLE['ANS-II']['AS']}, "
+              f"ANS-I {PAPER_TABLE['ANS-I']['AS']}, ANS-IV {PAPER_TABLE['ANS-IV']['AS']} (BWT {PAPER_TABLE['ANS-IV']['BWT']}), "
+              f"ANS-III {PAPER_TABLE['ANS-III']['AS']} (FWT {PAPER_TABLE['ANS-III']['FWT']}); task-order sensitivity "
+              f"FAN {PAPER_ORDER_SENSITIVITY['FAN']} vs {PAPER_ORDER_SENSITIVITY['baselines'][0]}-"
+              f"{PAPER_ORDER_SENSITIVITY['baselines'][1]} for the baselines.", ""]
+    return "\n".join(lines)
+
+
+def plot(results: Mapping[str, Any], out: Path) -> list[Path]:
+    """PNG plots: the metrics per protocol and stream, task-order sensitivity, final score matrices."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    s = summarize(results)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4))
+    width = 0.8 / max(len(s["streams"]), 1)
+    x = np.arange(len(s["protocols"]))
+    for ax, metric in zip(axes, METRICS):
+        for i, stream in enumerate(s["streams"]):
+            means = [s["table"][metric][p][stream]["mean"] for p in s["protocols"]]
+            stds = [s["table"][metric][p][stream]["std"] for p in s["protocols"]]
+            ax.bar(x + i * width, means, width, yerr=stds, label=stream, capsize=2)
+        ax.set_xticks(x + width * (len(s["streams"]) - 1) / 2, s["protocols"], rotation=30)
+        ax.set_title(metric)
+        ax.axhline(0, color="black", linewidth=0.5)
+    axes[0].legend(fontsize=8)
+    fig.tight_layout()
+    paths.append(out / "metrics.png")
+    fig.savefig(paths[-1], dpi=110)
+    plt.close(fig)
+    if s["task_order_sensitivity"]:
+        fig, ax = plt.subplots(figsize=(6, 3.5))
+        names = list(s["task_order_sensitivity"])
+        ax.bar(names, [s["task_order_sensitivity"][p]["mean_abs"] for p in names], color="tab:gray")
+        ax.set_ylabel("mean |final score difference|")
+        ax.set_title("task-order sensitivity")
+        fig.tight_layout()
+        paths.append(out / "task_order_sensitivity.png")
+        fig.savefig(paths[-1], dpi=110)
+        plt.close(fig)
+    runs = [r for r in results["runs"] if r["seed"] == results["runs"][0]["seed"]]
+    streams = s["streams"]
+    fig, axes = plt.subplots(len(streams), len(s["protocols"]), figsize=(2.2 * len(s["protocols"]), 2.2 * len(streams)),
+                             squeeze=False)
+    for i, stream in enumerate(streams):
+        for j, protocol in enumerate(s["protocols"]):
+            ax = axes[i][j]
+            run = next((r for r in runs if r["stream"] == stream and r["protocol"] == protocol), None)
+            if run is not None:
+                ax.imshow(metrics.score_matrix(run["scores"]), vmin=0, vmax=100, cmap="viridis")
+            ax.set_xticks([])
+            ax.set_yticks([])
+            if i == 0:
+                ax.set_title(protocol, fontsize=9)
+            if j == 0:
+                ax.set_ylabel(stream, fontsize=9)
+    fig.suptitle(f"score matrices c[i][j] (seed {results['runs'][0]['seed']}; row i = after stage i)", fontsize=10)
+    fig.tight_layout()
+    paths.append(out / "score_matrices.png")
+    fig.savefig(paths[-1], dpi=110)
+    plt.close(fig)
+    return paths
