@@ -129,7 +129,7 @@ def main(argv: list[str] | None = None) -> int:
 
         episodes = load_episodes(out / "demos" / f"{TASK}.mcap", load_embodiment(), at_actions=True)
         checkpoint = out / "policy" / TASK
-        _, loss = train_bc(episodes, stats, TrainConfig(chunk=4, steps=1500), stats.protocol, str(checkpoint),
+        _, loss = train_bc(episodes, stats, TrainConfig(head="mlp", chunk=4, steps=1500), stats.protocol, str(checkpoint),
                            tasks=(TASK,), single_arm=True)
         print(f"trained {checkpoint} (loss {loss:.4f}) under {stats.fingerprint}")
 

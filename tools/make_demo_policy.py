@@ -31,12 +31,14 @@ def main(argv=None) -> int:
     parser.add_argument("--steps", type=int, default=1500)
     parser.add_argument("--chunk", type=int, default=4)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--head", choices=("mlp", "flow"), default="mlp",
+                        help="action head (default mlp: a deterministic regressor keeps the node tests' outputs predictable)")
     parser.add_argument("--single-arm", action="store_true", help="mark the policy single-arm (left arm held still)")
     args = parser.parse_args(argv)
     stats = NormStats.load(args.stats)
     episodes = load_episodes(args.task_bag, load_embodiment(), at_actions=True)
     task = task_name(args.task_bag)
-    _, loss = train_bc(episodes, stats, TrainConfig(chunk=args.chunk, steps=args.steps, seed=args.seed), stats.protocol,
+    _, loss = train_bc(episodes, stats, TrainConfig(head=args.head, chunk=args.chunk, steps=args.steps, seed=args.seed), stats.protocol,
                        args.output, tasks=(task,), single_arm=args.single_arm)
     print(f"wrote {args.output}: {task}, {len(episodes)} episodes, final loss {loss:.4f}, trained under {stats.fingerprint}")
     return 0

@@ -1,0 +1,103 @@
+"""The action heads learn, the checkpoint carries the observation spec, and the continual trainer draws
+batches and normalizes data exactly as the paper's experience-replay setup."""
+
+import numpy as np
+import pytest
+import torch
+
+from fan_ros.core.protocols import Episode, Protocol, ProtocolPlanner
+from fan_ros.policy.backends import TorchBackend
+from fan_ros.policy.checkpoint import load_metadata
+from fan_ros.policy.continual import ContinualTrainer
+from fan_ros.policy.features import ObservationSpec, chunk_targets, encode_observations, episode_arrays
+from fan_ros.policy.models import FlowMatchingPolicy, build_model
+from fan_ros.policy.train import Learner, TrainConfig, train_bc
+from fan_ros.core.errors import DimensionError
+
+NAMES = [f"{arm}_{j}" for arm in ("left", "right") for j in (*(f"joint{i}" for i in range(1, 7)), "gripper")]
+
+
+def _episodes(task, n, scale, offset, seed, context_dim=0):
+    rng = np.random.default_rng(seed)
+    out = []
+    for i in range(n):
+        states = rng.uniform(-1, 1, size=(30, 14))
+        actions = offset + scale * np.tanh(states @ np.eye(14)[::-1])  # a deterministic map of the state
+        context = rng.normal(size=(30, context_dim)) if context_dim else None
+        out.append(Episode(task, actions, states, f"{task}-{i}", context))
+    return out
+
+
+@pytest.mark.parametrize("head", ["flow", "mlp"])
+def test_each_head_fits_a_deterministic_map_far_better_than_its_start(head):
+    episodes = _episodes("a", 20, 0.5, 0.0, 0)
+    planner = ProtocolPlanner("ANS-I", [episodes], NAMES, NAMES)
+    stats = planner.plan(1).train
+    spec = ObservationSpec(14)
+    x, y = episode_arrays(episodes, stats, spec, chunk=1)  # (states are i.i.d.: only the first action is predictable)
+    learner = Learner(spec, TrainConfig(head=head, chunk=1, hidden=64, layers=2, steps=0, seed=3))
+    before = np.sqrt(((learner.act(x) - y) ** 2).mean())
+    learner.fit((x, y), 800)
+    after = np.sqrt(((learner.act(x, torch.Generator().manual_seed(0)) - y) ** 2).mean())
+    assert after < 0.15 * before, (before, after)
+    assert learner.total_steps == 800
+
+
+def test_flow_head_samples_from_unit_noise_and_is_seeded():
+    model = FlowMatchingPolicy(5, 3, chunk=4, hidden=32, layers=1, integration_steps=4)
+    obs = torch.zeros(2, 5)
+    a = model.act(obs, torch.Generator().manual_seed(1))
+    b = model.act(obs, torch.Generator().manual_seed(1))
+    c = model.act(obs, torch.Generator().manual_seed(2))
+    assert a.shape == (2, 4, 3) and torch.equal(a, b) and not torch.equal(a, c)
+    assert build_model(model.config()).config() == model.config()
+    with pytest.raises(ValueError, match="prediction"):
+        FlowMatchingPolicy(5, 3, prediction="score")
+
+
+def test_checkpoint_carries_the_observation_spec_and_the_backend_rebuilds_the_input(tmp_path):
+    episodes = _episodes("press_button", 4, 0.2, 0.1, 1, context_dim=3)
+    stats = ProtocolPlanner("ANS-I", [episodes], NAMES, NAMES).plan(1).train
+    spec = ObservationSpec(14, 3, "three numbers", ("press_button", "push_box"))
+    learner, _ = train_bc(episodes, stats, TrainConfig(head="flow", chunk=3, hidden=32, layers=1, steps=20), "ANS-I",
+                          str(tmp_path / "ckpt"), tasks=("press_button",), spec=spec)
+    meta = load_metadata(tmp_path / "ckpt")
+    assert meta.fingerprint == stats.fingerprint and meta.model["observation"]["tasks"] == ["press_button", "push_box"]
+    assert meta.training["config"]["head"] == "flow" and meta.training["optimizer_steps"] == 20
+    backend = TorchBackend(str(tmp_path / "ckpt"))
+    out = backend.infer({"state": np.zeros(14), "context": np.ones(3)})
+    assert out.shape == (3, 14) and np.all(np.isfinite(out))
+    with pytest.raises(DimensionError, match="context"):
+        backend.infer({"state": np.zeros(14)})  # the model needs its context: no silent zeros
+    with pytest.raises(DimensionError, match="vocabulary"):
+        encode_observations(spec, np.zeros((1, 14)), np.zeros((1, 3)), "stack_bowls")
+
+
+def test_chunk_targets_repeat_the_last_action_and_unaligned_episodes_are_refused():
+    actions = np.arange(4.0)[:, None]
+    assert chunk_targets(actions, 3)[:, :, 0].tolist() == [[0, 1, 2], [1, 2, 3], [2, 3, 3], [3, 3, 3]]
+    episode = Episode("a", np.zeros((5, 14)), np.zeros((40, 14)))
+    stats = ProtocolPlanner("ANS-I", [_episodes("a", 2, 1, 0, 0)], NAMES, NAMES).plan(1).train
+    with pytest.raises(DimensionError, match="at_actions"):
+        episode_arrays([episode], stats, ObservationSpec(14), 2)
+
+
+def test_continual_trainer_replays_previous_tasks_under_their_replay_statistics():
+    tasks = [_episodes("a", 10, 0.1, 0.0, 10), _episodes("b", 10, 1.0, 0.5, 11), _episodes("c", 10, 0.3, -0.4, 12)]
+    planner = ProtocolPlanner(Protocol.ANS_I, tasks, NAMES, NAMES, seed=5)
+    spec = ObservationSpec(14)
+    trainer = ContinualTrainer(planner, spec, TrainConfig(head="mlp", chunk=2, hidden=16, layers=1, steps=500), seed=5)
+    first = trainer.train_stage(1)
+    assert first.buffer_samples == 0 and first.fit.replay_batches == 0
+    with pytest.raises(ValueError, match="in order"):
+        trainer.train_stage(3)
+    second = trainer.train_stage(2)
+    # capacity 0.2 x 10 demos = 2 episodes of task a, drawn with probability 0.2
+    assert second.buffer_episodes == {"a": 2} and second.buffer_samples == 2 * 30
+    assert 60 <= second.fit.replay_batches <= 140
+    third = trainer.train_stage(3)
+    assert third.buffer_episodes == {"a": 1, "b": 1}
+    # ANS-I: the buffer's task-a data is normalized with q(D_a), the current data with q(D_c)
+    plan = third.plan
+    assert plan.replay[0].fingerprint == planner.task_stats(0).fingerprint
+    assert plan.train.fingerprint == planner.task_stats(2).fingerprint != plan.replay[0].fingerprint
