@@ -715,10 +715,11 @@ _GRIP_TCP = _GRIP_TIP + TIP_BELOW_TCP
 
 
 def _fold_moves(task: Task, obj: str, hinge: _Hinge, arm: str, fold_s: float, *, lead: float = 0.0,
-                wait: float = 0.0, yaw: float | None = None) -> list[Move]:
+                wait: float = 0.0, yaw: float | None = None, away: Sequence[float] | None = None) -> list[Move]:
     """Reach the grip, close on it, carry it round the hinge from angle 0 to pi in `fold_s` seconds (the tcp
     on the half circle the swivel runs on, pointing down), let go, lift off and return to READY_POSE.
-    `lead` waits before reaching, `wait` after the grasp (to let the other arm go first)."""
+    `lead` waits before reaching, `wait` after the grasp (to let the other arm go first); `away` (a world
+    offset) takes the tcp out of the other arm's way as it lifts off."""
     def at(theta: float, grip: float) -> Callable[[BimanualWorld], Pose]:
         def goal(w: BimanualWorld) -> Pose:
             h, a, j0 = hinge.world(w, obj)
@@ -733,7 +734,8 @@ def _fold_moves(task: Task, obj: str, hinge: _Hinge, arm: str, fold_s: float, *,
 
     def lifted(w: BimanualWorld) -> Pose:
         pos, y, g, r = task._scripts[arm].pose
-        return (pos + [0, 0, 0.06], y, 0.045, r)
+        return (pos + [0, 0, 0.06] + (np.zeros(3) if away is None else np.asarray(away, dtype=np.float64)),
+                y, 0.045, r)
 
     moves = [Move(lead)] if lead > 0 else []
     above = at(0.0, 0.045)
@@ -792,7 +794,7 @@ class FoldTowel(Task):
 
 class FoldTShirt(Task):
     """Bimanual: each arm takes the grip on its sleeve's edge; the right folds its sleeve over the torso first,
-    the left follows while the right lets go and lifts off (the two grips end a centimetre apart)."""
+    lets go and lifts off to its side; the left follows (the two grips end a centimetre apart)."""
 
     name, scene, single_arm = "fold_tshirt", "fold_tshirt", False
     horizon = 330  # 11 s
@@ -805,8 +807,9 @@ class FoldTShirt(Task):
                               (0.0, -_OUT, FOLD_THICKNESS / 2))}
 
     def _plan(self, world):
-        return {"right": _fold_moves(self, "tshirt", self.HINGES["right"], "right", 2.5),
-                "left": _fold_moves(self, "tshirt", self.HINGES["left"], "left", 2.5, wait=2.0)}
+        # the right arm, done first, lifts off towards its own side before the left one comes over the middle
+        return {"right": _fold_moves(self, "tshirt", self.HINGES["right"], "right", 2.5, away=(0.0, -0.12, 0.0)),
+                "left": _fold_moves(self, "tshirt", self.HINGES["left"], "left", 2.5, wait=3.0)}
 
     def stages(self):
         c = _fold_stages("tshirt", list(self.HINGES.items()))
