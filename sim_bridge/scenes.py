@@ -17,7 +17,7 @@ from .assets_gen import (APPLE_RADIUS, BAG, BOWL_RADIUS, BREAD, BUTTON_BASE, COL
                          RING_RADIUS, RING_WIRE, TABLE_HEIGHT, TOASTER, TOWEL, TSHIRT_TORSO)
 from .errors import SceneError
 
-__all__ = ["SceneObject", "SCENES", "DEFAULT_SCENE", "sample_layout", "TABLE_HEIGHT"]
+__all__ = ["SceneObject", "SCENES", "DEFAULT_SCENE", "sample_layout", "observed_objects", "TABLE_HEIGHT"]
 
 
 @dataclass(frozen=True)
@@ -112,6 +112,14 @@ SCENES: dict[str, tuple[SceneObject, ...]] = {
     ),
 }
 DEFAULT_SCENE = "tabletop"
+
+
+def observed_objects(scene: str) -> list[str]:
+    """The names `BimanualWorld.object_poses()` (and so `Frame.objects`) reports for `scene`, in its order: each
+    object, followed by its parts as 'object_link' (a hinged plate, a lever); at most four in every scene."""
+    if scene not in SCENES:
+        raise SceneError(f"unknown scene {scene!r}; known scenes: {sorted(SCENES)}")
+    return [n for o in SCENES[scene] for n in (o.name, *(f"{o.name}_{part}" for part in o.parts))]
 
 
 def sample_layout(scene: str, seed: int, max_tries: int = 200) -> list[tuple[SceneObject, np.ndarray]]:

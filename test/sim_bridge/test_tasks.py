@@ -82,7 +82,7 @@ def test_single_arm_tasks_keep_the_left_arm_at_ready_and_bimanual_ones_move_both
 
 
 def test_frames_report_at_most_four_object_poses_in_scene_order_and_the_hinge_angles(world):
-    from sim_bridge.scenes import SCENES
+    from sim_bridge.scenes import observed_objects
 
     for name in TASKS:
         task = get_task(name)
@@ -90,8 +90,7 @@ def test_frames_report_at_most_four_object_poses_in_scene_order_and_the_hinge_an
         frame = task.observe(world)
         names = list(frame.objects)
         assert len(names) <= 4, (name, names)
-        expected = [n for o in SCENES[task.scene] for n in (o.name, *(f"{o.name}_{part}" for part in o.parts))]
-        assert names == expected, name
+        assert names == observed_objects(task.scene), name
         assert all(abs(v) < 1e-6 for v in frame.joints.values()), (name, frame.joints)  # hinges shut, levers up
     task = get_task("fold_towel")
     _, traj = rollout(world, task, 3, expert_controller(task, world))
