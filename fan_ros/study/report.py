@@ -138,6 +138,25 @@ def markdown(results: Mapping[str, Any], command: str = "") -> str:
             for label, v in entries.items():
                 lines.append(f"| {stream} | {label} | {_cell(v['AS'])} | {_cell(v['FWT'])} |")
         lines.append("")
+    coverage = results.get("coverage") or {}
+    if coverage.get("streams"):
+        lines += ["Amplification of normalized variations under q(D_1) against q(C) (max over dims, width ratio):", ""]
+        for stream, v in coverage["streams"].items():
+            lines.append(f"- {stream} (first task {v['first_task']}): {v['amplification_max']:.1f}x on "
+                         f"{v['amplification_dim']}; dims constant in q(D_1): {', '.join(v['degenerate_in_q(D_1)']) or 'none'}")
+        lines.append("")
+    if coverage.get("tasks"):
+        lines += ["## How each task's actions sit in q(C)", "",
+                  "Share of action values q(C) maps outside [-1, 1], and the task's own q01-q99 width as a share of "
+                  "q(C)'s (median and range over the dims the task moves; below 1 the task is compressed).", "",
+                  "| Task | outside [-1, 1] | width share median | min | max |", "|---|---:|---:|---:|---:|"]
+        for task, v in coverage["tasks"].items():
+            used = np.asarray(v["width_share_of_q(C)"])
+            moving = used[used > 1e-6]
+            if moving.size:
+                lines.append(f"| {task} | {100 * v['outside_q(C)']:.2f}% | {np.median(moving):.2f} | {moving.min():.2f} | "
+                             f"{moving.max():.2f} |")
+        lines.append("")
     lines += ["## Single-task references (own q(D_j), from scratch)", "", "| Task | score per seed |", "|---|---|"]
     by_task: dict[str, list[float]] = defaultdict(list)
     for entry in results.get("single_task", []):

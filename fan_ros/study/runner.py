@@ -42,6 +42,8 @@ QUICK_STREAMS: dict[str, tuple[str, ...]] = {"Q-1": ("press_button", "push_box")
 TASK_VOCABULARY: tuple[str, ...] = tuple(sorted({t for s in PAPER_STREAMS.values() for t in s}))
 #: Evaluation initial states: seeds EVAL_SEED_BASE + r (demonstrations use seeds 0..N-1).
 EVAL_SEED_BASE = 100_000
+#: Protocols whose training is identical to another's (guest -> host): evaluated on the host's run.
+TRAINING_GROUPS = {Protocol.ANS_III.value: Protocol.ANS_I.value}
 #: The paper's coverage ablation streams (q(D_1) = ANS-II, q(C) = FAN, q(C_exp) = FAN-exp, all fixed).
 ABLATION_STREAMS = ("SA-2", "BI-2")
 
@@ -121,7 +123,10 @@ def _single_task_job(config: StudyConfig, task: str, bag: str, seed: int) -> dic
             "seconds": time.monotonic() - started}
 
 
-def _stream_job(config: StudyConfig, stream: str, protocol: str, seed: int, bags: Sequence[str]) -> dict[str, Any]:
+def _stream_job(config: StudyConfig, stream: str, protocols: Sequence[str], seed: int,
+                bags: Sequence[str]) -> list[dict[str, Any]]:
+    """One policy fine-tuned through the stream under protocols[0]; every protocol of the group (protocols that
+    train on exactly the same statistics, see TRAINING_GROUPS) is evaluated under its own evaluation statistics."""
     import torch
 
     from ..config import load_embodiment
@@ -132,26 +137,49 @@ def _stream_job(config: StudyConfig, stream: str, protocol: str, seed: int, bags
     started = time.monotonic()
     embodiment = load_embodiment()
     tasks = list(config.streams[stream])
-    planner = ProtocolPlanner(protocol, [list(_episodes(b)) for b in bags], embodiment.names, embodiment.names,
-                              calibration=NormStats.load(config.calibration), seed=seed)
-    trainer = ContinualTrainer(planner, _spec(), replace(config.train, seed=seed), seed)
+    episodes = [list(_episodes(b)) for b in bags]
+    calibration = NormStats.load(config.calibration)
+    planners = {p: ProtocolPlanner(p, episodes, embodiment.names, embodiment.names, calibration=calibration, seed=seed)
+                for p in protocols}
+    trainer = ContinualTrainer(planners[protocols[0]], _spec(), replace(config.train, seed=seed), seed)
     k = len(tasks)
-    scores: list[list[float | None]] = [[None] * k for _ in range(k)]
-    saturation: list[list[float | None]] = [[None] * k for _ in range(k)]
+    scores = {p: [[None] * k for _ in range(k)] for p in protocols}
+    saturation = {p: [[None] * k for _ in range(k)] for p in protocols}
     stages = []
     for stage in range(1, k + 1):
         report = trainer.train_stage(stage)
-        for j in range(stage):
-            ev = _evaluate(trainer.learner, report.plan.evaluation[j], tasks[j], config, seed)
-            scores[stage - 1][j] = ev.mean
-            saturation[stage - 1][j] = ev.saturation
+        evaluated: dict[tuple[int, str], Any] = {}  # the same checkpoint under the same statistics: one evaluation
+        for protocol, planner in planners.items():
+            plan = planner.plan(stage)
+            trained = {plan.train.fingerprint, *(s.fingerprint for s in plan.replay.values())}
+            if trained != {report.plan.train.fingerprint, *(s.fingerprint for s in report.plan.replay.values())}:
+                raise FanError(f"{protocol} does not train on {protocols[0]}'s statistics; it cannot share its run")
+            for j in range(stage):
+                key = (j, plan.evaluation[j].fingerprint)
+                if key not in evaluated:
+                    evaluated[key] = _evaluate(trainer.learner, plan.evaluation[j], tasks[j], config, seed)
+                scores[protocol][stage - 1][j] = evaluated[key].mean
+                saturation[protocol][stage - 1][j] = evaluated[key].saturation
         stages.append({"stage": stage, "task": report.task, "train_fingerprint": report.plan.train.fingerprint,
                        "train_seconds": report.fit.seconds, "samples_per_second": report.fit.samples_per_second,
                        "final_loss": report.fit.final_loss, "replay_batches": report.fit.replay_batches,
                        "current_samples": report.current_samples, "buffer_samples": report.buffer_samples,
                        "buffer_episodes": report.buffer_episodes})
-    return {"stream": stream, "protocol": protocol, "seed": seed, "tasks": tasks, "scores": scores,
-            "saturation": saturation, "stages": stages, "seconds": time.monotonic() - started}
+    seconds = time.monotonic() - started
+    return [{"stream": stream, "protocol": p, "seed": seed, "tasks": tasks, "scores": scores[p],
+             "saturation": saturation[p], "stages": stages, "trained_with": protocols[0], "seconds": seconds}
+            for p in protocols]
+
+
+def training_groups(protocols: Sequence[str]) -> list[list[str]]:
+    """Protocols grouped by identical training: ANS-III trains exactly as ANS-I (q(D_k) for the current task,
+    q(D_j) for replay) and differs only in evaluating with q(D_1), so one run serves both."""
+    names = [Protocol.parse(p).value for p in protocols]
+    groups: dict[str, list[str]] = {}
+    for name in names:
+        host = TRAINING_GROUPS.get(name)
+        groups.setdefault(host if host in names else name, []).append(name)
+    return [sorted(members, key=lambda n: n != host) for host, members in groups.items()]  # the host trains
 
 
 # -- the study ----------------------------------------------------------------------------------------------
@@ -187,7 +215,8 @@ def run_study(config: StudyConfig, log: Callable[[str], None] = print) -> dict[s
     bags = {t: str(demo_bag(Path(config.cache), t, config.demos, 0, embodiment, log)) for t in tasks}
     demo_seconds = time.monotonic() - started
     single_jobs = [(t, s) for t in tasks for s in config.seeds]
-    stream_jobs = [(name, p, s) for name in config.streams for p in config.protocols for s in config.seeds]
+    groups = training_groups(config.protocols)
+    stream_jobs = [(name, tuple(g), s) for name in config.streams for g in groups for s in config.seeds]
     results_single: dict[tuple[str, int], dict] = {}
     runs: list[dict] = []
     workers = max(1, int(config.jobs))
@@ -207,18 +236,19 @@ def run_study(config: StudyConfig, log: Callable[[str], None] = print) -> dict[s
                 log(f"  [{done}/{len(futures)}] single-task {key[0]} seed {key[1]}: {result['score']:.1f} "
                     f"({result['seconds']:.0f} s)")
             else:
-                runs.append(result)
-                final = result["scores"][-1]
-                log(f"  [{done}/{len(futures)}] {key[0]} {key[1]} seed {key[2]}: final "
-                    f"{' '.join(f'{v:.0f}' for v in final)} ({result['seconds']:.0f} s)")
+                runs.extend(result)
+                finals = "; ".join(f"{r['protocol']} {' '.join(f'{v:.0f}' for v in r['scores'][-1])}" for r in result)
+                log(f"  [{done}/{len(futures)}] {key[0]} seed {key[2]}: final {finals} ({result[0]['seconds']:.0f} s)")
     for run in runs:
         run["single_task"] = [results_single[(t, run["seed"])]["score"] for t in run["tasks"]]
         run["AS"] = metrics.average_score(run["scores"])
         run["BWT"] = metrics.backward_transfer(run["scores"]) if len(run["tasks"]) > 1 else None
         run["FWT"] = metrics.forward_transfer(run["scores"], run["single_task"]) if len(run["tasks"]) > 1 else None
-    order = {(n, p, s): i for i, (n, p, s) in enumerate(stream_jobs)}
+    order = {(n, Protocol.parse(p).value, s): i for i, (n, p, s) in
+             enumerate((n, p, s) for n in config.streams for p in config.protocols for s in config.seeds)}
     runs.sort(key=lambda r: order[(r["stream"], r["protocol"], r["seed"])])
     train_rates = [st["samples_per_second"] for r in runs for st in r["stages"]]
+    coverage = _coverage(config, bags)
     return {
         "format": "fan_ros/study@1",
         "config": config.to_json(),
@@ -226,10 +256,46 @@ def run_study(config: StudyConfig, log: Callable[[str], None] = print) -> dict[s
         "calibration_fingerprint": _fingerprint(config.calibration),
         "runs": runs,
         "single_task": [results_single[k] for k in single_jobs],
+        "coverage": coverage,
         "timing": {"wall_seconds": time.monotonic() - started, "demo_seconds": demo_seconds,
                    "training_samples_per_second_median": float(np.median(train_rates)) if train_rates else None,
                    "jobs": workers, "cpus": os.cpu_count()},
     }
+
+
+def _coverage(config: StudyConfig, bags: Mapping[str, str]) -> dict[str, Any]:
+    """The coverage ablation's intervals (q(D_1) of each ablation stream's first task, q(C), q(C_exp)) with the
+    amplification of q(D_1) against q(C), and for every task the share of its actions q(C) leaves outside
+    [-1, 1] and how much of q(C)'s width its actions use (under 1: over-coverage compresses the task)."""
+    from ..config import load_embodiment
+    from ..core.coverage import amplification, outside_share
+    from ..core.stats_file import NormStats
+
+    names = load_embodiment().names
+    calibration = NormStats.load(config.calibration)
+
+    def intervals(stats: NormStats) -> dict[str, list[float]]:
+        return {"q01": [float(v) for v in stats.action.q01], "q99": [float(v) for v in stats.action.q99]}
+
+    out: dict[str, Any] = {"names": list(names), "q(C)": intervals(calibration), "streams": {}, "tasks": {}}
+    for task, bag in bags.items():
+        episodes = list(_episodes(bag))
+        own = ProtocolPlanner(Protocol.ANS_I, [episodes], names, names).task_stats(0)
+        share, per_dim = outside_share(calibration, np.concatenate([e.actions for e in episodes]))
+        used = own.action.width / np.maximum(calibration.action.width, 1e-12)
+        out["tasks"][task] = {"outside_q(C)": share, "outside_q(C)_per_dim": [float(v) for v in per_dim],
+                              "width_share_of_q(C)": [float(v) for v in used], "q(D)": intervals(own)}
+    for stream in config.ablation_streams:
+        if stream not in config.streams:
+            continue
+        first = config.streams[stream][0]
+        planner = ProtocolPlanner(Protocol.FAN_EXP, [list(_episodes(bags[first]))], names, names, calibration=calibration)
+        d1 = planner.task_stats(0)
+        amp = amplification(d1, calibration)
+        out["streams"][stream] = {"first_task": first, "q(D_1)": intervals(d1), "q(C_exp)": intervals(planner.plan(1).train),
+                                  "amplification_max": amp.max, "amplification_dim": amp.argmax,
+                                  "degenerate_in_q(D_1)": list(amp.degenerate)}
+    return out
 
 
 def _fingerprint(path: str) -> str:

@@ -1,0 +1,83 @@
+"""`fan_ros study --quick` end to end (real simulator, real training, real bags): the results hold every run's
+score matrix, the metrics recompute from those matrices, protocols that share training agree where they must,
+and the report is re-derived from the JSON alone."""
+
+import json
+
+import pytest
+
+from fan_ros.core import metrics
+from fan_ros.core.protocols import Protocol
+
+PROTOCOLS = [p.value for p in Protocol]
+
+
+@pytest.fixture(scope="module")
+def quick_study(tmp_path_factory):
+    from conftest import run_fan_ros
+
+    out = tmp_path_factory.mktemp("study")
+    code, stdout, stderr = run_fan_ros("study", "--quick", "--out", out, "--cache", out / "cache", timeout=900)
+    assert code == 0, stdout[-3000:] + stderr[-3000:]
+    return out, json.loads((out / "results.json").read_text()), stdout
+
+
+def test_quick_study_writes_every_runs_score_matrix_and_the_metrics_recompute(quick_study):
+    out, results, stdout = quick_study
+    assert results["format"] == "fan_ros/study@1" and results["command"].startswith("fan_ros study --quick")
+    runs = results["runs"]
+    assert sorted((r["stream"], r["protocol"]) for r in runs) == sorted((s, p) for s in ("Q-1", "Q-2") for p in PROTOCOLS)
+    single = {(e["task"], e["seed"]): e["score"] for e in results["single_task"]}
+    for run in runs:
+        c = run["scores"]
+        assert len(c) == len(run["tasks"]) == 2 and c[0][1] is None  # nothing scored before it is trained
+        assert all(0 <= v <= 100 for row in c for v in row if v is not None)
+        assert run["single_task"] == [single[(t, run["seed"])] for t in run["tasks"]]
+        assert run["AS"] == pytest.approx(metrics.average_score(c))
+        assert run["BWT"] == pytest.approx(c[1][0] - c[0][0])
+        assert run["FWT"] == pytest.approx(c[1][1] - run["single_task"][1])
+        # the buffer replays the first task at stage 2 (0.2 x 8 demos -> 2 episodes), never at stage 1
+        assert run["stages"][0]["replay_batches"] == 0 and run["stages"][1]["buffer_episodes"] == {run["tasks"][0]: 2}
+    by = {(r["stream"], r["protocol"]): r for r in runs}
+    for stream in ("Q-1", "Q-2"):
+        # stage 1 of ANS-I..IV trains on q(D_1) exactly as the single-task reference of task 1 (same seed)
+        for p in ("ANS-I", "ANS-II", "ANS-III", "ANS-IV"):
+            assert by[(stream, p)]["scores"][0][0] == by[(stream, p)]["single_task"][0], p
+        # ANS-III is ANS-I's run evaluated under q(D_1): identical where q(D_1) is what ANS-I uses too
+        i, iii = by[(stream, "ANS-I")], by[(stream, "ANS-III")]
+        assert iii["trained_with"] == "ANS-I" and iii["scores"][1][0] == i["scores"][1][0]
+        assert {r["stages"][1]["train_fingerprint"] for p, r in by.items() if p[0] == stream} >= {
+            i["stages"][1]["train_fingerprint"], by[(stream, "FAN")]["stages"][1]["train_fingerprint"]}
+        assert by[(stream, "FAN")]["stages"][0]["train_fingerprint"] == results["calibration_fingerprint"]
+    assert results["timing"]["training_samples_per_second_median"] > 0
+    assert set(results["coverage"]["streams"]) == {"Q-2"} and set(results["coverage"]["tasks"]) == {"press_button", "push_box"}
+
+
+def test_quick_study_report_tables_and_plots_are_derived_from_the_json(quick_study, tmp_path):
+    from conftest import run_fan_ros
+
+    out, results, _ = quick_study
+    md = (out / "results.md").read_text()
+    for heading in ("Average Score", "Backward Transfer", "Forward Transfer", "Task-order sensitivity", "Coverage ablation"):
+        assert heading in md
+    fan = next(r for r in results["runs"] if r["stream"] == "Q-1" and r["protocol"] == "FAN")
+    assert f"| FAN | {fan['AS']:.1f} |" in md
+    for png in ("metrics.png", "task_order_sensitivity.png", "score_matrices.png"):
+        assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # tamper with one score: --report recomputes AS from the matrix, not from the stored number
+    fan["scores"][1] = [0.0, 0.0]
+    (tmp_path / "results.json").write_text(json.dumps(results))
+    code, stdout, stderr = run_fan_ros("study", "--report", tmp_path / "results.json")
+    assert code == 0, stderr
+    assert "| FAN | 0.0 |" in (tmp_path / "results.md").read_text()
+
+
+def test_study_refuses_unknown_tasks_and_bad_options(tmp_path):
+    from conftest import run_fan_ros
+
+    code, _, stderr = run_fan_ros("study", "--streams", "X=press_button,make_coffee", "--out", tmp_path)
+    assert code == 2 and "make_coffee" in stderr
+    code, _, stderr = run_fan_ros("study", "--quick", "--protocols", "ANS-V", "--out", tmp_path)
+    assert code == 2 and "ANS-V" in stderr
+    code, _, stderr = run_fan_ros("study", "--report", tmp_path / "missing.json")
+    assert code == 2 and "missing.json" in stderr
