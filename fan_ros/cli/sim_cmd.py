@@ -24,10 +24,11 @@ OBJECT_POSES_TOPIC = "sim/object_poses"
 
 
 def scene_object_names(scene: str) -> list[str]:
-    """The objects of a scene in their fixed order (the order of sim_bridge.scenes.SCENES)."""
-    from sim_bridge.scenes import SCENES
+    """What a scene's object poses report, in their fixed order: each object of sim_bridge.scenes.SCENES
+    followed by its moving parts (a hinged flap, a lever)."""
+    from sim_bridge.scenes import observed_objects
 
-    return [o.name for o in SCENES[scene]]
+    return observed_objects(scene)
 
 EPILOG = """\
 examples:

@@ -39,8 +39,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seeds", help="comma-separated study seeds (default 0,1)")
     p.add_argument("--demos", type=int, help="expert demonstrations per task (default 40)")
     p.add_argument("--rollouts", type=int, help="rollouts per (checkpoint, task) score (default 10)")
-    p.add_argument("--steps", type=int, help="optimizer steps per stage and per single-task reference (default 3000)")
+    p.add_argument("--steps", type=int, help="optimizer steps per stage and per single-task reference (default 4000)")
     p.add_argument("--head", choices=("flow", "mlp"), help="action head: flow matching (default) or MSE regression")
+    p.add_argument("--hidden", type=int, help="hidden width of the policy network (default 128)")
+    p.add_argument("--layers", type=int, help="residual blocks / hidden layers (default 3)")
     p.add_argument("--calibration", help="q(C) statistics file (default config/stats/sample_calibration.json)")
     p.add_argument("--jobs", type=int, help="worker processes (default 2)")
     p.add_argument("--cache", help="folder for the demonstration bags (default build/study/cache)")
@@ -99,8 +101,9 @@ def _config(args: argparse.Namespace):
     train = config.train
     if args.steps is not None:
         train = replace(train, steps=args.steps)
-    if args.head is not None:
-        train = replace(train, head=args.head)
+    for key in ("head", "hidden", "layers"):
+        if getattr(args, key) is not None:
+            train = replace(train, **{key: getattr(args, key)})
     return replace(config, train=train, **changes)
 
 

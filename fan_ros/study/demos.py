@@ -22,12 +22,16 @@ from .context import context_rows
 __all__ = ["simulator_key", "demo_bag", "load_demos"]
 
 
+#: Bumped when what a demonstrations bag records changes (2: object poses include moving parts).
+DEMO_FORMAT = 2
+
+
 def simulator_key() -> str:
-    """A short hash of the simulator's code and assets: tasks, scenes, world and the URDFs."""
+    """A short hash of the simulator's code and assets (tasks, scenes, world, the URDFs) and DEMO_FORMAT."""
     import sim_bridge
 
     root = Path(sim_bridge.__file__).parent
-    digest = hashlib.sha256()
+    digest = hashlib.sha256(f"demos@{DEMO_FORMAT}".encode())
     for path in sorted([*root.glob("*.py"), *(root / "assets").glob("*")]):
         if path.is_file() and path.name != "node.py":  # the ROS node does not change what a rollout does
             digest.update(path.name.encode())

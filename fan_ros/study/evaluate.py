@@ -42,9 +42,9 @@ class PolicyController:
         self.learner, self.task, self.world = learner, task, world
         self.pipeline = ActionPipeline(stats, embodiment, single_arm=task.single_arm)
         self.active = embodiment.single_arm_mask if task.single_arm else np.ones(embodiment.dim, dtype=bool)
-        from sim_bridge.scenes import SCENES
+        from sim_bridge.scenes import observed_objects
 
-        self.objects = [o.name for o in SCENES[task.scene]]
+        self.objects = observed_objects(task.scene)
         self.execute = max(1, min(int(execute), learner.config.chunk))
         self.generator = torch.Generator().manual_seed(int(seed))
         self.counters = SafetyCounters(embodiment.dim)
