@@ -60,6 +60,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("-o", "--output", required=True, metavar="DIR", help="folder for TASK.mcap")
     p.add_argument("--seed", type=int, default=0, help="seed of the first episode (default 0)")
     p.add_argument("--force", action="store_true", help="overwrite an existing DIR/TASK.mcap")
+    p.add_argument("--noise", type=float, default=0.0, metavar="RAD",
+                   help="std of correlated noise added to the executed joint commands (the bag records the expert's "
+                   "intended command); 0 = none (default)")
     p.add_argument("--embodiment", default="piper_x_bimanual", help="embodiment name or YAML path")
     p.set_defaults(func=cmd_demos)
 
@@ -85,9 +88,12 @@ def cmd_tasks(args: argparse.Namespace) -> int:
 
 
 def write_demonstrations(path: Path, task, trajectories: Sequence, embodiment, *, seed: int,
-                         overwrite: bool = False) -> int:
+                         overwrite: bool = False, commands: Sequence[np.ndarray] | None = None,
+                         noise: float = 0.0) -> int:
     """One bag of `trajectories` (sim_bridge.tasks.Trajectory, recorded with record_states) in the
-    demonstrations layout; returns the number of messages written."""
+    demonstrations layout; returns the number of messages written. `commands[i]` (steps, 14), when given, are
+    the joint targets the demonstrator meant at each step of episode i (the recorded action), where the robot
+    executed a perturbed version (see record_demonstrations); by default the recorded action is what was sent."""
     from sim_bridge.tasks import control_step
     from sim_bridge.world import ARMS, JOINT_NAMES, STEP_NS
 
@@ -111,6 +117,7 @@ def write_demonstrations(path: Path, task, trajectories: Sequence, embodiment, *
         "scene": task.scene, "objects": objects, "object_poses_topic": OBJECT_POSES_TOPIC,
         "perturbation": task.perturbation, "rubric": task.rubric_text(),
         "embodiment": embodiment.name, "generator": "fan_ros sim demos", "log_time": "fixed epoch + sim time",
+        "execution_noise_rad": noise,
     }
 
     def header(t_ns: int):
@@ -119,6 +126,7 @@ def write_demonstrations(path: Path, task, trajectories: Sequence, embodiment, *
     t0 = T0_NS
     with BagWriter(path, metadata=meta, overwrite=overwrite, fsync=False) as writer:
         for episode, traj in enumerate(trajectories):
+            intended = traj.targets if commands is None else embodiment.within_limits(np.asarray(commands[episode]))
             writer.write(EPISODE_TOPIC, UInt32(data=episode), t0)
             action_at = {control_step(k): k for k in range(traj.steps)}  # physics step -> control step
             for n, state in zip(traj.state_steps, traj.states):
@@ -130,7 +138,7 @@ def write_demonstrations(path: Path, task, trajectories: Sequence, embodiment, *
                         velocity=state[1, sl].copy(), effort=state[2, sl].copy()), t_ns)
                 k = action_at.get(int(n))
                 if k is not None:
-                    action = embodiment.hybrid_action(traj.targets[k], traj.q[k])
+                    action = embodiment.hybrid_action(intended[k], traj.q[k])
                     if task.single_arm:
                         action = embodiment.clamp_single_arm(action)
                     writer.write("teleop/action", HybridAction(
@@ -146,11 +154,39 @@ def write_demonstrations(path: Path, task, trajectories: Sequence, embodiment, *
         return writer.message_count
 
 
+class NoisyExpert:
+    """The scripted expert as a demonstrator whose hand is not perfectly steady: the robot executes the expert's
+    target plus temporally correlated noise (an AR(1) process at the control rate, correlation CORRELATION per
+    step, stationary std `scale` rad) on the active arms' six joints, while `intended` keeps what the expert
+    meant. Recording the intended command against the perturbed state teaches a cloned policy to correct
+    deviations from the demonstrated path (noise injection, as in DART); without it every demonstration
+    visits one state per instant and a policy never sees how to come back."""
+
+    CORRELATION = 0.9
+
+    def __init__(self, task, world, scale: float, seed: int, embodiment) -> None:
+        self.task, self.world, self.scale = task, world, float(scale)
+        self.rng = np.random.default_rng([int(seed), 7919])
+        self.mask = ~embodiment.gripper_mask & (embodiment.single_arm_mask if task.single_arm else True)
+        self.offset = np.zeros(embodiment.dim)
+        self.intended: list[np.ndarray] = []
+
+    def __call__(self, obs: dict) -> np.ndarray:
+        target = self.task.expert(self.world)
+        self.intended.append(target.copy())
+        if self.scale <= 0:
+            return target
+        c = self.CORRELATION
+        self.offset = c * self.offset + np.sqrt(1 - c * c) * self.rng.normal(0.0, self.scale, self.offset.shape)
+        return target + np.where(self.mask, self.offset, 0.0)
+
+
 def record_demonstrations(task_name: str, episodes: int, seed: int, path: Path, embodiment, *,
-                          overwrite: bool = False, log=print) -> tuple[Path, np.ndarray]:
+                          overwrite: bool = False, log=print, noise: float = 0.0) -> tuple[Path, np.ndarray]:
     """Run `episodes` scripted-expert rollouts of a task (seeds seed, seed + 1, ...) and write them as one bag;
-    returns (path, expert scores)."""
-    from sim_bridge.tasks import expert_controller, get_task, rollout
+    with `noise` > 0 (rad) the executed commands are perturbed (NoisyExpert) and the bag records the intended
+    ones. Returns (path, expert scores)."""
+    from sim_bridge.tasks import get_task, rollout
     from sim_bridge.world import BimanualWorld
 
     from ..core.errors import FanError
@@ -161,14 +197,19 @@ def record_demonstrations(task_name: str, episodes: int, seed: int, path: Path, 
     if path.exists() and not overwrite:
         raise FanError(f"{path}: exists already; pass --force to overwrite it")
     started = time.monotonic()
-    trajectories = []
+    if not noise >= 0:
+        raise FanError(f"--noise must be >= 0 rad, got {noise}")
+    trajectories, commands = [], []
     with BimanualWorld(seed, task.scene, renderer="tiny") as world:
         for i in range(episodes):
-            score, traj = rollout(world, task, seed + i, expert_controller(task, world), record_states=True)
+            demonstrator = NoisyExpert(task, world, noise, seed + i, embodiment)
+            score, traj = rollout(world, task, seed + i, demonstrator, record_states=True)
             trajectories.append(traj)
+            commands.append(np.array(demonstrator.intended))
             log(f"episode {i:3d}  seed {seed + i:5d}  score {score:5.1f}  ({traj.steps} steps; "
                 f"{', '.join(name for name, _ in traj.stages) or 'no stage reached'})")
-    count = write_demonstrations(path, task, trajectories, embodiment, seed=seed, overwrite=overwrite)
+    count = write_demonstrations(path, task, trajectories, embodiment, seed=seed, overwrite=overwrite,
+                                 commands=commands if noise > 0 else None, noise=noise)
     scores = np.array([t.score for t in trajectories])
     log(f"{task.name}: expert score mean {scores.mean():.1f} (min {scores.min():.1f}, max {scores.max():.1f}) "
         f"over {len(scores)} episodes")
@@ -181,5 +222,5 @@ def cmd_demos(args: argparse.Namespace) -> int:
 
     path = Path(args.output) / f"{get_task(args.task).name}.mcap"
     record_demonstrations(args.task, args.episodes, args.seed, path, load_embodiment(args.embodiment),
-                          overwrite=args.force, log=lambda line: print(line, flush=True))
+                          overwrite=args.force, log=lambda line: print(line, flush=True), noise=args.noise)
     return 0

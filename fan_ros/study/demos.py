@@ -40,14 +40,15 @@ def simulator_key() -> str:
 
 
 def demo_bag(cache: Path, task: str, episodes: int, seed: int, embodiment: Embodiment,
-             log: Callable[[str], None] = print) -> Path:
-    """DIR/demos-<key>/<task>-n<episodes>-s<seed>.mcap, recorded on first use."""
-    path = Path(cache) / f"demos-{simulator_key()}" / f"{task}-n{episodes}-s{seed}.mcap"
+             log: Callable[[str], None] = print, noise: float = 0.0) -> Path:
+    """DIR/demos-<key>/<task>-n<episodes>-s<seed>[-noise<rad>].mcap, recorded on first use."""
+    suffix = f"-noise{noise:g}" if noise > 0 else ""
+    path = Path(cache) / f"demos-{simulator_key()}" / f"{task}-n{episodes}-s{seed}{suffix}.mcap"
     if not path.exists():
         path.parent.mkdir(parents=True, exist_ok=True)
         partial = path.with_suffix(".partial.mcap")
         partial.unlink(missing_ok=True)
-        _, scores = record_demonstrations(task, episodes, seed, partial, embodiment, log=lambda line: None)
+        _, scores = record_demonstrations(task, episodes, seed, partial, embodiment, log=lambda line: None, noise=noise)
         partial.rename(path)  # a crash mid-recording leaves no bag that looks complete
         log(f"  demos {task}: {episodes} expert episodes (mean score {scores.mean():.1f}) -> {path}")
     return path

@@ -103,6 +103,14 @@ def _evaluate(learner, stats, task_name: str, config: StudyConfig, seed: int):
                     execute=config.execute, noise_seed=seed)
 
 
+def _demo_job(args: tuple[str, str, int]) -> str:
+    from ..config import load_embodiment
+    from .demos import demo_bag
+
+    cache, task, demos = args
+    return str(demo_bag(Path(cache), task, demos, 0, load_embodiment(), log=lambda line: None))
+
+
 def _single_task_job(config: StudyConfig, task: str, bag: str, seed: int) -> dict[str, Any]:
     import torch
 
@@ -205,15 +213,11 @@ def run_study(config: StudyConfig, log: Callable[[str], None] = print) -> dict[s
     """Run every job and return the results (see fan_ros.study.report for what is derived from them)."""
     _check(config)
     started = time.monotonic()
-    from ..config import load_embodiment
-    from .demos import demo_bag, simulator_key
+    from .demos import simulator_key
 
-    embodiment = load_embodiment()
     tasks = sorted({t for s in config.streams.values() for t in s})
     log(f"study: {len(config.streams)} streams x {len(config.protocols)} protocols x {len(config.seeds)} seeds, "
         f"{len(tasks)} tasks, {config.demos} demos each, {config.rollouts} rollouts per score, {config.jobs} jobs")
-    bags = {t: str(demo_bag(Path(config.cache), t, config.demos, 0, embodiment, log)) for t in tasks}
-    demo_seconds = time.monotonic() - started
     single_jobs = [(t, s) for t in tasks for s in config.seeds]
     groups = training_groups(config.protocols)
     stream_jobs = [(name, tuple(g), s) for name in config.streams for g in groups for s in config.seeds]
@@ -221,6 +225,11 @@ def run_study(config: StudyConfig, log: Callable[[str], None] = print) -> dict[s
     runs: list[dict] = []
     workers = max(1, int(config.jobs))
     with ProcessPoolExecutor(max_workers=workers, mp_context=_context()) as pool:
+        # demonstrations first (recorded in parallel, once: they are cached bags), then the training jobs
+        bags = dict(zip(tasks, pool.map(_demo_job, [(config.cache, t, config.demos) for t in tasks])))
+        for task in tasks:
+            log(f"  demos {task}: {bags[task]}")
+        demo_seconds = time.monotonic() - started
         futures = {pool.submit(_single_task_job, config, t, bags[t], s): ("single", (t, s)) for t, s in single_jobs}
         futures.update({pool.submit(_stream_job, config, n, p, s, [bags[t] for t in config.streams[n]]): ("stream", (n, p, s))
                         for n, p, s in stream_jobs})
