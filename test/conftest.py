@@ -161,10 +161,11 @@ def follower(probe):
 
 
 # -- `fan_ros serve` as a real process (openpi's websocket protocol), for the openpi backend tests -----------
-import signal
 import socket
 import time
 import urllib.request
+
+from fan_ros.ros.processes import ManagedProcess
 
 
 def free_port() -> int:
@@ -174,22 +175,14 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-class ServeProcess:
+class ServeProcess(ManagedProcess):
     """`fan_ros serve CHECKPOINT --host 127.0.0.1 --port PORT ...` in its own process group, log to a file."""
 
     def __init__(self, checkpoint, port: int, log: Path, *args: str) -> None:
         self.port = port
         self.url = f"ws://127.0.0.1:{port}"
-        self.log = log
-        self._log_file = open(log, "ab")
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "fan_ros.cli.main", "serve", str(checkpoint), "--host", "127.0.0.1", "--port", str(port), *args],
-            cwd=ROOT, stdout=self._log_file, stderr=subprocess.STDOUT, start_new_session=True,
-        )
-
-    def output(self) -> str:
-        self._log_file.flush()
-        return f"--- fan_ros serve (exit {self.proc.poll()}) log:\n" + self.log.read_text(errors="replace")[-4000:]
+        super().__init__([sys.executable, "-m", "fan_ros.cli.main", "serve", str(checkpoint), "--host", "127.0.0.1",
+                          "--port", str(port), *args], None, log, "fan_ros serve")
 
     def healthy(self) -> bool:
         try:
@@ -207,23 +200,6 @@ class ServeProcess:
                 return self
             time.sleep(0.2)
         raise AssertionError(f"fan_ros serve not healthy after {timeout} s\n{self.output()}")
-
-    def stop(self, sig: int = signal.SIGINT, timeout: float = 10.0) -> int | None:
-        if self.proc.poll() is None:
-            try:
-                os.killpg(self.proc.pid, sig)
-                self.proc.wait(timeout=timeout)
-            except subprocess.TimeoutExpired:
-                os.killpg(self.proc.pid, signal.SIGKILL)
-                self.proc.wait(timeout=5)
-            except ProcessLookupError:
-                pass
-        try:
-            os.killpg(self.proc.pid, signal.SIGKILL)
-        except (ProcessLookupError, PermissionError):
-            pass
-        self._log_file.close()
-        return self.proc.returncode
 
 
 @pytest.fixture

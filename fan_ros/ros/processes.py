@@ -16,7 +16,7 @@ import time
 from pathlib import Path
 from typing import Any, Callable
 
-__all__ = ["ros_env", "ros_params", "NodeProcess", "SideNode"]
+__all__ = ["ros_env", "ros_params", "ManagedProcess", "NodeProcess", "SideNode"]
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -40,18 +40,16 @@ def ros_params(**params: Any) -> list[str]:
     return args
 
 
-class NodeProcess:
-    """`python -m MODULE --ros-args ...` in its own process group, stdout and stderr to `log`."""
+class ManagedProcess:
+    """A command in its own process group (so stopping it stops its children), stdout and stderr to `log`."""
 
-    def __init__(self, module: str, ros_args: list[str], env: dict[str, str], log: Path, name: str | None = None) -> None:
-        self.name = name or module.rsplit(".", 1)[-1]
+    def __init__(self, argv: list[str], env: dict[str, str] | None, log: Path, name: str) -> None:
+        self.name = name
         self.log = log
         log.parent.mkdir(parents=True, exist_ok=True)
         self._log_file = open(log, "wb")
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", module, "--ros-args", *ros_args], cwd=ROOT, env=env,
-            stdout=self._log_file, stderr=subprocess.STDOUT, start_new_session=True,
-        )
+        self.proc = subprocess.Popen(argv, cwd=ROOT, env=env, stdout=self._log_file, stderr=subprocess.STDOUT,
+                                     start_new_session=True)
 
     @property
     def returncode(self) -> int | None:
@@ -83,6 +81,14 @@ class NodeProcess:
             pass
         self._log_file.close()
         return self.proc.returncode
+
+
+class NodeProcess(ManagedProcess):
+    """`python -m MODULE --ros-args ...` in its own process group, stdout and stderr to `log`."""
+
+    def __init__(self, module: str, ros_args: list[str], env: dict[str, str], log: Path, name: str | None = None) -> None:
+        super().__init__([sys.executable, "-m", module, "--ros-args", *ros_args], env, log,
+                         name or module.rsplit(".", 1)[-1])
 
 
 class SideNode:

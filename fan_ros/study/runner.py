@@ -55,7 +55,7 @@ class StudyConfig:
     seeds: Sequence[int] = (0, 1)
     demos: int = 40  # expert demonstrations per task
     rollouts: int = 10  # per (checkpoint, task) score
-    train: TrainConfig = TrainConfig(head="flow", chunk=8, hidden=128, layers=3, steps=4000, batch_size=256)
+    train: TrainConfig = TrainConfig(head="flow", chunk=8, hidden=128, layers=3, steps=12000, batch_size=256)
     execute: int = 4  # control steps of each predicted chunk executed before replanning
     calibration: str = "config/stats/sample_calibration.json"
     ablation_streams: Sequence[str] = ABLATION_STREAMS
