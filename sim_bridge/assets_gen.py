@@ -246,7 +246,7 @@ def floor_urdf() -> str:
 
 
 CUBE = 0.04
-COLA = (0.033, 0.12)
+COLA = (0.024, 0.12)  # a slim can: 2.2 cm clear of the open gripper (0.07 m) across its 4.8 cm
 BOWL_RADIUS, BOWL_HEIGHT, BOWL_WALL = 0.07, 0.05, 0.008
 BOWL_FLOOR_R = 0.045  # the floor disc's radius; the wall slabs stand on its rim, leaning out 20 deg
 BUTTON_BASE = (0.08, 0.08, 0.03)
@@ -263,7 +263,7 @@ def cola_urdf() -> str:
     return _single("cola", 0.15, [
         Shape("cylinder", COLA, rgba=(0.75, 0.05, 0.08, 1.0)),
         Shape("cylinder", (COLA[0] * 0.98, 0.012), (0, 0, COLA[1] / 2 - 0.004), rgba=SILVER, collide=False)],
-        comment="A cola can (r 3.3 cm, h 12 cm), origin at its centre; ")
+        comment=f"A cola can (r {COLA[0] * 100:g} cm, h {COLA[1] * 100:g} cm), origin at its centre; ")
 
 
 def bowl_urdf() -> str:

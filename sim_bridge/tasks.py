@@ -365,6 +365,7 @@ class PlaceCola(Task):
     GRASP_Z = 0.075  # tcp height above the table at the grasp: fingertips at mid-can, gripper body clear of the top
     CARRY_Z = 0.20
     PLACE_Z = 0.09  # bowl floor (1 cm) + the can's grasp offset + 5 mm
+    HOLD = 0.02  # gripper target while holding the 4.8 cm can (squeezes it)
 
     def _plan(self, world):
         objects = world.object_poses()
@@ -385,7 +386,7 @@ class PlaceCola(Task):
         def bowl_at(z: float) -> Callable[[BimanualWorld], Pose]:
             def goal(w: BimanualWorld) -> Pose:
                 x, y = w.object_poses()["bowl"][0][:2]
-                return (np.array([x, y, _T + z]), _facing("left", (x, y)), 0.03)
+                return (np.array([x, y, _T + z]), _facing("left", (x, y)), self.HOLD)
             return goal
 
         def opened(w: BimanualWorld) -> Pose:
@@ -399,8 +400,8 @@ class PlaceCola(Task):
         ready_tcp = world.link_pose("left", "tcp")[0]
         left = [Move(0.6, (ready_tcp + [0, 0, _T + self.CARRY_Z - ready_tcp[2]], 0.0, 0.07)),  # up, clear of the can
                 Move(1.0, goal=cola_at(self.CARRY_Z, 0.07)), Move(1.0, goal=cola_at(self.GRASP_Z, 0.07)),
-                Move(0.3), Move(0.6, goal=cola_at(self.GRASP_Z, 0.03)),
-                Move(1.0, goal=cola_at(self.CARRY_Z, 0.03)), Move(1.3),
+                Move(0.3), Move(0.6, goal=cola_at(self.GRASP_Z, self.HOLD)),
+                Move(1.0, goal=cola_at(self.CARRY_Z, self.HOLD)), Move(1.3),
                 Move(1.5, goal=bowl_at(self.CARRY_Z)), Move(1.2, goal=bowl_at(self.PLACE_Z)), Move(0.3),
                 Move(0.5, goal=opened), Move(0.7, goal=lifted), Move(1.5, joints=_ready_joints())]
         return {"left": left, "right": right}
