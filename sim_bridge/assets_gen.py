@@ -422,8 +422,8 @@ def orange_urdf() -> str:
 
 BREAD = (0.02, 0.06, 0.06)  # a slice standing: thickness (x), width (y), height
 TOASTER = (0.10, 0.16, 0.09)  # outer x, y, z
-TOASTER_SLOT = (0.035, 0.09, 0.02)  # the slot's x, y, and its floor above the toaster's bottom
-TOASTER_LEVER = (0.03, 0.03, 0.015)  # the knob's x, y, z; it sticks out of the -y face
+TOASTER_SLOT = (0.04, 0.09, 0.02)  # the slot's x, y (1 cm clear of the slice a side), its floor above the bottom
+TOASTER_LEVER = (0.04, 0.045, 0.015)  # the knob's x, y, z; it sticks out of the -y face, wide enough to press blind
 LEVER_TOP_Z = 0.075  # the knob's centre above the bottom when up
 LEVER_TRAVEL = 0.035
 

@@ -501,6 +501,31 @@ def _objects(frame_or_world) -> Mapping[str, tuple[np.ndarray, np.ndarray]]:
     return frame_or_world.objects if isinstance(frame_or_world, Frame) else frame_or_world.object_poses()
 
 
+def _rotation(orn: Sequence[float]) -> np.ndarray:
+    """3x3 rotation matrix of a quaternion (xyzw): its columns are the local axes in the world."""
+    return np.stack([_axis(orn, k) for k in range(3)], axis=1)
+
+
+def _held_offset(world: BimanualWorld, arm: str, obj: str) -> np.ndarray:
+    """Where the held object's origin is in the arm's tcp frame, measured now (the grasp is never exact)."""
+    tcp, orn = world.link_pose(arm, "tcp")
+    return _rotation(orn).T @ (np.asarray(world.object_poses()[obj][0]) - tcp)
+
+
+def _carry_to(arm: str, obj: str, at: Callable[[BimanualWorld], Sequence[float]], yaw: float, grip: float,
+              roll: float = 0.0, min_z: float | None = None) -> Callable[[BimanualWorld], Pose]:
+    """A goal putting the held object's origin at `at(world)` with the tcp at (yaw, roll), from the grasp offset
+    measured when the segment starts: the tcp goes where the object needs it, not where a perfect grasp would
+    have it (the tcp's height at least `min_z`, e.g. to keep the fingertips above a rim)."""
+    def goal(w: BimanualWorld) -> Pose:
+        offset = _rotation(tool_orientation(yaw, roll)) @ _held_offset(w, arm, obj)
+        pos = np.asarray(at(w), dtype=np.float64) - offset
+        if min_z is not None:
+            pos[2] = max(pos[2], min_z)
+        return (pos, yaw, grip, roll)
+    return goal
+
+
 def _yaw_of(orn: Sequence[float]) -> float:
     ax = _axis(orn, 0)
     return math.atan2(ax[1], ax[0])
@@ -904,6 +929,7 @@ class CookBread(Task):
     CLEAR = 0.02  # the slice's bottom above the toaster's top while carried
     INTO = 0.012  # the slice's bottom this far into the slot when let go (the fingertips 3 mm above the top)
     LEVER_DOWN = 0.025  # counts as pressed (travel 0.035)
+    PRESS_OUT = 0.028  # where the fingers press the knob: this far out from the toaster's -y face (knob: 4.5 cm)
 
     def _plan(self, world):
         objects = world.object_poses()
@@ -913,21 +939,34 @@ class CookBread(Task):
         b_yaw = _yaw_of(b_orn)
         grasp = np.asarray(bread) + [0, 0, half - self.HOLD]
         top = _T + TOASTER[2]
-        over = np.array([toaster[0], toaster[1], top + self.CLEAR + 2 * half - self.HOLD])
-        into = over - [0, 0, self.CLEAR + self.INTO]
         g_open, g_hold, g_let = 0.05, 0.0, 0.05
         b_yaw = _wrap(b_yaw - math.pi / 2)  # the fingers close across the slice's faces (its local x)
         slot_yaw = -math.pi / 2  # the slot runs along y: the fingers close along x
+        over_c = np.array([toaster[0], toaster[1], top + self.CLEAR + half])  # the slice's centre over the slot
+        into_c = over_c - [0, 0, self.CLEAR + self.INTO]
+        # the slice sits in the pinch wherever the fingers left it (up to 1 cm off along the closing direction):
+        # carry the slice, not the tcp, over the slot; the fingertips stay 3 mm above the toaster's top
+        tips_clear = top + 0.003 + TIP_BELOW_TCP
+        over = _carry_to("left", "bread", lambda w: over_c, slot_yaw, g_hold)
+        into = _carry_to("left", "bread", lambda w: into_c, slot_yaw, g_hold, min_z=tips_clear)
+
+        def let(grip: float, dz: float = 0.0) -> Callable[[BimanualWorld], Pose]:
+            def goal(w: BimanualWorld) -> Pose:
+                pos, yaw, _, _ = self._scripts["left"].pose
+                return (pos + [0, 0, dz], yaw, grip)
+            return goal
+
         ready_tcp = world.link_pose("left", "tcp")[0]
+        lift = grasp + [0, 0, over_c[2] + self.HOLD - half - grasp[2]]
         left = [Move(0.5, (ready_tcp + [0, 0, 0.05], 0.0, g_open)),  # up first: the slice is taller than the fingertips
                 Move(1.0, (grasp + [0, 0, 0.05], b_yaw, g_open)), Move(0.7, (grasp, b_yaw, g_open)), Move(0.2),
                 Move(0.5, (grasp, b_yaw, g_hold)), Move(0.2),
-                Move(0.9, (grasp + [0, 0, over[2] - grasp[2]], b_yaw, g_hold)),
-                Move(1.3, (over, slot_yaw, g_hold)), Move(0.7, (into, slot_yaw, g_hold)), Move(0.2),
-                Move(0.4, (into, slot_yaw, g_let)), Move(0.8, (into + [0, 0, 0.09], slot_yaw, g_let)),
+                Move(0.9, (lift, b_yaw, g_hold)),
+                Move(1.3, goal=over), Move(0.7, goal=into), Move(0.2),
+                Move(0.4, goal=let(g_let)), Move(0.8, goal=let(g_let, 0.09)),
                 Move(1.2, joints=_ready_joints())]
-        knob = _local_to_world(toaster, 0.0, (0.0, -(TOASTER[1] / 2 + TOASTER_LEVER[1] / 2),
-                                              LEVER_TOP_Z + TOASTER_LEVER[2] / 2))
+        # the closed fingers press the knob's outer half, 2.8 cm out from the toaster's face (1.4 cm clear of it)
+        knob = _local_to_world(toaster, 0.0, (0.0, -(TOASTER[1] / 2 + self.PRESS_OUT), LEVER_TOP_Z + TOASTER_LEVER[2] / 2))
         yaw = _facing("right", knob[:2])
         above = knob + [0, 0, TIP_BELOW_TCP + 0.04]
         press = knob + [0, 0, TIP_BELOW_TCP - LEVER_TRAVEL - 0.002]

@@ -5,25 +5,25 @@
     <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="0"/><inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/></inertial>
     <visual><origin xyz="0 0 0.01" rpy="0 0 0"/><geometry><box size="0.1 0.16 0.02"/></geometry><material name="base_m0"><color rgba="0.72 0.74 0.78 1"/></material></visual>
     <collision><origin xyz="0 0 0.01" rpy="0 0 0"/><geometry><box size="0.1 0.16 0.02"/></geometry></collision>
-    <visual><origin xyz="-0.03375 0 0.055" rpy="0 0 0"/><geometry><box size="0.0325 0.16 0.07"/></geometry><material name="base_m1"><color rgba="0.72 0.74 0.78 1"/></material></visual>
-    <collision><origin xyz="-0.03375 0 0.055" rpy="0 0 0"/><geometry><box size="0.0325 0.16 0.07"/></geometry></collision>
-    <visual><origin xyz="0 -0.0625 0.055" rpy="0 0 0"/><geometry><box size="0.035 0.035 0.07"/></geometry><material name="base_m2"><color rgba="0.72 0.74 0.78 1"/></material></visual>
-    <collision><origin xyz="0 -0.0625 0.055" rpy="0 0 0"/><geometry><box size="0.035 0.035 0.07"/></geometry></collision>
-    <visual><origin xyz="0.03375 0 0.055" rpy="0 0 0"/><geometry><box size="0.0325 0.16 0.07"/></geometry><material name="base_m3"><color rgba="0.72 0.74 0.78 1"/></material></visual>
-    <collision><origin xyz="0.03375 0 0.055" rpy="0 0 0"/><geometry><box size="0.0325 0.16 0.07"/></geometry></collision>
-    <visual><origin xyz="0 0.0625 0.055" rpy="0 0 0"/><geometry><box size="0.035 0.035 0.07"/></geometry><material name="base_m4"><color rgba="0.72 0.74 0.78 1"/></material></visual>
-    <collision><origin xyz="0 0.0625 0.055" rpy="0 0 0"/><geometry><box size="0.035 0.035 0.07"/></geometry></collision>
+    <visual><origin xyz="-0.035 0 0.055" rpy="0 0 0"/><geometry><box size="0.03 0.16 0.07"/></geometry><material name="base_m1"><color rgba="0.72 0.74 0.78 1"/></material></visual>
+    <collision><origin xyz="-0.035 0 0.055" rpy="0 0 0"/><geometry><box size="0.03 0.16 0.07"/></geometry></collision>
+    <visual><origin xyz="0 -0.0625 0.055" rpy="0 0 0"/><geometry><box size="0.04 0.035 0.07"/></geometry><material name="base_m2"><color rgba="0.72 0.74 0.78 1"/></material></visual>
+    <collision><origin xyz="0 -0.0625 0.055" rpy="0 0 0"/><geometry><box size="0.04 0.035 0.07"/></geometry></collision>
+    <visual><origin xyz="0.035 0 0.055" rpy="0 0 0"/><geometry><box size="0.03 0.16 0.07"/></geometry><material name="base_m3"><color rgba="0.72 0.74 0.78 1"/></material></visual>
+    <collision><origin xyz="0.035 0 0.055" rpy="0 0 0"/><geometry><box size="0.03 0.16 0.07"/></geometry></collision>
+    <visual><origin xyz="0 0.0625 0.055" rpy="0 0 0"/><geometry><box size="0.04 0.035 0.07"/></geometry><material name="base_m4"><color rgba="0.72 0.74 0.78 1"/></material></visual>
+    <collision><origin xyz="0 0.0625 0.055" rpy="0 0 0"/><geometry><box size="0.04 0.035 0.07"/></geometry></collision>
   </link>
   <joint name="lever_joint" type="prismatic">
     <parent link="base"/><child link="lever"/>
-    <origin xyz="0 -0.095 0.075" rpy="0 0 0"/>
+    <origin xyz="0 -0.1025 0.075" rpy="0 0 0"/>
     <axis xyz="0 0 1"/>
     <limit lower="-0.035" upper="0" effort="20" velocity="0.5"/>
     <dynamics damping="0" friction="0"/>
   </joint>
   <link name="lever">
-    <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="0.01"/><inertia ixx="9.375e-07" ixy="0" ixz="0" iyy="9.375e-07" iyz="0" izz="1.500e-06"/></inertial>
-    <visual><origin xyz="0 0 0" rpy="0 0 0"/><geometry><box size="0.03 0.03 0.015"/></geometry><material name="lever_m0"><color rgba="0.05 0.05 0.05 1"/></material></visual>
-    <collision><origin xyz="0 0 0" rpy="0 0 0"/><geometry><box size="0.03 0.03 0.015"/></geometry></collision>
+    <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="0.01"/><inertia ixx="1.875e-06" ixy="0" ixz="0" iyy="1.521e-06" iyz="0" izz="3.021e-06"/></inertial>
+    <visual><origin xyz="0 0 0" rpy="0 0 0"/><geometry><box size="0.04 0.045 0.015"/></geometry><material name="lever_m0"><color rgba="0.05 0.05 0.05 1"/></material></visual>
+    <collision><origin xyz="0 0 0" rpy="0 0 0"/><geometry><box size="0.04 0.045 0.015"/></geometry></collision>
   </link>
 </robot>
