@@ -43,6 +43,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from fan_ros_msgs.msg import HybridAction
 from fan_ros_msgs.srv import FreezeStats, MarkChecklistItem
+from rclpy.duration import Duration
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
@@ -301,6 +302,10 @@ class Teleop(Node):
         self.status = message
         if self.exit_when_done or code != 0:
             self.exit_code = code
+            # reliable publishers hand messages to DDS asynchronously: wait (briefly) until every subscriber has
+            # acknowledged the last commands and actions, so exiting right after the final one loses nothing
+            for publisher in (*self.commands.values(), self.action_pub):
+                publisher.wait_for_all_acked(Duration(seconds=1.0))
             rclpy.try_shutdown(context=self.context)
 
     def _approach(self, start: np.ndarray, goal: np.ndarray, scale: float) -> list[np.ndarray]:
