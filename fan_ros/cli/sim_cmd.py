@@ -89,7 +89,7 @@ def cmd_tasks(args: argparse.Namespace) -> int:
 
 def write_demonstrations(path: Path, task, trajectories: Sequence, embodiment, *, seed: int,
                          overwrite: bool = False, commands: Sequence[np.ndarray] | None = None,
-                         noise: float = 0.0) -> int:
+                         noise: float = 0.0, kind: str = "demonstrations", extra: dict | None = None) -> int:
     """One bag of `trajectories` (sim_bridge.tasks.Trajectory, recorded with record_states) in the
     demonstrations layout; returns the number of messages written. `commands[i]` (steps, 14), when given, are
     the joint targets the demonstrator meant at each step of episode i (the recorded action), where the robot
@@ -111,13 +111,13 @@ def write_demonstrations(path: Path, task, trajectories: Sequence, embodiment, *
     names = list(embodiment.names)
     width = len(JOINT_NAMES)
     meta = {
-        "kind": "demonstrations", "task": task.name, "episodes": len(trajectories), "seed": seed,
+        "kind": kind, "task": task.name, "episodes": len(trajectories), "seed": seed,
         "episode_seeds": [t.seed for t in trajectories], "scores": [t.score for t in trajectories],
         "single_arm": task.single_arm, "horizon": task.horizon, "control_hz": 30, "state_rate_hz": 200,
         "scene": task.scene, "objects": objects, "object_poses_topic": OBJECT_POSES_TOPIC,
         "perturbation": task.perturbation, "rubric": task.rubric_text(),
         "embodiment": embodiment.name, "generator": "fan_ros sim demos", "log_time": "fixed epoch + sim time",
-        "execution_noise_rad": noise,
+        "execution_noise_rad": noise, **(extra or {}),
     }
 
     def header(t_ns: int):

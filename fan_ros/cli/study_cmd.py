@@ -43,7 +43,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--head", choices=("flow", "mlp"), help="action head: flow matching (default) or MSE regression")
     p.add_argument("--hidden", type=int, help="hidden width of the policy network (default 128)")
     p.add_argument("--layers", type=int, help="residual blocks / hidden layers (default 3)")
-    p.add_argument("--calibration", help="q(C) statistics file (default config/stats/sample_calibration.json)")
+    p.add_argument("--calibration", help="q(C) statistics file, or sim (default): the scripted calibration routine "
+                   "played on the simulated robot and frozen, so its actions are command minus measured like the demos")
     p.add_argument("--jobs", type=int, help="worker processes (default 2)")
     p.add_argument("--cache", help="folder for the demonstration bags (default build/study/cache)")
     p.add_argument("--out", default="build/study/latest", help="results folder (default build/study/latest)")

@@ -19,7 +19,7 @@ from ..core.errors import DimensionError
 from ..core.protocols import Episode
 from .context import context_rows
 
-__all__ = ["simulator_key", "demo_bag", "load_demos"]
+__all__ = ["simulator_key", "demo_bag", "load_demos", "calibration_file"]
 
 
 #: Bumped when what a demonstrations bag records changes (2: object poses include moving parts).
@@ -95,3 +95,76 @@ def _load_demos(path: Path, embodiment: Embodiment, kinematics) -> list[Episode]
         out.append(Episode(episode.task, episode.actions, episode.states, episode.source,
                            context_rows(tcp, rows, horizon)))
     return out
+
+
+# -- the calibration set C, recorded on the simulated robot -------------------------------------------------
+def _calibration_task(trajectory, approach_s: float = 1.5):
+    """The scripted calibration routine's trajectory as a sim_bridge task: the robot follows the routine's
+    joint commands (after a minimum-jerk approach from READY_POSE to its first pose, as teleop approaches
+    before playing), so the recorded actions are command minus measured position, exactly as in the
+    demonstrations. No objects, no rubric (it scores 0)."""
+    from sim_bridge.tasks import CONTROL_HZ, Task
+    from sim_bridge.world import READY_POSE
+
+    from ..core.calibration import min_jerk
+
+    if abs(trajectory.rate_hz - CONTROL_HZ) > 1e-9:
+        raise DimensionError(f"calibration trajectory at {trajectory.rate_hz} Hz; the simulator controls at {CONTROL_HZ} Hz")
+    start = np.concatenate([READY_POSE, READY_POSE])
+    approach = min_jerk(start, trajectory.positions[0], max(2, int(round(approach_s * CONTROL_HZ))))
+    positions = np.concatenate([approach, trajectory.positions])
+
+    class CalibrationReplay(Task):
+        name, scene, single_arm = f"calibration_{trajectory.index}", "empty", False
+        horizon = len(positions)
+        description = f"calibration trajectory {trajectory.index} ({trajectory.name})"
+
+        def reset(self, world, seed: int) -> None:
+            world.reset(int(seed), self.scene)
+            self.step = 0
+
+        def expert(self, world) -> np.ndarray:
+            target = positions[min(self.step, len(positions) - 1)]
+            self.step += 1
+            return target.copy()
+
+        def stages(self):
+            return ()
+
+    return CalibrationReplay()
+
+
+def calibration_file(cache: Path, embodiment: Embodiment, seed: int = 0, log: Callable[[str], None] = print) -> Path:
+    """q(C): the scripted calibration routine (fan_ros.core.calibration, 8 trajectories) played on the simulated
+    robot, recorded as a calibration bag (DIR/demos-<key>/calibration-s<seed>.mcap) and frozen with the same
+    code as `fan_ros stats compute` into DIR/demos-<key>/calibration-s<seed>.json (both made on first use);
+    returns the stats file's path."""
+    from sim_bridge.tasks import rollout
+    from sim_bridge.world import BimanualWorld
+
+    from ..bagio.dataset import compute_bag_stats
+    from ..cli.sim_cmd import write_demonstrations
+    from ..core.calibration import calibration_routine
+
+    folder = Path(cache) / f"demos-{simulator_key()}"
+    bag, frozen = folder / f"calibration-s{seed}.mcap", folder / f"calibration-s{seed}.json"
+    if frozen.exists():
+        return frozen
+    folder.mkdir(parents=True, exist_ok=True)
+    routine = calibration_routine(embodiment, seed)
+    trajectories = []
+    with BimanualWorld(seed, "empty", renderer="tiny") as world:
+        for trajectory in routine:
+            task = _calibration_task(trajectory)
+            trajectories.append(rollout(world, task, seed, lambda obs: task.expert(world), record_states=True)[1])
+    partial = bag.with_suffix(".partial.mcap")
+    partial.unlink(missing_ok=True)
+    write_demonstrations(partial, _calibration_task(routine[0]), trajectories, embodiment, seed=seed, kind="calibration",
+                         extra={"task": "calibration", "horizon": max(t.steps for t in trajectories),
+                                "routine": [t.metadata() for t in routine], "rubric": "",
+                                "generator": "fan_ros study: the scripted calibration routine played in the simulator"})
+    partial.rename(bag)
+    stats = compute_bag_stats([bag], embodiment, protocol="FAN")
+    stats.save(frozen)
+    log(f"  calibration set C: {len(routine)} scripted trajectories played in the simulator -> {bag}; q(C) {stats.fingerprint}")
+    return frozen

@@ -57,7 +57,7 @@ class StudyConfig:
     rollouts: int = 10  # per (checkpoint, task) score
     train: TrainConfig = TrainConfig(head="flow", chunk=8, hidden=128, layers=3, steps=12000, batch_size=256)
     execute: int = 4  # control steps of each predicted chunk executed before replanning
-    calibration: str = "config/stats/sample_calibration.json"
+    calibration: str = "sim"  # "sim": the scripted calibration routine played in the simulator; or a stats file
     ablation_streams: Sequence[str] = ABLATION_STREAMS
     jobs: int = 2
     cache: str = "build/study/cache"
@@ -101,6 +101,13 @@ def _evaluate(learner, stats, task_name: str, config: StudyConfig, seed: int):
     seeds = range(EVAL_SEED_BASE, EVAL_SEED_BASE + config.rollouts)
     return evaluate(learner, stats, load_embodiment(), get_task(task_name), _world(), seeds,
                     execute=config.execute, noise_seed=seed)
+
+
+def _calibration_job(cache: str) -> str:
+    from ..config import load_embodiment
+    from .demos import calibration_file
+
+    return str(calibration_file(Path(cache), load_embodiment(), log=lambda line: None))
 
 
 def _demo_job(args: tuple[str, str, int]) -> str:
@@ -203,7 +210,7 @@ def _check(config: StudyConfig) -> None:
         raise FanError(f"tasks {unknown} are not in the policy's task vocabulary {list(TASK_VOCABULARY)}")
     for p in config.protocols:
         Protocol.parse(p)
-    if not Path(config.calibration).is_file():
+    if config.calibration != "sim" and not Path(config.calibration).is_file():
         raise FanError(f"{config.calibration}: calibration statistics q(C) not found (FAN and FAN-exp need them)")
     if config.demos < 1 or config.rollouts < 1 or not config.seeds:
         raise FanError("the study needs demos >= 1, rollouts >= 1 and at least one seed")
@@ -226,9 +233,13 @@ def run_study(config: StudyConfig, log: Callable[[str], None] = print) -> dict[s
     workers = max(1, int(config.jobs))
     with ProcessPoolExecutor(max_workers=workers, mp_context=_context()) as pool:
         # demonstrations first (recorded in parallel, once: they are cached bags), then the training jobs
+        calibration = pool.submit(_calibration_job, config.cache) if config.calibration == "sim" else None
         bags = dict(zip(tasks, pool.map(_demo_job, [(config.cache, t, config.demos) for t in tasks])))
         for task in tasks:
             log(f"  demos {task}: {bags[task]}")
+        if calibration is not None:
+            config = replace(config, calibration=calibration.result())
+            log(f"  calibration set C (the scripted routine in the simulator): {config.calibration}")
         demo_seconds = time.monotonic() - started
         futures = {pool.submit(_single_task_job, config, t, bags[t], s): ("single", (t, s)) for t, s in single_jobs}
         futures.update({pool.submit(_stream_job, config, n, p, s, [bags[t] for t in config.streams[n]]): ("stream", (n, p, s))
@@ -263,6 +274,7 @@ def run_study(config: StudyConfig, log: Callable[[str], None] = print) -> dict[s
         "config": config.to_json(),
         "simulator": simulator_key(),
         "calibration_fingerprint": _fingerprint(config.calibration),
+        "calibration_file": config.calibration,
         "runs": runs,
         "single_task": [results_single[k] for k in single_jobs],
         "coverage": coverage,

@@ -49,6 +49,12 @@ def test_quick_study_writes_every_runs_score_matrix_and_the_metrics_recompute(qu
         assert {r["stages"][1]["train_fingerprint"] for p, r in by.items() if p[0] == stream} >= {
             i["stages"][1]["train_fingerprint"], by[(stream, "FAN")]["stages"][1]["train_fingerprint"]}
         assert by[(stream, "FAN")]["stages"][0]["train_fingerprint"] == results["calibration_fingerprint"]
+    # q(C) is the scripted calibration routine played on the simulated robot, frozen like `stats compute`
+    from fan_ros.core.stats_file import NormStats
+
+    calibration = NormStats.load(results["calibration_file"])
+    assert calibration.protocol == "FAN" and calibration.fingerprint == results["calibration_fingerprint"]
+    assert results["calibration_file"].endswith("calibration-s0.json")
     assert results["timing"]["training_samples_per_second_median"] > 0
     assert set(results["coverage"]["streams"]) == {"Q-2"} and set(results["coverage"]["tasks"]) == {"press_button", "push_box"}
 
