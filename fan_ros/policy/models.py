@@ -4,11 +4,15 @@ Two action heads share one interface, `act(obs) -> (B, chunk, action_dim)`:
 
 - `FlowMatchingPolicy` (the default, and the study's): like pi0/pi0.5 it predicts an action chunk by flow
   matching from unit Gaussian noise *in normalized space*. Training draws x_t = t * noise + (1 - t) * actions
-  and regresses the velocity noise - actions; acting integrates that field from t = 1 (pure noise) to t = 0
-  with a fixed number of Euler steps. Because the noise has unit scale in every dimension, the coordinate
-  system matters the way it does in a VLA: targets far outside [-1, 1] (under-coverage) are far from where the
-  noise starts and need large, hard-to-learn velocities; compressed targets (over-coverage) sit in a sliver of
-  the noise's range, so the same velocity error is a larger share of the signal and a larger physical error.
+  with t ~ Beta(1.5, 1) and fits the velocity noise - actions; acting integrates that field from t = 1 (pure
+  noise) to t = 0 with a fixed number of Euler steps. Because the noise has unit scale in every dimension, the
+  coordinate system matters the way it does in a VLA: targets far outside [-1, 1] (under-coverage) are far from
+  where the noise starts; compressed targets (over-coverage) sit in a sliver of the noise's range, so the same
+  error in normalized units is a larger share of the signal and, denormalized, a larger physical error.
+  The network (FiLM-conditioned residual MLP) predicts the clean chunk by default (`prediction="sample"`; the
+  velocity is then (x_t - a) / t and the loss the velocity error weighted by t^2); `prediction="velocity"`, pi0's
+  own parameterization, is kept: at these network sizes it learned chunks about 6x less accurately (RMSE 0.19
+  vs 0.033 in normalized units on press_button's training data after 3000 steps).
 - `MlpPolicy` (regression): observation -> chunk by mean-squared error, kept to compare: an MSE regressor is
   nearly indifferent to an affine rescaling of its targets, which hides the effect the study exists to show.
 
