@@ -339,10 +339,14 @@ def rack_urdf() -> str:
 # Folding stand-ins (a towel, a T-shirt): rigid plates on hinges. A plate folds over its hinge onto the part it
 # hangs from (the hinge's limit at pi stands in for the contact: PyBullet does not collide a body's own links),
 # and carries at its free edge a grip, a small upright tab on a second, parallel hinge (a swivel), so a gripper
-# pointing down can hold the tab and carry the edge round a half circle while the tab stays upright.
+# pointing down can hold the tab and carry the edge round a half circle while the tab stays upright. The swivel
+# rides on a short slide across the edge (GRIP_SLIDE either way, as cloth gives): with the hinge, the slide and
+# the swivel the held tab is free in the plate's plane, so a hand off the exact half circle by a centimetre still
+# carries the edge round instead of wrenching the tab out of the fingers.
 FOLD_THICKNESS = 0.01
 GRIP = (0.02, 0.01, 0.04)  # the tab's x, y (the fingers close along y, the arms' closing direction at yaw 0), z
 GRIP_GAP = 0.014  # the swivel's axis beyond the plate's edge (the tab's inner face 4 mm clear of the edge)
+GRIP_SLIDE = 0.02  # the swivel's travel along the plate's outward direction, either way from GRIP_GAP
 TOWEL = (0.09, 0.14)  # each half: width across the hinge, length along it
 TSHIRT_TORSO = (0.16, 0.18)  # x, y
 TSHIRT_SLEEVE = (0.07, 0.12)  # width across the hinge (y), length along it (x)
@@ -350,10 +354,17 @@ CLOTH = (0.30, 0.55, 0.75, 1.0)
 SHIRT = (0.85, 0.35, 0.25, 1.0)
 
 
+def _point_link(name: str, mass: float) -> str:
+    """A link with a small mass and no geometry (the carriage of a slide)."""
+    i = mass * 2e-4
+    return (f'  <link name="{name}">\n    <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="{_f(mass)}"/>'
+            f'<inertia ixx="{i:.3e}" ixy="0" ixz="0" iyy="{i:.3e}" iyz="0" izz="{i:.3e}"/></inertial>\n  </link>\n')
+
+
 def _flap(prefix: str, parent: str, hinge_xyz, axis, width: float, length: float, outward, rgba) -> list[str]:
     """Joints and links of a plate hinged on `parent` at `hinge_xyz` (its top edge line) about `axis`, lying
     flat at angle 0 on the `outward` side (a unit vector in the plane, away from the parent), with its swivel
-    grip at the free edge; a positive angle lifts it and folds it back over the hinge."""
+    grip on a slide at the free edge; a positive angle lifts it and folds it back over the hinge."""
     t = FOLD_THICKNESS
     ox, oy = outward
     along_x = abs(ox) < 0.5  # the hinge runs along x
@@ -362,8 +373,11 @@ def _flap(prefix: str, parent: str, hinge_xyz, axis, width: float, length: float
     parts = [_joint(f"{prefix}hinge", "revolute", parent, f"{prefix}flap", xyz=hinge_xyz, axis=axis,
                     limit=(0.0, math.pi), effort=5, velocity=10),
              _link(f"{prefix}flap", 0.05, [Shape("box", size, centre, rgba=rgba)]),
-             _joint(f"{prefix}swivel", "revolute", f"{prefix}flap", f"{prefix}grip",
-                    xyz=(ox * (width + GRIP_GAP), oy * (width + GRIP_GAP), -t / 2), axis=axis,
+             _joint(f"{prefix}slide", "prismatic", f"{prefix}flap", f"{prefix}carriage",
+                    xyz=(ox * (width + GRIP_GAP), oy * (width + GRIP_GAP), -t / 2), axis=(ox, oy, 0),
+                    limit=(-GRIP_SLIDE, GRIP_SLIDE), effort=5, velocity=1),
+             _point_link(f"{prefix}carriage", 0.02),
+             _joint(f"{prefix}swivel", "revolute", f"{prefix}carriage", f"{prefix}grip", axis=axis,
                     limit=(-math.pi - 0.2, 0.2), effort=5, velocity=10),
              _link(f"{prefix}grip", 0.01, [Shape("box", GRIP, (0, 0, GRIP[2] / 2), rgba=DARK)])]
     return parts

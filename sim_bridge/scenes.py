@@ -52,6 +52,10 @@ def _button(name: str, region) -> SceneObject:
     return SceneObject(name, "button.urdf", region, 0.6 * BUTTON_BASE[0], 0.0, fixed=True, yaw=(-0.3, 0.3))
 
 
+#: The fold assets (loaded fixed) float this far above the table: a plate flush with the table top touches it
+#: whenever its hinge gives a hair, and that contact upsets the hinges' dry friction (the grip tab drifted over).
+FOLD_HOVER = 0.001
+
 # Regions: the right arm works at y < 0, the left at y > 0; x 0.22..0.48 is comfortably reachable.
 SCENES: dict[str, tuple[SceneObject, ...]] = {
     "empty": (),
@@ -77,12 +81,12 @@ SCENES: dict[str, tuple[SceneObject, ...]] = {
     ),
     # the towel's hinge (its origin) in front of the right arm, the flap on the arm's side (-x) with its grip
     "fold_towel": (
-        SceneObject("towel", "towel.urdf", (0.33, 0.37, -0.33, -0.27), TOWEL[0] + 0.02, 0.0, fixed=True,
+        SceneObject("towel", "towel.urdf", (0.33, 0.37, -0.33, -0.27), TOWEL[0] + 0.02, FOLD_HOVER, fixed=True,
                     yaw=(-0.2, 0.2), joint_friction=0.01, parts=("flap",)),
     ),
     # the T-shirt lies across the midline, a sleeve towards each arm
     "fold_tshirt": (
-        SceneObject("tshirt", "tshirt.urdf", (0.31, 0.37, -0.03, 0.03), TSHIRT_TORSO[1] / 2, 0.0, fixed=True,
+        SceneObject("tshirt", "tshirt.urdf", (0.31, 0.37, -0.03, 0.03), TSHIRT_TORSO[1] / 2, FOLD_HOVER, fixed=True,
                     yaw=(-0.12, 0.12), joint_friction=0.01, parts=("left_flap", "right_flap")),
     ),
     # a fruit in front of each arm (x <= 0.33: clear of the READY_POSE fingertips 5.4 cm up), the basket (the

@@ -713,7 +713,8 @@ def _local_to_world(pos: np.ndarray, yaw: float, local: Sequence[float]) -> np.n
 @dataclass(frozen=True)
 class _Hinge:
     """A folding plate of a fold asset, in the asset's frame: its hinge line (a point and the axis, positive
-    angles fold), the swivel's axis point on its free edge at angle 0, the joint's and the flap part's names."""
+    angles fold), the swivel's axis point on its free edge at angle 0 (slide at 0), the joint's and the flap
+    part's names; the swivel rides on the plate's `prefix`slide, along the plate's outward direction."""
 
     joint: str
     part: str
@@ -721,18 +722,31 @@ class _Hinge:
     axis: tuple[float, float, float]
     swivel: tuple[float, float, float]
 
+    @property
+    def slide(self) -> str:
+        return self.joint.replace("hinge", "slide")
+
     def world(self, frame_or_world, obj: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(hinge point, unit axis, swivel point at angle 0) in the world, from the object's base pose."""
+        """(hinge point, unit axis, swivel point at angle 0 where the slide is now) in the world, from the
+        object's base pose."""
         pos, orn = _objects(frame_or_world)[obj]
         yaw = _yaw_of(orn)
         h = _local_to_world(pos, yaw, self.point)
         a = _local_to_world(np.zeros(3), yaw, self.axis)
-        return h, a, _local_to_world(pos, yaw, self.swivel)
+        out = np.array(self.swivel[:2]) - self.point[:2]
+        out = out / np.linalg.norm(out)
+        s_ = _joint_values(frame_or_world).get(f"{obj}.{self.slide}", 0.0)
+        return h, a, _local_to_world(pos, yaw, (self.swivel[0] + s_ * out[0], self.swivel[1] + s_ * out[1],
+                                                self.swivel[2]))
 
     def swivel_at(self, frame: Frame, obj: str) -> np.ndarray:
-        """Where the swivel (the grip's foot) is now, from the hinge's angle."""
+        """Where the swivel (the grip's foot) is now, from the hinge's angle and the slide."""
         h, a, j0 = self.world(frame, obj)
         return h + _rotate(j0 - h, a, frame.joints[f"{obj}.{self.joint}"])
+
+
+def _joint_values(frame_or_world) -> Mapping[str, float]:
+    return frame_or_world.joints if isinstance(frame_or_world, Frame) else frame_or_world.object_joints()
 
 
 #: The fingertips this far above the swivel's axis when holding a grip (the tab stands 4 cm above it).
@@ -758,17 +772,22 @@ def _fold_moves(task: Task, obj: str, hinge: _Hinge, arm: str, fold_s: float, *,
         g_yaw = _yaw_of(_objects(w)[obj][1]) if yaw is None else yaw
         return lambda s: (h + _rotate(j0 - h, a, math.pi * s) + [0, 0, _GRIP_TCP], g_yaw, 0.0)
 
-    def lifted(w: BimanualWorld) -> Pose:
-        pos, y, g, r = task._scripts[arm].pose
-        return (pos + [0, 0, 0.06] + (np.zeros(3) if away is None else np.asarray(away, dtype=np.float64)),
-                y, 0.045, r)
+    def lifted(dz: float, side: Sequence[float] | None = None) -> Callable[[BimanualWorld], Pose]:
+        def goal(w: BimanualWorld) -> Pose:
+            pos, y, g, r = task._scripts[arm].pose
+            return (pos + [0, 0, dz] + (np.zeros(3) if side is None else np.asarray(side, dtype=np.float64)),
+                    y, 0.045, r)
+        return goal
 
     moves = [Move(lead)] if lead > 0 else []
     above = at(0.0, 0.045)
     moves += [Move(1.2, goal=lambda w: (above(w)[0] + [0, 0, 0.05],) + above(w)[1:]), Move(0.7, goal=above),
               Move(0.2), Move(0.5, goal=at(0.0, 0.0)), Move(0.2 + wait),
               Move(fold_s, path=fold), Move(0.3), Move(0.4, goal=at(math.pi, 0.045)),
-              Move(0.6, goal=lifted), Move(1.2, joints=_ready_joints())]
+              *([Move(0.6, goal=lifted(0.06))] if away is None else
+                # straight up until the fingertips clear the tab's top, then aside (a diagonal dragged the tab)
+                [Move(0.3, goal=lifted(0.05)), Move(0.4, goal=lifted(0.01, away))]),
+              Move(1.2, joints=_ready_joints())]
     return moves
 
 

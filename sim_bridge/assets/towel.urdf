@@ -18,9 +18,19 @@
     <visual><origin xyz="-0.045 0 -0.005" rpy="0 0 0"/><geometry><box size="0.09 0.14 0.01"/></geometry><material name="flap_m0"><color rgba="0.3 0.55 0.75 1"/></material></visual>
     <collision><origin xyz="-0.045 0 -0.005" rpy="0 0 0"/><geometry><box size="0.09 0.14 0.01"/></geometry></collision>
   </link>
-  <joint name="swivel" type="revolute">
-    <parent link="flap"/><child link="grip"/>
+  <joint name="slide" type="prismatic">
+    <parent link="flap"/><child link="carriage"/>
     <origin xyz="-0.104 0 -0.005" rpy="0 0 0"/>
+    <axis xyz="-1 0 0"/>
+    <limit lower="-0.02" upper="0.02" effort="5" velocity="1"/>
+    <dynamics damping="0" friction="0"/>
+  </joint>
+  <link name="carriage">
+    <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="0.02"/><inertia ixx="4.000e-06" ixy="0" ixz="0" iyy="4.000e-06" iyz="0" izz="4.000e-06"/></inertial>
+  </link>
+  <joint name="swivel" type="revolute">
+    <parent link="carriage"/><child link="grip"/>
+    <origin xyz="0 0 0" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
     <limit lower="-3.341593" upper="0.2" effort="5" velocity="10"/>
     <dynamics damping="0" friction="0"/>

@@ -18,9 +18,19 @@
     <visual><origin xyz="0 0.035 -0.005" rpy="0 0 0"/><geometry><box size="0.12 0.07 0.01"/></geometry><material name="left_flap_m0"><color rgba="0.85 0.35 0.25 1"/></material></visual>
     <collision><origin xyz="0 0.035 -0.005" rpy="0 0 0"/><geometry><box size="0.12 0.07 0.01"/></geometry></collision>
   </link>
-  <joint name="left_swivel" type="revolute">
-    <parent link="left_flap"/><child link="left_grip"/>
+  <joint name="left_slide" type="prismatic">
+    <parent link="left_flap"/><child link="left_carriage"/>
     <origin xyz="0 0.084 -0.005" rpy="0 0 0"/>
+    <axis xyz="0 1 0"/>
+    <limit lower="-0.02" upper="0.02" effort="5" velocity="1"/>
+    <dynamics damping="0" friction="0"/>
+  </joint>
+  <link name="left_carriage">
+    <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="0.02"/><inertia ixx="4.000e-06" ixy="0" ixz="0" iyy="4.000e-06" iyz="0" izz="4.000e-06"/></inertial>
+  </link>
+  <joint name="left_swivel" type="revolute">
+    <parent link="left_carriage"/><child link="left_grip"/>
+    <origin xyz="0 0 0" rpy="0 0 0"/>
     <axis xyz="1 0 0"/>
     <limit lower="-3.341593" upper="0.2" effort="5" velocity="10"/>
     <dynamics damping="0" friction="0"/>
@@ -42,9 +52,19 @@
     <visual><origin xyz="0 -0.035 -0.005" rpy="0 0 0"/><geometry><box size="0.12 0.07 0.01"/></geometry><material name="right_flap_m0"><color rgba="0.85 0.35 0.25 1"/></material></visual>
     <collision><origin xyz="0 -0.035 -0.005" rpy="0 0 0"/><geometry><box size="0.12 0.07 0.01"/></geometry></collision>
   </link>
-  <joint name="right_swivel" type="revolute">
-    <parent link="right_flap"/><child link="right_grip"/>
+  <joint name="right_slide" type="prismatic">
+    <parent link="right_flap"/><child link="right_carriage"/>
     <origin xyz="0 -0.084 -0.005" rpy="0 0 0"/>
+    <axis xyz="0 -1 0"/>
+    <limit lower="-0.02" upper="0.02" effort="5" velocity="1"/>
+    <dynamics damping="0" friction="0"/>
+  </joint>
+  <link name="right_carriage">
+    <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="0.02"/><inertia ixx="4.000e-06" ixy="0" ixz="0" iyy="4.000e-06" iyz="0" izz="4.000e-06"/></inertial>
+  </link>
+  <joint name="right_swivel" type="revolute">
+    <parent link="right_carriage"/><child link="right_grip"/>
+    <origin xyz="0 0 0" rpy="0 0 0"/>
     <axis xyz="-1 0 0"/>
     <limit lower="-3.341593" upper="0.2" effort="5" velocity="10"/>
     <dynamics damping="0" friction="0"/>
