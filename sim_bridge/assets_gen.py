@@ -300,7 +300,7 @@ def button_urdf() -> str:
 
 #: The cup stand-in of hang_cup: a ring (its handle) of RING_SEGMENTS boxes around a circle of RING_RADIUS
 #: (the wire's centre line), the wire RING_WIRE = (radial width, height).
-RING_RADIUS, RING_WIRE, RING_SEGMENTS = 0.035, (0.008, 0.012), 16
+RING_RADIUS, RING_WIRE, RING_SEGMENTS = 0.035, (0.008, 0.02), 16  # 2 cm tall: a broad band to pinch
 #: The mug rack: a post on a base plate and one peg from the post's side, tilted up RACK_PEG_TILT towards +y.
 RACK_BASE = (0.10, 0.10, 0.012)
 RACK_POST = (0.012, 0.20)  # radius, height above the base plate's bottom

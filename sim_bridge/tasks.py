@@ -543,7 +543,7 @@ class HangCup(Task):
     name, scene, single_arm = "hang_cup", "hang_cup", True
     horizon = 300  # 10 s
     description = "right arm lifts the cup by its ring handle, rolls it 60 deg and hangs it on the rack's peg"
-    GRASP_Z = TIP_BELOW_TCP + 0.003  # tcp above the table at the grasp: fingertips 3 mm up, across the wire
+    GRASP_Z = TIP_BELOW_TCP + 0.005  # tcp above the table at the grasp: fingertips 5 mm up, across the wire
     ROLL = math.pi / 2 - RACK_PEG_TILT  # the ring's axis then lies along the peg (+60 deg: fingers to +y)
     ON_PEG = 0.075  # where along the peg (from the post's axis) the ring is threaded to
     PAST_CENTRE = 0.05  # the peg passes this far above the grasp point (the ring's centre: 0.035, top: 0.066)
@@ -572,19 +572,29 @@ class HangCup(Task):
         # carried at yaw 0, the ring's centre is +y of the grasp point; rolled by r about x it is at
         # R * (0, cos r, sin r) from it (above), and the ring's axis lies along the peg
         towards = np.array([0.0, math.cos(r), math.sin(r)])
-        hang = root + self.ON_PEG * d - self.PAST_CENTRE * towards
-        before = hang + 0.06 * d
-        g_open, g_closed = 0.035, 0.0
+        # the ring's centre this far short of the peg (the peg passes PAST_CENTRE beyond the grasp point); the
+        # tcp goes where the ring, as it sits in the fingers when the segment starts, needs it
+        hang_c = root + self.ON_PEG * d - (self.PAST_CENTRE - RING_RADIUS) * towards
+        before = _carry_to("right", "cup", lambda w: hang_c + 0.06 * d, 0.0, 0.0, r)
+        hang = _carry_to("right", "cup", lambda w: hang_c, 0.0, 0.0, r)
+
+        def then(offset: Sequence[float], grip: float, roll: float) -> Callable[[BimanualWorld], Pose]:
+            def goal(w: BimanualWorld) -> Pose:
+                pos, _, _, _ = self._scripts["right"].pose
+                return (pos + np.asarray(offset, dtype=np.float64), 0.0, grip, roll)
+            return goal
+
+        g_open, g_closed = 0.045, 0.0
         lift = rim + [0, 0, 0.10]
         return {"right": [
             Move(1.2, (rim + [0, 0, 0.06], yaw, g_open)), Move(0.8, (rim, yaw, g_open)), Move(0.2),
             Move(0.6, (rim, yaw, g_closed)), Move(0.2),
             Move(1.0, (lift, 0.0, g_closed)),
-            Move(1.5, (before, 0.0, g_closed, r)), Move(0.3),
-            Move(1.0, (hang, 0.0, g_closed, r)), Move(0.2),
-            Move(0.5, (hang, 0.0, 0.05, r)), Move(0.3),
-            Move(0.8, (hang + 0.07 * d, 0.0, 0.05, r)),
-            Move(0.6, (hang + 0.07 * d + [0, -0.03, 0.05], 0.0, 0.05, 0.0)),
+            Move(1.5, goal=before), Move(0.3),
+            Move(1.0, goal=hang), Move(0.2),
+            Move(0.5, goal=then((0, 0, 0), 0.05, r)), Move(0.3),
+            Move(0.8, goal=then(0.07 * d, 0.05, r)),
+            Move(0.6, goal=then((0, -0.03, 0.05), 0.05, 0.0)),
             Move(1.2, joints=_ready_joints())]}
 
     def stages(self):
