@@ -476,7 +476,9 @@ def toaster_urdf() -> str:
 BAG = (0.16, 0.13, 0.09)  # outer x, y, z of the bag (an open box)
 BAG_WALL = 0.01
 BAG_FLAP_T = 0.008
-BAG_FIN = (0.08, 0.008, 0.035)  # x, y (the fingers close across it), height above the flap
+# x, y (the fingers close across it: 2 cm thick, so the closed fingers can sit 1 cm off its middle either way, the
+# slack a hand off the flap's circle needs), height above the flap
+BAG_FIN = (0.08, 0.02, 0.035)
 BAG_OPEN_LIMIT = 1.75  # the flap's hinge stops a little past vertical (rad)
 
 

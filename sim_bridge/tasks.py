@@ -1069,13 +1069,14 @@ class PackBag(Task):
 
         fin = self._flap_tcp(world, 0.0)
         ready_r = world.link_pose("right", "tcp")[0]
-        right = [Move(0.6, (ready_r + [0, 0, fin[2] + 0.05 - ready_r[2]], 0.0, 0.04)),
-                 Move(1.0, (fin + [0, 0, 0.05], yaw, 0.04)), Move(0.6, (fin, yaw, 0.04)), Move(0.2),
+        g_fin = 0.05  # open across the 2 cm fin: 1.5 cm clear a side
+        right = [Move(0.6, (ready_r + [0, 0, fin[2] + 0.05 - ready_r[2]], 0.0, g_fin)),
+                 Move(1.0, (fin + [0, 0, 0.05], yaw, g_fin)), Move(0.6, (fin, yaw, g_fin)), Move(0.2),
                  Move(0.5, (fin, yaw, 0.0)), Move(0.2),
                  Move(2.0, path=flap_path(0.0, self.OPEN)),  # ends at 5.1 s
                  Move(3.1),  # holds while the left arm drops the item in and lifts off
                  Move(2.0, path=flap_path(self.OPEN, 0.0)), Move(0.2),
-                 Move(0.4, (fin, yaw, 0.04)), Move(0.6, (fin + [0, 0, 0.06], yaw, 0.04)),
+                 Move(0.4, (fin, yaw, g_fin)), Move(0.6, (fin + [0, 0, 0.06], yaw, g_fin)),
                  Move(1.2, joints=_ready_joints())]
 
         item, i_orn = objects["item"]
@@ -1092,7 +1093,8 @@ class PackBag(Task):
                 Move(0.2), Move(0.5, (np.asarray(item), g_yaw, 0.0)), Move(0.2),
                 Move(0.8, (np.asarray(item) + [0, 0, 0.12], g_yaw, 0.0)), Move(1.2),  # ready at 5.1 s
                 Move(1.3, (drop + [0, 0, 0.05], -quarter, 0.0)), Move(0.6, (drop, -quarter, 0.0)), Move(0.1),
-                Move(0.4, (drop, -quarter, 0.05)), Move(0.6, (drop + [0, 0, 0.08], -quarter, 0.05)),
+                # let go wide open: a cube turned in the fingers wedges them 5.5 cm apart
+                Move(0.4, (drop, -quarter, 0.07)), Move(0.6, (drop + [0, 0, 0.08], -quarter, 0.07)),
                 Move(1.2, joints=_ready_joints())]
         return {"left": left, "right": right}
 

@@ -25,7 +25,7 @@
     <inertial><origin xyz="0 0.065 0.004" rpy="0 0 0"/><mass value="0.05"/><inertia ixx="7.068e-05" ixy="0" ixz="0" iyy="1.069e-04" iyz="0" izz="1.771e-04"/></inertial>
     <visual><origin xyz="0 0.065 0.004" rpy="0 0 0"/><geometry><box size="0.16 0.13 0.008"/></geometry><material name="flap_m0"><color rgba="0.25 0.55 0.35 1"/></material></visual>
     <collision><origin xyz="0 0.065 0.004" rpy="0 0 0"/><geometry><box size="0.16 0.13 0.008"/></geometry></collision>
-    <visual><origin xyz="0 0.126 0.0255" rpy="0 0 0"/><geometry><box size="0.08 0.008 0.035"/></geometry><material name="flap_m1"><color rgba="0.18 0.19 0.21 1"/></material></visual>
-    <collision><origin xyz="0 0.126 0.0255" rpy="0 0 0"/><geometry><box size="0.08 0.008 0.035"/></geometry></collision>
+    <visual><origin xyz="0 0.12 0.0255" rpy="0 0 0"/><geometry><box size="0.08 0.02 0.035"/></geometry><material name="flap_m1"><color rgba="0.18 0.19 0.21 1"/></material></visual>
+    <collision><origin xyz="0 0.12 0.0255" rpy="0 0 0"/><geometry><box size="0.08 0.02 0.035"/></geometry></collision>
   </link>
 </robot>
