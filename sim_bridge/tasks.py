@@ -639,7 +639,7 @@ class StackBowls(Task):
     horizon = 240  # 8 s
     description = "right arm picks the small bowl by its wall and stacks it into the big bowl; left stays at ready"
     SCALE = 0.85  # the small bowl's scale in the scene
-    TIP_Z = 0.015  # fingertips above the small bowl's base at the grasp (its floor is 8.5 mm thick)
+    TIP_Z = 0.02  # fingertips above the small bowl's base at the grasp (its floor is 8.5 mm thick)
     CARRY = 0.09  # the small bowl's base above the table while carried (the big one is 5 cm tall)
     DROP = 0.04  # its base above the table when let go: 3 cm above the big bowl's floor, fingers above its rim
     LEAN = math.radians(20)  # the bowls' walls lean out this much
@@ -667,16 +667,25 @@ class StackBowls(Task):
         grasp = np.array([a[0], a[1], _T]) + offset + [0, 0, z0]
         # let go and back off along the wall's lean (the fingers' axis), so the inner finger does not drag it
         back = 0.06 * np.array([math.sin(roll) * math.cos(ang), math.sin(roll) * math.sin(ang), math.cos(roll)])
-        over = np.array([b[0], b[1], _T + self.CARRY + z0]) + offset
-        drop = np.array([b[0], b[1], _T + self.DROP + z0]) + offset
-        g = 0.04
+        # the small bowl (its reported centre of mass), not the tcp, is carried over the big one and lowered
+        # into it, from where it sits in the fingers when each segment starts
+        com = float(a[2]) - _T  # its centre of mass above its base
+        over = _carry_to("right", "bowl_a", lambda w: (b[0], b[1], _T + self.CARRY + com), yaw, 0.0, roll)
+        drop = _carry_to("right", "bowl_a", lambda w: (b[0], b[1], _T + self.DROP + com), yaw, 0.0, roll)
+
+        def then(offset: Sequence[float], grip: float, roll_: float) -> Callable[[BimanualWorld], Pose]:
+            def goal(w: BimanualWorld) -> Pose:
+                return (self._scripts["right"].pose[0] + np.asarray(offset, dtype=np.float64), yaw, grip, roll_)
+            return goal
+
+        g = 0.045  # open across the 7 mm wall: 1.9 cm clear a side (wider, the inner finger meets the floor)
         return {"right": [
             Move(1.2, (grasp + [0, 0, 0.06], yaw, g, roll)), Move(0.8, (grasp, yaw, g, roll)), Move(0.2),
             Move(0.6, (grasp, yaw, 0.0, roll)), Move(0.2),
             Move(0.8, (grasp + [0, 0, self.CARRY + 0.01], yaw, 0.0, roll)),
-            Move(1.2, (over, yaw, 0.0, roll)), Move(0.8, (drop, yaw, 0.0, roll)), Move(0.2),
-            Move(0.5, (drop, yaw, 0.05, roll)), Move(0.5, (drop + back, yaw, 0.05, roll)),
-            Move(0.3, (drop + back + [0, 0, 0.03], yaw, 0.05, 0.0)),
+            Move(1.2, goal=over), Move(0.8, goal=drop), Move(0.2),
+            Move(0.5, goal=then((0, 0, 0), 0.05, roll)), Move(0.5, goal=then(back, 0.05, roll)),
+            Move(0.3, goal=then((0, 0, 0.03), 0.05, 0.0)),
             Move(1.2, joints=_ready_joints())]}
 
     def stages(self):
@@ -685,9 +694,9 @@ class StackBowls(Task):
             tilt = math.degrees(math.acos(max(-1.0, min(1.0, float(_axis(orn, 2)[2])))))
             return np.asarray(a), np.asarray(b), tilt
 
-        def lifted(f: Frame) -> bool:
-            a, _, _ = bowls(f)
-            return a[2] > _T + 0.03 and np.linalg.norm(f.tcp["right"] - a) < 0.09
+        def lifted(f: Frame) -> bool:  # level-ish: a bowl tipped onto its side by a finger raises its centre too
+            a, _, tilt = bowls(f)
+            return a[2] > _T + 0.03 and np.linalg.norm(f.tcp["right"] - a) < 0.09 and tilt < 30
 
         def above(f: Frame) -> bool:
             a, b, _ = bowls(f)
@@ -701,7 +710,8 @@ class StackBowls(Task):
             a, _, _ = bowls(f)
             return stacked(f) and f.gripper("right") > 0.03 and f.tcp["right"][2] > a[2] + 0.08
 
-        return (Stage("grasp_lift", 25, lifted, "small bowl lifted > 3 cm off the table at the right tcp"),
+        return (Stage("grasp_lift", 25, lifted,
+                      "small bowl lifted > 3 cm off the table at the right tcp, tilted < 30 deg"),
                 Stage("above", 20, above, "small bowl carried over the big one (< 2.5 cm off-centre)"),
                 Stage("stacked", 40, stacked,
                       "small bowl resting in the big one, upright (< 20 deg), < 2 cm off-centre"),
@@ -995,7 +1005,8 @@ class CookBread(Task):
                 Move(0.4, goal=let(g_let)), Move(0.8, goal=let(g_let, 0.09)),
                 Move(1.2, joints=_ready_joints())]
         # the closed fingers press the knob's outer half, 2.8 cm out from the toaster's face (1.4 cm clear of it)
-        knob = _local_to_world(toaster, 0.0, (0.0, -(TOASTER[1] / 2 + self.PRESS_OUT), LEVER_TOP_Z + TOASTER_LEVER[2] / 2))
+        knob = _local_to_world(toaster, 0.0,
+                               (0.0, -(TOASTER[1] / 2 + self.PRESS_OUT), LEVER_TOP_Z + TOASTER_LEVER[2] / 2))
         yaw = _facing("right", knob[:2])
         above = knob + [0, 0, TIP_BELOW_TCP + 0.04]
         press = knob + [0, 0, TIP_BELOW_TCP - LEVER_TRAVEL - 0.002]
