@@ -159,7 +159,8 @@ Pose = tuple  # (position (3,), yaw, gripper opening) or (position, yaw, gripper
 class Move:
     """One segment of an arm's script: to a Cartesian tcp pose (`pose`, or `goal(world)` evaluated when the
     segment starts), along a Cartesian curve (`path(world)`, made when the segment starts, maps the
-    minimum-jerk phase s in [0, 1] to a pose; it should start where the tcp is), to joint positions
+    minimum-jerk phase s in [0, 1] to a pose; it should start where the tcp is, and may follow the world as it
+    goes, e.g. an object it pushes), to joint positions
     (`joints`, 7 values), or a hold (none of them) for `duration` seconds.
     A Cartesian segment may follow a joint segment only when that one ends at READY_POSE (whose tcp pose the
     script knows)."""
@@ -235,6 +236,8 @@ class _ArmScript:
             self.q = self._to_q.copy()
             if np.allclose(self._to_q, READY_POSE):
                 self.pose = self._ready_pose
+        elif self._path is not None:  # where the path ends now (a path may follow the world as it goes)
+            self.pose = _pose4(self._path(1.0))
         elif self._to_pose is not None:
             self.pose = self._to_pose
 
@@ -458,9 +461,21 @@ class PushBox(Task):
         start = np.array([bx, by - behind, _T + self.PUSH_Z])
         end = np.array([bx, self.GOAL_Y - self.HALF - self.FINGER_DEPTH, _T + self.PUSH_Z])
         g = self.OPENING
+
+        def push(w: BimanualWorld) -> Callable[[float], Pose]:
+            # along y to the goal line, keeping the pusher's middle on the box's x as it is now: a box pushed a
+            # little off its middle turns and slides along the fingers, and would slip off their end
+            return lambda s_: (np.array([float(w.object_poses()["box"][0][0]), start[1] + s_ * (end[1] - start[1]),
+                                         end[2]]), yaw, g)
+
         return {"right": [Move(1.5, (start + [0, 0, 0.08], yaw, g)), Move(0.8, (start, yaw, g)),
-                          Move(3.0, (end, yaw, g)), Move(0.6, (end + [0, -0.03, 0.08], yaw, g)),
+                          Move(3.0, path=push), Move(0.6, goal=self._off(yaw, g)),
                           Move(1.5, joints=_ready_joints())]}
+
+    def _off(self, yaw: float, g: float) -> Callable[[BimanualWorld], Pose]:
+        def goal(w: BimanualWorld) -> Pose:
+            return (self._scripts["right"].pose[0] + [0, -0.03, 0.08], yaw, g)
+        return goal
 
     def stages(self):
         def box(f: Frame) -> np.ndarray:
