@@ -367,7 +367,8 @@ class PlaceCola(Task):
     PUSH_GAP = 0.072  # tcp behind the bowl's centre at contact (outer wall + half the closed fingers)
     GRASP_Z = 0.075  # tcp height above the table at the grasp: fingertips at mid-can, gripper body clear of the top
     CARRY_Z = 0.20
-    PLACE_Z = 0.09  # bowl floor (1 cm) + the can's grasp offset + 5 mm
+    PLACE_Z = 0.087  # bowl floor (1 cm) + the can's grasp offset + 2 mm
+    CLEAR_Z = 0.25  # tcp height above the table after letting go (> 5 cm above the can's top)
     HOLD = 0.02  # gripper target while holding the 4.8 cm can (squeezes it)
 
     def _plan(self, world):
@@ -387,9 +388,12 @@ class PlaceCola(Task):
             return goal
 
         def bowl_at(z: float) -> Callable[[BimanualWorld], Pose]:
+            """The can's centre over the bowl's with its bottom z above the table, the can carried from where
+            it sits in the fingers when the segment starts."""
             def goal(w: BimanualWorld) -> Pose:
                 x, y = w.object_poses()["bowl"][0][:2]
-                return (np.array([x, y, _T + z]), _facing("left", (x, y)), self.HOLD)
+                yaw = _facing("left", (x, y))
+                return _carry_to("left", "cola", lambda _: (x, y, _T + z + COLA[1] / 2), yaw, self.HOLD)(w)
             return goal
 
         def opened(w: BimanualWorld) -> Pose:
@@ -398,14 +402,15 @@ class PlaceCola(Task):
 
         def lifted(w: BimanualWorld) -> Pose:
             pos, yaw, _, _ = self._scripts["left"].pose
-            return (pos + [0, 0, self.CARRY_Z - self.PLACE_Z], yaw, 0.07)
+            return (np.array([pos[0], pos[1], _T + self.CLEAR_Z]), yaw, 0.07)
 
         ready_tcp = world.link_pose("left", "tcp")[0]
         left = [Move(0.6, (ready_tcp + [0, 0, _T + self.CARRY_Z - ready_tcp[2]], 0.0, 0.07)),  # up, clear of the can
                 Move(1.0, goal=cola_at(self.CARRY_Z, 0.07)), Move(1.0, goal=cola_at(self.GRASP_Z, 0.07)),
                 Move(0.3), Move(0.6, goal=cola_at(self.GRASP_Z, self.HOLD)),
                 Move(1.0, goal=cola_at(self.CARRY_Z, self.HOLD)), Move(1.3),
-                Move(1.5, goal=bowl_at(self.CARRY_Z)), Move(1.2, goal=bowl_at(self.PLACE_Z)), Move(0.3),
+                Move(1.5, goal=bowl_at(self.CARRY_Z - self.GRASP_Z)),
+                Move(1.2, goal=bowl_at(self.PLACE_Z - self.GRASP_Z)), Move(0.3),
                 Move(0.5, goal=opened), Move(0.7, goal=lifted), Move(1.5, joints=_ready_joints())]
         return {"left": left, "right": right}
 
