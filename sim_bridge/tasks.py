@@ -17,7 +17,12 @@ the policy node does. Same world, task, seed and controller: the same trajectory
 The experts move the tool centre point (`tcp`, between the fingertips, pointing down) along minimum-jerk
 Cartesian segments, solving IK (`BimanualWorld.inverse_kinematics`, PyBullet's solver seeded with the previous
 target, not the measured state) at every control step, and use joint-space segments to return to READY_POSE.
-Goals that depend on where an object is are read from the world when their segment starts.
+Goals that depend on where an object is are read from the world when their segment starts, and a held object
+is carried by where it sits in the fingers then (`_carry_to`: the grasp offset measured at the segment's start),
+so an inexact grasp does not carry over into the placement. Objects leave the open gripper a centimetre or more
+of clearance and grips give where the hand must follow a hinge, so the experts still do their tasks when the
+executed commands carry correlated noise of 0.01 rad (NoisyExpert; bench/expert_noise.py measures it), as a
+cloned policy's will.
 
 Rubrics are stepwise as in the paper: stage i counts only once stage i-1 has been reached (in an earlier frame),
 and the score is the sum of the points of the stages reached.

@@ -31,6 +31,21 @@ def test_expert_scores_high_and_holding_still_scores_zero(world, name):
     assert 0 <= min(scores) <= max(scores) <= 100
 
 
+NOISE_SEEDS = range(200, 204)
+
+
+@pytest.mark.parametrize("name", sorted(TASKS))
+def test_expert_tolerates_execution_noise(world, embodiment, name):
+    """A cloned policy never tracks the expert exactly: with correlated noise of 0.01 rad on the executed joint
+    commands (NoisyExpert, as `fan_ros sim demos --noise` records) the expert still does the task (mean over
+    40 seeds: >= 98 on every task, bench/expert_noise.py; 75 here keeps four seeds from being flaky)."""
+    from fan_ros.cli.sim_cmd import NoisyExpert
+
+    task = get_task(name)
+    scores = [rollout(world, task, seed, NoisyExpert(task, world, 0.01, seed, embodiment))[0] for seed in NOISE_SEEDS]
+    assert np.mean(scores) >= 75, scores
+
+
 def test_rollout_is_deterministic_under_a_seed_and_the_score_is_the_rubric_over_the_history(world):
     task = get_task("press_button")
     first = rollout(world, task, 7, expert_controller(task, world), record_states=True)[1]
