@@ -11,6 +11,7 @@ from pathlib import Path
 from ..config import load_embodiment
 from ..core.errors import DegenerateDimensionWarning, StatsFileError
 from ..core.interop import from_lerobot, from_openpi, to_lerobot, to_openpi
+from ..core.jsonio import read_json
 from ..core.normalizer import DEGENERATE_WIDTH
 from ..core.stats_file import NormStats
 
@@ -173,10 +174,7 @@ def cmd_verify(args: argparse.Namespace) -> int:
         from ..core.interop import compare_assets
 
         target, fmt = _asset_file(Path(args.against))
-        try:
-            data = json.loads(target.read_text())
-        except json.JSONDecodeError as exc:
-            raise StatsFileError(f"{target}: not valid JSON ({exc})") from exc
+        data = read_json(target, StatsFileError)
         layout = load_layout(args.layout)
         differences = compare_assets(layout.peer_stats(stats), data, fmt)
         if differences:
@@ -235,12 +233,7 @@ def cmd_import(args: argparse.Namespace) -> int:
         fmt = next((f for f, name in FORMATS.items() if source.name == name), None)
         if fmt is None:
             raise StatsFileError(f"{source}: cannot tell the format from the name; pass --format openpi|lerobot")
-    try:
-        data = json.loads(source.read_text())
-    except FileNotFoundError:
-        raise StatsFileError(f"{source}: no such file") from None
-    except json.JSONDecodeError as exc:
-        raise StatsFileError(f"{source}: not valid JSON ({exc})") from exc
+    data = read_json(source, StatsFileError)
     names = load_embodiment(args.embodiment).names
     stats = (from_openpi if fmt == "openpi" else from_lerobot)(data, names, str(source), args.protocol)
     stats.save(args.output)

@@ -9,7 +9,6 @@ tables and plots from a results file alone.
 from __future__ import annotations
 
 import argparse
-import json
 import shlex
 import sys
 import time
@@ -17,6 +16,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from ..core.errors import FanError
+from ..core.jsonio import read_json
 
 EPILOG = """\
 examples:
@@ -122,10 +122,7 @@ def cmd_study(args: argparse.Namespace) -> int:
 
     if args.report:
         path = Path(args.report)
-        try:
-            results = json.loads(path.read_text())
-        except (OSError, json.JSONDecodeError) as exc:
-            raise FanError(f"{path}: cannot read study results ({exc})") from exc
+        results = read_json(path, missing="no such study results file")
         if not isinstance(results, dict) or results.get("format") != "fan_ros/study@1":
             raise FanError(f"{path}: not a fan_ros study results file (format fan_ros/study@1 expected)")
         for run in results["runs"]:

@@ -19,6 +19,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from .errors import FingerprintMismatchError, MissingKeyError, StatsFileError
+from .jsonio import read_json
 from .normalizer import DEFAULT_EPS, QuantileNormalizer
 from .statistics import KeyStats
 
@@ -184,13 +185,7 @@ class NormStats:
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> "NormStats":
         path = Path(path)
-        try:
-            text = path.read_text(encoding="utf-8")
-        except FileNotFoundError:
-            raise StatsFileError(f"{path}: no such statistics file") from None
-        except (OSError, UnicodeDecodeError) as exc:
-            raise StatsFileError(f"{path}: cannot read ({exc})") from exc
-        return cls.loads(text, str(path))
+        return cls.from_json(read_json(path, StatsFileError, missing="no such statistics file"), str(path))
 
     def save(self, path: str | os.PathLike[str]) -> Path:
         """Write the file atomically; never overwrite an existing one (frozen statistics are immutable)."""

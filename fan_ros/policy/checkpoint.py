@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from ..core.errors import FanError
+from ..core.jsonio import read_json
 
 __all__ = ["CheckpointError", "CheckpointMetadata", "save_checkpoint", "load_metadata", "FORMAT"]
 
@@ -71,12 +72,7 @@ def save_checkpoint(folder: str | os.PathLike[str], tensors: Mapping[str, Any], 
 
 def load_metadata(folder: str | os.PathLike[str]) -> CheckpointMetadata:
     path = Path(folder) / METADATA
-    try:
-        data = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise CheckpointError(f"{path}: no such file (is {folder} a checkpoint folder?)") from None
-    except json.JSONDecodeError as exc:
-        raise CheckpointError(f"{path}: not valid JSON ({exc})") from exc
+    data = read_json(path, CheckpointError, missing=f"no such file (is {folder} a checkpoint folder?)")
     return CheckpointMetadata.from_json(data, str(path))
 
 

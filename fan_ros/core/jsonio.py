@@ -1,0 +1,28 @@
+"""Reading a JSON file with errors that name the file and the cause (stdlib only)."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+from .errors import FanError
+
+__all__ = ["read_json"]
+
+
+def read_json(path: str | os.PathLike[str], error: type[FanError] = FanError, *, missing: str = "no such file") -> Any:
+    """The parsed contents of `path`; a missing, unreadable or malformed file raises `error`
+    ("PATH: <missing>", "PATH: cannot read (...)", "PATH: not valid JSON (...)")."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise error(f"{path}: {missing}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise error(f"{path}: cannot read ({exc})") from exc
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise error(f"{path}: not valid JSON ({exc})") from exc
