@@ -19,10 +19,10 @@ from ..core.errors import FanError
 from ..core.protocols import Episode
 from ..core.stats_file import NormStats
 from .checkpoint import CheckpointMetadata, save_checkpoint
-from .features import ObservationSpec, chunk_targets, episode_arrays
+from .features import ObservationSpec, episode_arrays
 from .models import HEADS, FlowMatchingPolicy, MlpPolicy
 
-__all__ = ["TrainConfig", "Learner", "FitReport", "chunk_targets", "train_bc", "save_learner"]
+__all__ = ["TrainConfig", "Learner", "FitReport", "train_bc", "save_learner"]
 
 
 @dataclass(frozen=True)

@@ -288,19 +288,22 @@ def _coverage(config: StudyConfig, bags: Mapping[str, str]) -> dict[str, Any]:
     """The coverage ablation's intervals (q(D_1) of each ablation stream's first task, q(C), q(C_exp)) with the
     amplification of q(D_1) against q(C), and for every task the share of its actions q(C) leaves outside
     [-1, 1] and how much of q(C)'s width its actions use (under 1: over-coverage compresses the task)."""
+    from ..bagio.dataset import load_episodes
     from ..config import load_embodiment
     from ..core.coverage import amplification, outside_share
     from ..core.stats_file import NormStats
 
-    names = load_embodiment().names
+    embodiment = load_embodiment()
+    names = embodiment.names
+    # actions and states only: the policy's context (forward kinematics, object poses) is not needed here
+    episodes_of = {task: load_episodes(bag, embodiment, at_actions=True) for task, bag in bags.items()}
     calibration = NormStats.load(config.calibration)
 
     def intervals(stats: NormStats) -> dict[str, list[float]]:
         return {"q01": [float(v) for v in stats.action.q01], "q99": [float(v) for v in stats.action.q99]}
 
     out: dict[str, Any] = {"names": list(names), "q(C)": intervals(calibration), "streams": {}, "tasks": {}}
-    for task, bag in bags.items():
-        episodes = list(_episodes(bag))
+    for task, episodes in episodes_of.items():
         own = ProtocolPlanner(Protocol.ANS_I, [episodes], names, names).task_stats(0)
         share, per_dim = outside_share(calibration, np.concatenate([e.actions for e in episodes]))
         used = own.action.width / np.maximum(calibration.action.width, 1e-12)
@@ -310,7 +313,7 @@ def _coverage(config: StudyConfig, bags: Mapping[str, str]) -> dict[str, Any]:
         if stream not in config.streams:
             continue
         first = config.streams[stream][0]
-        planner = ProtocolPlanner(Protocol.FAN_EXP, [list(_episodes(bags[first]))], names, names, calibration=calibration)
+        planner = ProtocolPlanner(Protocol.FAN_EXP, [episodes_of[first]], names, names, calibration=calibration)
         d1 = planner.task_stats(0)
         amp = amplification(d1, calibration)
         out["streams"][stream] = {"first_task": first, "q(D_1)": intervals(d1), "q(C_exp)": intervals(planner.plan(1).train),
