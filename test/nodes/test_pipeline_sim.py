@@ -26,8 +26,9 @@ def test_policy_drives_the_simulated_arms_under_the_served_statistics(launch, pr
     launch("fan_ros.nodes.policy", "-p", f"checkpoint:={checkpoint}", "-p", "use_sim_time:=true")
     launch("sim_bridge.node", "-p", "task:=press_button", "-p", "seed:=3", "-p", "camera_width:=96", "-p", "camera_height:=96",
            "-p", "camera_rate_hz:=10.0")
-    probe.spin_until(lambda: len(actions) >= 45 and len(states) >= 200 and images, 60,
-                     "45 policy actions, 200 joint states and an image from the simulator")
+    # commands travel on their own topic: wait for them too instead of assuming they arrive with the actions
+    probe.spin_until(lambda: len(actions) >= 45 and len(commands) >= 45 and len(states) >= 200 and images, 60,
+                     "45 policy actions and joint commands, 200 joint states and an image from the simulator")
     assert {a.stats_fingerprint for a in actions} == {fingerprint}
     e = load_embodiment()
     sent = np.array([[m.position[list(m.name).index(n)] for n in e.arm_joint_names] for m in commands])

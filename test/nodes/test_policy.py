@@ -64,7 +64,8 @@ def test_acts_under_the_served_statistics_within_limits(launch, probe, follower,
     actions, diagnostics = subscribe_all(probe)
     launch("fan_ros.nodes.stats_server", "-p", f"stats_file:={SAMPLE}")
     policy = launch("fan_ros.nodes.policy", "-p", f"checkpoint:={checkpoint}", "-p", f"record_dir:={tmp_path / 'rec'}")
-    probe.spin_until(lambda: len(actions) >= 30, 30, "30 actions on fan/action")
+    probe.spin_until(lambda: len(actions) >= 30 and min(len(follower.commands[arm]) for arm in ("left", "right")) >= 30, 30,
+                     "30 actions on fan/action and 30 commands per arm")
     assert all(a.stats_fingerprint == fingerprint and not a.normalized for a in actions)
     e = load_embodiment()
     for arm in ("left", "right"):
