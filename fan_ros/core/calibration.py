@@ -289,27 +289,34 @@ def min_jerk(q0: np.ndarray, q1: np.ndarray, steps: int) -> np.ndarray:
 
 #: Rest pose of each arm [joint1..joint6] (rad); its gripper is closed (at its lower limit) at rest.
 HOME = np.array([0.0, 1.2, -1.2, 0.0, 0.3, 0.0])
-#: (joint2, joint3) of a reach and height, from the PiPER-X forward kinematics (shared/reference/
-#: piper_x_facts.md); the comment is the gripper's approximate (forward, up) position from the base in mm.
+#: (joint2, joint3) of a reach and height with the wrist pitched down (joint5 1.0, the posture of top-down
+#: grasps), from the forward kinematics of our PiPER-X model (sim_bridge's URDF, built from the DH facts in
+#: shared/reference/piper_x_facts.md); the comment is the tool centre point's (forward, up) position from the
+#: base in mm. "low" poses end 25-30 mm above the table the arm stands on: a pose below it drives the arm into
+#: the table, the joints stall and the recorded actions (command minus measured) become the stall, not motion.
 REACH = {
-    "mid": (1.52, -0.90),        # (330, 250)
-    "low": (2.10, -0.84),        # (330,  40) table height
-    "high": (1.20, -1.20),       # (270, 425) as at rest
-    "near_low": (1.84, -0.44),   # (220,  60)
-    "near_high": (0.92, -0.92),  # (200, 420)
-    "far_low": (2.32, -1.46),    # (480,  80)
-    "far_high": (1.74, -1.66),   # (430, 420)
+    "mid": (1.31, -0.90),        # (330, 150)
+    "low": (1.71, -0.94),        # (330,  25) just above the table
+    "high": (0.81, -1.02),       # (280, 360)
+    "near_low": (1.32, -0.52),   # (210,  30)
+    "near_high": (0.47, -0.77),  # (210, 330)
+    "far_low": (2.04, -1.42),    # (470,  30)
+    "far_high": (1.47, -1.47),   # (450, 320)
 }
 #: joint1 of the workspace regions; positive turns towards the robot's left (for either arm).
 YAW = {"left": 0.9, "center": 0.0, "right": -0.9}
-#: Peak speeds of the minimum-jerk segments: joints (rad/s) and gripper (m/s).
-_JOINT_SPEED = 1.0
+#: Peak speeds of the minimum-jerk segments: arm joints 1-3, wrist joints 4-6 (rad/s) and gripper (m/s).
+#: The recorded action is command minus measured position, i.e. mostly the tracking lag, which grows with
+#: speed: these are set so the lags the routine records on the simulated arm span those of the task suite's
+#: demonstrations (big joints ~0.05 rad, the light wrist joints that tasks flick faster, up to ~0.1 rad).
+_JOINT_SPEED = 1.5
+_WRIST_SPEED = 2.5  # with the 0.9x duration jitter still under the 0.1 rad per 30 Hz step limit
 _GRIPPER_SPEED = 0.1
 #: Mirror of an arm pose across the robot's midplane (joint1, joint4 and joint6 change sign).
 _MIRROR = np.array([-1.0, 1.0, 1.0, -1.0, 1.0, -1.0])
 
 
-def _pose(region: str | float, reach: str, j4: float = 0.0, j5: float = 0.3, j6: float = 0.0) -> np.ndarray:
+def _pose(region: str | float, reach: str, j4: float = 0.0, j5: float = 1.0, j6: float = 0.0) -> np.ndarray:
     yaw = YAW[region] if isinstance(region, str) else float(region)
     j2, j3 = REACH[reach]
     return np.array([yaw, j2, j3, j4, j5, j6])
@@ -385,6 +392,9 @@ class _Script:
         self.width = len(embodiment.arm_joint_names)
         self.joint_cols = {arm: np.arange(embodiment.arm_slice(arm).start, embodiment.arm_slice(arm).stop)[~self.grip[embodiment.arm_slice(arm)]]
                            for arm in embodiment.arms}
+        self.speed = np.full(embodiment.dim, _JOINT_SPEED)
+        for arm in embodiment.arms:
+            self.speed[self.joint_cols[arm][3:]] = _WRIST_SPEED
         self.grip_col = {arm: embodiment.arm_slice(arm).start + embodiment.arm_joint_names.index(embodiment.gripper_joint)
                          for arm in embodiment.arms}
         home = np.zeros(embodiment.dim)
@@ -413,7 +423,7 @@ class _Script:
                 target[self.grip_col[arm]] = grip
         target = np.clip(target, self.lo, self.hi)
         delta = np.abs(target - self.q)
-        seconds = max(0.5, 1.875 * float(delta[~self.grip].max()) / _JOINT_SPEED,
+        seconds = max(0.5, 1.875 * float((delta / self.speed)[~self.grip].max()),
                       1.875 * float(delta[self.grip].max()) / _GRIPPER_SPEED)
         seconds *= self.rng.uniform(0.9, 1.15) * self.scale
         steps = max(1, int(round(seconds * self.rate)))
@@ -491,6 +501,10 @@ def _t3_mirror_lift(s: _Script) -> None:
     s.move(right=_pose(0.35, "near_high"), left=_pose(0.35, "near_high") * _MIRROR, items=("pick", "direction_vertical", "height_high"))
     s.move(right=_pose(-0.2, "low"), left=_pose(-0.2, "low") * _MIRROR)
     s.move(right_grip=s.open, left_grip=s.open, dwell_s=0.3, items=("place",))
+    # both arms push out together: the left arm's elbow (joint3) gets the reach motions the right arm has alone
+    s.move(right=_pose(0.2, "near_low"), left=_pose(0.2, "near_low") * _MIRROR, right_grip=s.closed, left_grip=s.closed)
+    s.move(right=_pose(0.2, "far_low"), left=_pose(0.2, "far_low") * _MIRROR, items=("push", "direction_forward_back"))
+    s.move(right=_pose(0.2, "near_low"), left=_pose(0.2, "near_low") * _MIRROR)
     s.home()
 
 
@@ -519,6 +533,8 @@ def _t5_handover(s: _Script) -> None:
     s.move(left_grip=s.closed, dwell_s=0.2)
     s.move(right_grip=s.open, items=("bimanual_handover",))
     s.move(right=HOME, right_grip=s.closed, exact=True)
+    s.move(left=_pose(-0.45, "near_high", j6=-1.5), items=("rotate",))  # the left wrist turns what it took
+    s.move(left=_pose(-0.45, "near_high", j6=1.2))
     s.move(left=_pose("left", "low"), items=("region_left",))
     s.move(left_grip=s.open, dwell_s=0.3, items=("place",))
     s.home()
@@ -549,6 +565,8 @@ def _t7_mirror_wrists(s: _Script) -> None:
     s.move(right=_pose(0.3, "low"), left=_pose(0.3, "low") * _MIRROR, right_grip=s.open, left_grip=s.open)
     s.move(right_grip=s.closed, left_grip=s.closed, dwell_s=0.2, items=("grasp", "gripper_open_close"))
     s.move(right=_pose(0.3, "low", j6=1.7), left=_pose(0.3, "low", j6=1.7) * _MIRROR, items=("rotate", "wrist_roll"))
+    s.move(right=_pose(0.3, "low", j6=-1.2), left=_pose(0.3, "low", j6=-1.2) * _MIRROR)
+    s.move(right=_pose(0.3, "low", j6=0.8), left=_pose(0.3, "low", j6=0.8) * _MIRROR)
     s.move(right=_pose("left", "mid"), left=_pose("left", "mid"))  # both towards the robot's left
     s.move(right=_pose("right", "mid"), left=_pose("right", "mid"), items=("direction_lateral", "region_left", "region_right"))
     s.home()

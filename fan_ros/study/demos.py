@@ -136,8 +136,8 @@ def _calibration_task(trajectory, approach_s: float = 1.5):
 
 def calibration_file(cache: Path, embodiment: Embodiment, seed: int = 0, log: Callable[[str], None] = print) -> Path:
     """q(C): the scripted calibration routine (fan_ros.core.calibration, 8 trajectories) played on the simulated
-    robot, recorded as a calibration bag (DIR/demos-<key>/calibration-s<seed>.mcap) and frozen with the same
-    code as `fan_ros stats compute` into DIR/demos-<key>/calibration-s<seed>.json (both made on first use);
+    robot, recorded as a calibration bag (DIR/demos-<key>/calibration-s<seed>-<routine hash>.mcap) and frozen with the
+    same code as `fan_ros stats compute` into the .json beside it (both made on first use);
     returns the stats file's path."""
     from sim_bridge.tasks import rollout
     from sim_bridge.world import BimanualWorld
@@ -146,12 +146,14 @@ def calibration_file(cache: Path, embodiment: Embodiment, seed: int = 0, log: Ca
     from ..cli.sim_cmd import write_demonstrations
     from ..core.calibration import calibration_routine
 
+    routine = calibration_routine(embodiment, seed)
+    # the routine lives in fan_ros.core, outside the simulator key: its own numbers name the recording
+    routine_key = hashlib.sha256(b"".join(t.positions.tobytes() for t in routine)).hexdigest()[:8]
     folder = Path(cache) / f"demos-{simulator_key()}"
-    bag, frozen = folder / f"calibration-s{seed}.mcap", folder / f"calibration-s{seed}.json"
+    bag, frozen = folder / f"calibration-s{seed}-{routine_key}.mcap", folder / f"calibration-s{seed}-{routine_key}.json"
     if frozen.exists():
         return frozen
     folder.mkdir(parents=True, exist_ok=True)
-    routine = calibration_routine(embodiment, seed)
     trajectories = []
     with BimanualWorld(seed, "empty", renderer="tiny") as world:
         for trajectory in routine:

@@ -3,6 +3,7 @@ score matrix, the metrics recompute from those matrices, protocols that share tr
 and the report is re-derived from the JSON alone."""
 
 import json
+import re
 
 import pytest
 
@@ -54,7 +55,7 @@ def test_quick_study_writes_every_runs_score_matrix_and_the_metrics_recompute(qu
 
     calibration = NormStats.load(results["calibration_file"])
     assert calibration.protocol == "FAN" and calibration.fingerprint == results["calibration_fingerprint"]
-    assert results["calibration_file"].endswith("calibration-s0.json")
+    assert re.search(r"calibration-s0-[0-9a-f]{8}\.json$", results["calibration_file"])
     assert results["timing"]["training_samples_per_second_median"] > 0
     assert set(results["coverage"]["streams"]) == {"Q-2"} and set(results["coverage"]["tasks"]) == {"press_button", "push_box"}
 

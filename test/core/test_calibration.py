@@ -152,7 +152,8 @@ def test_the_ranges_the_checklist_promises_are_visited(routine, embodiment):
     assert right[:, 3].min() < -1.2 and right[:, 3].max() > 1.2  # forearm roll
     assert right[:, 4].min() < -1.1 and right[:, 4].max() > 1.2  # wrist pitch
     assert right[:, 5].min() < -1.5 and right[:, 5].max() > 1.5  # wrist roll
-    assert right[:, 1].max() > 2.2 and right[:, 1].min() < 1.0  # far/low versus near/high shoulder
+    assert right[:, 1].max() > 2.0 and right[:, 1].min() < 0.6  # far/low versus near/high shoulder
+    assert right[:, 2].max() > -0.6 and right[:, 2].min() < -1.4  # near/low versus far elbow
 
 
 def test_routine_is_deterministic_and_seeded(embodiment, routine):

@@ -211,3 +211,23 @@ with BimanualWorld(scene="press_button", renderer="tiny") as w:
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert result.returncode == 0, result.stderr
     assert "OK (96, 96, 3) True" in result.stdout
+
+
+def test_the_calibration_routine_is_tracked_on_the_simulated_arms_without_stalling():
+    """The scripted calibration routine played on the simulated robot (as `fan_ros study` records q(C)): every
+    joint follows within 0.15 rad but for brief contacts, so the recorded actions (command minus measured)
+    are motion, not a stall. Poses below the table once made joints lag by up to 1.9 rad for seconds."""
+    from fan_ros.config import load_embodiment
+    from fan_ros.core.calibration import calibration_routine
+    from fan_ros.study.demos import _calibration_task
+    from sim_bridge.tasks import rollout
+
+    embodiment = load_embodiment()
+    with BimanualWorld(0, "empty", renderer="tiny") as world:
+        for trajectory in calibration_routine(embodiment, 0):
+            task = _calibration_task(trajectory)
+            _, played = rollout(world, task, 0, lambda obs: task.expert(world))
+            lag = np.abs(played.targets - played.q[:-1])
+            assert lag.max() < 0.5, f"{trajectory.name}: a joint lags {lag.max():.2f} rad"
+            lagging = (lag > 0.15).any(axis=1).mean()
+            assert lagging < 0.06, f"{trajectory.name}: {lagging:.0%} of the steps lag more than 0.15 rad"
