@@ -39,6 +39,32 @@ def run_fan_ros(*args: object, timeout: float = 120, cwd: Path | None = None) ->
     return proc.returncode, proc.stdout, proc.stderr
 
 
+#: The deployable policy's cameras in the vision tests (sim bridge namespaces), and their frame size.
+VISION_CAMERAS = ("cam_head", "cam_right_wrist")
+
+
+@pytest.fixture(scope="session")
+def vision_demos(tmp_path_factory) -> Path:
+    """Two press_button expert episodes with 32 px frames of VISION_CAMERAS (`fan_ros sim demos --cameras`)."""
+    out = tmp_path_factory.mktemp("vision_demos")
+    code, _, err = run_fan_ros("sim", "demos", "--task", "press_button", "-n", "2", "-o", out,
+                               "--cameras", ",".join(VISION_CAMERAS), "--image-size", "32", timeout=300)
+    assert code == 0, err
+    return out / "press_button.mcap"
+
+
+@pytest.fixture(scope="session")
+def vision_checkpoint(vision_demos, tmp_path_factory) -> Path:
+    """A tiny policy with an image encoder over VISION_CAMERAS (`fan_ros train --cameras`), under the sample q(C)."""
+    out = tmp_path_factory.mktemp("vision_policy") / "press_button"
+    code, stdout, err = run_fan_ros("train", vision_demos, "--stats", ROOT / "config" / "stats" / "sample_calibration.json",
+                                    "-o", out, "--cameras", ",".join(VISION_CAMERAS), "--image-size", "32",
+                                    "--steps", "40", "--hidden", "32", "--layers", "1", timeout=300)
+    assert code == 0, err
+    assert "cameras cam_head, cam_right_wrist at 32 px" in stdout
+    return out
+
+
 @pytest.fixture(scope="session")
 def fan_ros_cli():
     """`fan_ros_cli("stats", "show", path)` -> (returncode, stdout, stderr)."""

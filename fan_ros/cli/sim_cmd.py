@@ -23,6 +23,11 @@ EPISODE_GAP_NS = 10**9
 OBJECT_POSES_TOPIC = "sim/object_poses"
 
 
+def camera_topic(camera: str) -> str:
+    """Where a demonstrations bag (and the sim bridge) puts a camera's colour frames."""
+    return f"{camera}/color/image_raw"
+
+
 def scene_object_names(scene: str) -> list[str]:
     """What a scene's object poses report, in their fixed order: each object of sim_bridge.scenes.SCENES
     followed by its moving parts (a hinged flap, a lever)."""
@@ -63,6 +68,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--noise", type=float, default=0.0, metavar="RAD",
                    help="std of correlated noise added to the executed joint commands (the bag records the expert's "
                    "intended command); 0 = none (default)")
+    p.add_argument("--cameras", default="", metavar="CAM[,CAM..]",
+                   help="also record these cameras' frames at each control step as CAM/color/image_raw (rgb8), for "
+                   "policies with an image encoder (the sim bridge's namespaces: cam_head, cam_front, cam_left_wrist, "
+                   "cam_right_wrist), e.g. cam_head,cam_right_wrist; default none")
+    p.add_argument("--image-size", type=int, default=64, metavar="PX",
+                   help="side of the square camera frames recorded with --cameras (default 64)")
     p.add_argument("--embodiment", default="piper_x_bimanual", help="embodiment name or YAML path")
     p.set_defaults(func=cmd_demos)
 
@@ -107,7 +118,10 @@ def write_demonstrations(path: Path, task, trajectories: Sequence, embodiment, *
     HybridAction, UInt32 = types["fan_ros_msgs/msg/HybridAction"], types["std_msgs/msg/UInt32"]
     PoseArray, Pose = types["geometry_msgs/msg/PoseArray"], types["geometry_msgs/msg/Pose"]
     Point, Quaternion = types["geometry_msgs/msg/Point"], types["geometry_msgs/msg/Quaternion"]
+    Image = types["sensor_msgs/msg/Image"]
     objects = scene_object_names(task.scene)
+    rendered = sorted(trajectories[0].images[0]) if trajectories and trajectories[0].images else []
+    cameras = [f"cam_{c}" for c in rendered]  # the namespaces the sim bridge publishes them under
     names = list(embodiment.names)
     width = len(JOINT_NAMES)
     meta = {
@@ -117,7 +131,7 @@ def write_demonstrations(path: Path, task, trajectories: Sequence, embodiment, *
         "scene": task.scene, "objects": objects, "object_poses_topic": OBJECT_POSES_TOPIC,
         "perturbation": task.perturbation, "rubric": task.rubric_text(),
         "embodiment": embodiment.name, "generator": "fan_ros sim demos", "log_time": "fixed epoch + sim time",
-        "execution_noise_rad": noise, **(extra or {}),
+        "execution_noise_rad": noise, "cameras": cameras, **(extra or {}),
     }
 
     def header(t_ns: int):
@@ -150,6 +164,12 @@ def write_demonstrations(path: Path, task, trajectories: Sequence, embodiment, *
                              orientation=Quaternion(x=float(poses[o][1][0]), y=float(poses[o][1][1]),
                                                     z=float(poses[o][1][2]), w=float(poses[o][1][3])))
                         for o in objects]), t_ns)
+                    for camera, name in zip(cameras, rendered):
+                        frame = traj.images[k][name]
+                        writer.write(camera_topic(camera), Image(
+                            header=Header(stamp=header(t_ns).stamp, frame_id=f"{camera}_color_optical_frame"),
+                            height=frame.shape[0], width=frame.shape[1], encoding="rgb8", is_bigendian=0,
+                            step=frame.shape[1] * 3, data=np.ascontiguousarray(frame).reshape(-1)), t_ns)
             t0 += int(traj.state_steps[-1]) * STEP_NS + EPISODE_GAP_NS
         return writer.message_count
 
@@ -182,12 +202,14 @@ class NoisyExpert:
 
 
 def record_demonstrations(task_name: str, episodes: int, seed: int, path: Path, embodiment, *,
-                          overwrite: bool = False, log=print, noise: float = 0.0) -> tuple[Path, np.ndarray]:
+                          overwrite: bool = False, log=print, noise: float = 0.0, cameras: Sequence[str] = (),
+                          image_size: int = 64) -> tuple[Path, np.ndarray]:
     """Run `episodes` scripted-expert rollouts of a task (seeds seed, seed + 1, ...) and write them as one bag;
     with `noise` > 0 (rad) the executed commands are perturbed (NoisyExpert) and the bag records the intended
-    ones. Returns (path, expert scores)."""
+    ones; `cameras` are rendered at image_size x image_size at every control step and recorded too.
+    Returns (path, expert scores)."""
     from sim_bridge.tasks import get_task, rollout
-    from sim_bridge.world import BimanualWorld
+    from sim_bridge.world import CAMERAS, BimanualWorld
 
     from ..core.errors import FanError
 
@@ -199,11 +221,17 @@ def record_demonstrations(task_name: str, episodes: int, seed: int, path: Path, 
     started = time.monotonic()
     if not noise >= 0:
         raise FanError(f"--noise must be >= 0 rad, got {noise}")
+    unknown = [c for c in cameras if c.removeprefix("cam_") not in CAMERAS or not c.startswith("cam_")]
+    if unknown:
+        raise FanError(f"--cameras: unknown camera(s) {unknown}; the simulator has {sorted(f'cam_{c}' for c in CAMERAS)}")
+    if cameras and not 16 <= image_size <= 512:
+        raise FanError(f"--image-size must be 16..512 pixels, got {image_size}")
     trajectories, commands = [], []
-    with BimanualWorld(seed, task.scene, renderer="tiny") as world:
+    with BimanualWorld(seed, task.scene, renderer="tiny", camera_width=image_size, camera_height=image_size) as world:
         for i in range(episodes):
             demonstrator = NoisyExpert(task, world, noise, seed + i, embodiment)
-            score, traj = rollout(world, task, seed + i, demonstrator, record_states=True)
+            score, traj = rollout(world, task, seed + i, demonstrator, record_states=True,
+                                  cameras=tuple(c.removeprefix("cam_") for c in cameras))
             trajectories.append(traj)
             commands.append(np.array(demonstrator.intended))
             log(f"episode {i:3d}  seed {seed + i:5d}  score {score:5.1f}  ({traj.steps} steps; "
@@ -222,5 +250,6 @@ def cmd_demos(args: argparse.Namespace) -> int:
 
     path = Path(args.output) / f"{get_task(args.task).name}.mcap"
     record_demonstrations(args.task, args.episodes, args.seed, path, load_embodiment(args.embodiment),
-                          overwrite=args.force, log=lambda line: print(line, flush=True), noise=args.noise)
+                          overwrite=args.force, log=lambda line: print(line, flush=True), noise=args.noise,
+                          cameras=[c for c in args.cameras.split(",") if c], image_size=args.image_size)
     return 0

@@ -67,6 +67,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--layers", type=int, default=3)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--state-only", action="store_true", help="ignore the simulator's context even if the bag has it")
+    p.add_argument("--cameras", default="", metavar="CAM[,CAM..]",
+                   help="the deployable policy: joint state + these cameras through an image encoder (no simulator "
+                   "context); the bag must hold their frames (`fan_ros sim demos --cameras`)")
+    p.add_argument("--image-size", type=int, default=64, metavar="PX",
+                   help="with --cameras: frames are resized to PX x PX for the encoder (default 64)")
     p.set_defaults(func=cmd_train)
 
 
@@ -156,7 +161,16 @@ def cmd_train(args: argparse.Namespace) -> int:
     bag = Path(args.bag)
     meta = bag_info(bag_files([bag])[0]).metadata.get("fan_ros", {})
     task = task_name(bag)
-    if meta.get("objects") is not None and not args.state_only:
+    cameras = tuple(c for c in args.cameras.split(",") if c)
+    if cameras:
+        from ..study.demos import load_demos
+
+        if meta.get("objects") is None:
+            raise FanError(f"{bag}: holds no frames of {', '.join(cameras)}: --cameras needs a bag recorded by "
+                           "`fan_ros sim demos --cameras ...`")
+        episodes = load_demos(bag, embodiment, cameras)
+        spec = ObservationSpec(len(embodiment.names), tasks=(task,), cameras=cameras, image_size=args.image_size)
+    elif meta.get("objects") is not None and not args.state_only:
         from ..study.context import CONTEXT_DIM, CONTEXT_LAYOUT
         from ..study.demos import load_demos
         from ..study.runner import TASK_VOCABULARY
@@ -171,6 +185,7 @@ def cmd_train(args: argparse.Namespace) -> int:
                          seed=args.seed)
     learner, loss = train_bc(episodes, stats, config, stats.protocol, args.output, tasks=(task,),
                              single_arm=bool(meta.get("single_arm", False)), spec=spec)
+    seen = f"observation {spec.dim} dims" + (f" + cameras {', '.join(cameras)} at {args.image_size} px" if cameras else "")
     print(f"wrote {args.output}: {task}, {len(episodes)} episodes, {args.head} head, final loss {loss:.5f}, "
-          f"observation {spec.dim} dims, trained under {stats.fingerprint}")
+          f"{seen}, trained under {stats.fingerprint}")
     return 0

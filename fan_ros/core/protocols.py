@@ -58,13 +58,15 @@ class Episode:
 
     `context` optionally holds further per-action observation features (T_actions, F) that are not
     normalized by the action statistics (in the simulated study: object poses, episode phase); statistics
-    never look at it."""
+    never look at it. `images` optionally holds camera frames per action (T_actions, cameras, H, W, 3) uint8,
+    for policies with an image encoder; statistics never look at them either."""
 
     task: str
     actions: np.ndarray
     states: np.ndarray
     source: str = ""
     context: np.ndarray | None = None
+    images: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         actions = np.asarray(self.actions, dtype=np.float64)
@@ -79,6 +81,12 @@ class Episode:
                 raise DimensionError(f"episode of {self.task} ({self.source}): context must be (T, F) with one row "
                                      f"per action ({len(actions)}), got shape {context.shape}")
             object.__setattr__(self, "context", context)
+        if self.images is not None:
+            images = np.asarray(self.images)
+            if images.dtype != np.uint8 or images.ndim != 5 or len(images) != len(actions) or images.shape[-1] != 3:
+                raise DimensionError(f"episode of {self.task} ({self.source}): images must be uint8 (T, cameras, H, W, 3) "
+                                     f"with one row per action ({len(actions)}), got {images.dtype} {images.shape}")
+            object.__setattr__(self, "images", images)
 
 
 def stats_from_episodes(

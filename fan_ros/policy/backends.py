@@ -8,7 +8,7 @@ from typing import Any, Mapping, Protocol
 import numpy as np
 
 from .checkpoint import CheckpointError, CheckpointMetadata, load_metadata, load_tensors
-from .features import ObservationSpec, encode_observations
+from .features import ObservationSpec, encode_observations, prepare_images
 
 __all__ = ["Backend", "TorchBackend", "make_backend", "BACKENDS"]
 
@@ -40,15 +40,25 @@ class TorchBackend:
         torch.set_num_threads(1)  # one control loop, small model: threads only add jitter
         self._torch = torch
 
+    @property
+    def cameras(self) -> list[str]:
+        """The camera namespaces the model sees (empty for a low-dimensional policy)."""
+        return list(self.spec.cameras)
+
     def infer(self, observation: Mapping[str, Any]) -> np.ndarray:
-        """observation: 'state' normalized (14,), plus 'context' (context_dim,) and 'task' when the model's
-        observation spec has them (the task defaults to the checkpoint's first task)."""
+        """observation: 'state' normalized (14,), plus 'context' (context_dim,), 'task' and 'images'
+        ({camera: (H, W, 3) uint8}) when the model's observation spec has them (the task defaults to the
+        checkpoint's first task; frames are resized to the spec's image size)."""
         context = observation.get("context")
         obs = encode_observations(self.spec, np.asarray(observation["state"])[None, :],
                                   None if context is None else np.asarray(context)[None, :],
                                   str(observation.get("task") or self.task))
         with self._torch.inference_mode():
-            out = self.model.act(self._torch.from_numpy(obs))
+            if self.spec.cameras:
+                images = prepare_images(self.spec, observation.get("images") or {})
+                out = self.model.act(self._torch.from_numpy(obs), None, self._torch.from_numpy(images))
+            else:
+                out = self.model.act(self._torch.from_numpy(obs))
         return out[0].numpy().astype(np.float64)
 
 

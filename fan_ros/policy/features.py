@@ -1,9 +1,11 @@
-"""What a low-dimensional policy sees: the normalized joint state, optional context features, a task one-hot.
+"""What a policy sees: the normalized joint state, optional context features, a task one-hot, optional images.
 
-`ObservationSpec` travels in the checkpoint's metadata, so whoever runs the policy builds the very vector it
-was trained on: `[normalize(state) (14), context (context_dim), one-hot of the task (len(tasks))]`.
-The context is what the simulator knows and a camera would show (object poses, the episode phase: see
-fan_ros.study.context); the one-hot stands in for the language prompt of a VLA.
+`ObservationSpec` travels in the checkpoint's metadata, so whoever runs the policy builds the very input it
+was trained on: the vector `[normalize(state) (14), context (context_dim), one-hot of the task (len(tasks))]`
+and, for a policy with an image encoder, the frames of `cameras` resized to `image_size` x `image_size`
+(`prepare_images`). The context is what the simulator knows and a camera would show (object poses, the
+episode phase: see fan_ros.study.context); the deployable policy sees the cameras instead. The one-hot
+stands in for the language prompt of a VLA.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ from ..core.errors import DimensionError
 from ..core.protocols import Episode
 from ..core.stats_file import NormStats
 
-__all__ = ["ObservationSpec", "encode_observations", "chunk_targets", "episode_arrays"]
+__all__ = ["ObservationSpec", "encode_observations", "prepare_images", "chunk_targets", "episode_arrays", "episode_images"]
 
 
 @dataclass(frozen=True)
@@ -26,21 +28,29 @@ class ObservationSpec:
     context_dim: int = 0
     context_layout: str = ""  # what the context columns mean, for humans and for checks
     tasks: tuple[str, ...] = ()  # the one-hot vocabulary (empty: no task input)
+    cameras: tuple[str, ...] = ()  # camera namespaces the image encoder sees, in this order (empty: no images)
+    image_size: int = 0  # frames are resized to image_size x image_size before the encoder
+
+    def __post_init__(self) -> None:
+        if bool(self.cameras) != (self.image_size > 0):
+            raise DimensionError(f"an observation spec with cameras needs an image_size > 0 and one without none; "
+                                 f"got cameras {list(self.cameras)}, image_size {self.image_size}")
 
     @property
     def dim(self) -> int:
+        """Width of the observation vector (images travel beside it)."""
         return self.state_dim + self.context_dim + len(self.tasks)
 
     def to_json(self) -> dict[str, Any]:
         return {"state_dim": self.state_dim, "context_dim": self.context_dim, "context_layout": self.context_layout,
-                "tasks": list(self.tasks)}
+                "tasks": list(self.tasks), "cameras": list(self.cameras), "image_size": self.image_size}
 
     @classmethod
     def from_json(cls, data: Mapping[str, Any] | None, state_dim: int) -> "ObservationSpec":
         if not data:  # checkpoints before the spec existed: the normalized state alone
             return cls(state_dim=state_dim)
         return cls(int(data["state_dim"]), int(data.get("context_dim", 0)), str(data.get("context_layout", "")),
-                   tuple(data.get("tasks", ())))
+                   tuple(data.get("tasks", ())), tuple(data.get("cameras", ())), int(data.get("image_size", 0)))
 
     def task_onehot(self, task: str, rows: int) -> np.ndarray:
         out = np.zeros((rows, len(self.tasks)))
@@ -73,6 +83,50 @@ def encode_observations(spec: ObservationSpec, normalized_state: np.ndarray, con
     if not np.all(np.isfinite(out)):
         raise DimensionError(f"observation of task {task!r} is not finite")
     return out
+
+
+def _resize(frames: np.ndarray, size: int) -> np.ndarray:
+    """(..., H, W, 3) -> (..., size, size, 3) by sampling the pixel nearest each output pixel's centre
+    (training frames and live frames go through this same function, so they match exactly)."""
+    h, w = frames.shape[-3], frames.shape[-2]
+    if (h, w) == (size, size):
+        return frames
+    rows = np.minimum(((np.arange(size) + 0.5) * h / size).astype(np.int64), h - 1)
+    cols = np.minimum(((np.arange(size) + 0.5) * w / size).astype(np.int64), w - 1)
+    return frames[..., rows[:, None], cols[None, :], :]
+
+
+def prepare_images(spec: ObservationSpec, images: Mapping[str, np.ndarray]) -> np.ndarray:
+    """{camera: (H, W, 3) or (T, H, W, 3) uint8} -> (T, len(spec.cameras), size, size, 3) uint8, in the spec's
+    camera order; a missing camera or a frame that is not uint8 RGB is an error naming the camera."""
+    out = []
+    for camera in spec.cameras:
+        if camera not in images:
+            raise DimensionError(f"the policy sees camera {camera!r} but no frame of it was given "
+                                 f"(cameras given: {sorted(images)})")
+        frames = np.asarray(images[camera])
+        if frames.ndim == 3:
+            frames = frames[None]
+        if frames.dtype != np.uint8 or frames.ndim != 4 or frames.shape[-1] != 3:
+            raise DimensionError(f"camera {camera!r}: frames must be uint8 (H, W, 3) RGB, got {frames.dtype} {frames.shape}")
+        out.append(_resize(frames, spec.image_size))
+    if len({len(f) for f in out}) > 1:
+        raise DimensionError(f"cameras {list(spec.cameras)} gave different numbers of frames: {[len(f) for f in out]}")
+    return np.ascontiguousarray(np.stack(out, axis=1))
+
+
+def episode_images(episodes: Sequence[Episode], spec: ObservationSpec) -> np.ndarray:
+    """The episodes' frames for the spec's cameras, (N, cameras, size, size, 3) uint8, rows as episode_arrays'."""
+    out = []
+    for episode in episodes:
+        if episode.images is None:
+            raise DimensionError(f"episode of {episode.task} ({episode.source}) has no images; the policy sees "
+                                 f"cameras {list(spec.cameras)} (record demonstrations with --cameras)")
+        if episode.images.shape[1] != len(spec.cameras):
+            raise DimensionError(f"episode of {episode.task} ({episode.source}) has {episode.images.shape[1]} cameras; "
+                                 f"the policy sees {len(spec.cameras)}: {list(spec.cameras)}")
+        out.append(_resize(episode.images, spec.image_size))
+    return np.concatenate(out)
 
 
 def chunk_targets(actions: np.ndarray, chunk: int) -> np.ndarray:

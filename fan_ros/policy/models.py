@@ -17,6 +17,11 @@ Two action heads share one interface, `act(obs) -> (B, chunk, action_dim)`:
   nearly indifferent to an affine rescaling of its targets, which hides the effect the study exists to show.
 
 Every model sees normalized inputs and produces normalized outputs; the statistics own the coordinate system.
+
+`VisionPolicy` puts an image encoder (`ImageEncoder`: a small convolutional stack per camera ending in a
+spatial soft-argmax, i.e. where in the frame each feature map is most active, as in visuomotor policies that
+must localise objects) in front of either head: the head sees [observation vector, image features]. It is the
+deployable policy's option (cameras instead of the simulator's object poses); the study stays low-dimensional.
 """
 
 from __future__ import annotations
@@ -27,7 +32,7 @@ from typing import Any, Mapping
 import torch
 from torch import nn
 
-__all__ = ["MlpPolicy", "FlowMatchingPolicy", "build_model", "HEADS"]
+__all__ = ["MlpPolicy", "FlowMatchingPolicy", "ImageEncoder", "VisionPolicy", "build_model", "HEADS"]
 
 
 def _mlp(width_in: int, width_out: int, hidden: int, layers: int) -> nn.Sequential:
@@ -158,9 +163,82 @@ class FlowMatchingPolicy(nn.Module):
 HEADS = {"flow": FlowMatchingPolicy, "mlp": MlpPolicy}
 
 
+class ImageEncoder(nn.Module):
+    """(B, cameras, S, S, 3) uint8 frames -> (B, cameras * features). One convolutional stack shared by the
+    cameras (with a learned per-camera embedding added to its output), ending in a spatial soft-argmax: each
+    of `keypoints` feature maps becomes the expected (x, y) of its activation, plus its mean activation."""
+
+    def __init__(self, cameras: int, size: int, features: int = 32, keypoints: int = 16) -> None:
+        super().__init__()
+        if size < 16:
+            raise ValueError(f"image_size must be at least 16 pixels, got {size}")
+        self.cameras, self.size, self.features, self.keypoints = cameras, size, features, keypoints
+        self.conv = nn.Sequential(
+            nn.Conv2d(3, 16, 5, stride=2, padding=2), nn.GELU(),
+            nn.Conv2d(16, 32, 3, stride=2, padding=1), nn.GELU(),
+            nn.Conv2d(32, keypoints, 3, stride=1, padding=1),
+        )
+        self.project = nn.Linear(3 * keypoints, features)
+        self.camera_embedding = nn.Parameter(torch.zeros(cameras, features))
+        side = (size + 3) // 4  # two stride-2 convolutions
+        grid = torch.linspace(-1.0, 1.0, side)
+        self.register_buffer("grid_x", grid.repeat(side), persistent=False)
+        self.register_buffer("grid_y", grid.repeat_interleave(side), persistent=False)
+
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
+        b, c = images.shape[:2]
+        if images.shape[1:] != (self.cameras, self.size, self.size, 3):
+            raise ValueError(f"images of shape {tuple(images.shape)}; the encoder takes (B, {self.cameras}, "
+                             f"{self.size}, {self.size}, 3)")
+        x = images.reshape(b * c, self.size, self.size, 3).permute(0, 3, 1, 2).float() / 127.5 - 1.0
+        maps = self.conv(x).flatten(2)  # (B*C, K, side*side)
+        weights = torch.softmax(maps, dim=2)
+        points = torch.cat([(weights * self.grid_x).sum(2), (weights * self.grid_y).sum(2), maps.mean(2)], dim=1)
+        out = self.project(points).view(b, c, self.features) + self.camera_embedding
+        return out.reshape(b, c * self.features)
+
+
+class VisionPolicy(nn.Module):
+    """An action head whose observation is extended by image features: [obs, ImageEncoder(images)]."""
+
+    def __init__(self, head: nn.Module, encoder: ImageEncoder) -> None:
+        super().__init__()
+        self.head, self.encoder = head, encoder
+        self.kind, self.chunk, self.action_dim = head.kind, head.chunk, head.action_dim
+
+    def _observation(self, obs: torch.Tensor, images: torch.Tensor | None) -> torch.Tensor:
+        if images is None:
+            raise ValueError(f"this policy sees {self.encoder.cameras} camera(s); no images were given")
+        return torch.cat([obs, self.encoder(images)], dim=1)
+
+    def loss(self, obs: torch.Tensor, targets: torch.Tensor, generator: torch.Generator | None = None,
+             images: torch.Tensor | None = None) -> torch.Tensor:
+        return self.head.loss(self._observation(obs, images), targets, generator)
+
+    def act(self, obs: torch.Tensor, generator: torch.Generator | None = None,
+            images: torch.Tensor | None = None) -> torch.Tensor:
+        return self.head.act(self._observation(obs, images), generator)
+
+    def config(self) -> dict[str, Any]:
+        head = self.head.config()
+        e = self.encoder
+        return {**head, "state_dim": head["state_dim"] - e.cameras * e.features,
+                "vision": {"cameras": e.cameras, "image_size": e.size, "features": e.features, "keypoints": e.keypoints}}
+
+
 def build_model(config: Mapping[str, Any]) -> nn.Module:
     """The model a checkpoint's metadata describes (weights are loaded separately)."""
     kind = config.get("kind")
+    vision = config.get("vision")
+    if vision:
+        try:
+            encoder = ImageEncoder(int(vision["cameras"]), int(vision["image_size"]), int(vision.get("features", 32)),
+                                   int(vision.get("keypoints", 16)))
+        except KeyError as exc:
+            raise ValueError(f"model config's 'vision' lacks {exc.args[0]!r}") from exc
+        head_config = {k: v for k, v in config.items() if k != "vision"}
+        head_config["state_dim"] = int(config["state_dim"]) + encoder.cameras * encoder.features
+        return VisionPolicy(build_model(head_config), encoder)
     try:
         if kind == "mlp":
             return MlpPolicy(int(config["state_dim"]), int(config["action_dim"]), int(config.get("chunk", 1)),

@@ -317,11 +317,11 @@ class LocalPolicy:
     """A fan_ros backend in this process (torch): `request` computes at once, `take` hands it over."""
 
     kind = "torch"
-    cameras: list[str] = []
     pending = False
 
     def __init__(self, backend: Any) -> None:
         self.backend = backend
+        self.cameras: list[str] = list(getattr(backend, "cameras", []))  # the node keeps these fresh and passes them
         self.pipeline_normalize: Callable[[np.ndarray], np.ndarray] | None = None
         self._ready: tuple[np.ndarray, int] | None = None
 
@@ -337,7 +337,10 @@ class LocalPolicy:
 
     def request(self, state: np.ndarray, images: Mapping[str, np.ndarray], tick: int) -> bool:
         assert self.pipeline_normalize is not None
-        self._ready = (np.asarray(self.backend.infer({"state": self.pipeline_normalize(state)}), dtype=np.float64), tick)
+        observation: dict[str, Any] = {"state": self.pipeline_normalize(state)}
+        if self.cameras:
+            observation["images"] = images
+        self._ready = (np.asarray(self.backend.infer(observation), dtype=np.float64), tick)
         return True
 
     def take(self) -> tuple[np.ndarray, int] | None:

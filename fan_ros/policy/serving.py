@@ -23,6 +23,8 @@ import time
 import traceback
 from typing import Any, Callable
 
+import numpy as np
+
 from ..core.layout import PeerLayout
 from ..core.stats_file import NormStats
 from ..core.wire import METADATA_KEYS, OpenpiCodec
@@ -69,6 +71,9 @@ class ServedPolicy:
         inputs = self.codec.decode_observation(observation)
         if "task" not in inputs and inputs.get("prompt"):
             inputs["task"] = inputs["prompt"]  # fan_ros models name their task; the prompt carries it
+        if self.backend.cameras:  # openpi sends CHW frames; our image encoder takes HWC
+            inputs["images"] = {k: np.moveaxis(np.asarray(v), 0, -1) if np.ndim(v) == 3 and np.shape(v)[0] == 3 else v
+                                for k, v in inputs["images"].items()}
         with self._lock:
             started = time.perf_counter()
             chunk = self.backend.infer(inputs)

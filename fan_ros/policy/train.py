@@ -19,8 +19,8 @@ from ..core.errors import FanError
 from ..core.protocols import Episode
 from ..core.stats_file import NormStats
 from .checkpoint import CheckpointMetadata, save_checkpoint
-from .features import ObservationSpec, episode_arrays
-from .models import HEADS, FlowMatchingPolicy, MlpPolicy
+from .features import ObservationSpec, episode_arrays, episode_images
+from .models import HEADS, FlowMatchingPolicy, ImageEncoder, MlpPolicy, VisionPolicy
 
 __all__ = ["TrainConfig", "Learner", "FitReport", "train_bc", "save_learner"]
 
@@ -67,19 +67,28 @@ class Learner:
     def __init__(self, spec: ObservationSpec, config: TrainConfig, action_dim: int = 14) -> None:
         torch.manual_seed(config.seed)
         self.spec, self.config = spec, config
+        encoder = ImageEncoder(len(spec.cameras), spec.image_size) if spec.cameras else None
+        width = spec.dim + (encoder.cameras * encoder.features if encoder else 0)
         if config.head == "flow":
-            self.model: torch.nn.Module = FlowMatchingPolicy(spec.dim, action_dim, config.chunk, config.hidden,
-                                                             config.layers, config.integration_steps, config.prediction)
+            head: torch.nn.Module = FlowMatchingPolicy(width, action_dim, config.chunk, config.hidden,
+                                                       config.layers, config.integration_steps, config.prediction)
         else:
-            self.model = MlpPolicy(spec.dim, action_dim, config.chunk, config.hidden, config.layers)
+            head = MlpPolicy(width, action_dim, config.chunk, config.hidden, config.layers)
+        self.model: torch.nn.Module = VisionPolicy(head, encoder) if encoder else head
         self.optimizer = torch.optim.AdamW(self.model.parameters(), lr=config.lr)
         self.generator = torch.Generator().manual_seed(config.seed)
         self.rng = np.random.default_rng(config.seed)
         self.total_steps = 0
 
-    def fit(self, current: tuple[np.ndarray, np.ndarray], steps: int,
-            buffer: tuple[np.ndarray, np.ndarray] | None = None, from_buffer: np.ndarray | None = None) -> FitReport:
-        """`steps` optimizer steps; step i draws its batch from `buffer` when from_buffer[i], else from `current`."""
+    def fit(self, current: tuple[np.ndarray, ...], steps: int,
+            buffer: tuple[np.ndarray, ...] | None = None, from_buffer: np.ndarray | None = None) -> FitReport:
+        """`steps` optimizer steps; step i draws its batch from `buffer` when from_buffer[i], else from `current`.
+        A source is (observations, target chunks) or, for a policy with cameras, (observations, target chunks,
+        images) with rows aligned."""
+        for source in (current,) + ((buffer,) if buffer is not None else ()):
+            if len(source) != (3 if self.spec.cameras else 2) or len({len(a) for a in source}) != 1:
+                raise FanError(f"fit: a source must be {'(obs, targets, images)' if self.spec.cameras else '(obs, targets)'} "
+                               f"with one row each, got {len(source)} arrays of lengths {[len(a) for a in source]}")
         sources = [tuple(torch.from_numpy(np.ascontiguousarray(a)) for a in current)]
         if buffer is not None:
             sources.append(tuple(torch.from_numpy(np.ascontiguousarray(a)) for a in buffer))
@@ -98,9 +107,12 @@ class Learner:
             scale = min(1.0, (step + 1) / warmup) * (0.05 + 0.95 * 0.5 * (1 + np.cos(np.pi * fraction)))
             for group in self.optimizer.param_groups:
                 group["lr"] = self.config.lr * scale
-            x, y = sources[1 if from_buffer[step] else 0]
+            x, y, *images = sources[1 if from_buffer[step] else 0]
             index = torch.from_numpy(self.rng.integers(0, len(x), self.config.batch_size))
-            loss = self.model.loss(x[index], y[index], self.generator)
+            if images:
+                loss = self.model.loss(x[index], y[index], self.generator, images[0][index])
+            else:
+                loss = self.model.loss(x[index], y[index], self.generator)
             self.optimizer.zero_grad()
             loss.backward()
             self.optimizer.step()
@@ -111,10 +123,15 @@ class Learner:
         return FitReport(steps, steps * self.config.batch_size, time.perf_counter() - started, float(np.mean(tail)),
                          int(from_buffer.sum()))
 
-    def act(self, obs: np.ndarray, generator: torch.Generator | None = None) -> np.ndarray:
-        """(B, spec.dim) observations -> (B, chunk, 14) normalized actions."""
+    def act(self, obs: np.ndarray, generator: torch.Generator | None = None,
+            images: np.ndarray | None = None) -> np.ndarray:
+        """(B, spec.dim) observations [+ (B, cameras, S, S, 3) uint8 images] -> (B, chunk, 14) normalized actions."""
         with torch.inference_mode():
-            out = self.model.act(torch.from_numpy(np.asarray(obs, dtype=np.float32)), generator)
+            x = torch.from_numpy(np.asarray(obs, dtype=np.float32))
+            if self.spec.cameras:
+                out = self.model.act(x, generator, None if images is None else torch.from_numpy(np.ascontiguousarray(images)))
+            else:
+                out = self.model.act(x, generator)
         return out.numpy().astype(np.float64)
 
 
@@ -136,7 +153,10 @@ def train_bc(episodes: Sequence[Episode], stats: NormStats, config: TrainConfig,
     return (learner, final loss)."""
     spec = spec or ObservationSpec(state_dim=len(stats.state.names))
     learner = Learner(spec, config, action_dim=len(stats.action.names))
-    report = learner.fit(episode_arrays(episodes, stats, spec, config.chunk), config.steps)
+    arrays = episode_arrays(episodes, stats, spec, config.chunk)
+    if spec.cameras:
+        arrays = (*arrays, episode_images(episodes, spec))
+    report = learner.fit(arrays, config.steps)
     save_learner(learner, out, stats, protocol, tasks, single_arm,
                  {"episodes": len(episodes), "final_loss": report.final_loss,
                   "samples_per_second": report.samples_per_second,

@@ -6,14 +6,14 @@ from __future__ import annotations
 
 import hashlib
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Sequence
 
 import numpy as np
 
 from ..bagio.dataset import load_episodes
 from ..bagio.reader import bag_info, decode, read_messages
 from ..bagio.samples import EPISODE_TOPIC
-from ..cli.sim_cmd import OBJECT_POSES_TOPIC, record_demonstrations
+from ..cli.sim_cmd import OBJECT_POSES_TOPIC, camera_topic, record_demonstrations
 from ..core.embodiment import Embodiment
 from ..core.errors import DimensionError
 from ..core.protocols import Episode
@@ -54,28 +54,44 @@ def demo_bag(cache: Path, task: str, episodes: int, seed: int, embodiment: Embod
     return path
 
 
-def load_demos(path: Path, embodiment: Embodiment) -> list[Episode]:
+def load_demos(path: Path, embodiment: Embodiment, cameras: Sequence[str] = ()) -> list[Episode]:
     """A demonstrations bag as episodes with one state per action and the context features per action
-    (tcp positions by forward kinematics of the recorded joint states, object poses, phase)."""
+    (tcp positions by forward kinematics of the recorded joint states, object poses, phase), and with
+    `cameras` the frames recorded at each action (the bag must hold them: `fan_ros sim demos --cameras`)."""
     from sim_bridge.world import BimanualWorld
 
     with BimanualWorld(0, "empty", renderer="tiny") as kinematics:
-        return _load_demos(path, embodiment, kinematics)
+        return _load_demos(path, embodiment, kinematics, tuple(cameras))
 
 
-def _load_demos(path: Path, embodiment: Embodiment, kinematics) -> list[Episode]:
+def _load_demos(path: Path, embodiment: Embodiment, kinematics, cameras: tuple[str, ...] = ()) -> list[Episode]:
     path = Path(path)
     meta = bag_info(path).metadata.get("fan_ros", {})
     horizon = int(meta.get("horizon", 0))
     objects = meta.get("objects")
     if not horizon or objects is None:
         raise DimensionError(f"{path}: not a `fan_ros sim demos` bag (metadata lacks horizon/objects)")
+    missing = [c for c in cameras if c not in meta.get("cameras", [])]
+    if missing:
+        raise DimensionError(f"{path}: holds no frames of camera(s) {missing} (recorded: {meta.get('cameras', [])}); "
+                             "record it with `fan_ros sim demos --cameras ...`")
+    topics = {camera_topic(c): i for i, c in enumerate(cameras)}
     markers, pose_times, poses = [], [], []
-    for raw in read_messages(path, [EPISODE_TOPIC, OBJECT_POSES_TOPIC]):
+    frames: list[list[np.ndarray]] = [[] for _ in cameras]
+    frame_times: list[list[int]] = [[] for _ in cameras]
+    for raw in read_messages(path, [EPISODE_TOPIC, OBJECT_POSES_TOPIC, *topics]):
         if raw.topic == EPISODE_TOPIC:
             markers.append(raw.log_time_ns)
             continue
         msg = decode(raw)
+        if raw.topic in topics:
+            i = topics[raw.topic]
+            if msg.encoding != "rgb8" or len(msg.data) != msg.height * msg.width * 3:
+                raise DimensionError(f"{path}: {raw.topic}: expected rgb8 frames, got {msg.encoding} "
+                                     f"{msg.width}x{msg.height} with {len(msg.data)} bytes")
+            frames[i].append(np.asarray(msg.data, dtype=np.uint8).reshape(msg.height, msg.width, 3))
+            frame_times[i].append(raw.log_time_ns)
+            continue
         pose_times.append(raw.log_time_ns)
         poses.append([[p.position.x, p.position.y, p.position.z, p.orientation.x, p.orientation.y,
                        p.orientation.z, p.orientation.w] for p in msg.poses])
@@ -92,8 +108,18 @@ def _load_demos(path: Path, embodiment: Embodiment, kinematics) -> list[Episode]
                                  f"{len(episode.actions)} actions")
         tcp = np.stack([kinematics.forward_kinematics(arm, episode.states[:, embodiment.arm_slice(arm)])
                         for arm in ("left", "right")], axis=1)
+        images = None
+        if cameras:
+            per_camera = []
+            for camera, times, stack in zip(cameras, frame_times, frames):
+                mine = np.searchsorted(np.asarray(markers), np.asarray(times), side="right") - 1 == index
+                if mine.sum() != len(episode.actions):
+                    raise DimensionError(f"{path}: episode {index} has {int(mine.sum())} frames of {camera} for "
+                                         f"{len(episode.actions)} actions")
+                per_camera.append(np.stack([f for f, m in zip(stack, mine) if m]))
+            images = np.stack(per_camera, axis=1)
         out.append(Episode(episode.task, episode.actions, episode.states, episode.source,
-                           context_rows(tcp, rows, horizon)))
+                           context_rows(tcp, rows, horizon), images))
     return out
 
 

@@ -1,7 +1,7 @@
 """Scoring a learned policy on a simulated task: rollouts through the deployment pipeline.
 
 The controller is the policy node's path in miniature: normalize the measured state with the evaluation
-statistics, add the context and the task, sample an action chunk, and turn each normalized action into joint
+statistics, add the context and the task (and, for a policy with an image encoder, the cameras' frames), sample an action chunk, and turn each normalized action into joint
 targets with `ActionPipeline` (denormalize, single-arm clamp, per-step delta and joint limits), the same code
 the `policy` node runs. It replans every `execute` control steps (open-loop chunk execution in between).
 """
@@ -17,7 +17,7 @@ from ..core.deploy import ActionPipeline, SafetyCounters
 from ..core.embodiment import Embodiment
 from ..core.errors import NonFiniteError
 from ..core.stats_file import NormStats
-from ..policy.features import encode_observations
+from ..policy.features import encode_observations, prepare_images
 from ..policy.train import Learner
 from .context import context_row
 
@@ -59,7 +59,12 @@ class PolicyController:
             context = context_row(tcp, self.world.object_poses(), self.objects, int(obs["step"]), self.task.horizon)
             x = encode_observations(self.learner.spec, self.pipeline.normalize_state(measured)[None, :],
                                     context[None, :], self.task.name)
-            self.chunk = self.learner.act(x, self.generator)[0]
+            images = None
+            if self.learner.spec.cameras:  # what the sim bridge would publish, rendered at the encoder's size
+                size = self.learner.spec.image_size
+                images = prepare_images(self.learner.spec, {c: self.world.render(c.removeprefix("cam_"), size, size)
+                                                            for c in self.learner.spec.cameras})
+            self.chunk = self.learner.act(x, self.generator, images)[0]
             self.index = 0
         normalized = self.chunk[self.index]
         self.index += 1

@@ -45,3 +45,26 @@ def test_policy_drives_the_simulated_arms_under_the_served_statistics(launch, pr
     assert 0.0 <= scores[-1].data <= 100.0
     status, kv = diagnostics_of(probe, diagnostics, predicate=lambda s: s.message == "acting" or "outside" in s.message)
     assert kv["fingerprint"] == fingerprint and int(kv["ticks"]) > 0
+
+
+def test_a_policy_with_an_image_encoder_acts_on_the_simulated_cameras(launch, probe, vision_checkpoint):
+    """The deployable policy's image option through the real pipeline: the node subscribes to the cameras the
+    checkpoint sees (no `cameras` parameter given) and acts on the sim bridge's frames, resized to 32 px."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from fan_ros_msgs.msg import HybridAction
+
+    from fan_ros.core.stats_file import NormStats
+    from fan_ros.ros import qos
+
+    fingerprint = NormStats.load(SAMPLE).fingerprint
+    actions = probe.collect(HybridAction, "fan/action", qos.ACTION)
+    diagnostics = probe.collect(DiagnosticArray, "diagnostics", qos.DIAGNOSTICS)
+    launch("fan_ros.nodes.stats_server", "-p", f"stats_file:={SAMPLE}")
+    launch("fan_ros.nodes.policy", "-p", f"checkpoint:={vision_checkpoint}", "-p", "use_sim_time:=true")
+    launch("sim_bridge.node", "-p", "task:=press_button", "-p", "seed:=3", "-p", "camera_width:=64", "-p", "camera_height:=64",
+           "-p", "camera_rate_hz:=15.0")
+    probe.spin_until(lambda: len(actions) >= 20, 90, "20 actions from the policy with an image encoder")
+    assert {a.stats_fingerprint for a in actions} == {fingerprint}
+    assert all(np.all(np.isfinite(a.values)) for a in actions)
+    status, kv = diagnostics_of(probe, diagnostics, predicate=lambda s: s.message == "acting" or "outside" in s.message)
+    assert kv["fingerprint"] == fingerprint

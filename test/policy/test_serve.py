@@ -73,6 +73,18 @@ def test_a_bad_observation_comes_back_as_a_text_frame_and_the_server_keeps_servi
     assert again.infer(observation(np.zeros(14)))["actions"].shape == (4, 14)
 
 
+def test_a_policy_with_an_image_encoder_is_served_from_openpi_frames(fan_serve, vision_checkpoint):
+    """openpi sends CHW frames under its camera keys (cam_high = our cam_head); the encoder gets them as ours."""
+    server = fan_serve(vision_checkpoint)
+    client = WebsocketClientPolicy(host=server.url)
+    rng = np.random.default_rng(1)
+    frames = {c: rng.integers(0, 256, (3, 48, 48), dtype=np.uint8) for c in ("cam_high", "cam_right_wrist")}
+    reply = client.infer({"state": np.zeros(14), "images": frames, "prompt": "press_button"})
+    assert reply["actions"].shape == (8, 14) and np.all(np.isfinite(reply["actions"]))
+    with pytest.raises(RuntimeError, match="cam_right_wrist"):
+        client.infer({"state": np.zeros(14), "images": {"cam_high": frames["cam_high"]}, "prompt": "press_button"})
+
+
 def test_refused_configurations(mlp, tmp_path, stats):
     from fan_ros.core.stats_file import NormStats
 
