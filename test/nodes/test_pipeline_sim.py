@@ -5,6 +5,14 @@ import numpy as np
 from test_policy import SAMPLE, checkpoint, diagnostics_of  # noqa: F401  (the session checkpoint fixture)
 
 
+def launch_pipeline(launch, checkpoint, camera_size: int, camera_rate_hz: float) -> None:
+    """stats_server (the sample q(C)), policy on sim time, and the sim bridge with press_button, seed 3."""
+    launch("fan_ros.nodes.stats_server", "-p", f"stats_file:={SAMPLE}")
+    launch("fan_ros.nodes.policy", "-p", f"checkpoint:={checkpoint}", "-p", "use_sim_time:=true")
+    launch("sim_bridge.node", "-p", "task:=press_button", "-p", "seed:=3", "-p", f"camera_width:={camera_size}",
+           "-p", f"camera_height:={camera_size}", "-p", f"camera_rate_hz:={camera_rate_hz}")
+
+
 def test_policy_drives_the_simulated_arms_under_the_served_statistics(launch, probe, checkpoint):  # noqa: F811
     from diagnostic_msgs.msg import DiagnosticArray
     from fan_ros_msgs.msg import HybridAction
@@ -22,10 +30,7 @@ def test_policy_drives_the_simulated_arms_under_the_served_statistics(launch, pr
     images = probe.collect(Image, "cam_head/color/image_raw", qos.IMAGE)
     scores = probe.collect(Float64, "sim/score", qos.LATCHED)
     diagnostics = probe.collect(DiagnosticArray, "diagnostics", qos.DIAGNOSTICS)
-    launch("fan_ros.nodes.stats_server", "-p", f"stats_file:={SAMPLE}")
-    launch("fan_ros.nodes.policy", "-p", f"checkpoint:={checkpoint}", "-p", "use_sim_time:=true")
-    launch("sim_bridge.node", "-p", "task:=press_button", "-p", "seed:=3", "-p", "camera_width:=96", "-p", "camera_height:=96",
-           "-p", "camera_rate_hz:=10.0")
+    launch_pipeline(launch, checkpoint, camera_size=96, camera_rate_hz=10.0)
     # commands travel on their own topic: wait for them too instead of assuming they arrive with the actions
     probe.spin_until(lambda: len(actions) >= 45 and len(commands) >= 45 and len(states) >= 200 and images, 60,
                      "45 policy actions and joint commands, 200 joint states and an image from the simulator")
@@ -59,10 +64,7 @@ def test_a_policy_with_an_image_encoder_acts_on_the_simulated_cameras(launch, pr
     fingerprint = NormStats.load(SAMPLE).fingerprint
     actions = probe.collect(HybridAction, "fan/action", qos.ACTION)
     diagnostics = probe.collect(DiagnosticArray, "diagnostics", qos.DIAGNOSTICS)
-    launch("fan_ros.nodes.stats_server", "-p", f"stats_file:={SAMPLE}")
-    launch("fan_ros.nodes.policy", "-p", f"checkpoint:={vision_checkpoint}", "-p", "use_sim_time:=true")
-    launch("sim_bridge.node", "-p", "task:=press_button", "-p", "seed:=3", "-p", "camera_width:=64", "-p", "camera_height:=64",
-           "-p", "camera_rate_hz:=15.0")
+    launch_pipeline(launch, vision_checkpoint, camera_size=64, camera_rate_hz=15.0)
     probe.spin_until(lambda: len(actions) >= 20, 90, "20 actions from the policy with an image encoder")
     assert {a.stats_fingerprint for a in actions} == {fingerprint}
     assert all(np.all(np.isfinite(a.values)) for a in actions)
