@@ -2,8 +2,9 @@
 
 1. calibrate: the sim bridge (two PiPER-X arms, four cameras), `calibrate` recording, and `teleop` walking the
    scripted calibration routine through calibrate's services; calibrate freezes q(C) into a stats file;
-2. a policy: expert demonstrations of a task from the simulator, behaviour cloning under the frozen q(C)
-   (the checkpoint carries its fingerprint);
+2. a policy: expert demonstrations of a task from the simulator with camera frames, behaviour cloning of a
+   policy that sees the joint state and two cameras (image encoder, flow head) under the frozen q(C) (the
+   checkpoint carries its fingerprint);
 3. deploy: the bridge with the task, `stats_server` serving the frozen file, `policy` acting at 30 Hz; the
    task's rubric scores each rollout.
 Every node records its MCAP; everything lands in a fresh build/demo/<time>/. The offline path on the sample
@@ -24,6 +25,9 @@ from .ros.processes import NodeProcess, SideNode, ros_env, ros_params
 
 ROOT = Path(__file__).resolve().parents[1]
 TASK = "press_button"
+#: What the demo's policy sees besides the joint state, and at what frame size.
+POLICY_CAMERAS = ("cam_head", "cam_right_wrist")
+POLICY_IMAGE_SIZE = 32
 
 
 class Processes:
@@ -83,7 +87,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("-o", "--output", help="output folder (default: build/demo/<time>)")
     parser.add_argument("--duration-scale", type=float, default=0.6, help="speed of the calibration routine (<1 faster)")
     parser.add_argument("--rollouts", type=int, default=2, help="policy rollouts to score")
-    parser.add_argument("--demos", type=int, default=20, help="expert demonstrations to train on")
+    parser.add_argument("--demos", type=int, default=30, help="expert demonstrations to train on")
+    parser.add_argument("--steps", type=int, default=3000, help="optimizer steps of the policy's training")
     args = parser.parse_args(argv)
     started = time.monotonic()
     out = Path(args.output) if args.output else ROOT / "build" / "demo" / _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
@@ -118,20 +123,27 @@ def main(argv: list[str] | None = None) -> int:
         print(f"froze {stats_file}: {stats.fingerprint} from {stats.provenance.get('action_samples')} action samples "
               f"of {len(stats.provenance.get('bags', []))} trajectories ({time.monotonic() - started:.0f} s so far)")
 
-        step(f"2. a policy for {TASK}: {args.demos} expert demonstrations, behaviour cloning under q(C)")
+        step(f"2. a policy for {TASK}: {args.demos} expert demonstrations with {', '.join(POLICY_CAMERAS)} frames, "
+             f"behaviour cloning under q(C)")
         from .cli.main import main as fan_ros
 
-        if fan_ros(["sim", "demos", "--task", TASK, "-n", str(args.demos), "-o", str(out / "demos")]) != 0:
+        if fan_ros(["sim", "demos", "--task", TASK, "-n", str(args.demos), "-o", str(out / "demos"),
+                    "--cameras", ",".join(POLICY_CAMERAS), "--image-size", str(POLICY_IMAGE_SIZE)]) != 0:
             raise SystemExit("demo: recording expert demonstrations failed")
-        from .bagio.dataset import load_episodes
         from .config import load_embodiment
+        from .policy.features import ObservationSpec
         from .policy.train import TrainConfig, train_bc
+        from .study.demos import load_demos
 
-        episodes = load_episodes(out / "demos" / f"{TASK}.mcap", load_embodiment(), at_actions=True)
+        episodes = load_demos(out / "demos" / f"{TASK}.mcap", load_embodiment(), POLICY_CAMERAS)
         checkpoint = out / "policy" / TASK
-        _, loss = train_bc(episodes, stats, TrainConfig(head="mlp", chunk=4, steps=1500), stats.protocol, str(checkpoint),
-                           tasks=(TASK,), single_arm=True)
-        print(f"trained {checkpoint} (loss {loss:.4f}) under {stats.fingerprint}")
+        # the deployable policy: joint state + the cameras through the image encoder (the button's place varies
+        # with the seed and only the cameras show it), flow head
+        spec = ObservationSpec(len(stats.state.names), tasks=(TASK,), cameras=POLICY_CAMERAS, image_size=POLICY_IMAGE_SIZE)
+        _, loss = train_bc(episodes, stats, TrainConfig(head="flow", chunk=8, hidden=128, layers=3, batch_size=128,
+                                                        steps=args.steps), stats.protocol, str(checkpoint),
+                           tasks=(TASK,), single_arm=True, spec=spec)
+        print(f"trained {checkpoint} (loss {loss:.4f}, {args.steps} steps) under {stats.fingerprint}")
 
         step(f"3. deployment: stats_server + policy on {TASK} in the simulator, {args.rollouts} rollouts")
         from sim_bridge.tasks import get_task
@@ -156,7 +168,9 @@ def main(argv: list[str] | None = None) -> int:
                 watcher.spin_for(0.2)
             watcher.spin_for(1.5)
             watcher.sim_time = 0.0  # after the spins above drained any /clock left over from an earlier bridge
-            bridge = procs.start(f"sim_bridge_rollout{rollout}", "sim_bridge.node", task=TASK, seed=seed, record_dir=record, **cameras)
+            # frames often enough that the policy's cameras never go stale (it holds when they do)
+            bridge = procs.start(f"sim_bridge_rollout{rollout}", "sim_bridge.node", task=TASK, seed=seed, record_dir=record,
+                                 **{**cameras, "camera_rate_hz": 15.0})
             deadline = time.monotonic() + 120
             while watcher.sim_time < horizon + 0.5:
                 procs.check_alive(bridge, server, policy)
