@@ -61,7 +61,9 @@ def test_scripted_calibration_drives_calibrate_to_a_frozen_stats_file(launch, pr
     # commands stayed inside the joint limits; single-arm actions clamp the left arm
     sent = np.array([list(m.position) for m in commands])
     right = embodiment.arm_slice("right")
-    assert len(sent) > 400 and np.all(sent >= embodiment.lower_limits[right]) and np.all(sent <= embodiment.upper_limits[right])
+    played = sum(len(t.positions) for t in calibration_routine(embodiment, duration_scale=0.1))  # at 30 Hz
+    assert len(sent) >= 0.8 * played  # (a loaded machine may drop a few on the way to the probe)
+    assert np.all(sent >= embodiment.lower_limits[right]) and np.all(sent <= embodiment.upper_limits[right])
     assert any(np.all(np.array(a.values[:7]) == 0.0) for a in actions) and any(np.any(np.array(a.values[:7]) != 0.0) for a in actions)
     assert all(not a.normalized and list(a.names) == list(embodiment.names) for a in actions)
 
