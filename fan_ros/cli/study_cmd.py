@@ -48,7 +48,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--jobs", type=int, help="worker processes (default 2)")
     p.add_argument("--cache", help="folder for the demonstration bags (default build/study/cache)")
     p.add_argument("--out", default="build/study/latest", help="results folder (default build/study/latest)")
-    p.add_argument("--report", metavar="RESULTS_JSON", help="only re-derive results.md and plots from this file")
+    p.add_argument("--report", metavar="RESULTS_JSON", nargs="+",
+                   help="only re-derive results.md and plots from this file (written beside it); several files of "
+                   "one study (e.g. one seed each) are merged into --out/results.json first")
     p.set_defaults(func=cmd_study)
 
     p = sub.add_parser("train", help="train one task's policy from a demonstrations bag under a stats file",
@@ -125,16 +127,26 @@ def _write_report(results: dict, out: Path, command: str) -> None:
 def cmd_study(args: argparse.Namespace) -> int:
     from ..study.report import recompute
 
+    from ..study.runner import run_study, write_results
+
     if args.report:
-        path = Path(args.report)
-        results = read_json(path, missing="no such study results file")
-        if not isinstance(results, dict) or results.get("format") != "fan_ros/study@1":
-            raise FanError(f"{path}: not a fan_ros study results file (format fan_ros/study@1 expected)")
+        parts = []
+        for name in args.report:
+            results = read_json(Path(name), missing="no such study results file")
+            if not isinstance(results, dict) or results.get("format") != "fan_ros/study@1":
+                raise FanError(f"{name}: not a fan_ros study results file (format fan_ros/study@1 expected)")
+            parts.append(results)
+        if len(parts) == 1:
+            results, out = parts[0], Path(args.report[0]).parent
+        else:
+            from ..study.report import merge_results
+
+            results, out = merge_results(parts, args.report), Path(args.out)
+            print(f"merged {len(parts)} results files into {write_results(results, out)}")
         for run in results["runs"]:
             run.update(recompute(run))
-        _write_report(results, path.parent, results.get("command", ""))
+        _write_report(results, out, results.get("command", ""))
         return 0
-    from ..study.runner import run_study, write_results
 
     config = _config(args)
     command = "fan_ros study " + " ".join(shlex.quote(a) for a in sys.argv[2:]) if sys.argv[1:2] == ["study"] else ""

@@ -13,7 +13,7 @@ import numpy as np
 from ..core import metrics
 from ..core.errors import FanError
 
-__all__ = ["recompute", "summarize", "markdown", "plot", "PAPER_TABLE"]
+__all__ = ["recompute", "merge_results", "summarize", "markdown", "plot", "PAPER_TABLE"]
 
 #: The paper's averages (Table: overall performance, and Fig. task-order sensitivity) for comparison.
 PAPER_TABLE = {
@@ -30,6 +30,57 @@ def recompute(run: Mapping[str, Any]) -> dict[str, float | None]:
     return {"AS": metrics.average_score(run["scores"]),
             "BWT": metrics.backward_transfer(run["scores"]) if k > 1 else None,
             "FWT": metrics.forward_transfer(run["scores"], run["single_task"]) if k > 1 else None}
+
+
+#: Config entries that may differ between results files that are merged (what a split run varies).
+_MERGEABLE_CONFIG = ("seeds", "protocols", "jobs")
+
+
+def merge_results(parts: Sequence[Mapping[str, Any]], sources: Sequence[str]) -> dict[str, Any]:
+    """One results dict from several `fan_ros study` runs of the same study (e.g. seed 0 on one day, seed 1 on
+    another): the runs and single-task references are concatenated; everything that decides what a score
+    means (simulator, q(C), streams, demonstrations, rollouts, training) must be identical, and no (stream,
+    protocol, seed) or (task, seed) may appear twice. `sources` name the parts in error messages."""
+    if len(parts) < 2:
+        raise FanError("merge: give at least two results files")
+    first, name = parts[0], sources[0]
+    fixed = {k: v for k, v in first["config"].items() if k not in _MERGEABLE_CONFIG}
+    for part, source in zip(parts[1:], sources[1:]):
+        for key in ("format", "simulator", "calibration_fingerprint"):
+            if part.get(key) != first.get(key):
+                raise FanError(f"merge: {source} has {key} {part.get(key)!r}, {name} has {first.get(key)!r}")
+        other = {k: v for k, v in part["config"].items() if k not in _MERGEABLE_CONFIG}
+        for key in sorted(set(fixed) | set(other)):
+            if fixed.get(key) != other.get(key):
+                raise FanError(f"merge: config '{key}' differs: {source} has {other.get(key)!r}, {name} has {fixed.get(key)!r}")
+    runs, single, seen_runs, seen_single = [], [], {}, {}
+    for part, source in zip(parts, sources):
+        for run in part["runs"]:
+            key = (run["stream"], run["protocol"], run["seed"])
+            if key in seen_runs:
+                raise FanError(f"merge: run {key} is in both {seen_runs[key]} and {source}")
+            seen_runs[key] = source
+            runs.append(run)
+        for entry in part.get("single_task", []):
+            key = (entry["task"], entry["seed"])
+            if key in seen_single:
+                raise FanError(f"merge: single-task reference {key} is in both {seen_single[key]} and {source}")
+            seen_single[key] = source
+            single.append(entry)
+    rates = [st["samples_per_second"] for r in runs for st in r.get("stages", [])]
+    merged = dict(first)
+    merged["config"] = {**first["config"],
+                        "seeds": sorted({s for p in parts for s in p["config"]["seeds"]}),
+                        "protocols": list(dict.fromkeys(x for p in parts for x in p["config"]["protocols"]))}
+    merged["runs"], merged["single_task"] = runs, single
+    merged["timing"] = {"wall_seconds": float(sum(p.get("timing", {}).get("wall_seconds", 0.0) for p in parts)),
+                        "demo_seconds": float(sum(p.get("timing", {}).get("demo_seconds", 0.0) for p in parts)),
+                        "training_samples_per_second_median": float(np.median(rates)) if rates else None,
+                        "jobs": first.get("timing", {}).get("jobs"), "cpus": first.get("timing", {}).get("cpus"),
+                        "parts": [dict(p.get("timing", {}), source=src) for p, src in zip(parts, sources)]}
+    merged["command"] = " + ".join(p.get("command", "") or src for p, src in zip(parts, sources))
+    merged["merged_from"] = list(sources)
+    return merged
 
 
 def _mean_std(values: Sequence[float]) -> tuple[float, float]:

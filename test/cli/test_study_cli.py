@@ -79,6 +79,37 @@ def test_quick_study_report_tables_and_plots_are_derived_from_the_json(quick_stu
     assert "| FAN | 0.0 |" in (tmp_path / "results.md").read_text()
 
 
+def test_results_of_two_runs_of_one_study_merge_into_one_report(quick_study, tmp_path):
+    """Seeds run separately (seed 0 one day, seed 1 the next) report together; a file of another study or a
+    run present twice is refused."""
+    from conftest import run_fan_ros
+
+    _, results, _ = quick_study
+    second = json.loads(json.dumps(results))
+    second["config"]["seeds"] = [1]
+    for run in second["runs"]:
+        run["seed"] = 1
+        run["scores"] = [[100.0 if v is not None else None for v in row] for row in run["scores"]]
+    for entry in second["single_task"]:
+        entry["seed"] = 1
+    (tmp_path / "a.json").write_text(json.dumps(results))
+    (tmp_path / "b.json").write_text(json.dumps(second))
+    code, stdout, stderr = run_fan_ros("study", "--report", tmp_path / "a.json", tmp_path / "b.json", "--out", tmp_path / "merged")
+    assert code == 0, stderr
+    merged = json.loads((tmp_path / "merged" / "results.json").read_text())
+    assert merged["config"]["seeds"] == [0, 1] and len(merged["runs"]) == 2 * len(results["runs"])
+    assert len(merged["single_task"]) == 2 * len(results["single_task"]) and merged["merged_from"][1].endswith("b.json")
+    fan = [r for r in merged["runs"] if r["stream"] == "Q-1" and r["protocol"] == "FAN"]
+    mean = (metrics.average_score(fan[0]["scores"]) + 100.0) / 2  # seed 1 scored 100 everywhere
+    assert f"| FAN | {mean:.1f} ±" in (tmp_path / "merged" / "results.md").read_text()
+    code, _, stderr = run_fan_ros("study", "--report", tmp_path / "a.json", tmp_path / "a.json", "--out", tmp_path / "twice")
+    assert code == 2 and "in both" in stderr
+    second["config"]["demos"] = 99
+    (tmp_path / "c.json").write_text(json.dumps(second))
+    code, _, stderr = run_fan_ros("study", "--report", tmp_path / "a.json", tmp_path / "c.json", "--out", tmp_path / "other")
+    assert code == 2 and "'demos'" in stderr and "c.json" in stderr
+
+
 def test_study_refuses_unknown_tasks_and_bad_options(tmp_path):
     from conftest import run_fan_ros
 
