@@ -39,7 +39,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seeds", help="comma-separated study seeds (default 0,1)")
     p.add_argument("--demos", type=int, help="expert demonstrations per task (default 40)")
     p.add_argument("--rollouts", type=int, help="rollouts per (checkpoint, task) score (default 10)")
-    p.add_argument("--steps", type=int, help="optimizer steps per stage and per single-task reference (default 12000)")
+    p.add_argument("--steps", type=int, help="optimizer steps per stage and per single-task reference (default 5000)")
     p.add_argument("--head", choices=("flow", "mlp"), help="action head: flow matching (default) or MSE regression")
     p.add_argument("--hidden", type=int, help="hidden width of the policy network (default 128)")
     p.add_argument("--layers", type=int, help="residual blocks / hidden layers (default 3)")

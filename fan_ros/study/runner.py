@@ -55,7 +55,9 @@ class StudyConfig:
     seeds: Sequence[int] = (0, 1)
     demos: int = 40  # expert demonstrations per task
     rollouts: int = 10  # per (checkpoint, task) score
-    train: TrainConfig = TrainConfig(head="flow", chunk=8, hidden=128, layers=3, steps=12000, batch_size=256)
+    # 5000 steps per stage: one seed of the full study in ~70 min on 2 cores (bench/results/study); 12000 steps
+    # train better policies (single-task push_box 82 vs 18, hang_cup 64 vs 0) at 2.4x the time
+    train: TrainConfig = TrainConfig(head="flow", chunk=8, hidden=128, layers=3, steps=5000, batch_size=256)
     execute: int = 4  # control steps of each predicted chunk executed before replanning
     calibration: str = "sim"  # "sim": the scripted calibration routine played in the simulator; or a stats file
     ablation_streams: Sequence[str] = ABLATION_STREAMS
