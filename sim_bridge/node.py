@@ -69,7 +69,7 @@ from fan_ros.ros.recorder import NodeRecorder
 
 from .scenes import DEFAULT_SCENE, SCENES
 from .tasks import TASKS, get_task
-from .world import ARMS, CAMERAS, JOINT_NAMES, PHYSICS_HZ, BimanualWorld
+from .world import ARMS, CAMERAS, JOINT_NAMES, PHYSICS_HZ, BimanualWorld, camera_namespace
 
 __all__ = ["SimBridgeNode", "main", "Schedule"]
 
@@ -219,7 +219,7 @@ class SimBridgeNode(Node):
         self._cameras: dict[str, tuple] = {}
         if self._camera_schedule is not None:
             for cam in CAMERAS:
-                base = f"cam_{cam}/color"
+                base = f"{camera_namespace(cam)}/color"
                 info = self._camera_info(cam)
                 self._cameras[cam] = (self.create_publisher(Image, f"{base}/image_raw", qos.IMAGE),
                                       self.create_publisher(CameraInfo, f"{base}/camera_info", qos.IMAGE),
@@ -280,7 +280,7 @@ class SimBridgeNode(Node):
     def _camera_info(self, cam: str) -> CameraInfo:
         k = self.world.intrinsics(cam)
         info = CameraInfo()
-        info.header.frame_id = f"cam_{cam}_color_optical_frame"
+        info.header.frame_id = f"{camera_namespace(cam)}_color_optical_frame"
         info.width, info.height = k.width, k.height
         info.distortion_model = "plumb_bob"
         info.d = [0.0] * 5

@@ -122,6 +122,19 @@ CAMERAS: dict[str, CameraSpec] = {
 }
 
 
+def camera_namespace(camera: str) -> str:
+    """The ROS namespace a simulated camera publishes under (cam_head/color/image_raw for "head")."""
+    return f"cam_{camera}"
+
+
+def camera_of_namespace(namespace: str) -> str:
+    """The simulated camera behind a namespace (inverse of camera_namespace); an unknown one raises SimError."""
+    camera = namespace.removeprefix("cam_")
+    if namespace == camera or camera not in CAMERAS:
+        raise SimError(f"unknown camera {namespace!r}; the simulator has {sorted(camera_namespace(c) for c in CAMERAS)}")
+    return camera
+
+
 def _flush_c_stdio() -> None:
     try:
         import ctypes

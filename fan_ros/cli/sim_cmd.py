@@ -106,7 +106,7 @@ def write_demonstrations(path: Path, task, trajectories: Sequence, embodiment, *
     the joint targets the demonstrator meant at each step of episode i (the recorded action), where the robot
     executed a perturbed version (see record_demonstrations); by default the recorded action is what was sent."""
     from sim_bridge.tasks import control_step
-    from sim_bridge.world import ARMS, JOINT_NAMES, STEP_NS
+    from sim_bridge.world import ARMS, JOINT_NAMES, STEP_NS, camera_namespace
 
     from ..bagio.samples import EPISODE_TOPIC
     from ..bagio.typestore import fan_typestore
@@ -121,7 +121,7 @@ def write_demonstrations(path: Path, task, trajectories: Sequence, embodiment, *
     Image = types["sensor_msgs/msg/Image"]
     objects = scene_object_names(task.scene)
     rendered = sorted(trajectories[0].images[0]) if trajectories and trajectories[0].images else []
-    cameras = [f"cam_{c}" for c in rendered]  # the namespaces the sim bridge publishes them under
+    cameras = [camera_namespace(c) for c in rendered]  # the namespaces the sim bridge publishes them under
     names = list(embodiment.names)
     width = len(JOINT_NAMES)
     meta = {
@@ -209,7 +209,7 @@ def record_demonstrations(task_name: str, episodes: int, seed: int, path: Path, 
     ones; `cameras` are rendered at image_size x image_size at every control step and recorded too.
     Returns (path, expert scores)."""
     from sim_bridge.tasks import get_task, rollout
-    from sim_bridge.world import CAMERAS, BimanualWorld
+    from sim_bridge.world import BimanualWorld, camera_of_namespace
 
     from ..core.errors import FanError
 
@@ -221,17 +221,17 @@ def record_demonstrations(task_name: str, episodes: int, seed: int, path: Path, 
     started = time.monotonic()
     if not noise >= 0:
         raise FanError(f"--noise must be >= 0 rad, got {noise}")
-    unknown = [c for c in cameras if c.removeprefix("cam_") not in CAMERAS or not c.startswith("cam_")]
-    if unknown:
-        raise FanError(f"--cameras: unknown camera(s) {unknown}; the simulator has {sorted(f'cam_{c}' for c in CAMERAS)}")
+    try:
+        rendered = tuple(camera_of_namespace(c) for c in cameras)
+    except FanError as exc:
+        raise FanError(f"--cameras: {exc}") from exc
     if cameras and not 16 <= image_size <= 512:
         raise FanError(f"--image-size must be 16..512 pixels, got {image_size}")
     trajectories, commands = [], []
     with BimanualWorld(seed, task.scene, renderer="tiny", camera_width=image_size, camera_height=image_size) as world:
         for i in range(episodes):
             demonstrator = NoisyExpert(task, world, noise, seed + i, embodiment)
-            score, traj = rollout(world, task, seed + i, demonstrator, record_states=True,
-                                  cameras=tuple(c.removeprefix("cam_") for c in cameras))
+            score, traj = rollout(world, task, seed + i, demonstrator, record_states=True, cameras=rendered)
             trajectories.append(traj)
             commands.append(np.array(demonstrator.intended))
             log(f"episode {i:3d}  seed {seed + i:5d}  score {score:5.1f}  ({traj.steps} steps; "

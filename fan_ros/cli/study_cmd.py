@@ -126,8 +126,7 @@ def _write_report(results: dict, out: Path, command: str) -> None:
 
 def cmd_study(args: argparse.Namespace) -> int:
     from ..study.report import recompute
-
-    from ..study.runner import run_study, write_results
+    from ..study.runner import write_results
 
     if args.report:
         parts = []
@@ -147,6 +146,7 @@ def cmd_study(args: argparse.Namespace) -> int:
             run.update(recompute(run))
         _write_report(results, out, results.get("command", ""))
         return 0
+    from ..study.runner import run_study
 
     config = _config(args)
     command = "fan_ros study " + " ".join(shlex.quote(a) for a in sys.argv[2:]) if sys.argv[1:2] == ["study"] else ""

@@ -20,7 +20,7 @@ from ..core.protocols import Episode
 from ..core.stats_file import NormStats
 from .checkpoint import CheckpointMetadata, save_checkpoint
 from .features import ObservationSpec, episode_arrays, episode_images
-from .models import HEADS, FlowMatchingPolicy, ImageEncoder, MlpPolicy, VisionPolicy
+from .models import HEADS, build_model
 
 __all__ = ["TrainConfig", "Learner", "FitReport", "train_bc", "save_learner"]
 
@@ -67,14 +67,13 @@ class Learner:
     def __init__(self, spec: ObservationSpec, config: TrainConfig, action_dim: int = 14) -> None:
         torch.manual_seed(config.seed)
         self.spec, self.config = spec, config
-        encoder = ImageEncoder(len(spec.cameras), spec.image_size) if spec.cameras else None
-        width = spec.dim + (encoder.cameras * encoder.features if encoder else 0)
-        if config.head == "flow":
-            head: torch.nn.Module = FlowMatchingPolicy(width, action_dim, config.chunk, config.hidden,
-                                                       config.layers, config.integration_steps, config.prediction)
-        else:
-            head = MlpPolicy(width, action_dim, config.chunk, config.hidden, config.layers)
-        self.model: torch.nn.Module = VisionPolicy(head, encoder) if encoder else head
+        # the same constructor a checkpoint's metadata goes through, so training and loading build one model
+        model_config: dict[str, Any] = {"kind": config.head, "state_dim": spec.dim, "action_dim": action_dim,
+                                        "chunk": config.chunk, "hidden": config.hidden, "layers": config.layers,
+                                        "integration_steps": config.integration_steps, "prediction": config.prediction}
+        if spec.cameras:
+            model_config["vision"] = {"cameras": len(spec.cameras), "image_size": spec.image_size}
+        self.model: torch.nn.Module = build_model(model_config)
         self.optimizer = torch.optim.AdamW(self.model.parameters(), lr=config.lr)
         self.generator = torch.Generator().manual_seed(config.seed)
         self.rng = np.random.default_rng(config.seed)

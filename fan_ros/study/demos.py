@@ -98,8 +98,15 @@ def _load_demos(path: Path, embodiment: Embodiment, kinematics, cameras: tuple[s
     episodes = load_episodes(path, embodiment, at_actions=True)
     if len(markers) != len(episodes):
         raise DimensionError(f"{path}: {len(markers)} episode markers but {len(episodes)} episodes")
-    which = np.searchsorted(np.asarray(markers), np.asarray(pose_times), side="right") - 1
+    def episode_of(times: list[int]) -> np.ndarray:
+        """The episode each message belongs to: the last episode marker at or before it."""
+        return np.searchsorted(np.asarray(markers), np.asarray(times), side="right") - 1
+
+    which = episode_of(pose_times)
     pose_array = np.asarray(poses, dtype=np.float64).reshape(len(poses), len(objects), 7)
+    # per camera: all its frames as one array and the episode of each
+    camera_frames = [(camera, np.stack(stack) if stack else np.zeros((0, 1, 1, 3), np.uint8), episode_of(times))
+                     for camera, stack, times in zip(cameras, frames, frame_times)]
     out = []
     for index, episode in enumerate(episodes):
         rows = pose_array[which == index]
@@ -111,12 +118,12 @@ def _load_demos(path: Path, embodiment: Embodiment, kinematics, cameras: tuple[s
         images = None
         if cameras:
             per_camera = []
-            for camera, times, stack in zip(cameras, frame_times, frames):
-                mine = np.searchsorted(np.asarray(markers), np.asarray(times), side="right") - 1 == index
-                if mine.sum() != len(episode.actions):
-                    raise DimensionError(f"{path}: episode {index} has {int(mine.sum())} frames of {camera} for "
+            for camera, stack, belongs in camera_frames:
+                mine = stack[belongs == index]
+                if len(mine) != len(episode.actions):
+                    raise DimensionError(f"{path}: episode {index} has {len(mine)} frames of {camera} for "
                                          f"{len(episode.actions)} actions")
-                per_camera.append(np.stack([f for f, m in zip(stack, mine) if m]))
+                per_camera.append(mine)
             images = np.stack(per_camera, axis=1)
         out.append(Episode(episode.task, episode.actions, episode.states, episode.source,
                            context_rows(tcp, rows, horizon), images))

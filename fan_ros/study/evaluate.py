@@ -43,8 +43,10 @@ class PolicyController:
         self.pipeline = ActionPipeline(stats, embodiment, single_arm=task.single_arm)
         self.active = embodiment.single_arm_mask if task.single_arm else np.ones(embodiment.dim, dtype=bool)
         from sim_bridge.scenes import observed_objects
+        from sim_bridge.world import camera_of_namespace
 
         self.objects = observed_objects(task.scene)
+        self.cameras = {c: camera_of_namespace(c) for c in learner.spec.cameras}  # namespace -> simulated camera
         self.execute = max(1, min(int(execute), learner.config.chunk))
         self.generator = torch.Generator().manual_seed(int(seed))
         self.counters = SafetyCounters(embodiment.dim)
@@ -60,10 +62,10 @@ class PolicyController:
             x = encode_observations(self.learner.spec, self.pipeline.normalize_state(measured)[None, :],
                                     context[None, :], self.task.name)
             images = None
-            if self.learner.spec.cameras:  # what the sim bridge would publish, rendered at the encoder's size
+            if self.cameras:  # what the sim bridge would publish, rendered at the encoder's size
                 size = self.learner.spec.image_size
-                images = prepare_images(self.learner.spec, {c: self.world.render(c.removeprefix("cam_"), size, size)
-                                                            for c in self.learner.spec.cameras})
+                images = prepare_images(self.learner.spec, {c: self.world.render(name, size, size)
+                                                            for c, name in self.cameras.items()})
             self.chunk = self.learner.act(x, self.generator, images)[0]
             self.index = 0
         normalized = self.chunk[self.index]

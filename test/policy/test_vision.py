@@ -86,3 +86,9 @@ def test_a_vision_policy_is_evaluated_in_the_simulator_with_rendered_frames(visi
     with BimanualWorld(0, task.scene, renderer="tiny") as world:
         result = evaluate(learner, NormStats.load(SAMPLE), load_embodiment(), task, world, [100000], execute=4)
     assert len(result.scores) == 1 and 0.0 <= result.scores[0] <= 100.0 and result.nonfinite == 0
+
+
+def test_demos_refuse_a_camera_the_simulator_does_not_have(tmp_path):
+    code, _, err = run_fan_ros("sim", "demos", "--task", "press_button", "-n", "1", "-o", tmp_path, "--cameras", "cam_head,head")
+    assert code == 2 and "'head'" in err and "cam_right_wrist" in err, err
+    assert not (tmp_path / "press_button.mcap").exists()
