@@ -115,6 +115,8 @@ SCENES: dict[str, tuple[SceneObject, ...]] = {
         _bowl("bowl", (0.28, 0.40, -0.38, -0.15)),
     ),
 }
+# pretraining (sim_bridge.pretraining): a block in front of each arm, none of the benchmark's objects
+SCENES["pretrain_blocks"] = (_cube("block_r", (0.26, 0.40, -0.36, -0.16)), _cube("block_l", (0.26, 0.40, 0.16, 0.36)))
 DEFAULT_SCENE = "tabletop"
 
 

@@ -1170,10 +1170,14 @@ TASKS: dict[str, type[Task]] = {t.name: t for t in (StackBowls, HangCup, PressBu
 
 
 def get_task(name: str) -> Task:
-    """A fresh task by name."""
-    if name not in TASKS:
-        raise TaskError(f"unknown task {name!r}; tasks are {sorted(TASKS)}")
-    return TASKS[name]()
+    """A fresh task by name: a benchmark task (TASKS) or a pretraining motion (sim_bridge.pretraining)."""
+    from .pretraining import PRETRAINING_TASKS
+
+    if name in TASKS:
+        return TASKS[name]()
+    if name in PRETRAINING_TASKS:
+        return PRETRAINING_TASKS[name]()
+    raise TaskError(f"unknown task {name!r}; tasks are {sorted(TASKS)} (pretraining: {sorted(PRETRAINING_TASKS)})")
 
 
 # -- the control loop ---------------------------------------------------------------------------------------
@@ -1227,10 +1231,12 @@ def _joint_state14(world: BimanualWorld) -> np.ndarray:
 
 def rollout(world: BimanualWorld, task: Task, seed: int, controller: Controller, *,
             horizon: int | None = None, record_states: bool = False,
-            cameras: Sequence[str] = ()) -> tuple[float, Trajectory]:
+            cameras: Sequence[str] = (), stop_at_full_score: bool = False) -> tuple[float, Trajectory]:
     """Reset the world for `task` from `seed` and run `controller` for the task's horizon (or `horizon`)
     control steps. The observation is {'q': (14,) measured positions, 't': sim time, 'step': k} plus 'images'
-    (camera -> RGB array) when `cameras` are named. Returns (score, trajectory)."""
+    (camera -> RGB array) when `cameras` are named. With `stop_at_full_score` the episode ends at the first
+    frame where the rubric reaches 100 (it only rises, so the score is final; evaluation saves the rest).
+    Returns (score, trajectory)."""
     task.reset(world, seed)
     steps = task.horizon if horizon is None else int(horizon)
     rubric = task.rubric()
@@ -1242,6 +1248,8 @@ def rollout(world: BimanualWorld, task: Task, seed: int, controller: Controller,
     for k in range(steps):
         frame = task.observe(world)
         rubric.update(frame)
+        if stop_at_full_score and rubric.score >= 100.0:
+            break
         frames.append(frame)
         obs: dict = {"q": frame.q.copy(), "t": world.sim_time, "step": k}
         if cameras:

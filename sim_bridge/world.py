@@ -5,6 +5,11 @@ joint1..joint6 (rad) and the gripper opening (m, the sum of the two fingers); `s
 to the SDK limits itself (PyBullet's URDF limits are soft) and says how many it clamped. Same seed and same
 commands give bitwise identical trajectories: `reset` rebuilds the simulation from nothing, in a fixed order.
 
+Joint positions are reported as the PiPER's encoders report them: whole counts of the SDK's resolution
+(0.001 deg for the joints, 1 um for the gripper opening, `ENCODER_RESOLUTION`) with one count of dither either
+way, redrawn at every physics step from the reset seed (so a reading is noisy yet the same seed reads the same
+noise). Velocities and efforts are the simulator's.
+
 Cameras `front`, `head`, `left_wrist`, `right_wrist` render RGB at a configurable size; the wrist cameras ride
 on each arm's `wrist_camera` link. The EGL renderer is used when its plugin loads (Debian: libegl1,
 libegl-mesa0, libgl1-mesa-dri), otherwise PyBullet's TINY software renderer; `renderer` says which.
@@ -31,7 +36,7 @@ from .scenes import DEFAULT_SCENE, SCENES, sample_layout
 
 __all__ = [
     "BimanualWorld", "CameraIntrinsics", "CameraSpec", "CAMERAS", "ARMS", "JOINT_NAMES", "PHYSICS_HZ",
-    "STEP_NS", "READY_POSE", "BUTTON_PRESSED_DEPTH", "joint_limits", "egl_available",
+    "STEP_NS", "READY_POSE", "BUTTON_PRESSED_DEPTH", "ENCODER_RESOLUTION", "joint_limits", "egl_available",
 ]
 
 PHYSICS_HZ = 200
@@ -55,6 +60,9 @@ _FINGER_MAX_VELOCITY = 0.1
 _BUTTON_SPRING_FORCE = 3.0
 #: The button counts as pressed when its cap is pushed down this far (m; travel 0.01).
 BUTTON_PRESSED_DEPTH = 0.006
+#: One encoder count of joint1..6 (rad: the SDK reports joint angles in 0.001 deg) and of the gripper opening
+#: (m: the SDK reports it in 0.001 mm).
+ENCODER_RESOLUTION = np.array([np.deg2rad(0.001)] * 6 + [1e-6])
 #: Half the gripper opening range: the finger positions inverse_kinematics assumes (they do not move the tcp).
 FINGER_STROKE_HALF = 0.035 / 2
 
@@ -215,6 +223,8 @@ class BimanualWorld:
         self._object_joints: dict[str, tuple[int, int]] = {}  # 'object.joint' -> (body, joint index)
         self._button_joint: int | None = None
         self._steps = 0
+        self._encoder_rng = np.random.default_rng(0)
+        self._encoder_dither = {arm: np.zeros(len(JOINT_NAMES)) for arm in ARMS}
         self.scene = scene
         self.seed = int(seed)
         try:
@@ -312,6 +322,8 @@ class BimanualWorld:
                                         force=_BUTTON_SPRING_FORCE, positionGain=0.2, physicsClientId=cid)
             self._articulate(obj, body)
         self._steps = 0
+        self._encoder_rng = np.random.default_rng([seed, 0xE5C0])
+        self._draw_encoder_dither()
         self.seed, self.scene = seed, scene
 
     def _articulate(self, obj, body: int) -> None:
@@ -390,6 +402,14 @@ class BimanualWorld:
         for _ in range(int(n)):
             p.stepSimulation(physicsClientId=self._cid)
             self._steps += 1
+            self._draw_encoder_dither()
+
+    def _draw_encoder_dither(self) -> None:
+        """This step's dither of each reported position, -1, 0 or +1 counts: drawn once per physics step, so
+        every reading within a step agrees and the draws do not depend on who reads how often."""
+        counts = self._encoder_rng.integers(-1, 2, size=(len(ARMS), len(JOINT_NAMES)))
+        for i, arm in enumerate(ARMS):
+            self._encoder_dither[arm] = counts[i] * ENCODER_RESOLUTION
 
     @property
     def steps(self) -> int:
@@ -406,18 +426,30 @@ class BimanualWorld:
 
     def joint_state(self, arm: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(positions, velocities, efforts), each (7,) in the driver layout; the gripper's position and
-        velocity are the fingers' sums, its effort the mean finger force."""
+        velocity are the fingers' sums, its effort the mean finger force. Positions are encoder readings
+        (whole counts of ENCODER_RESOLUTION plus this step's dither); `true_joint_positions` has the physics'."""
         body, joints = self._arm(arm), self._joint_index[arm]
         ids = [joints[n] for n in ARM_JOINTS] + [joints[f] for f in FINGERS]
         states = p.getJointStates(body, ids, physicsClientId=self._cid)
         pos = np.array([s[0] for s in states], dtype=np.float64)
         vel = np.array([s[1] for s in states], dtype=np.float64)
         eff = np.array([s[3] for s in states], dtype=np.float64)
-        return (np.append(pos[:6], pos[6] + pos[7]), np.append(vel[:6], vel[6] + vel[7]),
-                np.append(eff[:6], (eff[6] + eff[7]) / 2))
+        true = np.append(pos[:6], pos[6] + pos[7])
+        counts = np.round(true / ENCODER_RESOLUTION)
+        reading = counts * ENCODER_RESOLUTION + self._encoder_dither[arm]
+        return reading, np.append(vel[:6], vel[6] + vel[7]), np.append(eff[:6], (eff[6] + eff[7]) / 2)
 
     def joint_positions(self, arm: str) -> np.ndarray:
+        """The encoder readings of joint1..6 and the gripper (see joint_state)."""
         return self.joint_state(arm)[0]
+
+    def true_joint_positions(self, arm: str) -> np.ndarray:
+        """The physics' joint positions, without encoder quantization or noise (for tests and diagnostics)."""
+        body, joints = self._arm(arm), self._joint_index[arm]
+        states = p.getJointStates(body, [joints[n] for n in ARM_JOINTS] + [joints[f] for f in FINGERS],
+                                  physicsClientId=self._cid)
+        pos = np.array([s[0] for s in states], dtype=np.float64)
+        return np.append(pos[:6], pos[6] + pos[7])
 
     def link_pose(self, arm: str, link: str) -> tuple[np.ndarray, np.ndarray]:
         """World (position, quaternion xyzw) of an arm's link frame (e.g. 'tcp', 'link6', 'wrist_camera')."""

@@ -68,6 +68,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--noise", type=float, default=0.0, metavar="RAD",
                    help="std of correlated noise added to the executed joint commands (the bag records the expert's "
                    "intended command); 0 = none (default)")
+    p.add_argument("--hand", type=float, default=1.0, metavar="SCALE",
+                   help="scale of the teleoperator's hand variation (smooth drift on every joint of the active arms, "
+                   "as a person on a master arm commands; sim_bridge/teleoperator.py): 1 = a person (default), "
+                   "0 = the ideal scripted expert")
     p.add_argument("--cameras", default="", metavar="CAM[,CAM..]",
                    help="also record these cameras' frames at each control step as CAM/color/image_raw (rgb8), for "
                    "policies with an image encoder (the sim bridge's namespaces: cam_head, cam_front, cam_left_wrist, "
@@ -175,24 +179,30 @@ def write_demonstrations(path: Path, task, trajectories: Sequence, embodiment, *
 
 
 class NoisyExpert:
-    """The scripted expert as a demonstrator whose hand is not perfectly steady: the robot executes the expert's
-    target plus temporally correlated noise (an AR(1) process at the control rate, correlation CORRELATION per
-    step, stationary std `scale` rad) on the active arms' six joints, while `intended` keeps what the expert
-    meant. Recording the intended command against the perturbed state teaches a cloned policy to correct
-    deviations from the demonstrated path (noise injection, as in DART); without it every demonstration
-    visits one state per instant and a policy never sees how to come back."""
+    """The scripted expert as a teleoperator (sim_bridge.teleoperator.TeleoperatedExpert: the expert's targets
+    through a person's unsteady hand, scaled by `hand`), optionally with execution noise: the robot executes
+    the teleoperator's command plus temporally correlated noise (an AR(1) process at the control rate,
+    correlation CORRELATION per step, stationary std `scale` rad) on the active arms' six joints, while
+    `intended` keeps what the teleoperator commanded (the recorded action). Recording the intended command
+    against the perturbed state teaches a cloned policy to correct deviations from the demonstrated path (noise
+    injection, as in DART); without it every demonstration visits one state per instant and a policy never sees
+    how to come back."""
 
     CORRELATION = 0.9
 
-    def __init__(self, task, world, scale: float, seed: int, embodiment) -> None:
+    def __init__(self, task, world, scale: float, seed: int, embodiment, hand: float = 1.0) -> None:
+        from sim_bridge.teleoperator import TeleoperatedExpert
+
         self.task, self.world, self.scale = task, world, float(scale)
+        self.teleoperator = TeleoperatedExpert(lambda obs: task.expert(world), single_arm=task.single_arm,
+                                               seed=seed, scale=hand)
         self.rng = np.random.default_rng([int(seed), 7919])
         self.mask = ~embodiment.gripper_mask & (embodiment.single_arm_mask if task.single_arm else True)
         self.offset = np.zeros(embodiment.dim)
         self.intended: list[np.ndarray] = []
 
     def __call__(self, obs: dict) -> np.ndarray:
-        target = self.task.expert(self.world)
+        target = self.teleoperator(obs)
         self.intended.append(target.copy())
         if self.scale <= 0:
             return target
@@ -203,10 +213,12 @@ class NoisyExpert:
 
 def record_demonstrations(task_name: str, episodes: int, seed: int, path: Path, embodiment, *,
                           overwrite: bool = False, log=print, noise: float = 0.0, cameras: Sequence[str] = (),
-                          image_size: int = 64) -> tuple[Path, np.ndarray]:
-    """Run `episodes` scripted-expert rollouts of a task (seeds seed, seed + 1, ...) and write them as one bag;
-    with `noise` > 0 (rad) the executed commands are perturbed (NoisyExpert) and the bag records the intended
-    ones; `cameras` are rendered at image_size x image_size at every control step and recorded too.
+                          image_size: int = 64, hand: float = 1.0) -> tuple[Path, np.ndarray]:
+    """Run `episodes` scripted-expert rollouts of a task (seeds seed, seed + 1, ...) and write them as one bag.
+    The expert is teleoperated through a person's unsteady hand (sim_bridge.teleoperator; `hand` scales its
+    variation, 0 = the ideal expert); with `noise` > 0 (rad) the executed commands are perturbed as well
+    (NoisyExpert) and the bag records the teleoperator's commands; `cameras` are rendered at image_size x
+    image_size at every control step and recorded too.
     Returns (path, expert scores)."""
     from sim_bridge.tasks import get_task, rollout
     from sim_bridge.world import BimanualWorld, camera_of_namespace
@@ -221,6 +233,8 @@ def record_demonstrations(task_name: str, episodes: int, seed: int, path: Path, 
     started = time.monotonic()
     if not noise >= 0:
         raise FanError(f"--noise must be >= 0 rad, got {noise}")
+    if not hand >= 0:
+        raise FanError(f"--hand must be >= 0 (a scale of the hand's variation), got {hand}")
     try:
         rendered = tuple(camera_of_namespace(c) for c in cameras)
     except FanError as exc:
@@ -230,19 +244,28 @@ def record_demonstrations(task_name: str, episodes: int, seed: int, path: Path, 
     trajectories, commands = [], []
     with BimanualWorld(seed, task.scene, renderer="tiny", camera_width=image_size, camera_height=image_size) as world:
         for i in range(episodes):
-            demonstrator = NoisyExpert(task, world, noise, seed + i, embodiment)
+            demonstrator = NoisyExpert(task, world, noise, seed + i, embodiment, hand=hand)
             score, traj = rollout(world, task, seed + i, demonstrator, record_states=True, cameras=rendered)
             trajectories.append(traj)
             commands.append(np.array(demonstrator.intended))
             log(f"episode {i:3d}  seed {seed + i:5d}  score {score:5.1f}  ({traj.steps} steps; "
                 f"{', '.join(name for name, _ in traj.stages) or 'no stage reached'})")
     count = write_demonstrations(path, task, trajectories, embodiment, seed=seed, overwrite=overwrite,
-                                 commands=commands if noise > 0 else None, noise=noise)
+                                 commands=commands if noise > 0 else None, noise=noise,
+                                 extra={"hand_variation": hand_metadata(hand)})
     scores = np.array([t.score for t in trajectories])
     log(f"{task.name}: expert score mean {scores.mean():.1f} (min {scores.min():.1f}, max {scores.max():.1f}) "
         f"over {len(scores)} episodes")
     log(f"wrote {path} ({count} messages, {len(trajectories)} episodes, {time.monotonic() - started:.1f} s)")
     return path, scores
+
+
+def hand_metadata(scale: float) -> dict:
+    """What a bag's metadata says of the teleoperator's hand (sim_bridge.teleoperator)."""
+    from sim_bridge.teleoperator import HAND_FADE_IN_S, HAND_STD, HAND_TIME_CONSTANT_S
+
+    return {"scale": float(scale), "std_per_arm": [float(v) for v in HAND_STD * scale],
+            "time_constant_s": HAND_TIME_CONSTANT_S, "fade_in_s": HAND_FADE_IN_S}
 
 
 def cmd_demos(args: argparse.Namespace) -> int:
@@ -251,5 +274,6 @@ def cmd_demos(args: argparse.Namespace) -> int:
     path = Path(args.output) / f"{get_task(args.task).name}.mcap"
     record_demonstrations(args.task, args.episodes, args.seed, path, load_embodiment(args.embodiment),
                           overwrite=args.force, log=lambda line: print(line, flush=True), noise=args.noise,
-                          cameras=[c for c in args.cameras.split(",") if c], image_size=args.image_size)
+                          cameras=[c for c in args.cameras.split(",") if c], image_size=args.image_size,
+                          hand=args.hand)
     return 0

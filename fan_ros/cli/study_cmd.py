@@ -23,6 +23,7 @@ examples:
   fan_ros study --quick --out build/study/quick               # two 2-task streams, 6 protocols, a few minutes
   fan_ros study --out bench/results/study --seeds 0,1 --jobs 2  # the paper's four streams
   fan_ros study --streams "A=press_button,push_box" "B=push_box,press_button" --protocols FAN ANS-I
+  fan_ros study --resume build/study/full                      # continue an interrupted study
   fan_ros study --report bench/results/study/results.json      # tables and plots from a results file
   fan_ros train bags/demos/press_button.mcap --stats config/stats/sample_calibration.json -o build/policies/pb
 """
@@ -31,15 +32,22 @@ examples:
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("study", help="continual-learning study in simulation: streams x protocols x seeds -> AS/BWT/FWT",
                        description=__doc__, epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--quick", action="store_true", help="a small configuration (two 2-task streams, 1 seed, short "
-                   "training, 3 rollouts) that runs in a few minutes; other options override it")
+    p.add_argument("--quick", action="store_true", help="a small configuration (a small pretrained base, two 2-task "
+                   "streams, 1 seed, short training, 3 rollouts) that runs in a few minutes; other options override it")
     p.add_argument("--streams", nargs="+", metavar="NAME=T1,T2,..", help="streams to run (default: the paper's "
                    "SA-1 SA-2 BI-1 BI-2); a bare paper name selects that stream")
     p.add_argument("--protocols", nargs="+", help="protocols (default: ANS-I ANS-II ANS-III ANS-IV FAN FAN-exp)")
-    p.add_argument("--seeds", help="comma-separated study seeds (default 0,1)")
+    p.add_argument("--seeds", help="comma-separated study seeds (default 0,1,2)")
     p.add_argument("--demos", type=int, help="expert demonstrations per task (default 40)")
-    p.add_argument("--rollouts", type=int, help="rollouts per (checkpoint, task) score (default 10)")
-    p.add_argument("--steps", type=int, help="optimizer steps per stage and per single-task reference (default 5000)")
+    p.add_argument("--rollouts", type=int, help="rollouts per score on the diagonal, in the final row and of the "
+                   "single-task references (default 20)")
+    p.add_argument("--rollouts-other", type=int, help="rollouts per score elsewhere (default 10)")
+    p.add_argument("--steps", type=int, help="optimizer steps per stage and per single-task reference (default 12000)")
+    p.add_argument("--from-scratch", action="store_true", help="train every run from a random initialisation instead "
+                   "of fine-tuning the pretrained base (the ablation)")
+    p.add_argument("--pretrain-steps", type=int, help="optimizer steps of the base's pretraining (default 16000)")
+    p.add_argument("--pretrain-episodes", type=int, help="episodes per generic pretraining motion (default 60)")
+    p.add_argument("--finetune-lr", type=float, help="peak fine-tuning learning rate (default 3e-4)")
     p.add_argument("--head", choices=("flow", "mlp"), help="action head: flow matching (default) or MSE regression")
     p.add_argument("--hidden", type=int, help="hidden width of the policy network (default 128)")
     p.add_argument("--layers", type=int, help="residual blocks / hidden layers (default 3)")
@@ -47,7 +55,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "played on the simulated robot and frozen, so its actions are command minus measured like the demos")
     p.add_argument("--jobs", type=int, help="worker processes (default 2)")
     p.add_argument("--cache", help="folder for the demonstration bags (default build/study/cache)")
-    p.add_argument("--out", default="build/study/latest", help="results folder (default build/study/latest)")
+    p.add_argument("--out", default="build/study/latest", help="results folder (default build/study/latest); every "
+                   "finished run is saved in OUT/runs/ at once, and the same command again skips what is there")
+    p.add_argument("--resume", metavar="DIR", help="continue the study saved in DIR (its settings from "
+                   "DIR/runs/study.json; --jobs and --cache may differ); the same as re-running its command")
     p.add_argument("--report", metavar="RESULTS_JSON", nargs="+",
                    help="only re-derive results.md and plots from this file (written beside it); several files of "
                    "one study (e.g. one seed each) are merged into --out/results.json first")
@@ -82,8 +93,11 @@ def _config(args: argparse.Namespace):
 
     config = StudyConfig()
     if args.quick:
-        config = replace(config, streams=dict(QUICK_STREAMS), seeds=(0,), demos=8, rollouts=3,
-                         train=replace(config.train, steps=300, hidden=128, layers=2), ablation_streams=("Q-2",))
+        from ..study.pretrain import PretrainConfig
+
+        config = replace(config, streams=dict(QUICK_STREAMS), seeds=(0,), demos=8, rollouts=3, rollouts_other=2,
+                         train=replace(config.train, steps=300, hidden=128, layers=2), ablation_streams=("Q-2",),
+                         pretrain=PretrainConfig(episodes=3, steps=300))
     if args.streams:
         streams = {}
         for item in args.streams:
@@ -103,9 +117,17 @@ def _config(args: argparse.Namespace):
             changes["seeds"] = tuple(int(s) for s in args.seeds.split(","))
         except ValueError as exc:
             raise FanError(f"--seeds must be comma-separated integers, got {args.seeds!r}") from exc
-    for key in ("demos", "rollouts", "calibration", "jobs", "cache"):
+    for key in ("demos", "rollouts", "rollouts_other", "calibration", "jobs", "cache"):
         if getattr(args, key) is not None:
             changes[key] = getattr(args, key)
+    if args.from_scratch:
+        changes["pretrain"] = None
+    elif config.pretrain is not None:
+        pretrain = config.pretrain
+        for key in ("pretrain_steps", "pretrain_episodes", "finetune_lr"):
+            if getattr(args, key) is not None:
+                pretrain = replace(pretrain, **{key.replace("pretrain_", ""): getattr(args, key)})
+        changes["pretrain"] = pretrain
     train = config.train
     if args.steps is not None:
         train = replace(train, steps=args.steps)
@@ -146,18 +168,41 @@ def cmd_study(args: argparse.Namespace) -> int:
             run.update(recompute(run))
         _write_report(results, out, results.get("command", ""))
         return 0
-    from ..study.runner import run_study
+    from ..study.runner import StudyConfig, run_study
 
-    config = _config(args)
     command = "fan_ros study " + " ".join(shlex.quote(a) for a in sys.argv[2:]) if sys.argv[1:2] == ["study"] else ""
+    if args.resume:
+        out = Path(args.resume)
+        marker = out / "runs" / "study.json"
+        saved = read_json(marker, missing="no saved study to resume (run one with --out DIR first)")
+        config = StudyConfig.from_json(saved.get("config", {}) if isinstance(saved, dict) else {}, str(marker))
+        config = replace(config, **{k: getattr(args, k) for k in ("jobs", "cache") if getattr(args, k) is not None})
+        print(f"resuming the study in {out}", flush=True)
+    else:
+        config, out = _config(args), Path(args.out)
     started = time.monotonic()
-    results = run_study(config, log=lambda line: print(line, flush=True))
+    _interrupt_on_sigterm()
+    try:
+        results = run_study(config, log=lambda line: print(line, flush=True), out=out)
+    except KeyboardInterrupt:
+        print(f"fan_ros study: interrupted; the finished runs are saved in {out / 'runs'}: run the same command "
+              f"(or fan_ros study --resume {out}) to continue", file=sys.stderr, flush=True)
+        return 130
     results["command"] = command
-    out = Path(args.out)
-    print(f"wrote {write_results(results, out)} ({(time.monotonic() - started) / 60:.1f} min)")
+    print(f"wrote {write_results(results, out)} ({(time.monotonic() - started) / 60:.1f} min this time)")
     _write_report(results, out, command)
     print((out / "results.md").read_text())
     return 0
+
+
+def _interrupt_on_sigterm() -> None:
+    """SIGTERM stops a long command as Ctrl-C does (KeyboardInterrupt), so it cleans up the same way."""
+    import signal
+
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, interrupt)
 
 
 def cmd_train(args: argparse.Namespace) -> int:

@@ -34,9 +34,11 @@ class StageReport:
 
 
 class ContinualTrainer:
-    def __init__(self, planner: ProtocolPlanner, spec: ObservationSpec, config: TrainConfig, seed: int = 0) -> None:
+    def __init__(self, planner: ProtocolPlanner, spec: ObservationSpec, config: TrainConfig, seed: int = 0,
+                 init=None) -> None:
+        """`init`: the weights of a pretrained base to fine-tune (None: from scratch)."""
         self.planner, self.spec, self.config, self.seed = planner, spec, config, int(seed)
-        self.learner = Learner(spec, config, action_dim=len(planner.action_names))
+        self.learner = Learner(spec, config, action_dim=len(planner.action_names), init=init)
         self.stage = 0
 
     def train_stage(self, stage: int, steps: int | None = None) -> StageReport:

@@ -37,12 +37,18 @@ class TrainConfig:
     seed: int = 0
     integration_steps: int = 10  # flow head: Euler steps from noise to actions
     prediction: str = "sample"  # flow head: what the network outputs, "sample" (the clean chunk) or "velocity"
+    # exponential moving average of the weights, used for acting and saved in checkpoints (0 = off): the last
+    # optimizer steps of a flow head jitter around the minimum, the average sits in it (openpi keeps EMA weights
+    # for pi0 too); 0.999 averages over the last ~1000 steps
+    ema_decay: float = 0.0
 
     def __post_init__(self) -> None:
         if self.head not in HEADS:
             raise FanError(f"unknown action head {self.head!r}; choose one of {sorted(HEADS)}")
         if min(self.chunk, self.hidden, self.layers, self.batch_size, self.integration_steps) < 1 or self.steps < 0:
             raise FanError(f"training config needs positive sizes and steps >= 0, got {self}")
+        if not 0.0 <= self.ema_decay < 1.0:
+            raise FanError(f"ema_decay must be in [0, 1), got {self.ema_decay}")
 
     def to_json(self) -> dict[str, Any]:
         return asdict(self)
@@ -64,7 +70,10 @@ class FitReport:
 class Learner:
     """A policy model, its optimizer and its random streams; deterministic under config.seed."""
 
-    def __init__(self, spec: ObservationSpec, config: TrainConfig, action_dim: int = 14) -> None:
+    def __init__(self, spec: ObservationSpec, config: TrainConfig, action_dim: int = 14,
+                 init: Mapping[str, torch.Tensor] | None = None) -> None:
+        """`init`: weights to start from (a pretrained base, e.g. fan_ros.study.pretrain) instead of a random
+        initialisation; the optimizer starts fresh either way."""
         torch.manual_seed(config.seed)
         self.spec, self.config = spec, config
         # the same constructor a checkpoint's metadata goes through, so training and loading build one model
@@ -74,16 +83,37 @@ class Learner:
         if spec.cameras:
             model_config["vision"] = {"cameras": len(spec.cameras), "image_size": spec.image_size}
         self.model: torch.nn.Module = build_model(model_config)
+        if init is not None:
+            try:
+                self.model.load_state_dict(dict(init))
+            except RuntimeError as exc:  # missing or unexpected keys, other shapes
+                raise FanError(f"the initial weights do not fit this model ({model_config['kind']}, observation "
+                               f"{spec.dim} dims, chunk {config.chunk}): {str(exc).splitlines()[0]}") from exc
         self.optimizer = torch.optim.AdamW(self.model.parameters(), lr=config.lr)
+        # the averaged weights: a second model of the same construction, what act() and checkpoints use
+        self.ema: torch.nn.Module | None = None
+        self._ema_updates = 0
+        if config.ema_decay > 0:
+            self.ema = build_model(model_config)
+            self.ema.load_state_dict(self.model.state_dict())
+            self.ema.eval()
+            for parameter in self.ema.parameters():
+                parameter.requires_grad_(False)
         self.generator = torch.Generator().manual_seed(config.seed)
         self.rng = np.random.default_rng(config.seed)
         self.total_steps = 0
 
     def fit(self, current: tuple[np.ndarray, ...], steps: int,
-            buffer: tuple[np.ndarray, ...] | None = None, from_buffer: np.ndarray | None = None) -> FitReport:
+            buffer: tuple[np.ndarray, ...] | None = None, from_buffer: np.ndarray | None = None, *,
+            schedule: tuple[int, int] | None = None) -> FitReport:
         """`steps` optimizer steps; step i draws its batch from `buffer` when from_buffer[i], else from `current`.
         A source is (observations, target chunks) or, for a policy with cameras, (observations, target chunks,
-        images) with rows aligned."""
+        images) with rows aligned. The learning rate follows one warm-up + cosine schedule over the fit, or,
+        with `schedule=(done, total)`, steps done..done+steps of a schedule over `total` steps (a run fitted in
+        pieces, e.g. to score it along the way, follows the same rates as one fit of `total` steps)."""
+        offset, total = (0, steps) if schedule is None else (int(schedule[0]), int(schedule[1]))
+        if offset < 0 or offset + steps > total:
+            raise FanError(f"fit: schedule {schedule} does not contain {steps} steps")
         for source in (current,) + ((buffer,) if buffer is not None else ()):
             if len(source) != (3 if self.spec.cameras else 2) or len({len(a) for a in source}) != 1:
                 raise FanError(f"fit: a source must be {'(obs, targets, images)' if self.spec.cameras else '(obs, targets)'} "
@@ -100,10 +130,11 @@ class Learner:
         losses = []
         # each fit (a stage of a stream, or a single-task run) decays the learning rate from lr to lr/20 on a
         # cosine, after a short warm-up: fine-tuning that ends at a small rate is what a flow head needs
-        warmup = max(1, steps // 20)
+        warmup = max(1, total // 20)
         for step in range(steps):
-            fraction = step / max(steps - 1, 1)
-            scale = min(1.0, (step + 1) / warmup) * (0.05 + 0.95 * 0.5 * (1 + np.cos(np.pi * fraction)))
+            at = offset + step
+            fraction = at / max(total - 1, 1)
+            scale = min(1.0, (at + 1) / warmup) * (0.05 + 0.95 * 0.5 * (1 + np.cos(np.pi * fraction)))
             for group in self.optimizer.param_groups:
                 group["lr"] = self.config.lr * scale
             x, y, *images = sources[1 if from_buffer[step] else 0]
@@ -115,6 +146,7 @@ class Learner:
             self.optimizer.zero_grad()
             loss.backward()
             self.optimizer.step()
+            self._update_ema()
             losses.append(loss.item())
         self.total_steps += steps
         self.model.eval()
@@ -122,15 +154,34 @@ class Learner:
         return FitReport(steps, steps * self.config.batch_size, time.perf_counter() - started, float(np.mean(tail)),
                          int(from_buffer.sum()))
 
+    def _update_ema(self) -> None:
+        if self.ema is None:
+            return
+        self._ema_updates += 1
+        # the usual warm-up: early on, average over the steps taken so far rather than over the initial weights
+        decay = min(self.config.ema_decay, (1 + self._ema_updates) / (10 + self._ema_updates))
+        with torch.no_grad():
+            for averaged, current in zip(self.ema.state_dict().values(), self.model.state_dict().values()):
+                if averaged.dtype.is_floating_point:
+                    averaged.mul_(decay).add_(current, alpha=1 - decay)
+                else:
+                    averaged.copy_(current)
+
+    @property
+    def acting_model(self) -> torch.nn.Module:
+        """The weights that act and are saved: the EMA ones when the config keeps them."""
+        return self.model if self.ema is None else self.ema
+
     def act(self, obs: np.ndarray, generator: torch.Generator | None = None,
             images: np.ndarray | None = None) -> np.ndarray:
         """(B, spec.dim) observations [+ (B, cameras, S, S, 3) uint8 images] -> (B, chunk, 14) normalized actions."""
+        model = self.acting_model
         with torch.inference_mode():
             x = torch.from_numpy(np.asarray(obs, dtype=np.float32))
             if self.spec.cameras:
-                out = self.model.act(x, generator, None if images is None else torch.from_numpy(np.ascontiguousarray(images)))
+                out = model.act(x, generator, None if images is None else torch.from_numpy(np.ascontiguousarray(images)))
             else:
-                out = self.model.act(x, generator)
+                out = model.act(x, generator)
         return out.numpy().astype(np.float64)
 
 
@@ -138,11 +189,12 @@ def save_learner(learner: Learner, out: str, stats: NormStats, protocol: str, ta
                  single_arm: bool = False, training: Mapping[str, Any] | None = None):
     """A checkpoint of the learner's model, stamped with the statistics' fingerprint and the observation spec."""
     model_config = {**learner.model.config(), "observation": learner.spec.to_json()}
+    weights = learner.acting_model.state_dict()
     metadata = CheckpointMetadata(
         fingerprint=stats.fingerprint, protocol=protocol, model=model_config, tasks=tuple(tasks), single_arm=single_arm,
         training={"config": learner.config.to_json(), "optimizer_steps": learner.total_steps, **dict(training or {})},
     )
-    return save_checkpoint(out, learner.model.state_dict(), metadata)
+    return save_checkpoint(out, weights, metadata)
 
 
 def train_bc(episodes: Sequence[Episode], stats: NormStats, config: TrainConfig, protocol: str, out: str,

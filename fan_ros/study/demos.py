@@ -22,8 +22,9 @@ from .context import context_rows
 __all__ = ["simulator_key", "demo_bag", "load_demos", "calibration_file"]
 
 
-#: Bumped when what a demonstrations bag records changes (2: object poses include moving parts).
-DEMO_FORMAT = 2
+#: Bumped when what a demonstrations bag records changes (2: object poses include moving parts; 3: the expert is
+#: teleoperated through a person's hand, sim_bridge.teleoperator, and joint states are encoder readings).
+DEMO_FORMAT = 3
 
 
 def simulator_key() -> str:
@@ -40,15 +41,17 @@ def simulator_key() -> str:
 
 
 def demo_bag(cache: Path, task: str, episodes: int, seed: int, embodiment: Embodiment,
-             log: Callable[[str], None] = print, noise: float = 0.0) -> Path:
-    """DIR/demos-<key>/<task>-n<episodes>-s<seed>[-noise<rad>].mcap, recorded on first use."""
-    suffix = f"-noise{noise:g}" if noise > 0 else ""
+             log: Callable[[str], None] = print, noise: float = 0.0, hand: float = 1.0) -> Path:
+    """DIR/demos-<key>/<task>-n<episodes>-s<seed>[-noise<rad>][-hand<scale>].mcap, recorded on first use (the
+    teleoperator's hand at `hand` x its default variation; the suffix only when it is not 1)."""
+    suffix = (f"-noise{noise:g}" if noise > 0 else "") + (f"-hand{hand:g}" if hand != 1.0 else "")
     path = Path(cache) / f"demos-{simulator_key()}" / f"{task}-n{episodes}-s{seed}{suffix}.mcap"
     if not path.exists():
         path.parent.mkdir(parents=True, exist_ok=True)
         partial = path.with_suffix(".partial.mcap")
         partial.unlink(missing_ok=True)
-        _, scores = record_demonstrations(task, episodes, seed, partial, embodiment, log=lambda line: None, noise=noise)
+        _, scores = record_demonstrations(task, episodes, seed, partial, embodiment, log=lambda line: None, noise=noise,
+                                          hand=hand)
         partial.rename(path)  # a crash mid-recording leaves no bag that looks complete
         log(f"  demos {task}: {episodes} expert episodes (mean score {scores.mean():.1f}) -> {path}")
     return path
@@ -167,23 +170,27 @@ def _calibration_task(trajectory, approach_s: float = 1.5):
     return CalibrationReplay()
 
 
-def calibration_file(cache: Path, embodiment: Embodiment, seed: int = 0, log: Callable[[str], None] = print) -> Path:
+def calibration_file(cache: Path, embodiment: Embodiment, seed: int = 0, log: Callable[[str], None] = print,
+                     hand: float = 1.0) -> Path:
     """q(C): the scripted calibration routine (fan_ros.core.calibration, 8 trajectories) played on the simulated
-    robot, recorded as a calibration bag (DIR/demos-<key>/calibration-s<seed>-<routine hash>.mcap) and frozen with the
-    same code as `fan_ros stats compute` into the .json beside it (both made on first use);
+    robot by the same teleoperator as the demonstrations (its hand at `hand` x the default variation), recorded
+    as a calibration bag (DIR/demos-<key>/calibration-s<seed>-<routine hash>[-hand<scale>].mcap) and frozen with
+    the same code as `fan_ros stats compute` into the .json beside it (both made on first use);
     returns the stats file's path."""
     from sim_bridge.tasks import rollout
+    from sim_bridge.teleoperator import TeleoperatedExpert
     from sim_bridge.world import BimanualWorld
 
     from ..bagio.dataset import compute_bag_stats
-    from ..cli.sim_cmd import write_demonstrations
+    from ..cli.sim_cmd import hand_metadata, write_demonstrations
     from ..core.calibration import calibration_routine
 
     routine = calibration_routine(embodiment, seed)
     # the routine lives in fan_ros.core, outside the simulator key: its own numbers name the recording
     routine_key = hashlib.sha256(b"".join(t.positions.tobytes() for t in routine)).hexdigest()[:8]
     folder = Path(cache) / f"demos-{simulator_key()}"
-    bag, frozen = folder / f"calibration-s{seed}-{routine_key}.mcap", folder / f"calibration-s{seed}-{routine_key}.json"
+    stem = f"calibration-s{seed}-{routine_key}" + (f"-hand{hand:g}" if hand != 1.0 else "")
+    bag, frozen = folder / f"{stem}.mcap", folder / f"{stem}.json"
     if frozen.exists():
         return frozen
     folder.mkdir(parents=True, exist_ok=True)
@@ -191,11 +198,14 @@ def calibration_file(cache: Path, embodiment: Embodiment, seed: int = 0, log: Ca
     with BimanualWorld(seed, "empty", renderer="tiny") as world:
         for trajectory in routine:
             task = _calibration_task(trajectory)
-            trajectories.append(rollout(world, task, seed, lambda obs: task.expert(world), record_states=True)[1])
+            operator = TeleoperatedExpert(lambda obs, task=task: task.expert(world), single_arm=False,
+                                          seed=(seed, trajectory.index), scale=hand)
+            trajectories.append(rollout(world, task, seed, operator, record_states=True)[1])
     partial = bag.with_suffix(".partial.mcap")
     partial.unlink(missing_ok=True)
     write_demonstrations(partial, _calibration_task(routine[0]), trajectories, embodiment, seed=seed, kind="calibration",
                          extra={"task": "calibration", "horizon": max(t.steps for t in trajectories),
+                                "hand_variation": hand_metadata(hand),
                                 "routine": [t.metadata() for t in routine], "rubric": "",
                                 "generator": "fan_ros study: the scripted calibration routine played in the simulator"})
     partial.rename(bag)

@@ -86,14 +86,14 @@ class PolicyController:
 def evaluate(learner: Learner, stats: NormStats, embodiment: Embodiment, task, world, seeds, *,
              execute: int = 4, noise_seed: int = 0) -> Evaluation:
     """Mean rubric score of `len(seeds)` rollouts (initial states from the seeds) under `stats`; the flow
-    head's noise is seeded from (noise_seed, rollout seed)."""
+    head's noise is seeded from (noise_seed, rollout seed). A rollout ends when its rubric reaches 100."""
     from sim_bridge.tasks import rollout
 
     scores, saturation, nonfinite = [], [], 0
     for seed in seeds:
         controller = PolicyController(learner, stats, embodiment, task, world, execute=execute,
                                       seed=int(noise_seed) * 1_000_003 + int(seed))
-        score, _ = rollout(world, task, int(seed), controller)
+        score, _ = rollout(world, task, int(seed), controller, stop_at_full_score=True)
         scores.append(float(score))
         saturation.append(controller.saturation())
         nonfinite += controller.nonfinite

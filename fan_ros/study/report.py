@@ -13,7 +13,8 @@ import numpy as np
 from ..core import metrics
 from ..core.errors import FanError
 
-__all__ = ["recompute", "merge_results", "summarize", "markdown", "plot", "PAPER_TABLE"]
+__all__ = ["recompute", "merge_results", "summarize", "markdown", "plot", "PAPER_TABLE", "paired_differences",
+           "seed_noise_floor", "retention", "t_interval"]
 
 #: The paper's averages (Table: overall performance, and Fig. task-order sensitivity) for comparison.
 PAPER_TABLE = {
@@ -83,6 +84,67 @@ def merge_results(parts: Sequence[Mapping[str, Any]], sources: Sequence[str]) ->
     return merged
 
 
+#: Two-sided 95% quantiles of Student's t for 1..10 degrees of freedom (beyond: 1.96 is within 12%).
+_T975 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228)
+
+
+def t_interval(values: Sequence[float]) -> dict[str, float]:
+    """Mean and 95% t-interval of `values` (nan bounds for fewer than two)."""
+    x = np.asarray([v for v in values if v is not None], dtype=np.float64)
+    n = len(x)
+    if n == 0:
+        return {"mean": float("nan"), "low": float("nan"), "high": float("nan"), "n": 0}
+    mean = float(x.mean())
+    if n < 2:
+        return {"mean": mean, "low": float("nan"), "high": float("nan"), "n": 1}
+    half = (_T975[n - 2] if n - 1 <= len(_T975) else 1.96) * float(x.std(ddof=1)) / np.sqrt(n)
+    return {"mean": mean, "low": mean - half, "high": mean + half, "n": n}
+
+
+def paired_differences(results: Mapping[str, Any], reference: str = "FAN") -> dict[str, dict[str, dict[str, Any]]]:
+    """Per stream and baseline protocol, `reference` minus the baseline on AS, BWT and FWT, paired by seed (the
+    same demonstrations, base and evaluation seeds), with 95% t-intervals over the seeds."""
+    runs = results["runs"]
+    metric_of = {(r["stream"], r["protocol"], r["seed"]): recompute(r) for r in runs}
+    out: dict[str, dict[str, dict[str, Any]]] = {}
+    for stream in results["config"]["streams"]:
+        for protocol in dict.fromkeys(r["protocol"] for r in runs):
+            if protocol == reference:
+                continue
+            seeds = sorted(s for (st, p, s) in metric_of if st == stream and p == protocol
+                           and (stream, reference, s) in metric_of)
+            if not seeds:
+                continue
+            out.setdefault(stream, {})[protocol] = {
+                m: t_interval([metric_of[(stream, reference, s)][m] - metric_of[(stream, protocol, s)][m]
+                               for s in seeds if metric_of[(stream, reference, s)][m] is not None
+                               and metric_of[(stream, protocol, s)][m] is not None]) for m in METRICS}
+    return out
+
+
+def seed_noise_floor(results: Mapping[str, Any]) -> dict[str, float]:
+    """Per protocol: the mean absolute difference of final per-task scores between two seeds of the same stream
+    (same order), averaged over seed pairs and streams: what task-order sensitivity is to be read against."""
+    finals: dict[tuple[str, str], list[dict[str, float]]] = defaultdict(list)
+    for r in results["runs"]:
+        finals[(r["protocol"], r["stream"])].append(metrics.final_scores(r["scores"], r["tasks"]))
+    out: dict[str, list[float]] = defaultdict(list)
+    for (protocol, _), rows in finals.items():
+        for i in range(len(rows)):
+            for j in range(i + 1, len(rows)):
+                out[protocol].append(float(np.mean([abs(rows[i][t] - rows[j][t]) for t in rows[i]])))
+    return {p: float(np.mean(v)) for p, v in out.items() if v}
+
+
+def retention(run: Mapping[str, Any]) -> float | None:
+    """Final scores over the scores right after training, summed over every task but the last: the share of
+    what was learned that the end of the stream keeps (None when nothing was learned)."""
+    c = run["scores"]
+    k = len(c)
+    learned = sum(c[j][j] for j in range(k - 1))
+    return None if k < 2 or learned <= 0 else float(sum(c[k - 1][j] for j in range(k - 1)) / learned)
+
+
 def _mean_std(values: Sequence[float]) -> tuple[float, float]:
     v = np.asarray([x for x in values if x is not None], dtype=float)
     return (float(v.mean()), float(v.std(ddof=1)) if len(v) > 1 else 0.0) if len(v) else (float("nan"), 0.0)
@@ -143,6 +205,14 @@ def summarize(results: Mapping[str, Any]) -> dict[str, Any]:
             "stream_pairs": _pairs(streams)}
 
 
+def _interval_cell(v: Mapping[str, Any]) -> str:
+    if not v or not np.isfinite(v.get("mean", float("nan"))):
+        return "-"
+    if not np.isfinite(v.get("low", float("nan"))):
+        return f"{v['mean']:+.1f} (1 seed)"
+    return f"{v['mean']:+.1f} [{v['low']:+.1f}, {v['high']:+.1f}]"
+
+
 def _cell(entry: Mapping[str, Any]) -> str:
     if entry is None or not np.isfinite(entry.get("mean", float("nan"))):
         return "-"
@@ -179,22 +249,51 @@ def markdown(results: Mapping[str, Any], command: str = "") -> str:
         lines += ["## Task-order sensitivity", "", f"Mean absolute difference of seed-averaged final scores, tasks "
                   f"matched by identity ({pairs}; signed = second stream minus first).", "",
                   "| Method | mean abs diff | signed per task |", "|---|---:|---|"]
+        floor = seed_noise_floor(results)
+        lines[-2:] = ["| Method | mean abs diff | same order, seed to seed | signed per task |", "|---|---:|---:|---|"]
         for p, v in s["task_order_sensitivity"].items():
             signed = ", ".join(f"{t} {d:+.0f}" for t, d in v["signed"].items())
-            lines.append(f"| {p} | {v['mean_abs']:.1f} | {signed} |")
-        lines.append("")
+            noise = f"{floor[p]:.1f}" if p in floor else "-"
+            lines.append(f"| {p} | {v['mean_abs']:.1f} | {noise} | {signed} |")
+        lines += ["", "Same order, seed to seed: the mean absolute difference of final scores between two seeds of "
+                  "one stream, the noise floor a task-order difference must exceed to mean something.", ""]
     if s["coverage_ablation"]:
         lines += ["## Coverage ablation (fixed statistics)", "", "| Stream | Statistics | AS | FWT |", "|---|---|---:|---:|"]
         for stream, entries in s["coverage_ablation"].items():
             for label, v in entries.items():
                 lines.append(f"| {stream} | {label} | {_cell(v['AS'])} | {_cell(v['FWT'])} |")
         lines.append("")
+    diffs = paired_differences(results)
+    if diffs:
+        lines += ["## FAN minus each baseline, paired by seed", "",
+                  "Mean difference over seeds with its 95% t-interval (same demonstrations, base and evaluation "
+                  "seeds within a pair); an interval that excludes 0 is a difference the seeds agree on.", "",
+                  "| Stream | Baseline | ΔAS | ΔBWT | ΔFWT |", "|---|---|---:|---:|---:|"]
+        for stream, per in diffs.items():
+            for protocol, v in per.items():
+                lines.append(f"| {stream} | {protocol} | " + " | ".join(_interval_cell(v[m]) for m in METRICS) + " |")
+        lines.append("")
+    kept: dict[str, list[float]] = defaultdict(list)
+    for r in results["runs"]:
+        if (value := retention(r)) is not None:
+            kept[r["protocol"]].append(value)
+    if kept:
+        lines += ["## Retention", "", "Final scores over the scores right after training (every task but the last), "
+                  "mean over streams and seeds: 1 keeps everything learned.", "", "| Method | retention | runs |",
+                  "|---|---:|---:|"]
+        lines += [f"| {p} | {np.mean(v):.2f} | {len(v)} |" for p, v in kept.items()]
+        lines.append("")
     coverage = results.get("coverage") or {}
     if coverage.get("streams"):
-        lines += ["Amplification of normalized variations under q(D_1) against q(C) (max over dims, width ratio):", ""]
+        lines += ["## Amplification and narrowest widths", "",
+                  "Per stream: how much q(D_1) stretches a dimension against q(C) (max over dims of q(C) width / "
+                  "q(D_1) width; the paper measured up to 12.0x on SA-2 and 34.7x on BI-2 on teleoperated data), and "
+                  "the narrowest q01-q99 action width of any dimension any of the stream's tasks moves.", "",
+                  "| Stream | first task | amplification | on | narrowest active width (rad) | where |",
+                  "|---|---|---:|---|---:|---|"]
         for stream, v in coverage["streams"].items():
-            lines.append(f"- {stream} (first task {v['first_task']}): {v['amplification_max']:.1f}x on "
-                         f"{v['amplification_dim']}; dims constant in q(D_1): {', '.join(v['degenerate_in_q(D_1)']) or 'none'}")
+            lines.append(f"| {stream} | {v['first_task']} | {v['amplification_max']:.1f}x | {v['amplification_dim']} | "
+                         f"{v.get('narrowest_active_width', float('nan')):.2e} | {v.get('narrowest_active', '')} |")
         lines.append("")
     if coverage.get("tasks"):
         lines += ["## How each task's actions sit in q(C)", "",
@@ -208,7 +307,8 @@ def markdown(results: Mapping[str, Any], command: str = "") -> str:
                 lines.append(f"| {task} | {100 * v['outside_q(C)']:.2f}% | {np.median(moving):.2f} | {moving.min():.2f} | "
                              f"{moving.max():.2f} |")
         lines.append("")
-    lines += ["## Single-task references (own q(D_j), from scratch)", "", "| Task | score per seed |", "|---|---|"]
+    origin = "fine-tuned from the pretrained base" if cfg.get("pretrain") else "from scratch"
+    lines += [f"## Single-task references (own q(D_j), {origin})", "", "| Task | score per seed |", "|---|---|"]
     by_task: dict[str, list[float]] = defaultdict(list)
     for entry in results.get("single_task", []):
         by_task[entry["task"]].append(entry["score"])

@@ -26,8 +26,10 @@ from ..core import metrics
 from ..core.errors import FanError
 from ..core.protocols import Protocol, ProtocolPlanner
 from ..policy.train import TrainConfig
+from .pretrain import PretrainConfig
 
-__all__ = ["PAPER_STREAMS", "QUICK_STREAMS", "TASK_VOCABULARY", "StudyConfig", "run_study", "EVAL_SEED_BASE"]
+__all__ = ["PAPER_STREAMS", "QUICK_STREAMS", "TASK_VOCABULARY", "StudyConfig", "run_study", "EVAL_SEED_BASE",
+           "study_observation_spec"]
 
 #: The paper's four streams (Benchmark Design).
 PAPER_STREAMS: dict[str, tuple[str, ...]] = {
@@ -52,13 +54,17 @@ ABLATION_STREAMS = ("SA-2", "BI-2")
 class StudyConfig:
     streams: Mapping[str, Sequence[str]] = field(default_factory=lambda: dict(PAPER_STREAMS))
     protocols: Sequence[str] = tuple(p.value for p in Protocol)
-    seeds: Sequence[int] = (0, 1)
+    seeds: Sequence[int] = (0, 1, 2)
     demos: int = 40  # expert demonstrations per task
-    rollouts: int = 10  # per (checkpoint, task) score
-    # 5000 steps per stage: one seed of the full study in ~70 min on 2 cores (bench/results/study); 12000 steps
-    # train better policies (single-task push_box 82 vs 18, hang_cup 64 vs 0) at 2.4x the time
-    train: TrainConfig = TrainConfig(head="flow", chunk=8, hidden=128, layers=3, steps=5000, batch_size=256)
-    execute: int = 4  # control steps of each predicted chunk executed before replanning
+    rollouts: int = 20  # per score on the diagonal (just trained), in the final row and of the references
+    rollouts_other: int = 10  # per score elsewhere (earlier tasks at intermediate stages)
+    # chunk 16 executing 8 as the peers do, EMA weights; the step count from the single-task learning curves
+    # (bench/results/single_task)
+    train: TrainConfig = TrainConfig(head="flow", chunk=16, hidden=128, layers=3, steps=12000, batch_size=256,
+                                     ema_decay=0.999)
+    execute: int = 8  # control steps of each predicted chunk executed before replanning
+    # the pretrained base every run fine-tunes (None: from scratch, the ablation)
+    pretrain: PretrainConfig | None = PretrainConfig()
     calibration: str = "sim"  # "sim": the scripted calibration routine played in the simulator; or a stats file
     ablation_streams: Sequence[str] = ABLATION_STREAMS
     jobs: int = 2
@@ -69,6 +75,28 @@ class StudyConfig:
         out["streams"] = {k: list(v) for k, v in self.streams.items()}
         out["train"] = self.train.to_json()
         return out
+
+    @classmethod
+    def from_json(cls, data: Mapping[str, Any], source: str = "<study config>") -> "StudyConfig":
+        """The inverse of to_json (keys it lacks take their defaults; unknown keys are refused)."""
+        known = {f for f in cls.__dataclass_fields__}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise FanError(f"{source}: unknown study settings {unknown}")
+        values = dict(data)
+        try:
+            if "streams" in values:
+                values["streams"] = {str(k): tuple(v) for k, v in values["streams"].items()}
+            for key in ("protocols", "seeds", "ablation_streams"):
+                if key in values:
+                    values[key] = tuple(values[key])
+            if "train" in values:
+                values["train"] = TrainConfig(**values["train"])
+            if values.get("pretrain") is not None:
+                values["pretrain"] = PretrainConfig(**values["pretrain"])
+            return cls(**values)
+        except (TypeError, AttributeError) as exc:
+            raise FanError(f"{source}: not a study configuration ({exc})") from exc
 
 
 # -- jobs (run in worker processes) -------------------------------------------------------------------------
@@ -87,20 +115,40 @@ def _world():
     return BimanualWorld(0, "empty", renderer="tiny")
 
 
-def _spec():
+def study_observation_spec():
+    """The study policy's observation: normalized joint state, the simulator's context and the task one-hot over
+    the benchmark tasks and the pretraining motions (sim_bridge.pretraining), so the pretrained base and every
+    copy fine-tuned from it read one observation layout."""
+    from sim_bridge.pretraining import PRETRAINING_TASKS
+
     from ..policy.features import ObservationSpec
     from .context import CONTEXT_DIM, CONTEXT_LAYOUT
 
-    return ObservationSpec(14, CONTEXT_DIM, CONTEXT_LAYOUT, TASK_VOCABULARY)
+    return ObservationSpec(14, CONTEXT_DIM, CONTEXT_LAYOUT, TASK_VOCABULARY + tuple(sorted(PRETRAINING_TASKS)))
 
 
-def _evaluate(learner, stats, task_name: str, config: StudyConfig, seed: int):
+def _fine_tuning(config: StudyConfig, seed: int) -> TrainConfig:
+    """The training config of every stage and reference: the study's, at the fine-tuning rate when a base is
+    fine-tuned."""
+    lr = config.pretrain.finetune_lr if config.pretrain is not None else config.train.lr
+    return replace(config.train, seed=seed, lr=lr)
+
+
+def _base_weights(base: str | None):
+    if base is None:
+        return None
+    from .pretrain import load_base_weights
+
+    return load_base_weights(Path(base))
+
+
+def _evaluate(learner, stats, task_name: str, config: StudyConfig, seed: int, rollouts: int | None = None):
     from sim_bridge.tasks import get_task
 
     from ..config import load_embodiment
     from .evaluate import evaluate
 
-    seeds = range(EVAL_SEED_BASE, EVAL_SEED_BASE + config.rollouts)
+    seeds = range(EVAL_SEED_BASE, EVAL_SEED_BASE + (config.rollouts if rollouts is None else rollouts))
     return evaluate(learner, stats, load_embodiment(), get_task(task_name), _world(), seeds,
                     execute=config.execute, noise_seed=seed)
 
@@ -112,6 +160,14 @@ def _calibration_job(cache: str) -> str:
     return str(calibration_file(Path(cache), load_embodiment(), log=lambda line: None))
 
 
+def _pretrain_job(config: StudyConfig, seed: int) -> str:
+    from ..config import load_embodiment
+    from .pretrain import pretrained_base
+
+    return str(pretrained_base(Path(config.cache), config.pretrain, config.train, seed, study_observation_spec(),
+                               load_embodiment(), log=lambda line: None))
+
+
 def _demo_job(args: tuple[str, str, int]) -> str:
     from ..config import load_embodiment
     from .demos import demo_bag
@@ -120,28 +176,29 @@ def _demo_job(args: tuple[str, str, int]) -> str:
     return str(demo_bag(Path(cache), task, demos, 0, load_embodiment(), log=lambda line: None))
 
 
-def _single_task_job(config: StudyConfig, task: str, bag: str, seed: int) -> dict[str, Any]:
+def _single_task_job(config: StudyConfig, task: str, bag: str, seed: int, base: str | None) -> dict[str, Any]:
+    """c_ST[task]: the base (or a fresh model) fine-tuned on the task alone under its own q(D_j)."""
     import torch
 
     from ..config import load_embodiment
-    from ..policy.features import episode_arrays
-    from ..policy.train import Learner
+    from .single_task import learning_curve
 
     torch.set_num_threads(1)
     started = time.monotonic()
     embodiment = load_embodiment()
     episodes = list(_episodes(bag))
     stats = ProtocolPlanner(Protocol.ANS_I, [episodes], embodiment.names, embodiment.names, seed=seed).plan(1).train
-    learner = Learner(_spec(), replace(config.train, seed=seed))
-    fit = learner.fit(episode_arrays(episodes, stats, learner.spec, config.train.chunk), config.train.steps)
-    ev = _evaluate(learner, stats, task, config, seed)
-    return {"task": task, "seed": seed, "score": ev.mean, "rollouts": ev.scores, "saturation": ev.saturation,
-            "train_seconds": fit.seconds, "samples_per_second": fit.samples_per_second,
-            "seconds": time.monotonic() - started}
+    train = _fine_tuning(config, seed)
+    point = learning_curve(task, episodes, stats, study_observation_spec(), train, [train.steps],
+                           eval_seeds=range(EVAL_SEED_BASE, EVAL_SEED_BASE + config.rollouts), execute=config.execute,
+                           world=_world(), embodiment=embodiment, noise_seed=seed, init=_base_weights(base))[-1]
+    return {"task": task, "seed": seed, "score": point["score"], "rollouts": point["rollouts"],
+            "saturation": point["saturation"], "train_seconds": point["train_seconds"],
+            "samples_per_second": point["samples_per_second"], "seconds": time.monotonic() - started}
 
 
 def _stream_job(config: StudyConfig, stream: str, protocols: Sequence[str], seed: int,
-                bags: Sequence[str]) -> list[dict[str, Any]]:
+                bags: Sequence[str], base: str | None) -> list[dict[str, Any]]:
     """One policy fine-tuned through the stream under protocols[0]; every protocol of the group (protocols that
     train on exactly the same statistics, see TRAINING_GROUPS) is evaluated under its own evaluation statistics."""
     import torch
@@ -158,7 +215,8 @@ def _stream_job(config: StudyConfig, stream: str, protocols: Sequence[str], seed
     calibration = NormStats.load(config.calibration)
     planners = {p: ProtocolPlanner(p, episodes, embodiment.names, embodiment.names, calibration=calibration, seed=seed)
                 for p in protocols}
-    trainer = ContinualTrainer(planners[protocols[0]], _spec(), replace(config.train, seed=seed), seed)
+    trainer = ContinualTrainer(planners[protocols[0]], study_observation_spec(), _fine_tuning(config, seed), seed,
+                               init=_base_weights(base))
     k = len(tasks)
     scores = {p: [[None] * k for _ in range(k)] for p in protocols}
     saturation = {p: [[None] * k for _ in range(k)] for p in protocols}
@@ -174,7 +232,9 @@ def _stream_job(config: StudyConfig, stream: str, protocols: Sequence[str], seed
             for j in range(stage):
                 key = (j, plan.evaluation[j].fingerprint)
                 if key not in evaluated:
-                    evaluated[key] = _evaluate(trainer.learner, plan.evaluation[j], tasks[j], config, seed)
+                    # the scores AS, BWT and FWT read (the diagonal and the final row) get more rollouts
+                    count = config.rollouts if (j == stage - 1 or stage == k) else config.rollouts_other
+                    evaluated[key] = _evaluate(trainer.learner, plan.evaluation[j], tasks[j], config, seed, count)
                 scores[protocol][stage - 1][j] = evaluated[key].mean
                 saturation[protocol][stage - 1][j] = evaluated[key].saturation
         stages.append({"stage": stage, "task": report.task, "train_fingerprint": report.plan.train.fingerprint,
@@ -214,26 +274,112 @@ def _check(config: StudyConfig) -> None:
         Protocol.parse(p)
     if config.calibration != "sim" and not Path(config.calibration).is_file():
         raise FanError(f"{config.calibration}: calibration statistics q(C) not found (FAN and FAN-exp need them)")
-    if config.demos < 1 or config.rollouts < 1 or not config.seeds:
+    if config.demos < 1 or config.rollouts < 1 or config.rollouts_other < 1 or not config.seeds:
         raise FanError("the study needs demos >= 1, rollouts >= 1 and at least one seed")
 
 
-def run_study(config: StudyConfig, log: Callable[[str], None] = print) -> dict[str, Any]:
-    """Run every job and return the results (see fan_ros.study.report for what is derived from them)."""
+def _job_name(kind: str, key: tuple) -> str:
+    """The file a finished job is saved in, under OUT/runs/."""
+    if kind == "single":
+        task, seed = key
+        return f"single-{task}-s{seed}.json"
+    stream, group, seed = key
+    return f"stream-{stream}-{'+'.join(group)}-s{seed}.json"
+
+
+def study_key(config: StudyConfig) -> dict[str, Any]:
+    """What makes two runs of a study the same study: the configuration (less the worker count and the cache
+    folder, which do not change results) and the simulator's code. A results folder holds one study."""
+    from .demos import simulator_key
+
+    settings = config.to_json()
+    for volatile in ("jobs", "cache"):
+        settings.pop(volatile)
+    # through JSON, so tuples and lists compare equal with what a saved key reads back as
+    return json.loads(json.dumps({"format": "fan_ros/study-progress@1", "config": settings,
+                                  "simulator": simulator_key()}))
+
+
+class StudyProgress:
+    """OUT/runs/: every finished job of a study as its own JSON file, written atomically (temporary file,
+    fsync, rename), so an interrupted study loses at most the jobs that were running; OUT/runs/study.json says
+    which study they belong to, and a folder holding another study's runs is refused."""
+
+    def __init__(self, out: Path, config: StudyConfig) -> None:
+        self.folder = Path(out) / "runs"
+        self.key = study_key(config)
+        marker = self.folder / "study.json"
+        if marker.exists():
+            held = _read_json(marker)
+            if held != self.key:
+                changed = sorted(k for k in set(held.get("config", {})) | set(self.key["config"])
+                                 if held.get("config", {}).get(k) != self.key["config"].get(k))
+                if held.get("simulator") != self.key["simulator"]:
+                    changed.append("simulator code")
+                raise FanError(f"{self.folder}: holds runs of another study (differs in: {', '.join(changed)}); "
+                               "choose another --out, or delete that folder to start over")
+        else:
+            self.folder.mkdir(parents=True, exist_ok=True)
+            _write_json_atomic(marker, self.key)
+
+    def load(self, kind: str, key: tuple) -> Any | None:
+        path = self.folder / _job_name(kind, key)
+        return _read_json(path) if path.exists() else None
+
+    def save(self, kind: str, key: tuple, result: Any) -> None:
+        _write_json_atomic(self.folder / _job_name(kind, key), result)
+
+
+def _read_json(path: Path) -> Any:
+    from ..core.jsonio import read_json
+
+    return read_json(path, missing="missing study progress file")
+
+
+def _write_json_atomic(path: Path, data: Any) -> None:
+    partial = path.with_name(path.name + ".partial")
+    with open(partial, "w") as f:
+        f.write(json.dumps(data, indent=1) + "\n")
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(partial, path)
+
+
+def run_study(config: StudyConfig, log: Callable[[str], None] = print, out: Path | None = None) -> dict[str, Any]:
+    """Run every job and return the results (see fan_ros.study.report for what is derived from them). With
+    `out`, each finished job is saved under out/runs/ as it finishes and jobs already saved there are not run
+    again: the same call after an interruption resumes the study."""
     _check(config)
     started = time.monotonic()
     from .demos import simulator_key
 
+    progress = StudyProgress(out, config) if out is not None else None
     tasks = sorted({t for s in config.streams.values() for t in s})
     log(f"study: {len(config.streams)} streams x {len(config.protocols)} protocols x {len(config.seeds)} seeds, "
         f"{len(tasks)} tasks, {config.demos} demos each, {config.rollouts} rollouts per score, {config.jobs} jobs")
     single_jobs = [(t, s) for t in tasks for s in config.seeds]
     groups = training_groups(config.protocols)
-    stream_jobs = [(name, tuple(g), s) for name in config.streams for g in groups for s in config.seeds]
+    # FAN-exp is the coverage ablation's protocol: it runs on the ablation streams only (the paper's SA-2, BI-2)
+    stream_jobs = [(name, tuple(g), s) for name in config.streams for g in groups for s in config.seeds
+                   if g != [Protocol.FAN_EXP.value] or name in config.ablation_streams]
     results_single: dict[tuple[str, int], dict] = {}
     runs: list[dict] = []
+    finished_stream: dict[tuple, list[dict]] = {}
+    if progress is not None:
+        for key in single_jobs:
+            if (saved := progress.load("single", key)) is not None:
+                results_single[key] = saved
+        for key in stream_jobs:
+            if (saved := progress.load("stream", key)) is not None:
+                finished_stream[key] = saved
+        if results_single or finished_stream:
+            log(f"  resuming from {progress.folder}: {len(results_single)} single-task and {len(finished_stream)} "
+                f"stream runs already done")
+    for saved in finished_stream.values():
+        runs.extend(saved)
     workers = max(1, int(config.jobs))
-    with ProcessPoolExecutor(max_workers=workers, mp_context=_context()) as pool:
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=_context())
+    try:
         # demonstrations first (recorded in parallel, once: they are cached bags), then the training jobs
         calibration = pool.submit(_calibration_job, config.cache) if config.calibration == "sim" else None
         bags = dict(zip(tasks, pool.map(_demo_job, [(config.cache, t, config.demos) for t in tasks])))
@@ -243,24 +389,46 @@ def run_study(config: StudyConfig, log: Callable[[str], None] = print) -> dict[s
             config = replace(config, calibration=calibration.result())
             log(f"  calibration set C (the scripted routine in the simulator): {config.calibration}")
         demo_seconds = time.monotonic() - started
-        futures = {pool.submit(_single_task_job, config, t, bags[t], s): ("single", (t, s)) for t, s in single_jobs}
-        futures.update({pool.submit(_stream_job, config, n, p, s, [bags[t] for t in config.streams[n]]): ("stream", (n, p, s))
-                        for n, p, s in stream_jobs})
+        bases: dict[int, str | None] = {s: None for s in config.seeds}
+        if config.pretrain is not None:  # one base per seed, before anything fine-tunes it
+            bases = dict(zip(config.seeds, pool.map(_pretrain_job, [config] * len(config.seeds), config.seeds)))
+            for s, path in bases.items():
+                log(f"  pretrained base, seed {s}: {path}")
+        pretrain_seconds = time.monotonic() - started - demo_seconds
+        futures = {pool.submit(_single_task_job, config, t, bags[t], s, bases[s]): ("single", (t, s))
+                   for t, s in single_jobs if (t, s) not in results_single}
+        futures.update({pool.submit(_stream_job, config, n, p, s, [bags[t] for t in config.streams[n]], bases[s]):
+                        ("stream", (n, p, s)) for n, p, s in stream_jobs if (n, p, s) not in finished_stream})
         done = 0
         from concurrent.futures import as_completed
 
+        work_started = time.monotonic()
         for future in as_completed(futures):
             kind, key = futures[future]
             result = future.result()
             done += 1
+            if progress is not None:
+                progress.save(kind, key, result)
+            left = len(futures) - done
+            eta = (time.monotonic() - work_started) / done * left
+            eta_text = f"~{eta / 60:.0f} min left" if left else "done"
             if kind == "single":
                 results_single[key] = result
                 log(f"  [{done}/{len(futures)}] single-task {key[0]} seed {key[1]}: {result['score']:.1f} "
-                    f"({result['seconds']:.0f} s)")
+                    f"({result['seconds']:.0f} s; {eta_text})")
             else:
                 runs.extend(result)
                 finals = "; ".join(f"{r['protocol']} {' '.join(f'{v:.0f}' for v in r['scores'][-1])}" for r in result)
-                log(f"  [{done}/{len(futures)}] {key[0]} seed {key[2]}: final {finals} ({result[0]['seconds']:.0f} s)")
+                log(f"  [{done}/{len(futures)}] {key[0]} seed {key[2]}: final {finals} ({result[0]['seconds']:.0f} s; "
+                    f"{eta_text})")
+    except BaseException:
+        # Ctrl-C or a failed job: stop the workers now instead of waiting for the running jobs; what finished
+        # is saved already
+        for process in list(getattr(pool, "_processes", {}).values()):
+            process.terminate()
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
+    pool.shutdown()
     for run in runs:
         run["single_task"] = [results_single[(t, run["seed"])]["score"] for t in run["tasks"]]
         run["AS"] = metrics.average_score(run["scores"])
@@ -281,6 +449,7 @@ def run_study(config: StudyConfig, log: Callable[[str], None] = print) -> dict[s
         "single_task": [results_single[k] for k in single_jobs],
         "coverage": coverage,
         "timing": {"wall_seconds": time.monotonic() - started, "demo_seconds": demo_seconds,
+                   "pretrain_seconds": pretrain_seconds,
                    "training_samples_per_second_median": float(np.median(train_rates)) if train_rates else None,
                    "jobs": workers, "cpus": os.cpu_count()},
     }
@@ -309,19 +478,31 @@ def _coverage(config: StudyConfig, bags: Mapping[str, str]) -> dict[str, Any]:
         own = ProtocolPlanner(Protocol.ANS_I, [episodes], names, names).task_stats(0)
         share, per_dim = outside_share(calibration, np.concatenate([e.actions for e in episodes]))
         used = own.action.width / np.maximum(calibration.action.width, 1e-12)
+        active = np.flatnonzero(embodiment.single_arm_mask if bag_single_arm(bags[task]) else np.ones(len(names), bool))
+        narrowest = int(active[np.argmin(own.action.width[active])])
         out["tasks"][task] = {"outside_q(C)": share, "outside_q(C)_per_dim": [float(v) for v in per_dim],
-                              "width_share_of_q(C)": [float(v) for v in used], "q(D)": intervals(own)}
-    for stream in config.ablation_streams:
-        if stream not in config.streams:
-            continue
+                              "width_share_of_q(C)": [float(v) for v in used], "q(D)": intervals(own),
+                              "narrowest_active_width": float(own.action.width[narrowest]),
+                              "narrowest_active_dim": names[narrowest]}
+    for stream in config.streams:
         first = config.streams[stream][0]
         planner = ProtocolPlanner(Protocol.FAN_EXP, [episodes_of[first]], names, names, calibration=calibration)
         d1 = planner.task_stats(0)
         amp = amplification(d1, calibration)
+        narrow = min(config.streams[stream], key=lambda t: out["tasks"][t]["narrowest_active_width"])
         out["streams"][stream] = {"first_task": first, "q(D_1)": intervals(d1), "q(C_exp)": intervals(planner.plan(1).train),
                                   "amplification_max": amp.max, "amplification_dim": amp.argmax,
-                                  "degenerate_in_q(D_1)": list(amp.degenerate)}
+                                  "degenerate_in_q(D_1)": list(amp.degenerate),
+                                  "narrowest_active_width": out["tasks"][narrow]["narrowest_active_width"],
+                                  "narrowest_active": f"{narrow} {out['tasks'][narrow]['narrowest_active_dim']}"}
     return out
+
+
+def bag_single_arm(bag: str) -> bool:
+    """Whether a demonstrations bag is of a single-arm task (its metadata says)."""
+    from ..bagio.reader import bag_info
+
+    return bool(bag_info(Path(bag)).metadata.get("fan_ros", {}).get("single_arm", False))
 
 
 def _fingerprint(path: str) -> str:

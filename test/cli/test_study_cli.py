@@ -27,7 +27,10 @@ def test_quick_study_writes_every_runs_score_matrix_and_the_metrics_recompute(qu
     out, results, stdout = quick_study
     assert results["format"] == "fan_ros/study@1" and results["command"].startswith("fan_ros study --quick")
     runs = results["runs"]
-    assert sorted((r["stream"], r["protocol"]) for r in runs) == sorted((s, p) for s in ("Q-1", "Q-2") for p in PROTOCOLS)
+    # FAN-exp (the coverage ablation) runs on the ablation stream only
+    expected = [(s, p) for s in ("Q-1", "Q-2") for p in PROTOCOLS if p != "FAN-exp" or s in results["config"]["ablation_streams"]]
+    assert results["config"]["ablation_streams"] == ["Q-2"]
+    assert sorted((r["stream"], r["protocol"]) for r in runs) == sorted(expected)
     single = {(e["task"], e["seed"]): e["score"] for e in results["single_task"]}
     for run in runs:
         c = run["scores"]
@@ -57,7 +60,14 @@ def test_quick_study_writes_every_runs_score_matrix_and_the_metrics_recompute(qu
     assert calibration.protocol == "FAN" and calibration.fingerprint == results["calibration_fingerprint"]
     assert re.search(r"calibration-s0-[0-9a-f]{8}\.json$", results["calibration_file"])
     assert results["timing"]["training_samples_per_second_median"] > 0
-    assert set(results["coverage"]["streams"]) == {"Q-2"} and set(results["coverage"]["tasks"]) == {"press_button", "push_box"}
+    coverage = results["coverage"]
+    assert set(coverage["streams"]) == {"Q-1", "Q-2"} and set(coverage["tasks"]) == {"press_button", "push_box"}
+    for stream, v in coverage["streams"].items():
+        # teleoperation-like demonstrations: no dimension a task moves is held still, so q(D_1) stretches by
+        # tens, not hundreds
+        assert v["narrowest_active_width"] >= 1e-3 and 1.0 < v["amplification_max"] < 100, (stream, v)
+    # the base every run fine-tuned was pretrained (on generic motions) before the stream
+    assert results["config"]["pretrain"]["steps"] > 0 and results["timing"]["pretrain_seconds"] > 0
 
 
 def test_quick_study_report_tables_and_plots_are_derived_from_the_json(quick_study, tmp_path):
