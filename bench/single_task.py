@@ -1,8 +1,12 @@
 """Single-task policies: how well the study's learner does each task alone, under the task's own statistics
 q(D_j) and under the frozen calibration statistics q(C), with a learning curve (score after each step count).
 
-    python bench/single_task.py [--tasks a,b] [--demos 40] [--steps 2000,4000,8000,16000] [--rollouts 20]
+    python bench/single_task.py [--tasks a,b] [--demos 40] [--steps 4000,8000,16000] [--rollouts 20]
                                 [--stats own,calibration] [--out bench/results/single_task] [--jobs 1]
+                                [--from-scratch] [--pretrain-steps 16000] [--pretrain-episodes 60]
+
+As in the study, each policy is the pretrained base (fan_ros.study.pretrain: generic motions, none of the
+benchmark tasks) fine-tuned on the task alone at the fine-tuning rate; --from-scratch trains a fresh model.
 
 Every (task, statistics) curve is saved to OUT/results.json as soon as it finishes; re-running the same
 command skips the curves already there (a changed learner or simulator starts a new file: the config key is
@@ -41,6 +45,7 @@ class Job:
     ema: float
     lr: float
     seed: int
+    pretrain: dict | None  # PretrainConfig as a dict, None from scratch
     cache: str
 
     def key(self) -> str:
@@ -52,13 +57,35 @@ class Job:
         return json.dumps(d, sort_keys=True)
 
 
+def train_config(job: Job):
+    from fan_ros.policy.train import TrainConfig
+
+    lr = job.pretrain["finetune_lr"] if job.pretrain else job.lr
+    return TrainConfig(head="flow", chunk=job.chunk, hidden=job.hidden, layers=job.layers, steps=max(job.steps),
+                       batch_size=256, lr=lr, seed=job.seed, ema_decay=job.ema)
+
+
+def base_job(job: Job) -> str | None:
+    """The pretrained base this job fine-tunes (made on first use, so before the jobs that share it)."""
+    if job.pretrain is None:
+        return None
+    import torch
+
+    from fan_ros.config import load_embodiment
+    from fan_ros.study.pretrain import PretrainConfig, pretrained_base
+    from fan_ros.study.runner import study_observation_spec
+
+    torch.set_num_threads(1)
+    return str(pretrained_base(Path(job.cache), PretrainConfig(**job.pretrain), train_config(job), job.seed,
+                               study_observation_spec(), load_embodiment(), log=lambda line: print(line, flush=True)))
+
+
 def run_job(job: Job) -> dict:
     import torch
 
     from fan_ros.config import load_embodiment
     from fan_ros.core.protocols import Protocol, ProtocolPlanner
     from fan_ros.core.stats_file import NormStats
-    from fan_ros.policy.train import TrainConfig
     from fan_ros.study.demos import calibration_file, demo_bag, load_demos
     from fan_ros.study.runner import EVAL_SEED_BASE, study_observation_spec
     from fan_ros.study.single_task import learning_curve
@@ -73,12 +100,17 @@ def run_job(job: Job) -> dict:
         stats = ProtocolPlanner(Protocol.ANS_I, [episodes], emb.names, emb.names).plan(1).train
     else:
         stats = NormStats.load(calibration_file(Path(job.cache), emb, log=lambda line: None))
-    config = TrainConfig(head="flow", chunk=job.chunk, hidden=job.hidden, layers=job.layers, steps=max(job.steps),
-                         batch_size=256, lr=job.lr, seed=job.seed, ema_decay=job.ema)
+    config = train_config(job)
+    base = base_job(job)
+    init = None
+    if base is not None:
+        from fan_ros.study.pretrain import load_base_weights
+
+        init = load_base_weights(Path(base))
     with BimanualWorld(0, "empty", renderer="tiny") as world:
         curve = learning_curve(job.task, episodes, stats, study_observation_spec(), config, job.steps,
                                eval_seeds=range(EVAL_SEED_BASE, EVAL_SEED_BASE + job.rollouts), execute=job.execute,
-                               world=world, embodiment=emb, noise_seed=job.seed)
+                               world=world, embodiment=emb, noise_seed=job.seed, init=init)
     return {"key": job.key(), "task": job.task, "stats": job.stats, "fingerprint": stats.fingerprint,
             "curve": curve, "score": curve[-1]["score"], "seconds": time.monotonic() - started}
 
@@ -120,7 +152,7 @@ def main() -> None:
     ap.add_argument("--tasks", default=",".join(TASKS))
     ap.add_argument("--stats", default="own,calibration", help="own (q(D_j)) and/or calibration (q(C))")
     ap.add_argument("--demos", type=int, default=40)
-    ap.add_argument("--steps", default="2000,4000,8000,16000", help="the learning curve's checkpoints")
+    ap.add_argument("--steps", default="4000,8000,16000", help="the learning curve's checkpoints")
     ap.add_argument("--rollouts", type=int, default=20)
     ap.add_argument("--chunk", type=int, default=16)
     ap.add_argument("--execute", type=int, default=8)
@@ -130,6 +162,9 @@ def main() -> None:
     ap.add_argument("--lr", type=float, default=1e-3)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--jobs", type=int, default=1)
+    ap.add_argument("--from-scratch", action="store_true", help="a fresh model instead of the pretrained base")
+    ap.add_argument("--pretrain-steps", type=int, default=None, help="the base's pretraining steps (study default)")
+    ap.add_argument("--pretrain-episodes", type=int, default=None, help="episodes per pretraining motion (study default)")
     ap.add_argument("--cache", default=str(ROOT / "build" / "study" / "cache"))
     ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "single_task"))
     args = ap.parse_args()
@@ -142,8 +177,20 @@ def main() -> None:
     out.mkdir(parents=True, exist_ok=True)
     results_path = out / "results.json"
     entries = json.loads(results_path.read_text())["entries"] if results_path.exists() else []
+    from dataclasses import replace as _replace
+
+    from fan_ros.study.pretrain import PretrainConfig
+
+    pretrain = None
+    if not args.from_scratch:
+        p = PretrainConfig()
+        if args.pretrain_steps is not None:
+            p = _replace(p, steps=args.pretrain_steps)
+        if args.pretrain_episodes is not None:
+            p = _replace(p, episodes=args.pretrain_episodes)
+        pretrain = asdict(p)
     jobs = [Job(t, s, args.demos, tuple(int(v) for v in args.steps.split(",")), args.rollouts, args.chunk,
-                args.execute, args.hidden, args.layers, args.ema, args.lr, args.seed, args.cache)
+                args.execute, args.hidden, args.layers, args.ema, args.lr, args.seed, pretrain, args.cache)
             for t in tasks for s in kinds]
     have = {e["key"] for e in entries}
     todo = [j for j in jobs if j.key() not in have]
@@ -152,6 +199,8 @@ def main() -> None:
     command = "python bench/single_task.py " + " ".join(sys.argv[1:])
     started = time.monotonic()
     with mp.get_context("spawn").Pool(max(1, args.jobs)) as pool:
+        if todo and pretrain is not None:
+            print(f"  pretrained base: {pool.apply(base_job, (todo[0],))}", flush=True)
         for i, entry in enumerate(pool.imap_unordered(run_job, todo), 1):
             entries = [e for e in entries if e["key"] != entry["key"]] + [entry]
             write_atomic(results_path, json.dumps({"format": "fan_ros/single_task@1", "command": command,

@@ -101,3 +101,65 @@ def test_continual_trainer_replays_previous_tasks_under_their_replay_statistics(
     plan = third.plan
     assert plan.replay[0].fingerprint == planner.task_stats(0).fingerprint
     assert plan.train.fingerprint == planner.task_stats(2).fingerprint != plan.replay[0].fingerprint
+
+
+def test_ema_weights_act_and_are_saved_while_the_raw_weights_keep_training(tmp_path):
+    """With ema_decay the learner acts with (and checkpoints) the running average of its weights: after training
+    they differ from the optimizer's weights, sit between the start and the end, and fit the data as well."""
+    from fan_ros.policy.checkpoint import load_tensors
+
+    episodes = _episodes("a", 20, 0.5, 0.0, 0)
+    stats = ProtocolPlanner("ANS-I", [episodes], NAMES, NAMES).plan(1).train
+    spec = ObservationSpec(14)
+    x, y = episode_arrays(episodes, stats, spec, chunk=1)
+    learner = Learner(spec, TrainConfig(head="mlp", chunk=1, hidden=64, layers=2, steps=0, seed=3, ema_decay=0.99))
+    start = {k: v.clone() for k, v in learner.model.state_dict().items()}
+    learner.fit((x, y), 600)
+    raw, ema = learner.model.state_dict(), learner.ema.state_dict()
+    assert learner.acting_model is learner.ema
+    assert any(not torch.equal(raw[k], ema[k]) for k in raw)
+    assert not any(torch.equal(start[k], ema[k]) for k in raw if start[k].dtype.is_floating_point)
+    with torch.inference_mode():
+        raw_out = learner.model.act(torch.from_numpy(x)).numpy()
+    assert np.array_equal(learner.act(x), learner.ema.act(torch.from_numpy(x)).numpy().astype(np.float64))
+    assert not np.allclose(learner.act(x), raw_out)
+    assert np.sqrt(((learner.act(x) - y) ** 2).mean()) < 1.2 * np.sqrt(((raw_out - y) ** 2).mean())
+    from fan_ros.policy.train import save_learner
+
+    saved = load_tensors(save_learner(learner, str(tmp_path / "ckpt"), stats, "ANS-I"))
+    assert all(torch.equal(saved[k], ema[k]) for k in ema)
+    with pytest.raises(Exception, match="ema_decay"):
+        TrainConfig(ema_decay=1.0)
+
+
+def test_a_learner_starts_from_given_weights_and_refuses_ones_that_do_not_fit():
+    from fan_ros.core.errors import FanError
+
+    spec = ObservationSpec(14)
+    config = TrainConfig(head="flow", chunk=2, hidden=32, layers=1, steps=0, seed=1)
+    base = Learner(spec, config)
+    obs = np.random.default_rng(0).normal(size=(3, 14))
+    copy = Learner(spec, TrainConfig(head="flow", chunk=2, hidden=32, layers=1, steps=0, seed=9),
+                   init=base.model.state_dict())
+    fresh = Learner(spec, TrainConfig(head="flow", chunk=2, hidden=32, layers=1, steps=0, seed=9))
+    act = lambda l: l.act(obs, torch.Generator().manual_seed(0))  # noqa: E731
+    assert np.array_equal(act(copy), act(base)) and not np.array_equal(act(fresh), act(base))
+    with pytest.raises(FanError, match="do not fit this model"):
+        Learner(spec, TrainConfig(head="flow", chunk=4, hidden=32, layers=1, steps=0), init=base.model.state_dict())
+
+
+def test_a_fit_in_pieces_follows_the_schedule_of_one_fit():
+    episodes = _episodes("a", 6, 0.5, 0.0, 0)
+    stats = ProtocolPlanner("ANS-I", [episodes], NAMES, NAMES).plan(1).train
+    spec = ObservationSpec(14)
+    arrays = episode_arrays(episodes, stats, spec, chunk=1)
+    config = TrainConfig(head="mlp", chunk=1, hidden=16, layers=1, steps=0, seed=2)
+    whole, pieces = Learner(spec, config), Learner(spec, config)
+    whole.fit(arrays, 60)
+    pieces.fit(arrays, 25, schedule=(0, 60))
+    pieces.fit(arrays, 35, schedule=(25, 60))
+    assert all(torch.equal(a, b) for a, b in zip(whole.model.state_dict().values(), pieces.model.state_dict().values()))
+    other = Learner(spec, config)
+    other.fit(arrays, 25)
+    other.fit(arrays, 35)  # two schedules: other learning rates, other weights
+    assert not all(torch.equal(a, b) for a, b in zip(whole.model.state_dict().values(), other.model.state_dict().values()))
