@@ -7,7 +7,7 @@ SHELL := /bin/bash
 PYTHON_VENV := .venv/bin/python
 PYTEST_ARGS ?=
 
-.PHONY: venv test demo bags bench clean distclean
+.PHONY: venv test demo bags bench bench-training clean distclean
 
 venv:
 	@tools/bootstrap_venv.sh
@@ -24,10 +24,17 @@ demo: venv
 bags: venv
 	$(PYTHON_VENV) tools/make_sample_bags.py
 
+# The benchmarks that finish in minutes; the policy-training ones (hours at their defaults) run with
+# `make bench-training` or one at a time (their commands and results are in bench/results/).
+BENCH_TRAINING := bench/single_task.py bench/vision_policy.py
 bench: venv
 	@shopt -s nullglob; files=(bench/*.py); \
 	if [ $${#files[@]} -eq 0 ]; then echo "make bench: no bench/*.py"; exit 0; fi; \
-	for f in "$${files[@]}"; do echo "== $$f"; $(PYTHON_VENV) "$$f"; done
+	for f in "$${files[@]}"; do case " $(BENCH_TRAINING) " in *" $$f "*) continue;; esac; \
+	echo "== $$f"; $(PYTHON_VENV) "$$f"; done
+
+bench-training: venv
+	@for f in $(BENCH_TRAINING); do echo "== $$f"; $(PYTHON_VENV) "$$f"; done
 
 # Build products and caches; keeps .venv (use distclean to drop it too).
 clean:

@@ -39,7 +39,8 @@ def policy_ticks(ticks: int, workdir: Path) -> tuple[np.ndarray, np.ndarray]:
                      "-p", f"record_dir:={workdir / 'rec'}"])
     node = PolicyNode()
     home = np.array([0.0, 1.2, -1.2, 0.0, 0.3, 0.0, 0.02])
-    infer = node.backend.infer
+    backend = node.runner.backend  # the in-process torch backend behind LocalPolicy
+    infer = backend.infer
     model_s: list[float] = []
 
     def timed_infer(observation):
@@ -48,10 +49,10 @@ def policy_ticks(ticks: int, workdir: Path) -> tuple[np.ndarray, np.ndarray]:
         model_s.append(time.perf_counter() - t)
         return out
 
-    node.backend.infer = timed_infer
+    backend.infer = timed_infer
     total, model = [], []
     for _ in range(ticks):
-        now = node.get_clock().now().nanoseconds / 1e9
+        now = time.monotonic()  # the node stamps joint states on the monotonic wall clock
         node.arm_states = {arm: (home, now) for arm in node.embodiment.arms}
         before = len(model_s)
         t = time.perf_counter()

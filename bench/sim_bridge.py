@@ -96,17 +96,20 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=3)
     parser.add_argument("--no-node", action="store_true", help="skip the rclpy node loop figure")
+    parser.add_argument("--quick", action="store_true", help="a smoke run: few steps and frames, the smallest size")
     args = parser.parse_args()
+    sizes = SIZES[:1] if args.quick else SIZES
+    steps, frames = (200, 2) if args.quick else (2000, 10)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     print(f"sim_bridge bench, {os.cpu_count()} CPUs, median of {args.runs} runs")
-    print(f"physics, two arms, tabletop scene, no cameras: {bench_steps(args.runs):,.0f} steps/s "
-          f"({bench_steps.__defaults__[0]} steps per run; 200 steps = 1 s of sim time)")
+    print(f"physics, two arms, tabletop scene, no cameras: {bench_steps(args.runs, steps):,.0f} steps/s "
+          f"({steps} steps per run; 200 steps = 1 s of sim time)")
     renderers = (["egl"] if egl_available() else []) + ["tiny"]
     print(f"renderers here: {', '.join(renderers)}")
     print("four cameras, frame sets/s (each set = front + head + two wrists):")
     print(f"  {'size':>9} " + " ".join(f"{r:>8}" for r in renderers))
-    for width, height in SIZES:
-        rates = [bench_cameras(r, width, height, args.runs) for r in renderers]
+    for width, height in sizes:
+        rates = [bench_cameras(r, width, height, args.runs, frames) for r in renderers]
         print(f"  {f'{width}x{height}':>9} " + " ".join(f"{v:8.1f}" for v in rates))
     if not args.no_node:
         print(f"sim_bridge node loop, real_time_factor 0, no cameras: {bench_node(args.runs):,.0f} steps/s "

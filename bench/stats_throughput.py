@@ -115,8 +115,9 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--messages", type=int, default=1_000_000)
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--workdir", default=str(ROOT / "build" / "bench"), help="where the generated bag is cached")
     args = parser.parse_args()
-    bag = ROOT / "build" / "bench" / f"stats_{args.messages}.mcap"
+    bag = Path(args.workdir) / f"stats_{args.messages}.mcap"
     actions = make_bag(bag, args.messages)
     embodiment = load_embodiment()
     topics = ["teleop/action", "joint_states"]

@@ -1,0 +1,36 @@
+"""Every benchmark script runs to its end in a tiny mode (so `make bench` cannot rot) and prints its figures."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from conftest import ROOT
+
+#: script -> (tiny arguments, a figure its output must show); {tmp} is a fresh folder.
+TINY = {
+    "expert_noise.py": (["--tasks", "press_button", "--scales", "0.01", "--seeds", "2", "--jobs", "1"], "press_button"),
+    "policy_loop.py": (["--ticks", "30"], "loop without it"),
+    "serve_latency.py": (["-n", "5"], "ms"),
+    "sim_bridge.py": (["--runs", "1", "--no-node", "--quick"], "steps/s"),
+    "single_task.py": (["--tasks", "press_button", "--stats", "own", "--demos", "2", "--steps", "5", "--rollouts", "1",
+                        "--pretrain-steps", "5", "--pretrain-episodes", "1", "--cache", "{tmp}/cache", "--out",
+                        "{tmp}/out"], "q(D_j)"),
+    "stats_throughput.py": (["--messages", "2000", "--repeats", "1", "--workdir", "{tmp}"], "stats compute"),
+    "vision_policy.py": (["--demos", "2", "--steps", "5", "--rollouts", "1", "--out", "{tmp}/vision"], "vision"),
+}
+
+
+def test_every_bench_script_has_a_tiny_mode():
+    assert sorted(p.name for p in (ROOT / "bench").glob("*.py")) == sorted(TINY)
+
+
+@pytest.mark.parametrize("script", sorted(TINY))
+def test_bench_script_runs_in_a_tiny_mode(script, tmp_path):
+    args, expected = TINY[script]
+    proc = subprocess.run([sys.executable, str(ROOT / "bench" / script), *(a.format(tmp=tmp_path) for a in args)],
+                          cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-3000:]
+    assert expected in proc.stdout, proc.stdout[-2000:]
