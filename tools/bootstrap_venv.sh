@@ -37,7 +37,9 @@ for f in "${inputs[@]}"; do [ -f "$f" ] || die "missing input file $ROOT/$f"; do
 mapfile -t msg_files < <(find msg_specs -type f ! -name '*~' | LC_ALL=C sort)
 [ "${#msg_files[@]}" -gt 0 ] || die "msg_specs/ is empty"
 key=$( {
-    "$BASE_PY" -c 'import sys; print(sys.version, sys.executable)'
+    # the base interpreter, the same whether or not .venv is active (its python3 reports the base prefix too),
+    # so activating the venv does not look like a new interpreter and rebuild it
+    "$BASE_PY" -c 'import sys; print(sys.version, sys.base_prefix)'
     for f in "${inputs[@]}" "${msg_files[@]}"; do printf '== %s\n' "$f"; cat "$f"; done
 } | sha256sum | cut -d' ' -f1 )
 
@@ -190,5 +192,8 @@ from ament_index_python.packages import get_package_share_directory
 for pkg in ('fan_ros', 'fan_ros_msgs', 'std_msgs'):
     get_package_share_directory(pkg)
 PY
+# say which torch build this is: the CPU one (requirements/python.txt's pin, from a local wheel folder or the
+# PyTorch CPU index) or a CUDA one (what PyPI serves for the same pin on Linux x86_64, several GB)
+"$VPY" -c 'import torch; cuda = torch.version.cuda; print("bootstrap_venv: torch", torch.__version__, "(CUDA " + cuda + " build)" if cuda else "(CPU build)")' >&2
 printf '%s\n' "$key" >"$STAMP"
 log "done in $((SECONDS - start)) s: $VENV"

@@ -240,6 +240,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         spec = ObservationSpec(len(embodiment.names))
     config = TrainConfig(head=args.head, chunk=args.chunk, hidden=args.hidden, layers=args.layers, steps=args.steps,
                          seed=args.seed)
+    _interrupt_on_sigterm()  # Ctrl-C or SIGTERM: stop at once, exit 130, write no checkpoint
     learner, loss = train_bc(episodes, stats, config, stats.protocol, args.output, tasks=(task,),
                              single_arm=bool(meta.get("single_arm", False)), spec=spec)
     seen = f"observation {spec.dim} dims" + (f" + cameras {', '.join(cameras)} at {args.image_size} px" if cameras else "")
