@@ -1,0 +1,177 @@
+"""Every command the README shows works as written, in a fresh copy of the repository with the venv on PATH.
+
+Rules the README follows so this can hold: ```bash blocks are run, in order, each as one bash script (a block
+after `<!-- readme-test: background -->` is a set of nodes started together, checked to keep running and
+stopped with Ctrl-C); ```text blocks are commands too long to run here (make demo, the full study) or needing a
+ROS install: their `fan_ros` lines must parse with the real argument parser and their `make` targets exist.
+Placeholders are in angle brackets and the test substitutes files it makes; an unknown placeholder fails.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shlex
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import ROOT, ros_env
+
+BLOCK = re.compile(r"(<!-- readme-test: (?P<mark>[a-z]+) -->\n)?```(?P<lang>[a-z]+)\n(?P<body>.*?)```", re.S)
+PLACEHOLDER = re.compile(r"<[A-Za-z_][A-Za-z0-9_. ]*>")
+
+
+def readme_blocks() -> list[tuple[str, str, str]]:
+    """(language, marker, body) of every fenced block, in order."""
+    text = (ROOT / "README.md").read_text()
+    return [(m["lang"], m["mark"] or "", m["body"]) for m in BLOCK.finditer(text)]
+
+
+def _write_foreign_bag(path: Path) -> None:
+    """A bag as another tool records it: Float32MultiArray actions on /action, a 14-name JointState on
+    /joint_states (names shuffled), written with mcap-ros2-support."""
+    from mcap_ros2.writer import Writer
+
+    from fan_ros.config import load_embodiment
+
+    names = list(load_embodiment().names)
+    rng = np.random.default_rng(0)
+    with open(path, "wb") as f:
+        writer = Writer(f)
+        action = writer.register_msgdef("std_msgs/msg/Float32MultiArray",
+                                        "std_msgs/MultiArrayLayout layout\nfloat32[] data\n"
+                                        "================================================================================\n"
+                                        "MSG: std_msgs/MultiArrayLayout\nstd_msgs/MultiArrayDimension[] dim\nuint32 data_offset\n"
+                                        "================================================================================\n"
+                                        "MSG: std_msgs/MultiArrayDimension\nstring label\nuint32 size\nuint32 stride\n")
+        state = writer.register_msgdef("sensor_msgs/msg/JointState",
+                                       "std_msgs/Header header\nstring[] name\nfloat64[] position\nfloat64[] velocity\nfloat64[] effort\n"
+                                       "================================================================================\n"
+                                       "MSG: std_msgs/Header\nbuiltin_interfaces/Time stamp\nstring frame_id\n"
+                                       "================================================================================\n"
+                                       "MSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n")
+        for i in range(200):
+            t = 10**9 + i * 10**7
+            order = rng.permutation(14)
+            writer.write_message("/joint_states", state, {"header": {"stamp": {"sec": t // 10**9, "nanosec": t % 10**9},
+                                 "frame_id": ""}, "name": [names[k] for k in order],
+                                 "position": [float(v) for v in rng.normal(size=14)[order]], "velocity": [], "effort": []},
+                                 log_time=t, publish_time=t)
+            writer.write_message("/action", action, {"layout": {"dim": [], "data_offset": 0},
+                                                     "data": [float(v) for v in rng.normal(0, 0.05, 14)]},
+                                 log_time=t, publish_time=t)
+        writer.finish()
+
+
+@pytest.fixture(scope="module")
+def fresh_copy(tmp_path_factory) -> Path:
+    """The repository's tracked and new files (what a clone of this state holds), with the venv linked in."""
+    out = tmp_path_factory.mktemp("readme") / "fan_ros"
+    files = subprocess.run(["git", "ls-files", "-co", "--exclude-standard"], cwd=ROOT, capture_output=True, text=True,
+                           check=True).stdout.split("\n")
+    for name in filter(None, files):
+        source = ROOT / name
+        if source.is_file():
+            (out / name).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(source, out / name)
+    (out / ".venv").symlink_to(ROOT / ".venv")
+    (out / "build").mkdir()
+    _write_foreign_bag(out / "build" / "other_tool.mcap")
+    return out
+
+
+def _substitute(body: str, copy: Path) -> str:
+    values = {"<your_bag.mcap>": str(copy / "build" / "other_tool.mcap"), "<action_topic>": "/action",
+              "<joint_state_topic>": "/joint_states"}
+    for key, value in values.items():
+        body = body.replace(key, value)
+    left = PLACEHOLDER.findall(body)
+    assert not left, f"README placeholders the test does not know: {left}"
+    return body
+
+
+def _env(domain: int) -> dict[str, str]:
+    env = ros_env(domain)
+    env["PATH"] = f"{ROOT / '.venv' / 'bin'}{os.pathsep}{env.get('PATH', '')}"
+    env["VIRTUAL_ENV"] = str(ROOT / ".venv")
+    return env
+
+
+def _run_background(body: str, copy: Path, env: dict[str, str]) -> None:
+    lines = [line.split("  #")[0].strip() for line in body.splitlines()]
+    nodes = [line for line in lines if line and not line.startswith(("export ", "#"))]
+    assert nodes, "a background block starts nodes"
+    procs = [subprocess.Popen(["bash", "-c", line], cwd=copy, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                              text=True, start_new_session=True) for line in nodes]
+    try:
+        time.sleep(15)  # discovery, the stats, the first ticks
+        for line, proc in zip(nodes, procs):
+            assert proc.poll() is None, f"`{line}` ended: {proc.communicate()[0][-2000:]}"
+    finally:
+        for proc in procs:
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGINT)
+        for line, proc in zip(nodes, procs):
+            try:
+                proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                pytest.fail(f"`{line}` did not stop on Ctrl-C")
+
+
+def test_the_readme_follows_the_rules_this_test_relies_on():
+    blocks = readme_blocks()
+    assert {lang for lang, _, _ in blocks} <= {"bash", "text"}
+    assert sum(lang == "bash" for lang, _, _ in blocks) >= 5
+    text = (ROOT / "README.md").read_text()
+    assert "../" not in text and "shared/" not in text  # nothing outside the repository
+    for target in re.findall(r"\]\(([^)#]+)\)", text):
+        assert (ROOT / target).exists(), f"the README links to {target}, which is not in the repository"
+
+
+def test_every_bash_block_of_the_readme_runs_in_a_fresh_copy(fresh_copy, ros_domain):
+    env = _env(ros_domain)
+    for lang, mark, body in readme_blocks():
+        if lang != "bash":
+            continue
+        body = _substitute(body, fresh_copy)
+        if mark == "background":
+            _run_background(body, fresh_copy, env)
+            continue
+        proc = subprocess.run(["bash", "-euo", "pipefail", "-c", body], cwd=fresh_copy, env=env, capture_output=True,
+                              text=True, timeout=600)
+        assert proc.returncode == 0, f"README block failed:\n{body}\n--- stdout\n{proc.stdout[-3000:]}\n--- stderr\n{proc.stderr[-3000:]}"
+    # what the tour and the nodes promise to leave behind
+    for produced in ("build/tour/my_calibration.json", "build/tour/recovered.mcap", "build/live/policy.mcap",
+                     "build/policies/press_small/metadata.json"):
+        assert (fresh_copy / produced).exists(), produced
+
+
+def test_every_command_shown_but_not_run_parses(fresh_copy):
+    from fan_ros.cli.main import build_parser
+
+    targets = set(re.findall(r"^([a-z][a-z-]*):", (ROOT / "Makefile").read_text(), re.M))
+    checked = 0
+    for lang, _, body in readme_blocks():
+        if lang != "text":
+            continue
+        for line in body.replace("\\\n", " ").splitlines():
+            command = line.split("  #")[0].strip()
+            if command.startswith("fan_ros "):
+                argv = shlex.split(PLACEHOLDER.sub("PLACEHOLDER", command))[1:]
+                try:
+                    build_parser().parse_args(argv)
+                except SystemExit as exc:
+                    pytest.fail(f"README command does not parse ({exc.code}): {command}")
+                checked += 1
+            elif command.startswith("make "):
+                assert command.split()[1] in targets, command
+                checked += 1
+    assert checked >= 5
