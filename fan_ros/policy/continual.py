@@ -41,6 +41,19 @@ class ContinualTrainer:
         self.learner = Learner(spec, config, action_dim=len(planner.action_names), init=init)
         self.stage = 0
 
+    def adopt_stage(self, stage: int, state, fit: FitReport) -> StageReport:
+        """Take stage `stage` as trained elsewhere (a learner's `training_state` after exactly the training this
+        stage would do, e.g. the single-task reference of the stream's first task) instead of training it."""
+        if stage != self.stage + 1:
+            raise ValueError(f"stages run in order: stage {self.stage + 1} is next, not {stage}")
+        plan = self.planner.plan(stage)
+        if plan.buffer:
+            raise ValueError(f"stage {stage} replays earlier tasks; only a stage without replay can be adopted")
+        self.learner.load_training_state(state)
+        self.stage = stage
+        current = len(episode_arrays(self.planner.tasks[stage - 1], plan.train, self.spec, self.config.chunk)[0])
+        return StageReport(stage, self.planner.task_names[stage - 1], plan, fit, current, 0, {})
+
     def train_stage(self, stage: int, steps: int | None = None) -> StageReport:
         """Fine-tune on stage `stage` (1-based; stages must come in order)."""
         if stage != self.stage + 1:

@@ -136,7 +136,7 @@ class Learner:
             fraction = at / max(total - 1, 1)
             scale = min(1.0, (at + 1) / warmup) * (0.05 + 0.95 * 0.5 * (1 + np.cos(np.pi * fraction)))
             for group in self.optimizer.param_groups:
-                group["lr"] = self.config.lr * scale
+                group["lr"] = float(self.config.lr * scale)  # a Python float: the state saves as plain data
             x, y, *images = sources[1 if from_buffer[step] else 0]
             index = torch.from_numpy(self.rng.integers(0, len(x), self.config.batch_size))
             if images:
@@ -166,6 +166,27 @@ class Learner:
                     averaged.mul_(decay).add_(current, alpha=1 - decay)
                 else:
                     averaged.copy_(current)
+
+    def training_state(self) -> dict[str, Any]:
+        """Everything that decides how training goes on from here: weights (raw and EMA), optimizer moments,
+        both random streams and the step counters; `load_training_state` of it continues exactly as this
+        learner would (torch.save / torch.load(weights_only=True) carry it)."""
+        return {"model": self.model.state_dict(), "ema": None if self.ema is None else self.ema.state_dict(),
+                "optimizer": self.optimizer.state_dict(), "rng": self.rng.bit_generator.state,
+                "generator": self.generator.get_state(), "total_steps": self.total_steps,
+                "ema_updates": self._ema_updates}
+
+    def load_training_state(self, state: Mapping[str, Any]) -> None:
+        if (state.get("ema") is None) != (self.ema is None):
+            raise FanError("training state: EMA weights present in one of the state and this learner only")
+        self.model.load_state_dict(state["model"])
+        if self.ema is not None:
+            self.ema.load_state_dict(state["ema"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.rng.bit_generator.state = state["rng"]
+        self.generator.set_state(state["generator"])
+        self.total_steps, self._ema_updates = int(state["total_steps"]), int(state["ema_updates"])
+        self.model.eval()
 
     @property
     def acting_model(self) -> torch.nn.Module:

@@ -14,7 +14,8 @@ from __future__ import annotations
 import json
 import os
 import time
-from concurrent.futures import ProcessPoolExecutor
+import tempfile
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass, field, replace
 from functools import lru_cache
 from pathlib import Path
@@ -46,6 +47,9 @@ TASK_VOCABULARY: tuple[str, ...] = tuple(sorted({t for s in PAPER_STREAMS.values
 EVAL_SEED_BASE = 100_000
 #: Protocols whose training is identical to another's (guest -> host): evaluated on the host's run.
 TRAINING_GROUPS = {Protocol.ANS_III.value: Protocol.ANS_I.value}
+#: Protocols whose stage 1 is exactly the single-task reference of the stream's first task (q(D_1) for the
+#: current data, nothing to replay): the reference's training is adopted instead of repeated.
+SHARES_FIRST_STAGE = {Protocol.ANS_I.value, Protocol.ANS_II.value, Protocol.ANS_IV.value}
 #: The paper's coverage ablation streams (q(D_1) = ANS-II, q(C) = FAN, q(C_exp) = FAN-exp, all fixed).
 ABLATION_STREAMS = ("SA-2", "BI-2")
 
@@ -176,8 +180,11 @@ def _demo_job(args: tuple[str, str, int]) -> str:
     return str(demo_bag(Path(cache), task, demos, 0, load_embodiment(), log=lambda line: None))
 
 
-def _single_task_job(config: StudyConfig, task: str, bag: str, seed: int, base: str | None) -> dict[str, Any]:
-    """c_ST[task]: the base (or a fresh model) fine-tuned on the task alone under its own q(D_j)."""
+def _single_task_job(config: StudyConfig, task: str, bag: str, seed: int, base: str | None,
+                     state_file: str | None = None) -> dict[str, Any]:
+    """c_ST[task]: the base (or a fresh model) fine-tuned on the task alone under its own q(D_j). With
+    `state_file`, the trained learner's full training state is saved there (torch.save), for the streams whose
+    first stage is exactly this training (SHARES_FIRST_STAGE)."""
     import torch
 
     from ..config import load_embodiment
@@ -189,18 +196,31 @@ def _single_task_job(config: StudyConfig, task: str, bag: str, seed: int, base: 
     episodes = list(_episodes(bag))
     stats = ProtocolPlanner(Protocol.ANS_I, [episodes], embodiment.names, embodiment.names, seed=seed).plan(1).train
     train = _fine_tuning(config, seed)
+    fits = []
+
+    def keep(steps, learner, fit) -> None:
+        fits.append(fit)
+        if state_file is not None:
+            partial = Path(state_file + ".partial")
+            torch.save(learner.training_state(), partial)
+            os.replace(partial, state_file)
+
     point = learning_curve(task, episodes, stats, study_observation_spec(), train, [train.steps],
                            eval_seeds=range(EVAL_SEED_BASE, EVAL_SEED_BASE + config.rollouts), execute=config.execute,
-                           world=_world(), embodiment=embodiment, noise_seed=seed, init=_base_weights(base))[-1]
+                           world=_world(), embodiment=embodiment, noise_seed=seed, init=_base_weights(base),
+                           after_fit=keep)[-1]
     return {"task": task, "seed": seed, "score": point["score"], "rollouts": point["rollouts"],
             "saturation": point["saturation"], "train_seconds": point["train_seconds"],
-            "samples_per_second": point["samples_per_second"], "seconds": time.monotonic() - started}
+            "samples_per_second": point["samples_per_second"], "final_loss": fits[-1].final_loss,
+            "fingerprint": stats.fingerprint, "seconds": time.monotonic() - started}
 
 
 def _stream_job(config: StudyConfig, stream: str, protocols: Sequence[str], seed: int,
-                bags: Sequence[str], base: str | None) -> list[dict[str, Any]]:
+                bags: Sequence[str], base: str | None, shared: Mapping[str, Any] | None = None) -> list[dict[str, Any]]:
     """One policy fine-tuned through the stream under protocols[0]; every protocol of the group (protocols that
-    train on exactly the same statistics, see TRAINING_GROUPS) is evaluated under its own evaluation statistics."""
+    train on exactly the same statistics, see TRAINING_GROUPS) is evaluated under its own evaluation statistics.
+    `shared` ({"state": file, "reference": the single-task result}): stage 1 is the first task's single-task
+    reference, trained once (its saved training state and its scores are adopted)."""
     import torch
 
     from ..config import load_embodiment
@@ -222,8 +242,22 @@ def _stream_job(config: StudyConfig, stream: str, protocols: Sequence[str], seed
     saturation = {p: [[None] * k for _ in range(k)] for p in protocols}
     stages = []
     for stage in range(1, k + 1):
-        report = trainer.train_stage(stage)
         evaluated: dict[tuple[int, str], Any] = {}  # the same checkpoint under the same statistics: one evaluation
+        if stage == 1 and shared is not None:
+            from ..policy.train import FitReport
+            from .evaluate import Evaluation
+
+            reference = shared["reference"]
+            if planners[protocols[0]].plan(1).train.fingerprint != reference["fingerprint"]:
+                raise FanError(f"{protocols[0]} does not train stage 1 under the reference's statistics; it cannot "
+                               "adopt the single-task reference as its first stage")
+            steps = _fine_tuning(config, seed).steps
+            fit = FitReport(steps, steps * config.train.batch_size, 0.0, reference["final_loss"], 0)
+            report = trainer.adopt_stage(1, torch.load(shared["state"], weights_only=True), fit)
+            evaluated[(0, reference["fingerprint"])] = Evaluation(tasks[0], list(reference["rollouts"]),
+                                                                  reference["saturation"], 0)
+        else:
+            report = trainer.train_stage(stage)
         for protocol, planner in planners.items():
             plan = planner.plan(stage)
             trained = {plan.train.fingerprint, *(s.fingerprint for s in plan.replay.values())}
@@ -238,6 +272,7 @@ def _stream_job(config: StudyConfig, stream: str, protocols: Sequence[str], seed
                 scores[protocol][stage - 1][j] = evaluated[key].mean
                 saturation[protocol][stage - 1][j] = evaluated[key].saturation
         stages.append({"stage": stage, "task": report.task, "train_fingerprint": report.plan.train.fingerprint,
+                       "shared_with_reference": stage == 1 and shared is not None,
                        "train_seconds": report.fit.seconds, "samples_per_second": report.fit.samples_per_second,
                        "final_loss": report.fit.final_loss, "replay_batches": report.fit.replay_batches,
                        "current_samples": report.current_samples, "buffer_samples": report.buffer_samples,
@@ -395,32 +430,64 @@ def run_study(config: StudyConfig, log: Callable[[str], None] = print, out: Path
             for s, path in bases.items():
                 log(f"  pretrained base, seed {s}: {path}")
         pretrain_seconds = time.monotonic() - started - demo_seconds
-        futures = {pool.submit(_single_task_job, config, t, bags[t], s, bases[s]): ("single", (t, s))
-                   for t, s in single_jobs if (t, s) not in results_single}
-        futures.update({pool.submit(_stream_job, config, n, p, s, [bags[t] for t in config.streams[n]], bases[s]):
-                        ("stream", (n, p, s)) for n, p, s in stream_jobs if (n, p, s) not in finished_stream})
-        done = 0
-        from concurrent.futures import as_completed
+        # a stream whose stage 1 is the first task's single-task reference (SHARES_FIRST_STAGE) waits for that
+        # reference and adopts its training; the others start at once
+        state_dir = progress.folder if progress is not None else Path(tempfile.mkdtemp(prefix="fan_ros_study_"))
+        firsts = {(config.streams[n][0], s) for n, g, s in stream_jobs if g[0] in SHARES_FIRST_STAGE}
 
-        work_started = time.monotonic()
-        for future in as_completed(futures):
-            kind, key = futures[future]
-            result = future.result()
-            done += 1
-            if progress is not None:
-                progress.save(kind, key, result)
-            left = len(futures) - done
-            eta = (time.monotonic() - work_started) / done * left
-            eta_text = f"~{eta / 60:.0f} min left" if left else "done"
-            if kind == "single":
-                results_single[key] = result
-                log(f"  [{done}/{len(futures)}] single-task {key[0]} seed {key[1]}: {result['score']:.1f} "
-                    f"({result['seconds']:.0f} s; {eta_text})")
+        def state_file(task: str, seed: int) -> Path:
+            return state_dir / f"state-single-{task}-s{seed}.pt"
+
+        def submit_stream(n: str, g: tuple, s: int):
+            shared = None
+            first = (config.streams[n][0], s)
+            if g[0] in SHARES_FIRST_STAGE and first in results_single and state_file(*first).exists():
+                shared = {"state": str(state_file(*first)), "reference": results_single[first]}
+            return pool.submit(_stream_job, config, n, g, s, [bags[t] for t in config.streams[n]], bases[s], shared)
+
+        futures: dict[Any, tuple[str, tuple]] = {}
+        for t, s in single_jobs:
+            if (t, s) in results_single:
+                continue
+            state = str(state_file(t, s)) if (t, s) in firsts else None
+            futures[pool.submit(_single_task_job, config, t, bags[t], s, bases[s], state)] = ("single", (t, s))
+        waiting = []  # stream jobs waiting for their first task's reference
+        for n, g, s in stream_jobs:
+            if (n, g, s) in finished_stream:
+                continue
+            if g[0] in SHARES_FIRST_STAGE and (config.streams[n][0], s) not in results_single:
+                waiting.append((n, g, s))
             else:
-                runs.extend(result)
-                finals = "; ".join(f"{r['protocol']} {' '.join(f'{v:.0f}' for v in r['scores'][-1])}" for r in result)
-                log(f"  [{done}/{len(futures)}] {key[0]} seed {key[2]}: final {finals} ({result[0]['seconds']:.0f} s; "
-                    f"{eta_text})")
+                futures[submit_stream(n, g, s)] = ("stream", (n, g, s))
+        total = len(futures) + len(waiting)
+        done = 0
+        work_started = time.monotonic()
+        pending = set(futures)
+        while pending:
+            finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for future in finished:
+                kind, key = futures[future]
+                result = future.result()
+                done += 1
+                if progress is not None:
+                    progress.save(kind, key, result)
+                left = total - done
+                eta = (time.monotonic() - work_started) / done * left
+                eta_text = f"~{eta / 60:.0f} min left" if left else "done"
+                if kind == "single":
+                    results_single[key] = result
+                    log(f"  [{done}/{total}] single-task {key[0]} seed {key[1]}: {result['score']:.1f} "
+                        f"({result['seconds']:.0f} s; {eta_text})")
+                    for job in [j for j in waiting if (config.streams[j[0]][0], j[2]) == key]:
+                        waiting.remove(job)
+                        new = submit_stream(*job)
+                        futures[new] = ("stream", job)
+                        pending.add(new)
+                else:
+                    runs.extend(result)
+                    finals = "; ".join(f"{r['protocol']} {' '.join(f'{v:.0f}' for v in r['scores'][-1])}" for r in result)
+                    log(f"  [{done}/{total}] {key[0]} seed {key[2]}: final {finals} ({result[0]['seconds']:.0f} s; "
+                        f"{eta_text})")
     except BaseException:
         # Ctrl-C or a failed job: stop the workers now instead of waiting for the running jobs; what finished
         # is saved already
@@ -437,7 +504,7 @@ def run_study(config: StudyConfig, log: Callable[[str], None] = print, out: Path
     order = {(n, Protocol.parse(p).value, s): i for i, (n, p, s) in
              enumerate((n, p, s) for n in config.streams for p in config.protocols for s in config.seeds)}
     runs.sort(key=lambda r: order[(r["stream"], r["protocol"], r["seed"])])
-    train_rates = [st["samples_per_second"] for r in runs for st in r["stages"]]
+    train_rates = [st["samples_per_second"] for r in runs for st in r["stages"] if not st.get("shared_with_reference")]
     coverage = _coverage(config, bags)
     return {
         "format": "fan_ros/study@1",

@@ -24,10 +24,12 @@ __all__ = ["learning_curve"]
 def learning_curve(task_name: str, episodes: Sequence[Episode], stats: NormStats, spec: ObservationSpec,
                    config: TrainConfig, checkpoints: Sequence[int], *, eval_seeds: Sequence[int], execute: int,
                    world, embodiment, noise_seed: int = 0, init=None,
-                   log: Callable[[str], None] = lambda line: None) -> list[dict[str, Any]]:
+                   log: Callable[[str], None] = lambda line: None,
+                   after_fit: Callable[[int, Learner, Any], None] | None = None) -> list[dict[str, Any]]:
     """Train on `episodes` under `stats` (from the weights `init`, e.g. a pretrained base, or from scratch) and
     evaluate at each step count of `checkpoints` (ascending) on the rollouts from `eval_seeds`; one dict per
-    checkpoint: steps, score (mean), rollouts, saturation, loss and the training and evaluation seconds so far."""
+    checkpoint: steps, score (mean), rollouts, saturation, loss and the training and evaluation seconds so far.
+    `after_fit(steps, learner, fit_report)` is called after each piece of training, before it is scored."""
     from sim_bridge.tasks import get_task
 
     from .evaluate import evaluate
@@ -46,6 +48,8 @@ def learning_curve(task_name: str, episodes: Sequence[Episode], stats: NormStats
         fit = learner.fit(arrays, point - done, schedule=(done, total))
         done = point
         train_seconds += fit.seconds
+        if after_fit is not None:
+            after_fit(point, learner, fit)
         started = time.monotonic()
         ev = evaluate(learner, stats, embodiment, task, world, eval_seeds, execute=execute, noise_seed=noise_seed)
         eval_seconds += time.monotonic() - started

@@ -44,9 +44,12 @@ def test_quick_study_writes_every_runs_score_matrix_and_the_metrics_recompute(qu
         assert run["stages"][0]["replay_batches"] == 0 and run["stages"][1]["buffer_episodes"] == {run["tasks"][0]: 2}
     by = {(r["stream"], r["protocol"]): r for r in runs}
     for stream in ("Q-1", "Q-2"):
-        # stage 1 of ANS-I..IV trains on q(D_1) exactly as the single-task reference of task 1 (same seed)
+        # stage 1 of ANS-I, II, IV is the single-task reference of task 1 (trained once and adopted: that this
+        # equals training it is test_heads_and_continual's); FAN's and FAN-exp's stage 1 is their own
         for p in ("ANS-I", "ANS-II", "ANS-III", "ANS-IV"):
+            assert by[(stream, p)]["stages"][0]["shared_with_reference"], p
             assert by[(stream, p)]["scores"][0][0] == by[(stream, p)]["single_task"][0], p
+        assert not by[(stream, "FAN")]["stages"][0]["shared_with_reference"]
         # ANS-III is ANS-I's run evaluated under q(D_1): identical where q(D_1) is what ANS-I uses too
         i, iii = by[(stream, "ANS-I")], by[(stream, "ANS-III")]
         assert iii["trained_with"] == "ANS-I" and iii["scores"][1][0] == i["scores"][1][0]

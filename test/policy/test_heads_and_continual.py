@@ -163,3 +163,41 @@ def test_a_fit_in_pieces_follows_the_schedule_of_one_fit():
     other.fit(arrays, 25)
     other.fit(arrays, 35)  # two schedules: other learning rates, other weights
     assert not all(torch.equal(a, b) for a, b in zip(whole.model.state_dict().values(), other.model.state_dict().values()))
+
+
+def test_adopting_the_single_task_reference_as_stage_1_continues_exactly_as_training_it(tmp_path):
+    """What lets the study train stage 1 of ANS-I/II/IV once: the reference of task 1 (a Learner fitted alone on
+    it under q(D_1), the same seed and config) is the stream's stage 1 bit for bit, and a trainer that adopts
+    its saved training state goes on through stage 2 exactly as one that trained stage 1 itself."""
+    from fan_ros.policy.train import FitReport
+
+    tasks = [_episodes("a", 10, 0.1, 0.0, 10), _episodes("b", 10, 1.0, 0.5, 11)]
+    config = TrainConfig(head="flow", chunk=2, hidden=16, layers=1, steps=120, seed=4, ema_decay=0.9)
+    spec = ObservationSpec(14)
+    base = Learner(spec, replace_seed(config, 99)).model.state_dict()
+
+    trained = ContinualTrainer(ProtocolPlanner(Protocol.ANS_II, tasks, NAMES, NAMES, seed=4), spec, config, 4, init=base)
+    trained.train_stage(1)
+    reference = Learner(spec, config, init=base)
+    q_d1 = ProtocolPlanner(Protocol.ANS_I, [tasks[0]], NAMES, NAMES, seed=4).plan(1).train
+    reference.fit(episode_arrays(tasks[0], q_d1, spec, 2), 60, schedule=(0, 120))
+    reference.fit(episode_arrays(tasks[0], q_d1, spec, 2), 60, schedule=(60, 120))
+    same = lambda a, b: all(torch.equal(x, y) for x, y in zip(a.values(), b.values()))  # noqa: E731
+    assert same(trained.learner.model.state_dict(), reference.model.state_dict())
+    assert same(trained.learner.ema.state_dict(), reference.ema.state_dict())
+
+    torch.save(reference.training_state(), tmp_path / "state.pt")
+    adopted = ContinualTrainer(ProtocolPlanner(Protocol.ANS_II, tasks, NAMES, NAMES, seed=4), spec, config, 4, init=base)
+    adopted.adopt_stage(1, torch.load(tmp_path / "state.pt", weights_only=True), FitReport(120, 0, 0.0, 0.0, 0))
+    trained.train_stage(2)
+    adopted.train_stage(2)
+    assert same(trained.learner.model.state_dict(), adopted.learner.model.state_dict())
+    assert same(trained.learner.ema.state_dict(), adopted.learner.ema.state_dict())
+    with pytest.raises(ValueError, match="in order"):
+        adopted.adopt_stage(1, reference.training_state(), FitReport(120, 0, 0.0, 0.0, 0))
+
+
+def replace_seed(config, seed):
+    from dataclasses import replace
+
+    return replace(config, seed=seed)
