@@ -57,3 +57,16 @@ def test_malformed_embodiment_is_refused():
         Embodiment.from_mapping({**good, "joint_limits": {"j1": [1, -1], "gripper": [0, 0.07]}})
     with pytest.raises(EmbodimentError, match="single_arm_active"):
         Embodiment.from_mapping({**good, "single_arm_active": "middle"})
+
+
+def test_within_limits_clamps_both_ends_per_dimension_and_keeps_what_is_inside():
+    e = load_embodiment()
+    inside = (e.lower_limits + e.upper_limits) / 2
+    low, high = e.lower_limits - 0.5, e.upper_limits + 0.5
+    assert np.array_equal(e.within_limits(inside), inside)
+    assert np.array_equal(e.within_limits(low), e.lower_limits)  # below the lower limits: up to them
+    assert np.array_equal(e.within_limits(high), e.upper_limits)
+    mixed = np.where(np.arange(e.dim) % 2 == 0, low, high)
+    assert np.array_equal(e.within_limits(mixed), np.where(np.arange(e.dim) % 2 == 0, e.lower_limits, e.upper_limits))
+    batch = e.within_limits(np.stack([low, inside, high]))
+    assert np.array_equal(batch, np.stack([e.lower_limits, inside, e.upper_limits]))

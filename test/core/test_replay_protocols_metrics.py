@@ -1,6 +1,8 @@
 import numpy as np
 import pytest
 
+from fan_ros.core.errors import DimensionError, MissingKeyError
+
 from fan_ros.core import (
     BatchSourceSampler,
     Episode,
@@ -112,7 +114,7 @@ def test_metrics_from_the_paper_definitions():
     assert forward_transfer(c, [75, 80, 90]) == pytest.approx(((90 - 80) + (95 - 90)) / 2)
     mean_abs, signed = task_order_sensitivity({"a": 90, "b": 50}, {"a": 80, "b": 70})
     assert signed == {"a": -10, "b": 20} and mean_abs == 15
-    with pytest.raises(Exception, match="K x K"):
+    with pytest.raises(DimensionError, match="K x K"):
         average_score([[1, 2]])
-    with pytest.raises(Exception, match="same tasks"):
+    with pytest.raises(MissingKeyError, match="same tasks"):
         task_order_sensitivity({"a": 1}, {"b": 1})

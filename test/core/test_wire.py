@@ -98,3 +98,31 @@ def test_server_metadata_check(stats, embodiment):
     assert "mode 'server'" in check(good, mode="node")
     other = PeerLayout.identity(embodiment.names, embodiment.gripper_mask, dict(layout.cameras), "fan")
     assert "speaks layout 'fan'" in check({**good, "fan_layout": "fan", "fan_layout_fingerprint": other.fingerprint})
+
+
+def test_the_observation_dict_is_exactly_openpis_written_out_by_hand(stats, embodiment):
+    """Against a wire dict written by hand, not built with the codec's own functions: an error both ends shared
+    (a dropped prompt, transposed images, a wrong camera key) would pass the round trips above."""
+    codec = OpenpiCodec(stats, load_layout("fan", embodiment), "node")
+    pixel = lambda r, g, b: [r, g, b]  # noqa: E731
+    frames = {cam: np.array([[pixel(1 + k, 2 + k, 3 + k), pixel(4 + k, 5 + k, 6 + k)]], dtype=np.uint8)  # 1 x 2 HWC
+              for k, cam in enumerate(("cam_head", "cam_front", "cam_left_wrist", "cam_right_wrist"))}
+    wire = codec.encode_observation(np.asarray(stats.state.q01), frames, "press the button")
+    expected = {
+        "state": [-1.0] * 14,  # q01 is -1 in every dimension, exactly
+        "images": {  # openpi's ALOHA keys, CHW: channel, row, column
+            "cam_high": [[[1, 4]], [[2, 5]], [[3, 6]]],
+            "cam_low": [[[2, 5]], [[3, 6]], [[4, 7]]],
+            "cam_left_wrist": [[[3, 6]], [[4, 7]], [[5, 8]]],
+            "cam_right_wrist": [[[4, 7]], [[5, 8]], [[6, 9]]],
+        },
+        "prompt": "press the button",
+    }
+    assert set(wire) == set(expected) and wire["prompt"] == expected["prompt"]
+    assert wire["state"].tolist() == expected["state"]
+    assert {k: v.tolist() for k, v in wire["images"].items()} == expected["images"]
+    assert all(v.dtype == np.uint8 for v in wire["images"].values())
+    # the server-normalizes mode sends the physical state itself
+    physical = OpenpiCodec(stats, load_layout("fan", embodiment), "server").encode_observation(
+        np.asarray(stats.state.q01), frames, "press the button")
+    assert physical["state"].tolist() == [float(v) for v in stats.state.q01] and physical["prompt"] == "press the button"

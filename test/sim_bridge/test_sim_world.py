@@ -1,6 +1,7 @@
 """The PyBullet world without ROS: assets, determinism, clamping, the gripper, cameras."""
 
 import math
+from pathlib import Path
 import xml.etree.ElementTree as ET
 
 import numpy as np
@@ -53,9 +54,19 @@ def test_wrist_camera_eye_is_outside_every_link(world):
                 continue
             # world-aligned boxes are larger than the links: outside them is outside the link
             assert not np.all((np.array(lo) < eye) & (eye < np.array(hi))), f"{arm} eye inside link {link}'s box"
-    # the camera housing (visual only) sits behind the eye
-    housing_front = assets_gen.CAMERA_EYE[0] - 0.02 + 0.01
-    assert assets_gen.CAMERA_EYE[0] > housing_front
+    # the camera housing (visual only: PyBullet's boxes above ignore visuals) must not contain the eye either:
+    # every box visual of link6 in the URDF, in link6's frame, leaves CAMERA_EYE outside
+    urdf = ET.parse(Path(assets_gen.ASSETS_DIR) / "piper_x.urdf").getroot()
+    link6 = next(link for link in urdf.iter("link") if link.get("name") == "link6")
+    boxes = [v for v in link6.iter("visual") if v.find("geometry/box") is not None]
+    assert len(boxes) >= 2, "link6 has its body and the camera housing"
+    eye = np.array(assets_gen.CAMERA_EYE)
+    for visual in boxes:
+        origin = visual.find("origin")
+        assert [float(v) for v in origin.get("rpy").split()] == [0.0, 0.0, 0.0]
+        centre = np.array([float(v) for v in origin.get("xyz").split()])
+        half = np.array([float(v) for v in visual.find("geometry/box").get("size").split()]) / 2
+        assert np.any(np.abs(eye - centre) >= half), f"the eye is inside link6's visual box at {centre}"
 
 
 def _run(world, seed, scene="tabletop", steps=240):
