@@ -5,8 +5,9 @@ Two ways to get the same numbers:
   equal to np.quantile bit for bit);
 - `StreamingStats`, which never holds more than a bounded buffer: pass 1 accumulates count, min, max and
   mean/std (Chan's merge of per-chunk moments) and keeps the samples while they fit the budget; when they do
-  not, two more passes over the source select the exact order statistics (pass 2 counts samples in fine
-  per-dimension bins between min and max, pass 3 keeps only the samples in the bins holding the needed ranks).
+  not, more passes over the source select the exact order statistics (pass 2 counts samples in fine
+  per-dimension bins between min and max, pass 3 keeps only the samples in the bins holding the needed ranks;
+  a bin too full to keep is split again in a further pass, and one holding a single value needs none kept).
 Either way the quantiles are exact, not histogram approximations.
 """
 
@@ -155,6 +156,65 @@ def columns_of(chunks: Sequence[np.ndarray], dim: int) -> np.ndarray:
     return out
 
 
+def _bin_index(values: np.ndarray, origin: float, span: float, bins: int) -> np.ndarray:
+    """The bin of each value among `bins` equal bins from origin over span, the last and first taking what lies
+    beyond. Monotone in the value (every step is), so bins are ordered as their values are."""
+    return np.clip(((values - origin) / span * bins).astype(np.int64), 0, bins - 1)
+
+
+class _Target:
+    """One wanted order statistic (0-based `rank`) of one dimension while it is being selected: the nested bins
+    (origin, span, bins, index) that hold it, how many samples lie below them, and how many inside."""
+
+    def __init__(self, dim: int, rank: int, path: list[tuple[float, float, int, int]], below: int, count: int) -> None:
+        self.dim, self.rank, self.path, self.below, self.count = dim, rank, path, below, count
+        self.value: float | None = None
+
+    def begin(self, collect: bool, sub_bins: int) -> None:
+        self.collect = collect
+        self.kept: list[np.ndarray] = []
+        self.low, self.high = np.inf, -np.inf
+        self.sub_hist = None if collect else np.zeros(sub_bins, dtype=np.int64)
+        origin, span, bins, index = self.path[-1]
+        width = span / bins
+        self.sub = (origin + index * width, width if width > 0 else 1.0)
+
+    def _inside(self, column: np.ndarray) -> np.ndarray:
+        values = column
+        for origin, span, bins, index in self.path:
+            values = values[_bin_index(values, origin, span, bins) == index]
+            if not values.size:
+                break
+        return values
+
+    def add(self, column: np.ndarray) -> None:
+        values = self._inside(column)
+        if not values.size:
+            return
+        if self.collect:
+            self.kept.append(values.copy())
+            return
+        self.low, self.high = min(self.low, float(values.min())), max(self.high, float(values.max()))
+        self.sub_hist += np.bincount(_bin_index(values, self.sub[0], self.sub[1], len(self.sub_hist)),
+                                     minlength=len(self.sub_hist))
+
+    def end(self, sub_bins: int) -> None:
+        if self.collect:
+            values = np.sort(np.concatenate(self.kept))
+            self.value = float(values[self.rank - self.below])
+            self.kept = []
+            return
+        if self.low == self.high:  # one value fills the bin: it is the answer
+            self.value = self.low
+            return
+        cumulative = np.cumsum(self.sub_hist)
+        index = int(np.searchsorted(cumulative, self.rank - self.below, side="right"))
+        self.below += int(cumulative[index - 1]) if index > 0 else 0
+        self.count = int(self.sub_hist[index])
+        self.path.append((self.sub[0], self.sub[1], sub_bins, index))
+        self.sub_hist = None
+
+
 class StreamingStats:
     """Exact statistics over a re-iterable source of sample chunks, with memory bounded by `max_buffer_values`.
 
@@ -164,6 +224,9 @@ class StreamingStats:
 
     #: Fine bins per dimension for the selection pass; the exact pass then holds about n / bins samples.
     SELECTION_BINS = 1 << 16
+    #: Sub-bins of a bin too full to keep, per refinement pass, and how many refinements at most.
+    REFINE_BINS = 1 << 12
+    MAX_REFINEMENTS = 8
 
     def __init__(self, names: Sequence[str], *, max_buffer_values: int = 50_000_000, what: str = "samples") -> None:
         self.names = tuple(names)
@@ -258,19 +321,32 @@ class StreamingStats:
         target_bins = np.array([[int(np.searchsorted(cumulative[d], r, side="right")) for r in wanted] for d in range(dim)])
         below = np.array([[cumulative[d, b - 1] if b > 0 else 0 for b in target_bins[d]] for d in range(dim)])
 
-        # Pass 3: keep only samples in the target bins; rank within them is known from `below`.
-        self.passes += 1
-        kept: list[list[list[np.ndarray]]] = [[[] for _ in wanted] for _ in range(dim)]
-        for chunk in self._chunks(source):
-            idx = bin_of(chunk)
-            for d in range(dim):
-                for w, b in enumerate(target_bins[d]):
-                    kept[d][w].append(chunk[idx[:, d] == b, d])
+        # Pass 3 on: resolve each wanted rank inside its bin. A bin with few enough samples has them kept and
+        # sorted (its rank within them is known from `below`); a bin too full to keep (a dimension that sits on
+        # a few values: the clamped arm of single-arm data, a gripper that is open or shut) is refined instead,
+        # one more pass splitting it into REFINE_BINS sub-bins, until it is small enough or holds one value
+        # only, which then is the answer with nothing kept. Memory: at most `cap` values per wanted rank.
+        targets = [_Target(d, rank, [(lo[d], span[d], bins, int(target_bins[d][w]))], int(below[d][w]),
+                           int(hist[d, target_bins[d][w]]))
+                   for d in range(dim) for w, rank in enumerate(wanted)]
+        cap = max(1, self.max_buffer_values // len(targets))
         value_at = np.zeros((dim, len(wanted)))
-        for d in range(dim):
-            for w, rank in enumerate(wanted):
-                values = np.sort(np.concatenate(kept[d][w]))
-                value_at[d, w] = values[rank - below[d, w]]
+        del hist, cumulative
+        for refinement in range(self.MAX_REFINEMENTS + 1):
+            open_targets = [t for t in targets if t.value is None]
+            if not open_targets:
+                break
+            last = refinement == self.MAX_REFINEMENTS  # past it, keep whatever the bin holds (exact, unbounded)
+            for t in open_targets:
+                t.begin(collect=t.count <= cap or last, sub_bins=self.REFINE_BINS)
+            self.passes += 1
+            for chunk in self._chunks(source):
+                for t in open_targets:
+                    t.add(chunk[:, t.dim])
+            for t in open_targets:
+                t.end(self.REFINE_BINS)
+        for t in targets:
+            value_at[t.dim, wanted.index(t.rank)] = t.value
         results = []
         for lo_r, hi_r, frac in ranks:
             results.append(_lerp(value_at[:, wanted.index(lo_r)], value_at[:, wanted.index(hi_r)], frac))

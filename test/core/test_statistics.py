@@ -34,7 +34,9 @@ def test_streaming_in_memory_and_selection_agree_with_numpy(n):
     in_memory = StreamingStats(NAMES).compute(lambda: iter(chunks))
     tiny = StreamingStats(NAMES, max_buffer_values=100)
     selected = tiny.compute(lambda: iter(chunks))
-    assert tiny.passes == (3 if x.size > 100 else 1)
+    # beyond the buffer: a histogram pass, then at least one pass resolving the ranks (more where a bin holds
+    # more than the buffer's share per rank)
+    assert (tiny.passes >= 3) if x.size > 100 else (tiny.passes == 1)
     for stats in (in_memory, selected):
         np.testing.assert_allclose(stats.q01, np.quantile(x, 0.01, axis=0), rtol=0, atol=1e-12)
         np.testing.assert_allclose(stats.q99, np.quantile(x, 0.99, axis=0), rtol=0, atol=1e-12)
@@ -101,3 +103,36 @@ def test_exact_quantiles_equal_numpy_bit_for_bit(n):
     for q in (0.0, 0.5, 0.9, 1.0):
         (got,) = exact_quantiles(np.ascontiguousarray(x.T), (q,))
         np.testing.assert_array_equal(got, np.quantile(x, q, axis=0))
+
+
+@pytest.mark.parametrize("kind", ["degenerate", "two_valued", "heavy_tailed", "sorted"])
+def test_streaming_selection_stays_within_bounded_memory_and_exact(kind):
+    """The bounded path holds the histogram and at most `max_buffer_values` samples, whatever the data: a
+    dimension sitting on one value (the clamped left arm of single-arm data) or two (a gripper open or shut)
+    once made it keep every sample of that value (121 MB for 45 MB of data); now such bins are split again or,
+    holding one value, resolved with nothing kept."""
+    import tracemalloc
+
+    rng = np.random.default_rng(5)
+    n = 400_000
+    data = {
+        "degenerate": lambda: np.concatenate([np.zeros((n, 7)), rng.normal(size=(n, 6)),
+                                              rng.choice([0.0, 0.07], size=(n, 1))], axis=1),
+        "two_valued": lambda: rng.choice([0.0, 1.0], size=(n, 14), p=[0.3, 0.7]),
+        "heavy_tailed": lambda: rng.standard_cauchy(size=(n, 14)),
+        "sorted": lambda: np.sort(rng.normal(size=(n, 14)), axis=0),
+    }[kind]()
+    chunks = [data[i:i + 16384] for i in range(0, n, 16384)]
+    names = [f"d{i}" for i in range(14)]
+    tracemalloc.start()
+    try:
+        stats = StreamingStats(names, max_buffer_values=100_000)  # 0.8 MB of samples for 45 MB of data
+        result = stats.compute(lambda: iter(chunks))
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    q01, q99 = np.quantile(data, [0.01, 0.99], axis=0)
+    assert np.array_equal(result.q01, q01) and np.array_equal(result.q99, q99)
+    assert stats.passes >= 3
+    # the fixed part: the 14 x 65,536 selection histogram and its cumulative sum (7.3 MB each)
+    assert peak < 18e6, f"peak {peak / 1e6:.1f} MB"
