@@ -47,12 +47,14 @@ class Job:
     seed: int
     pretrain: dict | None  # PretrainConfig as a dict, None from scratch
     cache: str
+    device: str = "cpu"
 
     def key(self) -> str:
         from fan_ros.study.demos import simulator_key
 
         d = asdict(self)
         d.pop("cache")
+        d.pop("device")
         d["simulator"] = simulator_key()
         return json.dumps(d, sort_keys=True)
 
@@ -62,7 +64,7 @@ def train_config(job: Job):
 
     lr = job.pretrain["finetune_lr"] if job.pretrain else job.lr
     return TrainConfig(head="flow", chunk=job.chunk, hidden=job.hidden, layers=job.layers, steps=max(job.steps),
-                       batch_size=256, lr=lr, seed=job.seed, ema_decay=job.ema)
+                       batch_size=256, lr=lr, seed=job.seed, ema_decay=job.ema, device=job.device)
 
 
 def base_job(job: Job) -> str | None:
@@ -165,6 +167,8 @@ def main() -> None:
     ap.add_argument("--from-scratch", action="store_true", help="a fresh model instead of the pretrained base")
     ap.add_argument("--pretrain-steps", type=int, default=None, help="the base's pretraining steps (study default)")
     ap.add_argument("--pretrain-episodes", type=int, default=None, help="episodes per pretraining motion (study default)")
+    ap.add_argument("--finetune-lr", type=float, default=None, help="peak fine-tuning rate (study default)")
+    ap.add_argument("--device", default="cpu", help="cpu or cuda (not part of the results' key)")
     ap.add_argument("--cache", default=str(ROOT / "build" / "study" / "cache"))
     ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "single_task"))
     args = ap.parse_args()
@@ -188,9 +192,11 @@ def main() -> None:
             p = _replace(p, steps=args.pretrain_steps)
         if args.pretrain_episodes is not None:
             p = _replace(p, episodes=args.pretrain_episodes)
+        if args.finetune_lr is not None:
+            p = _replace(p, finetune_lr=args.finetune_lr)
         pretrain = asdict(p)
     jobs = [Job(t, s, args.demos, tuple(int(v) for v in args.steps.split(",")), args.rollouts, args.chunk,
-                args.execute, args.hidden, args.layers, args.ema, args.lr, args.seed, pretrain, args.cache)
+                args.execute, args.hidden, args.layers, args.ema, args.lr, args.seed, pretrain, args.cache, args.device)
             for t in tasks for s in kinds]
     have = {e["key"] for e in entries}
     todo = [j for j in jobs if j.key() not in have]

@@ -48,6 +48,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--pretrain-steps", type=int, help="optimizer steps of the base's pretraining (default 16000)")
     p.add_argument("--pretrain-episodes", type=int, help="episodes per generic pretraining motion (default 60)")
     p.add_argument("--finetune-lr", type=float, help="peak fine-tuning learning rate (default 3e-4)")
+    p.add_argument("--device", default="cpu", help="where the policies train: cpu (default) or cuda (a GPU torch "
+                   "sees); the study's settings and results files do not depend on it")
     p.add_argument("--head", choices=("flow", "mlp"), help="action head: flow matching (default) or MSE regression")
     p.add_argument("--hidden", type=int, help="hidden width of the policy network (default 128)")
     p.add_argument("--layers", type=int, help="residual blocks / hidden layers (default 3)")
@@ -79,6 +81,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--hidden", type=int, default=256)
     p.add_argument("--layers", type=int, default=3)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--device", default="cpu", help="cpu (default) or cuda (a GPU torch sees)")
     p.add_argument("--state-only", action="store_true", help="ignore the simulator's context even if the bag has it")
     p.add_argument("--cameras", default="", metavar="CAM[,CAM..]",
                    help="the deployable policy: joint state + these cameras through an image encoder (no simulator "
@@ -128,7 +131,7 @@ def _config(args: argparse.Namespace):
             if getattr(args, key) is not None:
                 pretrain = replace(pretrain, **{key.replace("pretrain_", ""): getattr(args, key)})
         changes["pretrain"] = pretrain
-    train = config.train
+    train = replace(config.train, device=args.device)
     if args.steps is not None:
         train = replace(train, steps=args.steps)
     for key in ("head", "hidden", "layers"):
@@ -177,6 +180,7 @@ def cmd_study(args: argparse.Namespace) -> int:
         saved = read_json(marker, missing="no saved study to resume (run one with --out DIR first)")
         config = StudyConfig.from_json(saved.get("config", {}) if isinstance(saved, dict) else {}, str(marker))
         config = replace(config, **{k: getattr(args, k) for k in ("jobs", "cache") if getattr(args, k) is not None})
+        config = replace(config, train=replace(config.train, device=args.device))
         print(f"resuming the study in {out}", flush=True)
     else:
         config, out = _config(args), Path(args.out)
@@ -239,7 +243,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         episodes = load_episodes(bag, embodiment, at_actions=True)
         spec = ObservationSpec(len(embodiment.names))
     config = TrainConfig(head=args.head, chunk=args.chunk, hidden=args.hidden, layers=args.layers, steps=args.steps,
-                         seed=args.seed)
+                         seed=args.seed, device=args.device)
     _interrupt_on_sigterm()  # Ctrl-C or SIGTERM: stop at once, exit 130, write no checkpoint
     learner, loss = train_bc(episodes, stats, config, stats.protocol, args.output, tasks=(task,),
                              single_arm=bool(meta.get("single_arm", False)), spec=spec)

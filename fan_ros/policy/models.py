@@ -131,10 +131,11 @@ class FlowMatchingPolicy(nn.Module):
 
     def loss(self, obs: torch.Tensor, targets: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
         actions = targets.reshape(len(targets), -1)
-        noise = torch.randn(actions.shape, generator=generator, dtype=actions.dtype)
+        # noise from the (CPU) generator, then to the model's device: the same numbers on a CPU or a GPU
+        noise = torch.randn(actions.shape, generator=generator, dtype=actions.dtype).to(actions.device)
         # pi0 samples t from Beta(1.5, 1), more weight on the noisy end: for u ~ U(0, 1), t = u^(2/3) has
         # exactly that density (1.5 t^0.5), drawn from our generator (torch's Beta sampler ignores generators)
-        u = torch.rand(len(actions), generator=generator, dtype=actions.dtype)
+        u = torch.rand(len(actions), generator=generator, dtype=actions.dtype).to(actions.device)
         t = 0.999 * u.pow(2.0 / 3.0) + 0.001
         x_t = t[:, None] * noise + (1.0 - t[:, None]) * actions
         velocity = self.velocity(obs, x_t, t)
@@ -144,10 +145,10 @@ class FlowMatchingPolicy(nn.Module):
 
     def act(self, obs: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
         """Integrate from unit Gaussian noise (t = 1) to actions (t = 0) with `integration_steps` Euler steps."""
-        x = torch.randn((len(obs), self.chunk * self.action_dim), generator=generator, dtype=obs.dtype)
+        x = torch.randn((len(obs), self.chunk * self.action_dim), generator=generator, dtype=obs.dtype).to(obs.device)
         dt = 1.0 / self.integration_steps
         for i in range(self.integration_steps):
-            t = torch.full((len(obs),), 1.0 - i * dt, dtype=obs.dtype)
+            t = torch.full((len(obs),), 1.0 - i * dt, dtype=obs.dtype, device=obs.device)
             x = x - dt * self.velocity(obs, x, t)
         return x.view(-1, self.chunk, self.action_dim)
 

@@ -41,6 +41,9 @@ class TrainConfig:
     # optimizer steps of a flow head jitter around the minimum, the average sits in it (openpi keeps EMA weights
     # for pi0 too); 0.999 averages over the last ~1000 steps
     ema_decay: float = 0.0
+    # where the model trains: "cpu", or "cuda" where torch sees a GPU (the random streams stay on the CPU, so a
+    # run draws the same batches and noise on either; the weights and the arithmetic move)
+    device: str = "cpu"
 
     def __post_init__(self) -> None:
         if self.head not in HEADS:
@@ -49,9 +52,15 @@ class TrainConfig:
             raise FanError(f"training config needs positive sizes and steps >= 0, got {self}")
         if not 0.0 <= self.ema_decay < 1.0:
             raise FanError(f"ema_decay must be in [0, 1), got {self.ema_decay}")
+        if self.device not in ("cpu", "cuda") and not self.device.startswith("cuda:"):
+            raise FanError(f"device must be cpu or cuda[:N], got {self.device!r}")
 
     def to_json(self) -> dict[str, Any]:
-        return asdict(self)
+        out = asdict(self)
+        out.pop("device")  # where it ran does not change what was trained (beyond float rounding)
+        return out
+
+
 
 
 @dataclass(frozen=True)
@@ -82,6 +91,10 @@ class Learner:
                                         "integration_steps": config.integration_steps, "prediction": config.prediction}
         if spec.cameras:
             model_config["vision"] = {"cameras": len(spec.cameras), "image_size": spec.image_size}
+        if config.device != "cpu" and not torch.cuda.is_available():
+            raise FanError(f"device {config.device!r} asked for, but torch sees no GPU here (torch {torch.__version__}, "
+                           f"CUDA build: {torch.version.cuda or 'no'}); use --device cpu")
+        self.device = torch.device(config.device)
         self.model: torch.nn.Module = build_model(model_config)
         if init is not None:
             try:
@@ -89,12 +102,14 @@ class Learner:
             except RuntimeError as exc:  # missing or unexpected keys, other shapes
                 raise FanError(f"the initial weights do not fit this model ({model_config['kind']}, observation "
                                f"{spec.dim} dims, chunk {config.chunk}): {str(exc).splitlines()[0]}") from exc
+        self.model.to(self.device)
         self.optimizer = torch.optim.AdamW(self.model.parameters(), lr=config.lr)
         # the averaged weights: a second model of the same construction, what act() and checkpoints use
         self.ema: torch.nn.Module | None = None
         self._ema_updates = 0
         if config.ema_decay > 0:
             self.ema = build_model(model_config)
+            self.ema.to(self.device)
             self.ema.load_state_dict(self.model.state_dict())
             self.ema.eval()
             for parameter in self.ema.parameters():
@@ -118,9 +133,12 @@ class Learner:
             if len(source) != (3 if self.spec.cameras else 2) or len({len(a) for a in source}) != 1:
                 raise FanError(f"fit: a source must be {'(obs, targets, images)' if self.spec.cameras else '(obs, targets)'} "
                                f"with one row each, got {len(source)} arrays of lengths {[len(a) for a in source]}")
-        sources = [tuple(torch.from_numpy(np.ascontiguousarray(a)) for a in current)]
+        def on_device(arrays):
+            return tuple(torch.from_numpy(np.ascontiguousarray(a)).to(self.device) for a in arrays)
+
+        sources = [on_device(current)]
         if buffer is not None:
-            sources.append(tuple(torch.from_numpy(np.ascontiguousarray(a)) for a in buffer))
+            sources.append(on_device(buffer))
         if from_buffer is None:
             from_buffer = np.zeros(steps, dtype=bool)
         if len(from_buffer) != steps or (from_buffer.any() and buffer is None):
@@ -138,7 +156,7 @@ class Learner:
             for group in self.optimizer.param_groups:
                 group["lr"] = float(self.config.lr * scale)  # a Python float: the state saves as plain data
             x, y, *images = sources[1 if from_buffer[step] else 0]
-            index = torch.from_numpy(self.rng.integers(0, len(x), self.config.batch_size))
+            index = torch.from_numpy(self.rng.integers(0, len(x), self.config.batch_size)).to(self.device)
             if images:
                 loss = self.model.loss(x[index], y[index], self.generator, images[0][index])
             else:
@@ -198,12 +216,13 @@ class Learner:
         """(B, spec.dim) observations [+ (B, cameras, S, S, 3) uint8 images] -> (B, chunk, 14) normalized actions."""
         model = self.acting_model
         with torch.inference_mode():
-            x = torch.from_numpy(np.asarray(obs, dtype=np.float32))
+            x = torch.from_numpy(np.asarray(obs, dtype=np.float32)).to(self.device)
             if self.spec.cameras:
-                out = model.act(x, generator, None if images is None else torch.from_numpy(np.ascontiguousarray(images)))
+                frames = None if images is None else torch.from_numpy(np.ascontiguousarray(images)).to(self.device)
+                out = model.act(x, generator, frames)
             else:
                 out = model.act(x, generator)
-        return out.numpy().astype(np.float64)
+        return out.cpu().numpy().astype(np.float64)
 
 
 def save_learner(learner: Learner, out: str, stats: NormStats, protocol: str, tasks: Sequence[str] = (),

@@ -309,6 +309,12 @@ def _check(config: StudyConfig) -> None:
         Protocol.parse(p)
     if config.calibration != "sim" and not Path(config.calibration).is_file():
         raise FanError(f"{config.calibration}: calibration statistics q(C) not found (FAN and FAN-exp need them)")
+    if config.train.device != "cpu":
+        import torch
+
+        if not torch.cuda.is_available():
+            raise FanError(f"--device {config.train.device}: torch sees no GPU here (torch {torch.__version__}, CUDA "
+                           f"build: {torch.version.cuda or 'no'}); use --device cpu")
     if config.demos < 1 or config.rollouts < 1 or config.rollouts_other < 1 or not config.seeds:
         raise FanError("the study needs demos >= 1, rollouts >= 1 and at least one seed")
 

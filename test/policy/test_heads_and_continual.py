@@ -201,3 +201,17 @@ def replace_seed(config, seed):
     from dataclasses import replace
 
     return replace(config, seed=seed)
+
+
+def test_a_gpu_device_where_torch_sees_none_is_a_clear_error_and_cpu_is_explicit():
+    from fan_ros.core.errors import FanError
+
+    spec = ObservationSpec(14)
+    learner = Learner(spec, TrainConfig(head="flow", chunk=2, hidden=16, layers=1, steps=0, device="cpu"))
+    assert learner.act(np.zeros((1, 14))).shape == (1, 2, 14)
+    assert "device" not in TrainConfig(device="cpu").to_json()  # where it ran is not part of what was trained
+    with pytest.raises(FanError, match="device"):
+        TrainConfig(device="tpu")
+    if not torch.cuda.is_available():
+        with pytest.raises(FanError, match="sees no GPU"):
+            Learner(spec, TrainConfig(head="flow", chunk=2, hidden=16, layers=1, steps=0, device="cuda"))
