@@ -10,7 +10,7 @@ PiPER drivers under the `left` and `right` namespaces yourself (topics joint_sta
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, SetEnvironmentVariable
 from launch.conditions import IfCondition
-from launch.substitutions import LaunchConfiguration, PathJoinSubstitution
+from launch.substitutions import EnvironmentVariable, LaunchConfiguration, PathJoinSubstitution
 from launch_ros.actions import Node
 from launch_ros.substitutions import FindPackageShare
 
@@ -26,7 +26,9 @@ def generate_launch_description() -> LaunchDescription:
         DeclareLaunchArgument("bag_root", default_value="bags/calibration", description="where calibration bags go"),
         DeclareLaunchArgument("stats_dir", default_value="config/stats", description="where frozen stats files go"),
         # 16 MiB shared memory for camera frames (config/fastdds_profile.xml says why)
-        SetEnvironmentVariable("FASTRTPS_DEFAULT_PROFILES_FILE", profile),
+        # a profile the user set wins; ours (16 MiB shared memory) is the default
+        SetEnvironmentVariable("FASTRTPS_DEFAULT_PROFILES_FILE",
+                               EnvironmentVariable("FASTRTPS_DEFAULT_PROFILES_FILE", default_value=profile)),
         Node(package="fan_ros", executable="sim_bridge", name="sim_bridge", condition=IfCondition(LaunchConfiguration("sim")),
              parameters=[{"scene": "tabletop", "camera_width": 160, "camera_height": 120, "camera_rate_hz": 30.0,
                           "record_dir": PathJoinSubstitution([LaunchConfiguration("bag_root"), session, "sim"])}]),

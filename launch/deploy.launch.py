@@ -9,7 +9,7 @@ The policy refuses to act unless the served fingerprint equals the one its check
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, SetEnvironmentVariable
 from launch.conditions import IfCondition
-from launch.substitutions import LaunchConfiguration, PathJoinSubstitution
+from launch.substitutions import EnvironmentVariable, LaunchConfiguration, PathJoinSubstitution
 from launch_ros.actions import Node
 from launch_ros.substitutions import FindPackageShare
 
@@ -23,7 +23,9 @@ def generate_launch_description() -> LaunchDescription:
         DeclareLaunchArgument("sim", default_value="false", description="start the PyBullet stand-in robot"),
         DeclareLaunchArgument("task", default_value="press_button", description="simulated task (with sim:=true)"),
         DeclareLaunchArgument("record_dir", default_value="bags/deployment", description="where every node records"),
-        SetEnvironmentVariable("FASTRTPS_DEFAULT_PROFILES_FILE", profile),
+        # a profile the user set wins; ours (16 MiB shared memory) is the default
+        SetEnvironmentVariable("FASTRTPS_DEFAULT_PROFILES_FILE",
+                               EnvironmentVariable("FASTRTPS_DEFAULT_PROFILES_FILE", default_value=profile)),
         Node(package="fan_ros", executable="sim_bridge", name="sim_bridge", condition=IfCondition(sim),
              parameters=[{"task": LaunchConfiguration("task"), "record_dir": LaunchConfiguration("record_dir")}]),
         Node(package="fan_ros", executable="stats_server", name="stats_server",

@@ -42,3 +42,19 @@ def test_launch_files_use_real_executables_and_parameters(path):
 def test_launch_files_are_installed():
     setup = (ROOT / "setup.py").read_text()
     assert "glob('launch/*.py')" in setup and LAUNCH_FILES
+
+
+@pytest.mark.parametrize("path", LAUNCH_FILES, ids=lambda p: p.name)
+def test_launch_files_keep_a_users_dds_profile(path):
+    """FASTRTPS_DEFAULT_PROFILES_FILE is set only as a default: its value is the variable itself, falling back to
+    our profile (launch's EnvironmentVariable substitution with default_value)."""
+    tree = ast.parse(path.read_text())
+    sets = [c for c in ast.walk(tree) if isinstance(c, ast.Call) and getattr(c.func, "id", None) == "SetEnvironmentVariable"]
+    profile_sets = [c for c in sets if ast.literal_eval(c.args[0]) == "FASTRTPS_DEFAULT_PROFILES_FILE"]
+    assert profile_sets, f"{path.name} does not set the DDS profile"
+    for call in profile_sets:
+        value = call.args[1]
+        assert isinstance(value, ast.Call) and getattr(value.func, "id", None) == "EnvironmentVariable", ast.dump(value)
+        assert ast.literal_eval(value.args[0]) == "FASTRTPS_DEFAULT_PROFILES_FILE"
+        assert "default_value" in {k.arg for k in value.keywords}
+    assert re.search(r"from launch\.substitutions import [^\n]*\bEnvironmentVariable\b", path.read_text())
