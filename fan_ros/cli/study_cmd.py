@@ -24,7 +24,7 @@ examples:
   fan_ros study --out bench/results/study --seeds 0,1 --jobs 2  # the paper's four streams
   fan_ros study --streams "A=press_button,push_box" "B=push_box,press_button" --protocols FAN ANS-I
   fan_ros study --resume build/study/full                      # continue an interrupted study
-  fan_ros study --report bench/results/study/results.json      # tables and plots from a results file
+  fan_ros study --report bench/results/study-first-regime/results.json  # tables and plots from a results file
   fan_ros train bags/demos/press_button.mcap --stats config/stats/sample_calibration.json -o build/policies/pb
 """
 
