@@ -1,7 +1,7 @@
 """Single-task policies: how well the study's learner does each task alone, under the task's own statistics
 q(D_j) and under the frozen calibration statistics q(C), with a learning curve (score after each step count).
 
-    python bench/single_task.py [--tasks a,b] [--demos 40] [--steps 4000,8000,16000] [--rollouts 20]
+    python bench/single_task.py [--tasks a,b] [--demos 100] [--steps 5000,10000] [--rollouts 20]
                                 [--stats own,calibration] [--out bench/results/single_task] [--jobs 1]
                                 [--from-scratch] [--pretrain-steps 16000] [--pretrain-episodes 60]
 
@@ -153,8 +153,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--tasks", default=",".join(TASKS))
     ap.add_argument("--stats", default="own,calibration", help="own (q(D_j)) and/or calibration (q(C))")
-    ap.add_argument("--demos", type=int, default=40)
-    ap.add_argument("--steps", default="4000,8000,16000", help="the learning curve's checkpoints")
+    ap.add_argument("--demos", type=int, default=100)
+    ap.add_argument("--steps", default="5000,10000", help="the learning curve's checkpoints")
     ap.add_argument("--rollouts", type=int, default=20)
     ap.add_argument("--chunk", type=int, default=16)
     ap.add_argument("--execute", type=int, default=8)

@@ -38,16 +38,16 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "SA-1 SA-2 BI-1 BI-2); a bare paper name selects that stream")
     p.add_argument("--protocols", nargs="+", help="protocols (default: ANS-I ANS-II ANS-III ANS-IV FAN FAN-exp)")
     p.add_argument("--seeds", help="comma-separated study seeds (default 0,1,2)")
-    p.add_argument("--demos", type=int, help="expert demonstrations per task (default 40)")
+    p.add_argument("--demos", type=int, help="expert demonstrations per task (default 100)")
     p.add_argument("--rollouts", type=int, help="rollouts per score on the diagonal, in the final row and of the "
                    "single-task references (default 20)")
     p.add_argument("--rollouts-other", type=int, help="rollouts per score elsewhere (default 10)")
-    p.add_argument("--steps", type=int, help="optimizer steps per stage and per single-task reference (default 12000)")
+    p.add_argument("--steps", type=int, help="optimizer steps per stage and per single-task reference (default 10000)")
     p.add_argument("--from-scratch", action="store_true", help="train every run from a random initialisation instead "
                    "of fine-tuning the pretrained base (the ablation)")
     p.add_argument("--pretrain-steps", type=int, help="optimizer steps of the base's pretraining (default 16000)")
     p.add_argument("--pretrain-episodes", type=int, help="episodes per generic pretraining motion (default 60)")
-    p.add_argument("--finetune-lr", type=float, help="peak fine-tuning learning rate (default 3e-4)")
+    p.add_argument("--finetune-lr", type=float, help="peak fine-tuning learning rate (default 1e-3)")
     p.add_argument("--device", default="cpu", help="where the policies train: cpu (default) or cuda (a GPU torch "
                    "sees); the study's settings and results files do not depend on it")
     p.add_argument("--head", choices=("flow", "mlp"), help="action head: flow matching (default) or MSE regression")

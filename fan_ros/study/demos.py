@@ -5,6 +5,7 @@ change to a task's expert or scene makes new bags instead of reusing stale ones.
 from __future__ import annotations
 
 import hashlib
+import os
 from pathlib import Path
 from typing import Callable, Sequence
 
@@ -40,6 +41,16 @@ def simulator_key() -> str:
     return digest.hexdigest()[:12]
 
 
+def _partial(path: Path) -> Path:
+    """Where a file is written before it is renamed into place: named by this process, so two studies (or a study
+    and a bench) filling one cache at once never write into each other's file; the same inputs give the same
+    bytes, so whichever rename comes last leaves the same file."""
+    path = Path(path)
+    partial = path.with_name(f"{path.stem}.{os.getpid()}.partial{path.suffix}")
+    partial.unlink(missing_ok=True)
+    return partial
+
+
 def demo_bag(cache: Path, task: str, episodes: int, seed: int, embodiment: Embodiment,
              log: Callable[[str], None] = print, noise: float = 0.0, hand: float = 1.0) -> Path:
     """DIR/demos-<key>/<task>-n<episodes>-s<seed>[-noise<rad>][-hand<scale>].mcap, recorded on first use (the
@@ -48,11 +59,10 @@ def demo_bag(cache: Path, task: str, episodes: int, seed: int, embodiment: Embod
     path = Path(cache) / f"demos-{simulator_key()}" / f"{task}-n{episodes}-s{seed}{suffix}.mcap"
     if not path.exists():
         path.parent.mkdir(parents=True, exist_ok=True)
-        partial = path.with_suffix(".partial.mcap")
-        partial.unlink(missing_ok=True)
+        partial = _partial(path)
         _, scores = record_demonstrations(task, episodes, seed, partial, embodiment, log=lambda line: None, noise=noise,
                                           hand=hand)
-        partial.rename(path)  # a crash mid-recording leaves no bag that looks complete
+        os.replace(partial, path)  # a crash mid-recording leaves no bag that looks complete
         log(f"  demos {task}: {episodes} expert episodes (mean score {scores.mean():.1f}) -> {path}")
     return path
 
@@ -201,15 +211,16 @@ def calibration_file(cache: Path, embodiment: Embodiment, seed: int = 0, log: Ca
             operator = TeleoperatedExpert(lambda obs, task=task: task.expert(world), single_arm=False,
                                           seed=(seed, trajectory.index), scale=hand)
             trajectories.append(rollout(world, task, seed, operator, record_states=True)[1])
-    partial = bag.with_suffix(".partial.mcap")
-    partial.unlink(missing_ok=True)
+    partial = _partial(bag)
     write_demonstrations(partial, _calibration_task(routine[0]), trajectories, embodiment, seed=seed, kind="calibration",
                          extra={"task": "calibration", "horizon": max(t.steps for t in trajectories),
                                 "hand_variation": hand_metadata(hand),
                                 "routine": [t.metadata() for t in routine], "rubric": "",
                                 "generator": "fan_ros study: the scripted calibration routine played in the simulator"})
-    partial.rename(bag)
+    os.replace(partial, bag)
     stats = compute_bag_stats([bag], embodiment, protocol="FAN")
-    stats.save(frozen)
+    frozen_partial = _partial(frozen)
+    stats.save(frozen_partial)
+    os.replace(frozen_partial, frozen)
     log(f"  calibration set C: {len(routine)} scripted trajectories played in the simulator -> {bag}; q(C) {stats.fingerprint}")
     return frozen

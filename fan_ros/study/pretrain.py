@@ -35,9 +35,11 @@ class PretrainConfig:
     episodes: int = 60  # per pretraining task
     steps: int = 16000
     lr: float = 1e-3  # the pretraining rate
-    # the fine-tuning rate (peak, after warm-up, cosine to 1/20 of it per stage): a third of the pretraining
-    # rate, so fine-tuning adapts the base rather than re-learning it from a rate that would wipe it
-    finetune_lr: float = 3e-4
+    # the fine-tuning rate (peak, after warm-up, cosine to 1/20 of it per stage). Measured on the single-task
+    # pilots (40 demonstrations, 16k steps): 3e-4 adapted the base too slowly for this small model (pack_bag 21,
+    # place_cola 45) where 1e-3 reached 57-74 and 72-87; a VLA fine-tunes at a small fraction of its pretraining
+    # rate, but its base already acts in the new tasks' space, which this one's generic motions do not
+    finetune_lr: float = 1e-3
 
     def __post_init__(self) -> None:
         if self.episodes < 1 or self.steps < 1 or not self.lr > 0 or not self.finetune_lr > 0:
@@ -83,15 +85,21 @@ def pretrained_base(cache: Path, pretrain: PretrainConfig, train: TrainConfig, s
     config = replace(train, steps=pretrain.steps, lr=pretrain.lr, seed=seed)
     learner = Learner(spec, config, action_dim=len(embodiment.names))
     fit = learner.fit(episode_arrays(episodes, stats, spec, config.chunk), config.steps)
-    partial = folder.with_name(folder.name + ".partial")
-    if partial.exists():
-        import shutil
+    import os
+    import shutil
 
+    partial = folder.with_name(f"{folder.name}.{os.getpid()}.partial")  # this process's: see demos._partial
+    if partial.exists():
         shutil.rmtree(partial)
     save_learner(learner, str(partial), stats, PRETRAINING_STATS_PROTOCOL, tasks=sorted(PRETRAINING_TASKS),
                  training={"episodes": len(episodes), "final_loss": fit.final_loss, "pretraining": asdict(pretrain)})
     stats.save(partial / PRETRAINING_STATS_FILE)  # q(P), whose fingerprint the checkpoint carries
-    partial.rename(folder)  # a crash mid-way leaves no base that looks complete
+    try:
+        partial.rename(folder)  # a crash mid-way leaves no base that looks complete
+    except OSError:
+        if not (folder / "metadata.json").exists():
+            raise
+        shutil.rmtree(partial)  # another process made the same base meanwhile
     log(f"  pretrained base (seed {seed}): {len(episodes)} episodes of {len(PRETRAINING_TASKS)} generic motions, "
         f"{pretrain.steps} steps, final loss {fit.final_loss:.4f}, {time.monotonic() - started:.0f} s -> {folder}")
     return folder

@@ -59,12 +59,15 @@ class StudyConfig:
     streams: Mapping[str, Sequence[str]] = field(default_factory=lambda: dict(PAPER_STREAMS))
     protocols: Sequence[str] = tuple(p.value for p in Protocol)
     seeds: Sequence[int] = (0, 1, 2)
-    demos: int = 40  # expert demonstrations per task
+    # teleoperated demonstrations per task (the replay buffer holds 0.2 x this many): 100, not 40, measured on
+    # the single-task pilots (place_cola 95 vs 73 from scratch at 16k steps; bench/results/single_task)
+    demos: int = 100
     rollouts: int = 20  # per score on the diagonal (just trained), in the final row and of the references
     rollouts_other: int = 10  # per score elsewhere (earlier tasks at intermediate stages)
-    # chunk 16 executing 8 as the peers do, EMA weights; the step count from the single-task learning curves
-    # (bench/results/single_task)
-    train: TrainConfig = TrainConfig(head="flow", chunk=16, hidden=128, layers=3, steps=12000, batch_size=256,
+    # chunk 16 executing 8 as the peers do, EMA weights; 10,000 steps per stage from the single-task learning
+    # curves (fine-tuned from the base they peaked at 8,000 on the bimanual tasks with 40 demonstrations and kept
+    # rising to 16,000 with 100; bench/results/single_task)
+    train: TrainConfig = TrainConfig(head="flow", chunk=16, hidden=128, layers=3, steps=10000, batch_size=256,
                                      ema_decay=0.999)
     execute: int = 8  # control steps of each predicted chunk executed before replanning
     # the pretrained base every run fine-tunes (None: from scratch, the ablation)
