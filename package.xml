@@ -11,15 +11,26 @@
   <maintainer email="fan_ros@example.com">fan_ros maintainers</maintainer>
   <license>Apache-2.0</license>
 
+  <!-- ROS packages the code imports -->
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
   <exec_depend>fan_ros_msgs</exec_depend>
+  <!-- Python libraries with rosdep keys -->
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
+  <!-- Python libraries rosdep has no key for: mcap, rosbags, torch, safetensors, pybullet, websockets,
+       openpi-client (pinned in requirements/python.txt; setup.py declares them). On a ROS install:
+       pip install -r requirements/python.txt before colcon build. -->
 
   <test_depend>python3-pytest</test_depend>
 

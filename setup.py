@@ -38,11 +38,12 @@ setup(
         *tree_data_files('config'),
     ],
     python_requires='>=3.10',
+    # What the code imports, by distribution name (versions are pinned in requirements/python.txt, which the
+    # bootstrap installs; test/tools/test_dependencies.py checks every import is declared here)
     install_requires=[
         'numpy',
         'pyyaml',
         'mcap',
-        'mcap-ros2-support',
         'rosbags',
         'tqdm',
         'matplotlib',
@@ -50,7 +51,8 @@ setup(
     extras_require={
         'policy': ['torch', 'safetensors'],
         'sim': ['pybullet'],
-        'test': ['pytest', 'pytest-timeout', 'hypothesis'],
+        'serve': ['websockets', 'openpi-client'],
+        'test': ['pytest', 'pytest-timeout', 'hypothesis', 'mcap-ros2-support'],
     },
     zip_safe=False,
     maintainer='fan_ros maintainers',
