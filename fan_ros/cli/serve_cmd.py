@@ -22,12 +22,17 @@ layout: the wire's conventions (config/openpi/<name>_layout.yaml or a path): 'fa
 examples:
   fan_ros serve build/policies/press_button --port 8000
   fan_ros serve build/policies/press_button --normalization server --stats config/stats/sample_calibration.json \\
-      --layout aloha --host 0.0.0.0
+      --layout aloha --host 0.0.0.0 --api-key "$(cat ~/.fan_ros_key)"
   curl http://localhost:8000/healthz
 """)
     p.add_argument("checkpoint", metavar="CHECKPOINT", help="checkpoint folder (model.safetensors + metadata.json)")
     p.add_argument("--port", type=int, default=8000, help="TCP port (default 8000; 0 = any free port, printed)")
-    p.add_argument("--host", default="0.0.0.0", help="address to listen on (default 0.0.0.0, every interface)")
+    p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1, this machine only; "
+                   "0.0.0.0 opens it to the network, with a warning: use --api-key there)")
+    p.add_argument("--api-key", metavar="KEY", help="a shared key clients on other machines must send (openpi-client's "
+                   "api_key, header 'Authorization: Api-Key KEY'); loopback clients need none")
+    p.add_argument("--timeout", type=float, default=10.0, metavar="S",
+                   help="answer a request that takes longer than this with an error (default 10 s)")
     p.add_argument("--normalization", choices=("node", "server"), default="node", help="who normalizes (default node)")
     p.add_argument("--stats", metavar="STATS.json", help="the frozen statistics (fingerprint must equal the checkpoint's)")
     p.add_argument("--layout", default="fan", help="wire layout name or YAML path (default fan)")
@@ -39,6 +44,17 @@ def cmd_serve(args: argparse.Namespace) -> int:
     from ..core.stats_file import NormStats
     from ..policy.serving import ServedPolicy, serve
 
+    import sys
+
+    from ..core.errors import FanError
+
+    if not 0 <= args.port <= 65535:
+        raise FanError(f"--port must be 0..65535, got {args.port}")
+    if not args.timeout > 0:
+        raise FanError(f"--timeout must be > 0 s, got {args.timeout}")
+    if args.host not in ("127.0.0.1", "localhost", "::1"):
+        print(f"fan_ros serve: warning: listening on {args.host}, reachable from other machines"
+              + ("" if args.api_key else " by anyone (no --api-key)"), file=sys.stderr, flush=True)
     stats = NormStats.load(args.stats) if args.stats else None
     policy = ServedPolicy(args.checkpoint, args.normalization, load_layout(args.layout), stats)
     meta = policy.metadata
@@ -48,6 +64,9 @@ def cmd_serve(args: argparse.Namespace) -> int:
               f"normalization {args.normalization}, layout {meta['fan_layout']}, horizon {meta['action_horizon']}); "
               f"GET /healthz", flush=True)
 
-    serve(policy, args.host, args.port, ready)
+    try:
+        serve(policy, args.host, args.port, ready, api_key=args.api_key, timeout_s=args.timeout)
+    except OSError as exc:  # the port in use, an address this machine does not have
+        raise FanError(f"cannot listen on {args.host}:{args.port}: {exc.strerror or exc}") from exc
     print("fan_ros serve: stopped", flush=True)
     return 0

@@ -83,7 +83,34 @@ class ServedPolicy:
         return reply
 
 
-async def _serve(policy: ServedPolicy, host: str, port: int, ready: Callable[[int], None], stop: asyncio.Event) -> None:
+#: The largest camera frame a client may send (a D435's 640 x 480 RGB), and room for the rest of a request.
+MAX_FRAME_BYTES = 640 * 480 * 3
+REQUEST_OVERHEAD_BYTES = 1 << 20
+
+
+def max_request_bytes(policy: "ServedPolicy") -> int:
+    """The largest request this policy can need: the state, the prompt and one full-size frame per camera of the
+    wire layout; anything larger is refused before it is read into memory."""
+    return REQUEST_OVERHEAD_BYTES + len(policy.metadata["cameras"]) * MAX_FRAME_BYTES
+
+
+def _is_loopback(address: Any) -> bool:
+    import ipaddress
+
+    try:
+        return ipaddress.ip_address(str(address[0] if isinstance(address, tuple) else address).split("%")[0]).is_loopback
+    except ValueError:
+        return False
+
+
+def one_line(exc: BaseException) -> str:
+    """An error as the client sees it: its type and message on one line, no traceback, no server paths."""
+    text = " ".join(str(exc).split()) or type(exc).__name__
+    return f"error: {type(exc).__name__}: {text}"[:500]
+
+
+async def _serve(policy: ServedPolicy, host: str, port: int, ready: Callable[[int], None], stop: asyncio.Event,
+                 api_key: str | None = None, timeout_s: float = 10.0) -> None:
     import websockets
     import websockets.asyncio.server as ws_server
     from openpi_client import msgpack_numpy
@@ -91,6 +118,10 @@ async def _serve(policy: ServedPolicy, host: str, port: int, ready: Callable[[in
     def health(connection: Any, request: Any) -> Any:
         if request.path == "/healthz":
             return connection.respond(http.HTTPStatus.OK, "OK\n")
+        # a shared key (openpi-client's api_key: "Authorization: Api-Key KEY") is required from other machines
+        if api_key and not _is_loopback(connection.remote_address):
+            if request.headers.get("Authorization", "") != f"Api-Key {api_key}":
+                return connection.respond(http.HTTPStatus.UNAUTHORIZED, "missing or wrong Api-Key\n")
         return None
 
     async def handler(websocket: Any) -> None:
@@ -99,27 +130,35 @@ async def _serve(policy: ServedPolicy, host: str, port: int, ready: Callable[[in
         while True:
             try:
                 observation = msgpack_numpy.unpackb(await websocket.recv())
-                reply = await asyncio.to_thread(policy.infer, observation)
+                # a request that takes longer than the robot waits is answered with an error (the computation
+                # itself cannot be interrupted; the lock makes the next request wait for it)
+                reply = await asyncio.wait_for(asyncio.to_thread(policy.infer, observation), timeout_s)
                 await websocket.send(packer.pack(reply))
             except websockets.ConnectionClosed:
                 return
-            except Exception:  # noqa: BLE001 - every failure goes back to the client as openpi's servers do
-                text = traceback.format_exc()
-                print(f"fan_ros serve: request from {websocket.remote_address} failed:\n{text}", flush=True)
+            except Exception as exc:  # noqa: BLE001 - every failure goes back to the client, as one line
+                if isinstance(exc, TimeoutError):
+                    exc = TimeoutError(f"inference took longer than {timeout_s:g} s")
+                reason = one_line(exc)
+                print(f"fan_ros serve: request from {websocket.remote_address} failed: {reason}", flush=True)
+                if not isinstance(exc, (ValueError, KeyError, TypeError, TimeoutError)):
+                    print(traceback.format_exc(), flush=True)  # unexpected: the details stay in the server's log
                 try:
-                    await websocket.send(text)
-                    await websocket.close(code=1011, reason="Internal server error. Traceback included in previous frame.")
+                    await websocket.send(reason)
+                    await websocket.close(code=1011, reason=reason[:120])
                 except websockets.ConnectionClosed:
                     pass
                 return
 
-    async with ws_server.serve(handler, host, port, compression=None, max_size=None, process_request=health) as server:
+    async with ws_server.serve(handler, host, port, compression=None, max_size=max_request_bytes(policy),
+                               process_request=health) as server:
         bound = next(iter(server.sockets)).getsockname()[1]
         ready(bound)
         await stop.wait()
 
 
-def serve(policy: ServedPolicy, host: str = "0.0.0.0", port: int = 8000, ready: Callable[[int], None] | None = None) -> None:
+def serve(policy: ServedPolicy, host: str = "127.0.0.1", port: int = 8000, ready: Callable[[int], None] | None = None,
+          api_key: str | None = None, timeout_s: float = 10.0) -> None:
     """Serve until interrupted (SIGINT/SIGTERM end it cleanly)."""
     import signal
 
@@ -128,6 +167,6 @@ def serve(policy: ServedPolicy, host: str = "0.0.0.0", port: int = 8000, ready: 
         loop = asyncio.get_running_loop()
         for sig in (signal.SIGINT, signal.SIGTERM):
             loop.add_signal_handler(sig, stop.set)
-        await _serve(policy, host, port, ready or (lambda p: None), stop)
+        await _serve(policy, host, port, ready or (lambda p: None), stop, api_key, timeout_s)
 
     asyncio.run(main())

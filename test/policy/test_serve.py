@@ -98,3 +98,71 @@ def test_refused_configurations(mlp, tmp_path, stats):
     assert code == 2 and "needs --stats" in err
     code, _, err = run_fan_ros("serve", tmp_path / "nothing", "--port", "0")
     assert code == 2 and "metadata.json" in err
+
+
+def test_errors_reach_the_client_as_one_line_without_traceback_or_paths(fan_serve, mlp):
+    import websockets.sync.client as ws
+
+    server = fan_serve(mlp)
+    with ws.connect(server.url, max_size=None) as conn:
+        conn.recv()  # the metadata
+        from openpi_client import msgpack_numpy
+
+        conn.send(msgpack_numpy.Packer().pack({"images": {}}))
+        reply = conn.recv()
+    assert isinstance(reply, str) and "\n" not in reply and reply.startswith("error: ")
+    assert "state" in reply and "Traceback" not in reply and str(ROOT) not in reply and ".py" not in reply
+
+
+def test_an_oversized_frame_is_refused_before_it_is_read_and_others_are_still_served(fan_serve, mlp):
+    import websockets
+    import websockets.sync.client as ws
+    from openpi_client import msgpack_numpy
+
+    from fan_ros.policy.serving import MAX_FRAME_BYTES, REQUEST_OVERHEAD_BYTES
+
+    server = fan_serve(mlp)
+    limit = REQUEST_OVERHEAD_BYTES + 4 * MAX_FRAME_BYTES  # the fan layout's four cameras at 640 x 480
+    huge = {"state": np.zeros(14), "images": {"cam_high": np.zeros(limit + 1, np.uint8)}, "prompt": "x"}
+    with ws.connect(server.url, max_size=None) as conn:
+        conn.recv()
+        conn.send(msgpack_numpy.Packer().pack(huge))
+        with pytest.raises(websockets.ConnectionClosed) as closed:
+            conn.recv()
+    assert closed.value.rcvd is not None and closed.value.rcvd.code == 1009  # message too big
+    normal = WebsocketClientPolicy(host=server.url)  # full-size frames of every camera still pass
+    assert normal.infer(observation(np.zeros(14), size=(3, 480, 640)))["actions"].shape == (4, 14)
+    assert server.healthy()
+
+
+def test_serve_binds_this_machine_only_by_default_and_warns_when_opened(tmp_path, mlp):
+    import subprocess
+    import sys
+
+    from conftest import free_port
+
+    code, _, err = run_fan_ros("serve", mlp, "--port", "70000")
+    assert code == 2 and "--port" in err and "Traceback" not in err
+    for host, warned in (("127.0.0.1", False), ("0.0.0.0", True)):
+        port = free_port()
+        argv = [sys.executable, "-m", "fan_ros.cli.main", "serve", str(mlp), "--port", str(port)]
+        if host != "127.0.0.1":
+            argv += ["--host", host]
+        proc = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            line = proc.stdout.readline()
+            assert f"ws://{host}:{port}" in line, line
+            # a second server on the same port: one line, exit 2
+            code, _, err = run_fan_ros("serve", mlp, "--port", port, *(["--host", host] if host != "127.0.0.1" else []))
+            assert code == 2 and "cannot listen" in err and "Traceback" not in err, err
+        finally:
+            proc.terminate()
+            _, stderr = proc.communicate(timeout=30)
+        assert ("warning: listening on 0.0.0.0" in stderr) == warned, stderr
+
+
+def test_only_loopback_peers_skip_the_api_key():
+    from fan_ros.policy.serving import _is_loopback
+
+    assert _is_loopback(("127.0.0.1", 5)) and _is_loopback(("::1", 5, 0, 0))
+    assert not _is_loopback(("192.168.1.20", 5)) and not _is_loopback(("10.0.0.1", 5)) and not _is_loopback("garbage")
