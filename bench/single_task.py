@@ -197,7 +197,7 @@ def main() -> None:
         pretrain = asdict(p)
     jobs = [Job(t, s, args.demos, tuple(int(v) for v in args.steps.split(",")), args.rollouts, args.chunk,
                 args.execute, args.hidden, args.layers, args.ema, args.lr, args.seed, pretrain, args.cache, args.device)
-            for t in tasks for s in kinds]
+            for s in kinds for t in tasks]  # all tasks under one statistics first: parallel jobs record different demos
     have = {e["key"] for e in entries}
     todo = [j for j in jobs if j.key() not in have]
     print(f"single_task: {len(jobs)} curves, {len(jobs) - len(todo)} already in {results_path}, {len(todo)} to run "

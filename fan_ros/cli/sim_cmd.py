@@ -38,8 +38,9 @@ def scene_object_names(scene: str) -> list[str]:
 EPILOG = """\
 examples:
   fan_ros sim tasks
-  fan_ros sim demos --task press_button -n 20 -o bags/demos          # -> bags/demos/press_button.mcap
-  fan_ros stats compute bags/demos/press_button.mcap --protocol dataset -o /tmp/q_press.json
+  fan_ros sim demos --task press_button -n 20 -o build/demos         # -> build/demos/press_button.mcap
+  fan_ros sim demos --task press_button -n 20 -o build/demos_ideal --hand 0    # the ideal scripted expert
+  fan_ros stats compute build/demos/press_button.mcap --protocol dataset -o build/q_press.json
 """
 
 

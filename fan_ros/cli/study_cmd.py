@@ -25,7 +25,14 @@ examples:
   fan_ros study --streams "A=press_button,push_box" "B=push_box,press_button" --protocols FAN ANS-I
   fan_ros study --resume build/study/full                      # continue an interrupted study
   fan_ros study --report bench/results/study-first-regime/results.json  # tables and plots from a results file
-  fan_ros train bags/demos/press_button.mcap --stats config/stats/sample_calibration.json -o build/policies/pb
+"""
+TRAIN_EPILOG = """\
+examples:
+  fan_ros sim demos --task press_button -n 20 -o build/demos
+  fan_ros train build/demos/press_button.mcap --stats config/stats/sample_calibration.json -o build/policies/pb
+  fan_ros train build/demos/press_button.mcap --stats <frozen q(C).json> -o build/policies/pb_long --steps 10000 \\
+      --chunk 16 --device cuda                  # on a GPU machine
+Ctrl-C stops it at once (exit 130) and writes no checkpoint.
 """
 
 
@@ -67,7 +74,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_study)
 
     p = sub.add_parser("train", help="train one task's policy from a demonstrations bag under a stats file",
-                       epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter,
+                       epilog=TRAIN_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter,
                        description="Behaviour cloning under frozen statistics; the checkpoint (safetensors + JSON "
                        "metadata) carries the statistics' fingerprint, the protocol and the observation spec. Bags "
                        "from `fan_ros sim demos` give the policy the simulator's context (tcp and object poses, "
