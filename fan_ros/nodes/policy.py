@@ -47,6 +47,8 @@ class PolicyNode(Node):
         backend = p("backend", "torch", "Policy backend: torch (a checkpoint in this process) | openpi (a policy server "
                     "speaking openpi's websocket protocol: openpi's serve_policy or fan_ros serve)", read_only=True)
         server_url = p("server_url", "", "openpi: the policy server, ws://HOST:PORT", read_only=True)
+        api_key = p("server_api_key", "", "openpi: the key `fan_ros serve --api-key` asks of clients on other machines "
+                    "(never recorded)", read_only=True)
         normalization = p("normalization", "", "openpi, required: node (this node normalizes, the server is identity) | "
                           "server (physical values on the wire, the server normalizes with the frozen statistics)", read_only=True)
         layout = p("layout", "fan", "openpi: wire conventions, config/openpi/<name>_layout.yaml or a path: fan (FAN's own) | "
@@ -95,7 +97,8 @@ class PolicyNode(Node):
                 peer_layout = load_layout(layout, self.embodiment)
                 self.runner = RemotePolicy(server_url, peer_layout, normalization, prompt=self.prompt,
                                            log=lambda m: self.get_logger().info(m), backoff_min_s=reconnect_min,
-                                           backoff_max_s=reconnect_max, request_timeout_s=request_timeout)
+                                           backoff_max_s=reconnect_max, request_timeout_s=request_timeout,
+                                           api_key=api_key or None)
             except (FanError, ValueError, FileNotFoundError) as exc:
                 raise StartupError(f"policy: backend openpi: {exc}") from exc
             self.expected = None  # the server's metadata names it; checked against the statistics at every tick

@@ -44,12 +44,14 @@ class OpenpiConnection:
     """A background thread around openpi's WebsocketClientPolicy, with reconnects and backoff."""
 
     def __init__(self, url: str, *, backoff_min_s: float = 0.25, backoff_max_s: float = 5.0,
-                 request_timeout_s: float = 2.0, log: Callable[[str], None] | None = None) -> None:
+                 request_timeout_s: float = 2.0, log: Callable[[str], None] | None = None,
+                 api_key: str | None = None) -> None:
         if not url.startswith(("ws://", "wss://")):
             raise ValueError(f"server_url must start with ws:// or wss://, got {url!r}")
         if not 0 < backoff_min_s <= backoff_max_s or request_timeout_s <= 0:
             raise ValueError("reconnect backoff needs 0 < min <= max, and the request timeout must be > 0")
         self.url = url
+        self.api_key = api_key or None  # `fan_ros serve --api-key` (openpi's "Authorization: Api-Key" header)
         self.backoff_min_s, self.backoff_max_s = backoff_min_s, backoff_max_s
         self.request_timeout_s = request_timeout_s
         self._log = log or (lambda message: None)
@@ -150,7 +152,8 @@ class OpenpiConnection:
         from openpi_client.websocket_client_policy import WebsocketClientPolicy
 
         try:
-            client = WebsocketClientPolicy(host=self.url)  # connects; the server's metadata arrives first
+            # connects; the server's metadata arrives first
+            client = WebsocketClientPolicy(host=self.url, api_key=self.api_key)
             metadata = client.get_server_metadata()
         except Exception as exc:  # noqa: BLE001 - refused, reset, bad handshake, bad metadata: all "away"
             self.failed_attempts += 1
@@ -215,7 +218,7 @@ class RemotePolicy:
     kind = "openpi"
 
     def __init__(self, url: str, layout: PeerLayout, normalization: str, *, prompt: str = "",
-                 log: Callable[[str], None] | None = None, **connection: float) -> None:
+                 log: Callable[[str], None] | None = None, **connection: Any) -> None:
         self.layout = layout
         self.normalization = normalization
         self.prompt = prompt

@@ -166,3 +166,34 @@ def test_only_loopback_peers_skip_the_api_key():
 
     assert _is_loopback(("127.0.0.1", 5)) and _is_loopback(("::1", 5, 0, 0))
     assert not _is_loopback(("192.168.1.20", 5)) and not _is_loopback(("10.0.0.1", 5)) and not _is_loopback("garbage")
+
+
+def _local_address() -> str | None:
+    """This machine's own non-loopback IPv4 address, if it has one (no packet is sent)."""
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        try:
+            s.connect(("10.254.254.254", 1))
+            address = s.getsockname()[0]
+        except OSError:
+            return None
+    return None if address.startswith("127.") else address
+
+
+def test_clients_from_other_addresses_need_the_api_key(fan_serve, mlp):
+    address = _local_address()
+    if address is None:
+        pytest.skip("this machine has no non-loopback address to connect from")
+    server = fan_serve(mlp, "--host", "0.0.0.0", "--api-key", "s3cret")
+    # through the machine's own network address the peer is not loopback: the key is asked for
+    url = f"ws://{address}:{server.port}"
+    from websockets.exceptions import InvalidStatus
+
+    with pytest.raises(InvalidStatus, match="401"):
+        WebsocketClientPolicy(host=url)
+    with pytest.raises(InvalidStatus, match="401"):
+        WebsocketClientPolicy(host=url, api_key="wrong")
+    keyed = WebsocketClientPolicy(host=url, api_key="s3cret")
+    assert keyed.infer(observation(np.zeros(14)))["actions"].shape == (4, 14)
+    assert WebsocketClientPolicy(host=server.url).get_server_metadata()["fan_layout"] == "fan"  # loopback: no key
