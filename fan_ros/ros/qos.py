@@ -10,8 +10,9 @@ __all__ = ["STATE", "COMMAND", "ACTION", "IMAGE", "CLOCK", "LATCHED", "DIAGNOSTI
 STATE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
 #: Joint commands to the driver: reliable, a short queue (a late command is worse than none).
 COMMAND = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
-#: HybridAction streams (teleop/action, fan/action).
-ACTION = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
+#: HybridAction streams (teleop/action, fan/action): what calibration records, so a reader that falls behind
+#: (a loaded machine, a replay at 8x) must not lose any: 100 deep (over 3 s at 30 Hz) on both ends.
+ACTION = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE)
 #: Camera frames: best effort, newest only (a stale frame is useless; no retransmission of megabytes).
 IMAGE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2, reliability=ReliabilityPolicy.BEST_EFFORT)
 #: /clock, as rclpy's TimeSource subscribes to it.
