@@ -44,7 +44,11 @@ def test_policy_drives_the_simulated_arms_under_the_served_statistics(launch, pr
     last = np.array(states[-1].position[:6])
     assert np.abs(last - first).max() > 1e-3
     stamps = np.array([s.header.stamp.sec + s.header.stamp.nanosec * 1e-9 for s in states[-100:]])
-    assert np.allclose(np.diff(stamps), 0.005, atol=1e-6)  # 200 Hz of sim time
+    # 200 Hz of sim time: stamps on the 5 ms grid, mostly consecutive (the probe's 10-deep queue may drop a state
+    # when the machine is loaded; that is the QoS's choice, not the bridge's rate)
+    steps = np.diff(stamps) / 0.005
+    assert np.allclose(steps, np.round(steps), atol=2e-4) and np.all(np.round(steps) >= 1), steps
+    assert np.median(np.round(steps)) == 1 and np.mean(np.round(steps) == 1) > 0.8, steps
     assert images and (images[-1].width, images[-1].height, images[-1].encoding) == (96, 96, "rgb8")
     probe.spin_until(lambda: scores, 10, "sim/score")
     assert 0.0 <= scores[-1].data <= 100.0
