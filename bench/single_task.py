@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import json
 import multiprocessing as mp
-import os
 import sys
 import time
 from dataclasses import asdict, dataclass
@@ -112,18 +111,10 @@ def run_job(job: Job) -> dict:
     with BimanualWorld(0, "empty", renderer="tiny") as world:
         curve = learning_curve(job.task, episodes, stats, study_observation_spec(), config, job.steps,
                                eval_seeds=range(EVAL_SEED_BASE, EVAL_SEED_BASE + job.rollouts), execute=job.execute,
-                               world=world, embodiment=emb, noise_seed=job.seed, init=init)
+                               world=world, embodiment=emb, noise_seed=job.seed, init=init,
+                               log=lambda line: print(line, flush=True))
     return {"key": job.key(), "task": job.task, "stats": job.stats, "fingerprint": stats.fingerprint,
             "curve": curve, "score": curve[-1]["score"], "seconds": time.monotonic() - started}
-
-
-def write_atomic(path: Path, text: str) -> None:
-    partial = path.with_suffix(path.suffix + ".partial")
-    with open(partial, "w") as f:
-        f.write(text)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(partial, path)
 
 
 def report(entries: list[dict], tasks: list[str], stats_kinds: list[str]) -> str:
@@ -148,6 +139,7 @@ def report(entries: list[dict], tasks: list[str], stats_kinds: list[str]) -> str
 
 
 def main() -> None:
+    from fan_ros.core.jsonio import write_json_atomic, write_text_atomic
     from sim_bridge.tasks import TASKS
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -209,15 +201,14 @@ def main() -> None:
             print(f"  pretrained base: {pool.apply(base_job, (todo[0],))}", flush=True)
         for i, entry in enumerate(pool.imap_unordered(run_job, todo), 1):
             entries = [e for e in entries if e["key"] != entry["key"]] + [entry]
-            write_atomic(results_path, json.dumps({"format": "fan_ros/single_task@1", "command": command,
-                                                   "entries": entries}, indent=1) + "\n")
+            write_json_atomic(results_path, {"format": "fan_ros/single_task@1", "command": command, "entries": entries})
             elapsed = time.monotonic() - started
             curve = ", ".join(f"{p['steps']}: {p['score']:.0f}" for p in entry["curve"])
             print(f"  [{i}/{len(todo)}] {entry['task']} under {entry['stats']}: {entry['score']:.1f} ({curve}; "
                   f"{entry['seconds']:.0f} s; about {elapsed / i * (len(todo) - i) / 60:.0f} min left)", flush=True)
     wanted = {j.key() for j in jobs}
     table = report([e for e in entries if e["key"] in wanted], tasks, kinds)
-    write_atomic(out / "results.md", f"# Single-task policies\n\n`{command}`\n\n{table}\n")
+    write_text_atomic(out / "results.md", f"# Single-task policies\n\n`{command}`\n\n{table}\n")
     print(table)
 
 

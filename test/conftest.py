@@ -39,6 +39,42 @@ def run_fan_ros(*args: object, timeout: float = 120, cwd: Path | None = None) ->
     return proc.returncode, proc.stdout, proc.stderr
 
 
+def interrupt_fan_ros(args, sig: int, ready=lambda: True, settle_s: float = 0.0,
+                      timeout: float = 300) -> tuple[int, str, float]:
+    """Start `fan_ros ARGS` in its own session, wait until `ready()` and `settle_s` more, send `sig` to its process
+    group (what Ctrl-C does to a terminal's); (return code, stderr, seconds it took to stop). It must still be
+    running when signalled, and is killed if it does not stop within 30 s."""
+    import os
+    import time
+
+    proc = subprocess.Popen([sys.executable, "-m", "fan_ros.cli.main", *map(str, args)], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline and proc.poll() is None and not ready():
+            time.sleep(0.1)
+        time.sleep(settle_s)
+        assert proc.poll() is None, f"fan_ros {args[0]} ended before it was signalled: {proc.communicate()}"
+        os.killpg(proc.pid, sig)
+        sent = time.monotonic()
+        _, stderr = proc.communicate(timeout=30)
+        return proc.returncode, stderr, time.monotonic() - sent
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, 9)
+            proc.wait()
+
+
+@pytest.fixture(scope="module")
+def world():
+    """A simulated world (TINY renderer, 96x96 cameras) shared by a test module; tasks reset it as they need."""
+    from sim_bridge.world import BimanualWorld
+
+    w = BimanualWorld(seed=0, renderer="tiny")
+    yield w
+    w.close()
+
+
 #: The deployable policy's cameras in the vision tests (sim bridge namespaces), and their frame size.
 VISION_CAMERAS = ("cam_head", "cam_right_wrist")
 

@@ -42,7 +42,7 @@ examples:
 def cmd_serve(args: argparse.Namespace) -> int:
     from ..config import load_layout
     from ..core.stats_file import NormStats
-    from ..policy.serving import ServedPolicy, serve
+    from ..policy.serving import ServedPolicy, is_loopback, serve
 
     import sys
 
@@ -52,7 +52,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
         raise FanError(f"--port must be 0..65535, got {args.port}")
     if not args.timeout > 0:
         raise FanError(f"--timeout must be > 0 s, got {args.timeout}")
-    if args.host not in ("127.0.0.1", "localhost", "::1"):
+    if not is_loopback(args.host):
         print(f"fan_ros serve: warning: listening on {args.host}, reachable from other machines"
               + ("" if args.api_key else " by anyone (no --api-key)"), file=sys.stderr, flush=True)
     stats = NormStats.load(args.stats) if args.stats else None

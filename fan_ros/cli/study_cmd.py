@@ -178,15 +178,13 @@ def cmd_study(args: argparse.Namespace) -> int:
             run.update(recompute(run))
         _write_report(results, out, results.get("command", ""))
         return 0
-    from ..study.runner import StudyConfig, run_study
+    from ..study.runner import run_study, saved_study_config
 
     command = "fan_ros study " + " ".join(shlex.quote(a) for a in sys.argv[2:]) if sys.argv[1:2] == ["study"] else ""
     if args.resume:
         out = Path(args.resume)
-        marker = out / "runs" / "study.json"
-        saved = read_json(marker, missing="no saved study to resume (run one with --out DIR first)")
-        config = StudyConfig.from_json(saved.get("config", {}) if isinstance(saved, dict) else {}, str(marker))
-        config = replace(config, **{k: getattr(args, k) for k in ("jobs", "cache") if getattr(args, k) is not None})
+        config = replace(saved_study_config(out), **{k: getattr(args, k) for k in ("jobs", "cache")
+                                                     if getattr(args, k) is not None})
         config = replace(config, train=replace(config.train, device=args.device))
         print(f"resuming the study in {out}", flush=True)
     else:

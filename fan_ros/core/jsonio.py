@@ -9,7 +9,7 @@ from typing import Any
 
 from .errors import FanError
 
-__all__ = ["read_json"]
+__all__ = ["read_json", "write_text_atomic", "write_json_atomic"]
 
 
 def read_json(path: str | os.PathLike[str], error: type[FanError] = FanError, *, missing: str = "no such file") -> Any:
@@ -26,3 +26,21 @@ def read_json(path: str | os.PathLike[str], error: type[FanError] = FanError, *,
         return json.loads(text)
     except json.JSONDecodeError as exc:
         raise error(f"{path}: not valid JSON ({exc})") from exc
+
+
+def write_text_atomic(path: str | os.PathLike[str], text: str) -> Path:
+    """Replace `path` with `text` so a crash leaves either the old file or the new one, never half of it:
+    write a temporary file beside it, fsync, rename."""
+    path = Path(path)
+    partial = path.with_name(path.name + ".partial")
+    with open(partial, "w", encoding="utf-8") as f:
+        f.write(text)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(partial, path)
+    return path
+
+
+def write_json_atomic(path: str | os.PathLike[str], data: Any) -> Path:
+    """`data` as indented JSON, written with write_text_atomic."""
+    return write_text_atomic(path, json.dumps(data, indent=1) + "\n")

@@ -51,7 +51,7 @@ class ContinualTrainer:
             raise ValueError(f"stage {stage} replays earlier tasks; only a stage without replay can be adopted")
         self.learner.load_training_state(state)
         self.stage = stage
-        current = len(episode_arrays(self.planner.tasks[stage - 1], plan.train, self.spec, self.config.chunk)[0])
+        current = sum(len(e.actions) for e in self.planner.tasks[stage - 1])  # the rows train_stage would have made
         return StageReport(stage, self.planner.task_names[stage - 1], plan, fit, current, 0, {})
 
     def train_stage(self, stage: int, steps: int | None = None) -> StageReport:

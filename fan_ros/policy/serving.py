@@ -31,7 +31,7 @@ from ..core.wire import METADATA_KEYS, OpenpiCodec
 from .backends import make_backend
 from .checkpoint import CheckpointError
 
-__all__ = ["ServedPolicy", "serve"]
+__all__ = ["ServedPolicy", "serve", "is_loopback"]
 
 
 class ServedPolicy:
@@ -94,11 +94,15 @@ def max_request_bytes(policy: "ServedPolicy") -> int:
     return REQUEST_OVERHEAD_BYTES + len(policy.metadata["cameras"]) * MAX_FRAME_BYTES
 
 
-def _is_loopback(address: Any) -> bool:
+def is_loopback(address: Any) -> bool:
+    """Whether a peer address ((host, port, ...) or a host) or a listening host is this machine only."""
     import ipaddress
 
+    host = str(address[0] if isinstance(address, tuple) else address).split("%")[0]
+    if host == "localhost":
+        return True
     try:
-        return ipaddress.ip_address(str(address[0] if isinstance(address, tuple) else address).split("%")[0]).is_loopback
+        return ipaddress.ip_address(host).is_loopback
     except ValueError:
         return False
 
@@ -119,7 +123,7 @@ async def _serve(policy: ServedPolicy, host: str, port: int, ready: Callable[[in
         if request.path == "/healthz":
             return connection.respond(http.HTTPStatus.OK, "OK\n")
         # a shared key (openpi-client's api_key: "Authorization: Api-Key KEY") is required from other machines
-        if api_key and not _is_loopback(connection.remote_address):
+        if api_key and not is_loopback(connection.remote_address):
             if request.headers.get("Authorization", "") != f"Api-Key {api_key}":
                 return connection.respond(http.HTTPStatus.UNAUTHORIZED, "missing or wrong Api-Key\n")
         return None

@@ -22,7 +22,7 @@ from .checkpoint import CheckpointMetadata, save_checkpoint
 from .features import ObservationSpec, episode_arrays, episode_images
 from .models import HEADS, build_model
 
-__all__ = ["TrainConfig", "Learner", "FitReport", "train_bc", "save_learner"]
+__all__ = ["TrainConfig", "Learner", "FitReport", "train_bc", "save_learner", "check_device"]
 
 
 @dataclass(frozen=True)
@@ -61,6 +61,11 @@ class TrainConfig:
         return out
 
 
+def check_device(device: str) -> None:
+    """Refuse a GPU device where torch sees none, with what torch this is."""
+    if device != "cpu" and not torch.cuda.is_available():
+        raise FanError(f"device {device!r} asked for, but torch sees no GPU here (torch {torch.__version__}, "
+                       f"CUDA build: {torch.version.cuda or 'no'}); use --device cpu")
 
 
 @dataclass(frozen=True)
@@ -91,9 +96,7 @@ class Learner:
                                         "integration_steps": config.integration_steps, "prediction": config.prediction}
         if spec.cameras:
             model_config["vision"] = {"cameras": len(spec.cameras), "image_size": spec.image_size}
-        if config.device != "cpu" and not torch.cuda.is_available():
-            raise FanError(f"device {config.device!r} asked for, but torch sees no GPU here (torch {torch.__version__}, "
-                           f"CUDA build: {torch.version.cuda or 'no'}); use --device cpu")
+        check_device(config.device)
         self.device = torch.device(config.device)
         self.model: torch.nn.Module = build_model(model_config)
         if init is not None:

@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
+import shutil
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -85,9 +87,6 @@ def pretrained_base(cache: Path, pretrain: PretrainConfig, train: TrainConfig, s
     config = replace(train, steps=pretrain.steps, lr=pretrain.lr, seed=seed)
     learner = Learner(spec, config, action_dim=len(embodiment.names))
     fit = learner.fit(episode_arrays(episodes, stats, spec, config.chunk), config.steps)
-    import os
-    import shutil
-
     partial = folder.with_name(f"{folder.name}.{os.getpid()}.partial")  # this process's: see demos._partial
     if partial.exists():
         shutil.rmtree(partial)

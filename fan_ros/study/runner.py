@@ -25,6 +25,7 @@ import numpy as np
 
 from ..core import metrics
 from ..core.errors import FanError
+from ..core.jsonio import read_json, write_json_atomic
 from ..core.protocols import Protocol, ProtocolPlanner
 from ..policy.train import TrainConfig
 from .pretrain import PretrainConfig
@@ -199,22 +200,19 @@ def _single_task_job(config: StudyConfig, task: str, bag: str, seed: int, base: 
     episodes = list(_episodes(bag))
     stats = ProtocolPlanner(Protocol.ANS_I, [episodes], embodiment.names, embodiment.names, seed=seed).plan(1).train
     train = _fine_tuning(config, seed)
-    fits = []
 
     def keep(steps, learner, fit) -> None:
-        fits.append(fit)
-        if state_file is not None:
-            partial = Path(state_file + ".partial")
-            torch.save(learner.training_state(), partial)
-            os.replace(partial, state_file)
+        partial = Path(state_file + ".partial")
+        torch.save(learner.training_state(), partial)
+        os.replace(partial, state_file)
 
     point = learning_curve(task, episodes, stats, study_observation_spec(), train, [train.steps],
                            eval_seeds=range(EVAL_SEED_BASE, EVAL_SEED_BASE + config.rollouts), execute=config.execute,
                            world=_world(), embodiment=embodiment, noise_seed=seed, init=_base_weights(base),
-                           after_fit=keep)[-1]
+                           after_fit=keep if state_file is not None else None)[-1]
     return {"task": task, "seed": seed, "score": point["score"], "rollouts": point["rollouts"],
             "saturation": point["saturation"], "train_seconds": point["train_seconds"],
-            "samples_per_second": point["samples_per_second"], "final_loss": fits[-1].final_loss,
+            "samples_per_second": point["samples_per_second"], "final_loss": point["loss"],
             "fingerprint": stats.fingerprint, "seconds": time.monotonic() - started}
 
 
@@ -312,12 +310,9 @@ def _check(config: StudyConfig) -> None:
         Protocol.parse(p)
     if config.calibration != "sim" and not Path(config.calibration).is_file():
         raise FanError(f"{config.calibration}: calibration statistics q(C) not found (FAN and FAN-exp need them)")
-    if config.train.device != "cpu":
-        import torch
+    from ..policy.train import check_device
 
-        if not torch.cuda.is_available():
-            raise FanError(f"--device {config.train.device}: torch sees no GPU here (torch {torch.__version__}, CUDA "
-                           f"build: {torch.version.cuda or 'no'}); use --device cpu")
+    check_device(config.train.device)
     if config.demos < 1 or config.rollouts < 1 or config.rollouts_other < 1 or not config.seeds:
         raise FanError("the study needs demos >= 1, rollouts >= 1 and at least one seed")
 
@@ -344,6 +339,10 @@ def study_key(config: StudyConfig) -> dict[str, Any]:
                                   "simulator": simulator_key()}))
 
 
+#: The file in OUT/runs/ that says which study the runs belong to.
+PROGRESS_MARKER = "study.json"
+
+
 class StudyProgress:
     """OUT/runs/: every finished job of a study as its own JSON file, written atomically (temporary file,
     fsync, rename), so an interrupted study loses at most the jobs that were running; OUT/runs/study.json says
@@ -352,7 +351,7 @@ class StudyProgress:
     def __init__(self, out: Path, config: StudyConfig) -> None:
         self.folder = Path(out) / "runs"
         self.key = study_key(config)
-        marker = self.folder / "study.json"
+        marker = self.folder / PROGRESS_MARKER
         if marker.exists():
             held = _read_json(marker)
             if held != self.key:
@@ -364,29 +363,25 @@ class StudyProgress:
                                "choose another --out, or delete that folder to start over")
         else:
             self.folder.mkdir(parents=True, exist_ok=True)
-            _write_json_atomic(marker, self.key)
+            write_json_atomic(marker, self.key)
 
     def load(self, kind: str, key: tuple) -> Any | None:
         path = self.folder / _job_name(kind, key)
         return _read_json(path) if path.exists() else None
 
     def save(self, kind: str, key: tuple, result: Any) -> None:
-        _write_json_atomic(self.folder / _job_name(kind, key), result)
+        write_json_atomic(self.folder / _job_name(kind, key), result)
 
 
 def _read_json(path: Path) -> Any:
-    from ..core.jsonio import read_json
-
     return read_json(path, missing="missing study progress file")
 
 
-def _write_json_atomic(path: Path, data: Any) -> None:
-    partial = path.with_name(path.name + ".partial")
-    with open(partial, "w") as f:
-        f.write(json.dumps(data, indent=1) + "\n")
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(partial, path)
+def saved_study_config(out: Path) -> StudyConfig:
+    """The configuration of the study saved in `out` (its OUT/runs/study.json), for --resume."""
+    marker = Path(out) / "runs" / PROGRESS_MARKER
+    saved = read_json(marker, missing="no saved study to resume (run one with --out DIR first)")
+    return StudyConfig.from_json(saved.get("config", {}) if isinstance(saved, dict) else {}, str(marker))
 
 
 def run_study(config: StudyConfig, log: Callable[[str], None] = print, out: Path | None = None) -> dict[str, Any]:
@@ -535,6 +530,8 @@ def _coverage(config: StudyConfig, bags: Mapping[str, str]) -> dict[str, Any]:
     """The coverage ablation's intervals (q(D_1) of each ablation stream's first task, q(C), q(C_exp)) with the
     amplification of q(D_1) against q(C), and for every task the share of its actions q(C) leaves outside
     [-1, 1] and how much of q(C)'s width its actions use (under 1: over-coverage compresses the task)."""
+    from sim_bridge.tasks import get_task
+
     from ..bagio.dataset import load_episodes
     from ..config import load_embodiment
     from ..core.coverage import amplification, outside_share
@@ -554,7 +551,7 @@ def _coverage(config: StudyConfig, bags: Mapping[str, str]) -> dict[str, Any]:
         own = ProtocolPlanner(Protocol.ANS_I, [episodes], names, names).task_stats(0)
         share, per_dim = outside_share(calibration, np.concatenate([e.actions for e in episodes]))
         used = own.action.width / np.maximum(calibration.action.width, 1e-12)
-        active = np.flatnonzero(embodiment.single_arm_mask if bag_single_arm(bags[task]) else np.ones(len(names), bool))
+        active = np.flatnonzero(embodiment.single_arm_mask if get_task(task).single_arm else np.ones(len(names), bool))
         narrowest = int(active[np.argmin(own.action.width[active])])
         out["tasks"][task] = {"outside_q(C)": share, "outside_q(C)_per_dim": [float(v) for v in per_dim],
                               "width_share_of_q(C)": [float(v) for v in used], "q(D)": intervals(own),
@@ -574,13 +571,6 @@ def _coverage(config: StudyConfig, bags: Mapping[str, str]) -> dict[str, Any]:
     return out
 
 
-def bag_single_arm(bag: str) -> bool:
-    """Whether a demonstrations bag is of a single-arm task (its metadata says)."""
-    from ..bagio.reader import bag_info
-
-    return bool(bag_info(Path(bag)).metadata.get("fan_ros", {}).get("single_arm", False))
-
-
 def _fingerprint(path: str) -> str:
     from ..core.stats_file import NormStats
 
@@ -596,6 +586,4 @@ def _context():
 
 def write_results(results: Mapping[str, Any], out: Path) -> Path:
     out.mkdir(parents=True, exist_ok=True)
-    path = out / "results.json"
-    path.write_text(json.dumps(results, indent=1) + "\n")
-    return path
+    return write_json_atomic(out / "results.json", results)

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import ROOT, run_fan_ros
+from conftest import ROOT, interrupt_fan_ros, run_fan_ros
 
 TINY = ["--streams", "A=press_button,push_box", "--protocols", "FAN", "ANS-I", "--seeds", "0", "--demos", "4",
         "--rollouts", "2", "--rollouts-other", "1", "--steps", "40", "--hidden", "32", "--layers", "1", "--jobs", "1",
@@ -86,19 +86,9 @@ def test_a_folder_holding_another_study_is_refused(uninterrupted):
 def test_ctrl_c_stops_a_study_within_seconds_keeping_what_finished(uninterrupted):
     root, cache, _ = uninterrupted
     out = root / "interrupted"
-    proc = subprocess.Popen([sys.executable, "-m", "fan_ros.cli.main", *_study(out, cache, "--steps", "4000")],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
-    try:
-        deadline = time.monotonic() + 300
-        while time.monotonic() < deadline and not (out / "runs" / "study.json").exists():
-            time.sleep(0.1)
-        time.sleep(3)  # into the training jobs
-        os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C sends to the terminal's process group
-        stopped = time.monotonic()
-        _, stderr = proc.communicate(timeout=30)
-        assert time.monotonic() - stopped < 5
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-    assert proc.returncode == 130, stderr
+    # into the training jobs: 3 s after the study has marked its folder
+    code, stderr, seconds = interrupt_fan_ros(_study(out, cache, "--steps", "4000"), signal.SIGINT,
+                                              ready=(out / "runs" / "study.json").exists, settle_s=3)
+    assert seconds < 5
+    assert code == 130, stderr
     assert "--resume" in stderr and "Traceback" not in stderr, stderr

@@ -162,10 +162,11 @@ def test_serve_binds_this_machine_only_by_default_and_warns_when_opened(tmp_path
 
 
 def test_only_loopback_peers_skip_the_api_key():
-    from fan_ros.policy.serving import _is_loopback
+    from fan_ros.policy.serving import is_loopback
 
-    assert _is_loopback(("127.0.0.1", 5)) and _is_loopback(("::1", 5, 0, 0))
-    assert not _is_loopback(("192.168.1.20", 5)) and not _is_loopback(("10.0.0.1", 5)) and not _is_loopback("garbage")
+    assert is_loopback(("127.0.0.1", 5)) and is_loopback(("::1", 5, 0, 0)) and is_loopback("localhost")
+    assert not is_loopback(("192.168.1.20", 5)) and not is_loopback(("10.0.0.1", 5)) and not is_loopback("garbage")
+    assert not is_loopback("0.0.0.0")  # every interface
 
 
 def _local_address() -> str | None:

@@ -11,14 +11,7 @@ from sim_bridge.pretraining import PRETRAINING_TASKS
 from sim_bridge.scenes import SCENES
 from sim_bridge.tasks import TASKS, expert_controller, get_task, rollout
 from sim_bridge.teleoperator import TeleoperatedExpert
-from sim_bridge.world import BimanualWorld
 
-
-@pytest.fixture(scope="module")
-def world():
-    w = BimanualWorld(seed=0, renderer="tiny")
-    yield w
-    w.close()
 
 
 @pytest.mark.parametrize("name", sorted(PRETRAINING_TASKS))

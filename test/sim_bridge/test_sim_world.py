@@ -16,13 +16,6 @@ from sim_bridge.world import ARMS, CAMERAS, JOINT_NAMES, READY_POSE, STEP_NS, Bi
 SOFT_LIMIT_SLACK = 1e-4
 
 
-@pytest.fixture(scope="module")
-def world():
-    w = BimanualWorld(seed=0, renderer="tiny", camera_width=96, camera_height=96)
-    yield w
-    w.close()
-
-
 def test_committed_assets_are_what_the_generator_writes():
     for name, text in assets_gen.generate().items():
         assert (assets_gen.ASSETS_DIR / name).read_text(encoding="utf-8") == text, f"{name} is stale: run python -m sim_bridge.assets_gen"

@@ -13,13 +13,6 @@ from sim_bridge.world import READY_POSE, BimanualWorld
 SEEDS = range(100, 104)  # the CLI test and `fan_ros sim demos` default use seeds 0.., so these are others
 
 
-@pytest.fixture(scope="module")
-def world():
-    w = BimanualWorld(seed=0, renderer="tiny")
-    yield w
-    w.close()
-
-
 @pytest.mark.parametrize("name", sorted(TASKS))
 def test_expert_scores_high_and_holding_still_scores_zero(world, name):
     task = get_task(name)

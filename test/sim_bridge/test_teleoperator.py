@@ -9,19 +9,12 @@ import pytest
 
 from sim_bridge.tasks import TASKS, expert_controller, get_task, rollout
 from sim_bridge.teleoperator import HAND_STD, HandVariation, TeleoperatedExpert
-from sim_bridge.world import ENCODER_RESOLUTION, BimanualWorld
+from sim_bridge.world import ENCODER_RESOLUTION
 
 #: The narrowest q99 - q01 an active action dimension may have (rad): a person on a master arm never holds a
 #: joint to better than this, and below it q(D_j) amplifies by hundreds.
 MIN_ACTIVE_WIDTH = 1e-3
 EPISODES = 3  # per task; the widths come from within-episode variation, a few episodes show it
-
-
-@pytest.fixture(scope="module")
-def world():
-    w = BimanualWorld(seed=0, renderer="tiny")
-    yield w
-    w.close()
 
 
 def _action_widths(world, embodiment, name: str, hand: float) -> np.ndarray:

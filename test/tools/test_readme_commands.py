@@ -15,7 +15,6 @@ import shlex
 import shutil
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -72,7 +71,12 @@ def _write_foreign_bag(path: Path) -> None:
 
 @pytest.fixture(scope="module")
 def fresh_copy(tmp_path_factory) -> Path:
-    """The repository's tracked and new files (what a clone of this state holds), with the venv linked in."""
+    """The repository's tracked and new files (what a clone of this state holds), with the venv linked in.
+    The venv's bootstrap is brought up to date from the repository first (a no-op under `make test`): the README's
+    `make venv` in the copy then finds it current and never reinstalls the shared venv from the copy's path."""
+    bootstrap = subprocess.run([str(ROOT / "tools" / "bootstrap_venv.sh")], cwd=ROOT, capture_output=True, text=True,
+                               timeout=900)
+    assert bootstrap.returncode == 0, bootstrap.stderr[-3000:]
     out = tmp_path_factory.mktemp("readme") / "fan_ros"
     files = subprocess.run(["git", "ls-files", "-co", "--exclude-standard"], cwd=ROOT, capture_output=True, text=True,
                            check=True).stdout.split("\n")
@@ -142,6 +146,9 @@ def test_every_bash_block_of_the_readme_runs_in_a_fresh_copy(fresh_copy, ros_dom
         if lang != "bash":
             continue
         body = _substitute(body, fresh_copy)
+        if "make venv" in body:  # the copy's bootstrap must agree with the repository's: nothing to rebuild
+            probe = subprocess.run(["make", "venv"], cwd=fresh_copy, env=env, capture_output=True, text=True, timeout=120)
+            assert probe.returncode == 0 and "up to date" in probe.stderr, probe.stderr[-2000:]
         if mark == "background":
             _run_background(body, fresh_copy, env)
             continue
