@@ -2,11 +2,15 @@
 
 1. calibrate: the sim bridge (two PiPER-X arms, four cameras), `calibrate` recording, and `teleop` walking the
    scripted calibration routine through calibrate's services; calibrate freezes q(C) into a stats file;
-2. a policy: expert demonstrations of a task from the simulator with camera frames, behaviour cloning of a
-   policy that sees the joint state and two cameras (image encoder, flow head) under the frozen q(C) (the
-   checkpoint carries its fingerprint);
-3. deploy: the bridge with the task, `stats_server` serving the frozen file, `policy` acting at 30 Hz; the
-   task's rubric scores each rollout.
+2. a policy: expert demonstrations of a task recorded in the simulator (teleoperated through a person's
+   unsteady hand), behaviour cloning under the frozen q(C) (the checkpoint carries its fingerprint) of the
+   study's learner: a flow head on the joint state and what perception reports (the objects' and the tool
+   centre points' poses, the episode phase); `--policy camera` trains the camera policy instead (joint state +
+   two cameras through an image encoder; it scores far lower);
+3. deploy: the bridge with the task (publishing perception/<object>/pose and <arm>/tcp_pose as a perception
+   stack would, and the front camera for the video), `stats_server` serving the frozen file, `policy` acting at
+   30 Hz; the task's rubric scores each rollout, and each gets a GIF of the front camera (time, score, holds)
+   and a PNG of commanded vs measured joints and normalized actions (`fan_ros bag video` / `fan_ros bag plot`).
 Every node records its MCAP; everything lands in a fresh build/demo/<time>/. The offline path on the sample
 bags is `python -m fan_ros.demo --offline`.
 """
@@ -19,15 +23,21 @@ import os
 import random
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
+from .cli.progress import Progress
 from .ros.processes import NodeProcess, SideNode, ros_env, ros_params
 
 ROOT = Path(__file__).resolve().parents[1]
 TASK = "press_button"
-#: What the demo's policy sees besides the joint state, and at what frame size.
+#: What the camera policy (--policy camera) sees besides the joint state, and at what frame size.
 POLICY_CAMERAS = ("cam_head", "cam_right_wrist")
 POLICY_IMAGE_SIZE = 32
+#: The camera each rollout's video shows, and its size (one camera at this size fits the bridge's budget).
+VIDEO_CAMERA = "cam_front"
+VIDEO_SIZE = (320, 240)
+VIDEO_RATE_HZ = 10.0
 
 
 class Processes:
@@ -60,6 +70,7 @@ class Watcher(SideNode):
     """An rclpy node in the demo process that reads /clock and sim/score."""
 
     def __init__(self, domain: int) -> None:
+        from fan_ros_msgs.msg import HybridAction
         from rosgraph_msgs.msg import Clock
         from std_msgs.msg import Float64
 
@@ -68,8 +79,14 @@ class Watcher(SideNode):
         super().__init__(domain, "demo_watcher")
         self.sim_time = 0.0
         self.score: float | None = None
+        self.first_action: float | None = None  # sim time of the policy's first action in this rollout
         self.node.create_subscription(Clock, "/clock", self._clock, qos.CLOCK)
         self.node.create_subscription(Float64, "sim/score", self._score, qos.LATCHED)
+        self.node.create_subscription(HybridAction, "fan/action", self._action, qos.ACTION)
+
+    def _action(self, msg) -> None:
+        if self.first_action is None:
+            self.first_action = self.sim_time
 
     def _clock(self, msg) -> None:
         self.sim_time = msg.clock.sec + msg.clock.nanosec * 1e-9
@@ -82,123 +99,209 @@ def step(title: str) -> None:
     print(f"\n=== {title}", flush=True)
 
 
+def calibration(procs: Processes, watcher: Watcher, out: Path, duration_scale: float) -> Path:
+    """Phase 1: the scripted routine through teleop and calibrate on the simulated arms; returns the stats file."""
+    from .config import load_embodiment
+    from .core.calibration import calibration_routine
+    from .core.stats_file import NormStats
+
+    routine = calibration_routine(load_embodiment(), 0, duration_scale=duration_scale)
+    expected_s = sum(t.duration_s for t in routine)
+    bridge = procs.start("sim_bridge_calibration", "sim_bridge.node", scene="tabletop", seed=0,
+                         record_dir=out / "bags" / "sim_calibration", cameras=[VIDEO_CAMERA], camera_width=96,
+                         camera_height=96, camera_rate_hz=10.0)
+    calibrate = procs.start("calibrate", "fan_ros.nodes.calibrate", session="demo", bag_root=out / "bags" / "calibration",
+                            stats_dir=out / "stats")
+    teleop = procs.start("teleop", "fan_ros.nodes.teleop", source="scripted", drive_calibration=True,
+                         freeze_name="demo_calibration", exit_when_done=True, duration_scale=duration_scale)
+    deadline = time.monotonic() + 480
+    with Progress("calibration routine", round(expected_s), "s of sim time") as progress:
+        while teleop.returncode is None:
+            procs.check_alive(bridge, calibrate)
+            if time.monotonic() > deadline:
+                raise SystemExit("demo: the scripted calibration did not finish within 8 minutes")
+            watcher.spin_for(1.0)
+            progress.set(min(round(watcher.sim_time), round(expected_s)))
+    if teleop.returncode != 0:
+        procs.check_alive(teleop)
+    for process in (teleop, calibrate, bridge):
+        procs.stop(process)
+    stats_file = out / "stats" / "demo_calibration.json"
+    stats = NormStats.load(stats_file)
+    print(f"froze {stats_file}: {stats.fingerprint} from {stats.provenance.get('action_samples')} action samples "
+          f"of {len(stats.provenance.get('bags', []))} trajectories")
+    return stats_file
+
+
+def train_policy(out: Path, stats_file: Path, kind: str, demos: int, steps: int) -> Path:
+    """Phase 2: demonstrations from the simulator and behaviour cloning under the frozen statistics."""
+    from .cli.main import main as fan_ros
+    from .config import load_embodiment
+    from .core.stats_file import NormStats
+    from .policy.train import train_bc
+    from .study.demos import load_demos
+
+    stats = NormStats.load(stats_file)
+    cameras = POLICY_CAMERAS if kind == "camera" else ()
+    argv = ["sim", "demos", "--task", TASK, "-n", str(demos), "-o", str(out / "demos")]
+    if cameras:
+        argv += ["--cameras", ",".join(cameras), "--image-size", str(POLICY_IMAGE_SIZE)]
+    if fan_ros(argv) != 0:
+        raise SystemExit("demo: recording expert demonstrations failed")
+    episodes = load_demos(out / "demos" / f"{TASK}.mcap", load_embodiment(), cameras)
+    checkpoint = out / "policy" / TASK
+    spec, config = policy_spec(kind, stats)
+    config = replace(config, steps=steps)
+    with Progress(f"training the {kind} policy", steps, "steps") as progress:
+        _, loss = train_bc(episodes, stats, config, stats.protocol, str(checkpoint), tasks=(TASK,), single_arm=True,
+                           spec=spec, on_step=lambda done, loss: progress.update(1, loss=loss))
+    print(f"trained {checkpoint} (loss {loss:.4f}, {steps} steps) under {stats.fingerprint}")
+    return checkpoint
+
+
+def policy_spec(kind: str, stats):
+    """(observation spec, learner config) of the demo's policy."""
+    from sim_bridge.scenes import observed_objects
+    from sim_bridge.tasks import get_task
+
+    from .policy.context import CONTEXT_DIM, CONTEXT_LAYOUT
+    from .policy.features import ObservationSpec
+    from .policy.train import TrainConfig
+
+    if kind == "camera":
+        # the button's place varies with the seed and only the cameras show it
+        spec = ObservationSpec(len(stats.state.names), tasks=(TASK,), cameras=POLICY_CAMERAS, image_size=POLICY_IMAGE_SIZE)
+        return spec, TrainConfig(head="flow", chunk=8, hidden=128, layers=3, batch_size=128)
+    task = get_task(TASK)
+    spec = ObservationSpec(len(stats.state.names), CONTEXT_DIM, CONTEXT_LAYOUT, (TASK,),
+                           objects=tuple(observed_objects(task.scene)), horizon_s=task.horizon_s)
+    # the study's learner (fan_ros.study.runner.StudyConfig.train), trained from scratch
+    return spec, TrainConfig(head="flow", chunk=16, hidden=128, layers=3, batch_size=256, ema_decay=0.999)
+
+
+def rollout(procs: Processes, watcher: Watcher, out: Path, stats_file: Path, checkpoint: Path, kind: str,
+            index: int) -> tuple[float, Path, int]:
+    """Phase 3, one rollout: the nodes up, the task played to its horizon; (score, bags folder, actions)."""
+    from sim_bridge.tasks import get_task
+
+    from .bagio.reader import bag_info
+
+    horizon = get_task(TASK).horizon_s
+    seed = 1000 + index
+    watcher.score = None
+    record = out / "bags" / f"deployment_{index}"
+    # the policy and its statistics first: the simulated task starts the moment the bridge is up
+    server = procs.start(f"stats_server_rollout{index}", "fan_ros.nodes.stats_server", stats_file=stats_file,
+                         record_dir=record)
+    policy = procs.start(f"policy_rollout{index}", "fan_ros.nodes.policy", checkpoint=checkpoint, use_sim_time=True,
+                         record_dir=record, replan_every=8 if kind == "perception" else 1)
+    deadline = time.monotonic() + 60
+    # up = its checkpoint is loaded and it listens for joint states (its timers wait for /clock, so it cannot
+    # say so on diagnostics yet); the latched statistics reach it within moments
+    while watcher.node.count_subscribers("right/joint_states_single") < 1:
+        procs.check_alive(server, policy)
+        if time.monotonic() > deadline:
+            raise SystemExit("demo: the policy did not come up within 60 s")
+        watcher.spin_for(0.2)
+    watcher.spin_for(1.5)
+    watcher.sim_time = 0.0  # after the spins above drained any /clock left over from an earlier bridge
+    if kind == "camera":  # the policy's cameras at their size, often enough that they never go stale
+        cameras = dict(cameras=[*POLICY_CAMERAS, VIDEO_CAMERA], camera_width=96, camera_height=96, camera_rate_hz=15.0)
+    else:
+        cameras = dict(cameras=[VIDEO_CAMERA], camera_width=VIDEO_SIZE[0], camera_height=VIDEO_SIZE[1],
+                       camera_rate_hz=VIDEO_RATE_HZ)
+    # lockstep: the simulated world waits at t = 0 for the policy to connect and then for its command every
+    # control period, so neither discovery nor a busy machine takes time from the task (free running, the
+    # first joint state reached the policy up to 2 s late, and late ticks cost it steps)
+    bridge = procs.start(f"sim_bridge_rollout{index}", "sim_bridge.node", task=TASK, seed=seed, record_dir=record,
+                         lockstep=True, **cameras)
+    watcher.first_action = None
+    deadline = time.monotonic() + 120
+    with Progress(f"rollout {index} (seed {seed})", round(horizon, 1), "s of sim time") as progress:
+        # the policy's episode is the task's horizon from its first action
+        while watcher.sim_time < (watcher.first_action or 0.0) + horizon + 0.1:
+            procs.check_alive(bridge, server, policy)
+            if time.monotonic() > deadline:
+                raise SystemExit("demo: the rollout did not reach the task horizon within 2 minutes")
+            watcher.spin_for(0.2)
+            progress.set(round(min(watcher.sim_time - (watcher.first_action or 0.0), horizon), 1),
+                         **({"score": watcher.score} if watcher.score is not None else {}))
+    procs.stop(policy)
+    procs.stop(server)
+    watcher.score = None
+    procs.stop(bridge)  # publishes the final score as it shuts down
+    watcher.spin_for(1.0)
+    if watcher.score is None:
+        raise SystemExit(f"demo: no final score from the bridge (see {procs.logs})")
+    acted = bag_info(record / "policy.mcap").topics.get("/fan/action")
+    if acted is None or acted.count == 0:
+        raise SystemExit(f"demo: the policy never acted in rollout {index} (see {procs.logs})")
+    return watcher.score, record, acted.count
+
+
+def pictures(record: Path, index: int) -> tuple[Path, Path]:
+    """The rollout's GIF (front camera, time, score, holds) and PNG (joints, normalized actions)."""
+    from .viz import plot_rollout, write_video
+
+    bags = [record / "sim_bridge_images.mcap", record / "sim_bridge.mcap", record / "policy.mcap"]
+    video = write_video(bags, VIDEO_CAMERA, record.parent.parent / "pictures" / f"rollout_{index}.gif")
+    plot = plot_rollout([record / "policy.mcap"], record.parent.parent / "pictures" / f"rollout_{index}.png",
+                        f"{TASK} rollout {index}: commanded vs measured joints; normalized actions against [-1, 1]")
+    return video.path, plot.path
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("-o", "--output", help="output folder (default: build/demo/<time>)")
-    parser.add_argument("--duration-scale", type=float, default=0.6, help="speed of the calibration routine (<1 faster)")
-    parser.add_argument("--rollouts", type=int, default=2, help="policy rollouts to score")
-    parser.add_argument("--demos", type=int, default=30, help="expert demonstrations to train on")
-    parser.add_argument("--steps", type=int, default=3000, help="optimizer steps of the policy's training")
+    parser.add_argument("--policy", choices=("perception", "camera"), default="perception",
+                        help="perception (default): joint state + perceived poses; camera: joint state + two cameras")
+    parser.add_argument("--duration-scale", type=float, default=1.0, help="speed of the calibration routine (<1 faster; "
+                        "faster motions widen q(C): at 0.6 the action intervals were twice as wide and the policy "
+                        "trained under them scored 0)")
+    parser.add_argument("--rollouts", type=int, default=5, help="policy rollouts to score (default 5)")
+    parser.add_argument("--demos", type=int, default=40, help="expert demonstrations to train on (default 40)")
+    parser.add_argument("--steps", type=int, help="optimizer steps of the policy's training (default 6000; "
+                        "camera 3000)")
     args = parser.parse_args(argv)
+    steps = args.steps or (6000 if args.policy == "perception" else 3000)
+    if args.rollouts < 1 or args.demos < 1 or steps < 1:
+        raise SystemExit("demo: --rollouts, --demos and --steps must be at least 1")
     started = time.monotonic()
     out = Path(args.output) if args.output else ROOT / "build" / "demo" / _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
     out.mkdir(parents=True, exist_ok=True)
     domain = int(os.environ.get("ROS_DOMAIN_ID") or random.randint(1, 100))
     procs = Processes(out / "logs", ros_env(domain))
     watcher = Watcher(domain)
-    cameras = dict(camera_width=96, camera_height=96, camera_rate_hz=10.0)
     try:
         step(f"1. calibration in the simulator (ROS_DOMAIN_ID={domain}; logs in {out / 'logs'})")
-        bridge = procs.start("sim_bridge_calibration", "sim_bridge.node", scene="tabletop", seed=0,
-                             record_dir=out / "bags" / "sim_calibration", **cameras)
-        calibrate = procs.start("calibrate", "fan_ros.nodes.calibrate", session="demo", bag_root=out / "bags" / "calibration",
-                                stats_dir=out / "stats")
-        teleop = procs.start("teleop", "fan_ros.nodes.teleop", source="scripted", drive_calibration=True,
-                             freeze_name="demo_calibration", exit_when_done=True, duration_scale=args.duration_scale)
-        deadline = time.monotonic() + 480
-        while teleop.returncode is None:
-            procs.check_alive(bridge, calibrate)
-            if time.monotonic() > deadline:
-                raise SystemExit("demo: the scripted calibration did not finish within 8 minutes")
-            watcher.spin_for(1.0)
-        if teleop.returncode != 0:
-            procs.check_alive(teleop)
-        procs.stop(teleop)
-        procs.stop(calibrate)
-        procs.stop(bridge)
-        stats_file = out / "stats" / "demo_calibration.json"
+        stats_file = calibration(procs, watcher, out, args.duration_scale)
+        print(f"({time.monotonic() - started:.0f} s so far)")
+        what = ("joint state + perceived object and tcp poses + phase" if args.policy == "perception"
+                else f"joint state + {', '.join(POLICY_CAMERAS)}")
+        step(f"2. a {args.policy} policy for {TASK} ({what}): {args.demos} expert demonstrations, behaviour cloning "
+             "under q(C)")
+        checkpoint = train_policy(out, stats_file, args.policy, args.demos, steps)
+        print(f"({time.monotonic() - started:.0f} s so far)")
+        step(f"3. deployment: stats_server + policy on {TASK} in the simulator, {args.rollouts} rollouts")
+        scores, made = [], []
+        for index in range(args.rollouts):
+            score, record, actions = rollout(procs, watcher, out, stats_file, checkpoint, args.policy, index)
+            scores.append(score)
+            gif, png = pictures(record, index)
+            made.append((gif, png))
+            print(f"rollout {index} (seed {1000 + index}): score {score:.1f} / 100 after {actions} policy actions; "
+                  f"{gif.name}, {png.name}")
         from .core.stats_file import NormStats
 
-        stats = NormStats.load(stats_file)
-        print(f"froze {stats_file}: {stats.fingerprint} from {stats.provenance.get('action_samples')} action samples "
-              f"of {len(stats.provenance.get('bags', []))} trajectories ({time.monotonic() - started:.0f} s so far)")
-
-        step(f"2. a policy for {TASK}: {args.demos} expert demonstrations with {', '.join(POLICY_CAMERAS)} frames, "
-             f"behaviour cloning under q(C)")
-        from .cli.main import main as fan_ros
-
-        if fan_ros(["sim", "demos", "--task", TASK, "-n", str(args.demos), "-o", str(out / "demos"),
-                    "--cameras", ",".join(POLICY_CAMERAS), "--image-size", str(POLICY_IMAGE_SIZE)]) != 0:
-            raise SystemExit("demo: recording expert demonstrations failed")
-        from .config import load_embodiment
-        from .policy.features import ObservationSpec
-        from .policy.train import TrainConfig, train_bc
-        from .study.demos import load_demos
-
-        episodes = load_demos(out / "demos" / f"{TASK}.mcap", load_embodiment(), POLICY_CAMERAS)
-        checkpoint = out / "policy" / TASK
-        # the deployable policy: joint state + the cameras through the image encoder (the button's place varies
-        # with the seed and only the cameras show it), flow head
-        spec = ObservationSpec(len(stats.state.names), tasks=(TASK,), cameras=POLICY_CAMERAS, image_size=POLICY_IMAGE_SIZE)
-        _, loss = train_bc(episodes, stats, TrainConfig(head="flow", chunk=8, hidden=128, layers=3, batch_size=128,
-                                                        steps=args.steps), stats.protocol, str(checkpoint),
-                           tasks=(TASK,), single_arm=True, spec=spec)
-        print(f"trained {checkpoint} (loss {loss:.4f}, {args.steps} steps) under {stats.fingerprint}")
-
-        step(f"3. deployment: stats_server + policy on {TASK} in the simulator, {args.rollouts} rollouts")
-        from sim_bridge.tasks import get_task
-
-        horizon = get_task(TASK).horizon_s
-        scores = []
-        for rollout in range(args.rollouts):
-            seed = 1000 + rollout
-            watcher.score = None
-            record = out / "bags" / f"deployment_{rollout}"
-            # the policy and its statistics first: the simulated task starts the moment the bridge is up
-            server = procs.start(f"stats_server_rollout{rollout}", "fan_ros.nodes.stats_server", stats_file=stats_file, record_dir=record)
-            policy = procs.start(f"policy_rollout{rollout}", "fan_ros.nodes.policy", checkpoint=checkpoint, use_sim_time=True,
-                                 record_dir=record)
-            deadline = time.monotonic() + 60
-            # up = its checkpoint is loaded and it listens for joint states (its timers wait for /clock, so it
-            # cannot say so on diagnostics yet); the latched statistics reach it within moments
-            while watcher.node.count_subscribers("right/joint_states_single") < 1:
-                procs.check_alive(server, policy)
-                if time.monotonic() > deadline:
-                    raise SystemExit("demo: the policy did not come up within 60 s")
-                watcher.spin_for(0.2)
-            watcher.spin_for(1.5)
-            watcher.sim_time = 0.0  # after the spins above drained any /clock left over from an earlier bridge
-            # frames often enough that the policy's cameras never go stale (it holds when they do)
-            bridge = procs.start(f"sim_bridge_rollout{rollout}", "sim_bridge.node", task=TASK, seed=seed, record_dir=record,
-                                 **{**cameras, "camera_rate_hz": 15.0})
-            deadline = time.monotonic() + 120
-            while watcher.sim_time < horizon + 0.5:
-                procs.check_alive(bridge, server, policy)
-                if time.monotonic() > deadline:
-                    raise SystemExit("demo: the rollout did not reach the task horizon within 2 minutes")
-                watcher.spin_for(0.2)
-            procs.stop(policy)
-            procs.stop(server)
-            watcher.score = None
-            procs.stop(bridge)  # publishes the final score as it shuts down
-            watcher.spin_for(1.0)
-            if watcher.score is None:
-                raise SystemExit(f"demo: no final score from the bridge (see {procs.logs})")
-            score = watcher.score
-            scores.append(score)
-            from .bagio.reader import bag_info
-
-            acted = bag_info(record / "policy.mcap").topics.get("/fan/action")
-            if acted is None or acted.count == 0:
-                raise SystemExit(f"demo: the policy never acted in rollout {rollout} (see {procs.logs})")
-            print(f"rollout {rollout} (seed {seed}): score {score:.1f} / 100 after {acted.count} policy actions, bags in {record}")
+        fingerprint = NormStats.load(stats_file).fingerprint
         print(f"""
 === done in {time.monotonic() - started:.0f} s
 calibration bags : {out / 'bags' / 'calibration' / 'demo'}
 frozen stats     : {stats_file}
-fingerprint      : {stats.fingerprint}
-policy           : {checkpoint} (trained under that fingerprint)
+fingerprint      : {fingerprint}
+policy           : {checkpoint} ({args.policy}; trained under that fingerprint)
 deployment bags  : {out / 'bags'}/deployment_*
+pictures         : {out / 'pictures'}/rollout_*.gif, rollout_*.png
 {TASK} score    : {sum(scores) / len(scores):.1f} / 100 mean over {len(scores)} rollouts ({', '.join(f'{s:.0f}' for s in scores)})""")
         return 0
     finally:

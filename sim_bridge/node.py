@@ -4,7 +4,15 @@ Publishes (relative names, so namespaces and remaps work):
   left/joint_states_single, right/joint_states_single  sensor_msgs/JointState joint1..6 + gripper (m), every
                                                        physics step at state_rate_hz = 200 (sim time)
   /clock                                               rosgraph_msgs/Clock, every physics step
-  cam_{front,head,left_wrist,right_wrist}/color/image_raw, .../color/camera_info   rgb8 at camera_rate_hz
+  cam_{front,head,left_wrist,right_wrist}/color/image_raw, .../color/camera_info   rgb8 at camera_rate_hz (the
+                                                       namespaces in `cameras`)
+  perception/<object>/pose                             geometry_msgs/PoseStamped in frame "world", each object
+                                                       of the scene (sim_bridge.scenes.observed_objects) at
+                                                       perception_rate_hz: what a perception stack would publish
+  left/tcp_pose, right/tcp_pose                        geometry_msgs/PoseStamped in frame "world", the arms'
+                                                       tool centre points (a driver's end_pose, in the world
+                                                       frame) just before every joint state, when
+                                                       perception_rate_hz > 0
   diagnostics                                          diagnostic_msgs/DiagnosticArray, every second of sim time
   sim/score                                            std_msgs/Float64 (reliable, latched), with `task` set: the
                                                        task's running rubric score [0, 100], every second of sim
@@ -53,6 +61,7 @@ import numpy as np
 import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import PoseStamped
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.serialization import serialize_message
@@ -61,13 +70,14 @@ from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_msgs.msg import Float64
 
 from fan_ros.core.errors import FanError
+from fan_ros.core.interfaces import PERCEPTION_FRAME, object_pose_topic, tcp_pose_topic
 from fan_ros.nodes._run import use_default_dds_profile
 from fan_ros.ros import qos
 from fan_ros.ros.conversions import diagnostic_status, typename_of
 from fan_ros.ros.params import ParameterError, declare
 from fan_ros.ros.recorder import NodeRecorder
 
-from .scenes import DEFAULT_SCENE, SCENES
+from .scenes import DEFAULT_SCENE, SCENES, observed_objects
 from .tasks import TASKS, get_task
 from .world import ARMS, CAMERAS, JOINT_NAMES, PHYSICS_HZ, BimanualWorld, camera_namespace
 
@@ -84,6 +94,7 @@ _CAMERA_INFO_TYPE = typename_of(CameraInfo)
 _CLOCK_TYPE = typename_of(Clock)
 _DIAGNOSTICS_TYPE = typename_of(DiagnosticArray)
 _SCORE_TYPE = typename_of(Float64)
+_POSE_TYPE = typename_of(PoseStamped)
 
 
 class Schedule:
@@ -157,6 +168,13 @@ class SimBridgeNode(Node):
             "camera_height": declare(self, "camera_height", 120, "Height of every camera image, pixels"),
             "camera_rate_hz": declare(self, "camera_rate_hz", 30.0,
                                       "Camera frame rate in sim time, Hz (0 = no cameras)"),
+            "cameras": declare(self, "cameras", [camera_namespace(c) for c in CAMERAS],
+                               "Camera namespaces to render and publish (a subset of the four; fewer cameras "
+                               "leave more of the frame-rate budget to the others)"),
+            "perception_rate_hz": declare(self, "perception_rate_hz", 30.0,
+                                          "Rate of the perception/<object>/pose topics in sim time, Hz (0 = publish "
+                                          "no perception: neither these nor <arm>/tcp_pose, which comes with every "
+                                          "joint state)"),
             "state_rate_hz": declare(self, "state_rate_hz", 200.0,
                                      "Joint state rate in sim time, Hz (at most the 200 Hz physics rate)"),
             "scene": declare(self, "scene", DEFAULT_SCENE, f"Scene on the table, one of {sorted(SCENES)}"),
@@ -183,8 +201,13 @@ class SimBridgeNode(Node):
         if d["camera_width"] <= 0 or d["camera_height"] <= 0:
             raise ParameterError(f"camera_width and camera_height must be positive, got "
                                  f"{d['camera_width']}x{d['camera_height']}")
-        if not 0 <= d["camera_rate_hz"] <= PHYSICS_HZ:
-            raise ParameterError(f"camera_rate_hz must be in [0, {PHYSICS_HZ}], got {d['camera_rate_hz']}")
+        for name in ("camera_rate_hz", "perception_rate_hz"):
+            if not 0 <= d[name] <= PHYSICS_HZ:
+                raise ParameterError(f"{name} must be in [0, {PHYSICS_HZ}], got {d[name]}")
+        known = [camera_namespace(c) for c in CAMERAS]
+        d["cameras"] = [c for c in d["cameras"] if c]
+        if unknown_cameras := [c for c in d["cameras"] if c not in known]:
+            raise ParameterError(f"cameras: unknown namespace(s) {unknown_cameras}; the simulator has {known}")
         for name in ("state_rate_hz", "control_rate_hz"):
             if not 0 < d[name] <= PHYSICS_HZ:
                 raise ParameterError(f"{name} must be in (0, {PHYSICS_HZ}], got {d[name]}")
@@ -208,7 +231,15 @@ class SimBridgeNode(Node):
         self.control_rate_hz = float(d["control_rate_hz"])
         self._state_schedule = Schedule(d["state_rate_hz"])
         self._control_schedule = Schedule(self.control_rate_hz)
-        self._camera_schedule = Schedule(d["camera_rate_hz"]) if d["camera_rate_hz"] > 0 else None
+        self._camera_schedule = Schedule(d["camera_rate_hz"]) if d["camera_rate_hz"] > 0 and d["cameras"] else None
+        self._perception_schedule = Schedule(d["perception_rate_hz"]) if d["perception_rate_hz"] > 0 else None
+        # objects at the perception rate; the tcp poses (the driver's forward kinematics) with every joint state
+        self._object_pubs: dict[str, tuple[str, object]] = {}
+        self._tcp_pubs: dict[str, tuple[str, object]] = {}
+        if self._perception_schedule is not None:
+            for key, topic, pubs in ([(n, object_pose_topic(n), self._object_pubs) for n in observed_objects(d["scene"])]
+                                     + [(arm, tcp_pose_topic(arm), self._tcp_pubs) for arm in ARMS]):
+                pubs[key] = (topic, self.create_publisher(PoseStamped, topic, qos.STATE))
         self._state_pubs = {arm: self.create_publisher(JointState, f"{arm}/joint_states_single", qos.STATE)
                             for arm in ARMS}
         self._clock_pub = self.create_publisher(Clock, "/clock", qos.CLOCK)
@@ -218,7 +249,7 @@ class SimBridgeNode(Node):
                            if self.task is not None else None)
         self._cameras: dict[str, tuple] = {}
         if self._camera_schedule is not None:
-            for cam in CAMERAS:
+            for cam in (c for c in CAMERAS if camera_namespace(c) in d["cameras"]):
                 base = f"{camera_namespace(cam)}/color"
                 info = self._camera_info(cam)
                 self._cameras[cam] = (self.create_publisher(Image, f"{base}/image_raw", qos.IMAGE),
@@ -302,7 +333,14 @@ class SimBridgeNode(Node):
         stamp = _stamp(t_ns)
         rec = self.recorder
         self._publish(self._clock_pub, "/clock", _CLOCK_TYPE, Clock(clock=stamp), rec, t_ns)
+        # perception before the joint states: a node that acts on a joint state then has the poses of that instant
+        if self._perception_schedule is not None and self._perception_schedule.due(n):
+            objects = self.world.object_poses()
+            for name, (topic, publisher) in self._object_pubs.items():
+                self._publish_pose(publisher, topic, objects[name], stamp, t_ns)
         if self._state_schedule.due(n) or boundary:
+            for arm, (topic, publisher) in self._tcp_pubs.items():
+                self._publish_pose(publisher, topic, self.world.link_pose(arm, "tcp"), stamp, t_ns)
             for arm in ARMS:
                 pos, vel, eff = self.world.joint_state(arm)
                 msg = JointState()
@@ -315,6 +353,15 @@ class SimBridgeNode(Node):
         if n % DIAGNOSTICS_STEPS == 0:
             self._publish_score(t_ns)
             self._publish_diagnostics(stamp, t_ns)
+
+    def _publish_pose(self, publisher, topic: str, pose, stamp: Time, t_ns: int) -> None:
+        position, quaternion = pose
+        msg = PoseStamped()
+        msg.header.stamp, msg.header.frame_id = stamp, PERCEPTION_FRAME
+        msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = (float(v) for v in position)
+        o = msg.pose.orientation
+        o.x, o.y, o.z, o.w = (float(v) for v in quaternion)
+        self._publish(publisher, topic, _POSE_TYPE, msg, self.recorder, t_ns)
 
     def _publish_cameras(self, stamp: Time, t_ns: int) -> None:
         rec = self.image_recorder

@@ -9,7 +9,7 @@ import argparse
 import json
 import time
 from pathlib import Path
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -48,7 +48,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     sim = sub.add_parser("sim", help="the simulated task suite: list tasks, record expert demonstrations",
                          description=__doc__, epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     ssub = sim.add_subparsers(dest="sim_command", metavar="ACTION", required=True)
-    p = ssub.add_parser("tasks", help="list the tasks: single-arm or bimanual, horizon, scene, rubric")
+    p = ssub.add_parser("tasks", help="list the tasks: single-arm or bimanual, horizon, scene, rubric",
+                        epilog="examples:\n  fan_ros sim tasks\n  fan_ros sim tasks --json > tasks.json",
+                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--json", action="store_true", help="print the list as JSON")
     p.set_defaults(func=cmd_tasks)
     p = ssub.add_parser(
@@ -60,6 +62,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         "physics step, `sim/object_poses` PoseArray at each control step (the scene's objects in the order the bag "
         "metadata's `objects` lists; what the study's low-dimensional policy sees instead of images), and a "
         "`fan/episode` UInt32 at each episode start. Episode i uses seed SEED + i.",
+        epilog="examples:\n  fan_ros sim demos --task press_button -n 40 -o build/demos      # ~11 s\n"
+        "  fan_ros sim demos --task press_button -n 20 -o build/demos_cam --cameras cam_head --image-size 32\n"
+        "  fan_ros sim demos --task place_cola -n 10 -o build/demos --hand 0 -v   # the ideal expert, a line per episode",
     )
     p.add_argument("--task", required=True, help="task name (see `fan_ros sim tasks`)")
     p.add_argument("-n", "--episodes", type=int, default=10, help="number of episodes (default 10)")
@@ -80,6 +85,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--image-size", type=int, default=64, metavar="PX",
                    help="side of the square camera frames recorded with --cameras (default 64)")
     p.add_argument("--embodiment", default="piper_x_bimanual", help="embodiment name or YAML path")
+    p.add_argument("-v", "--verbose", action="store_true", help="a line per episode (score, stages reached)")
     p.set_defaults(func=cmd_demos)
 
 
@@ -214,12 +220,13 @@ class NoisyExpert:
 
 def record_demonstrations(task_name: str, episodes: int, seed: int, path: Path, embodiment, *,
                           overwrite: bool = False, log=print, noise: float = 0.0, cameras: Sequence[str] = (),
-                          image_size: int = 64, hand: float = 1.0) -> tuple[Path, np.ndarray]:
+                          image_size: int = 64, hand: float = 1.0,
+                          on_episode: Callable[[int, float], None] | None = None) -> tuple[Path, np.ndarray]:
     """Run `episodes` scripted-expert rollouts of a task (seeds seed, seed + 1, ...) and write them as one bag.
     The expert is teleoperated through a person's unsteady hand (sim_bridge.teleoperator; `hand` scales its
     variation, 0 = the ideal expert); with `noise` > 0 (rad) the executed commands are perturbed as well
     (NoisyExpert) and the bag records the teleoperator's commands; `cameras` are rendered at image_size x
-    image_size at every control step and recorded too.
+    image_size at every control step and recorded too. `on_episode(index, score)` follows the recording.
     Returns (path, expert scores)."""
     from sim_bridge.tasks import get_task, rollout
     from sim_bridge.world import BimanualWorld, camera_of_namespace
@@ -251,6 +258,8 @@ def record_demonstrations(task_name: str, episodes: int, seed: int, path: Path, 
             commands.append(np.array(demonstrator.intended))
             log(f"episode {i:3d}  seed {seed + i:5d}  score {score:5.1f}  ({traj.steps} steps; "
                 f"{', '.join(name for name, _ in traj.stages) or 'no stage reached'})")
+            if on_episode is not None:
+                on_episode(i, score)
     count = write_demonstrations(path, task, trajectories, embodiment, seed=seed, overwrite=overwrite,
                                  commands=commands if noise > 0 else None, noise=noise,
                                  extra={"hand_variation": hand_metadata(hand)})
@@ -272,9 +281,17 @@ def hand_metadata(scale: float) -> dict:
 def cmd_demos(args: argparse.Namespace) -> int:
     from sim_bridge.tasks import get_task
 
+    from .progress import Progress
+
     path = Path(args.output) / f"{get_task(args.task).name}.mcap"
-    record_demonstrations(args.task, args.episodes, args.seed, path, load_embodiment(args.embodiment),
-                          overwrite=args.force, log=lambda line: print(line, flush=True), noise=args.noise,
-                          cameras=[c for c in args.cameras.split(",") if c], image_size=args.image_size,
-                          hand=args.hand)
+
+    def log(line: str) -> None:
+        if args.verbose or not line.startswith("episode "):
+            print(line, flush=True)
+
+    with Progress(f"recording {args.task} demonstrations", args.episodes, "episodes") as progress:
+        record_demonstrations(args.task, args.episodes, args.seed, path, load_embodiment(args.embodiment),
+                              overwrite=args.force, log=log, noise=args.noise,
+                              cameras=[c for c in args.cameras.split(",") if c], image_size=args.image_size,
+                              hand=args.hand, on_episode=lambda i, score: progress.update(1, score=score))
     return 0

@@ -53,7 +53,9 @@ examples:
                    help="buffer for exact quantiles per key; beyond it two more passes select exactly (default 400)")
     p.set_defaults(func=cmd_compute)
 
-    p = ssub.add_parser("show", help="print a stats file as a per-dimension table")
+    p = ssub.add_parser("show", help="print a stats file as a per-dimension table", formatter_class=R,
+                        epilog="examples:\n  fan_ros stats show config/stats/sample_calibration.json\n"
+                        "  fan_ros stats show build/demo/<time>/stats/demo_calibration.json --json")
     p.add_argument("stats", metavar="STATS.json")
     p.add_argument("--json", action="store_true", help="print the file's provenance as JSON too")
     p.set_defaults(func=cmd_show)
@@ -85,7 +87,10 @@ Both get DIR/fan_ros_norm_stats.json beside them, the frozen file with its finge
                    "frozen numbers under its joint signs and gripper map); default fan, FAN's own")
     p.set_defaults(func=cmd_export)
 
-    p = ssub.add_parser("import", help="turn an openpi norm_stats.json or LeRobot stats.json into a stats file")
+    p = ssub.add_parser("import", help="turn an openpi norm_stats.json or LeRobot stats.json into a stats file",
+                        formatter_class=R,
+                        epilog="examples:\n  fan_ros stats import build/openpi/norm_stats.json -o build/from_openpi.json\n"
+                        "  fan_ros stats import build/lerobot -o build/from_lerobot.json --format lerobot")
     p.add_argument("source", metavar="FILE_OR_DIR")
     p.add_argument("--format", choices=sorted(FORMATS), help="default: from the file name")
     p.add_argument("-o", "--output", required=True, help="new stats file")

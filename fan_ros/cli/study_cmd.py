@@ -237,21 +237,27 @@ def cmd_train(args: argparse.Namespace) -> int:
         episodes = load_demos(bag, embodiment, cameras)
         spec = ObservationSpec(len(embodiment.names), tasks=(task,), cameras=cameras, image_size=args.image_size)
     elif meta.get("objects") is not None and not args.state_only:
-        from ..study.context import CONTEXT_DIM, CONTEXT_LAYOUT
+        from ..policy.context import CONTEXT_DIM, CONTEXT_LAYOUT
         from ..study.demos import load_demos
         from ..study.runner import TASK_VOCABULARY
 
         episodes = load_demos(bag, embodiment)
         vocabulary = TASK_VOCABULARY if task in TASK_VOCABULARY else (task,)
-        spec = ObservationSpec(len(embodiment.names), CONTEXT_DIM, CONTEXT_LAYOUT, vocabulary)
+        # the objects and the horizon let the policy node build the same context from perception
+        spec = ObservationSpec(len(embodiment.names), CONTEXT_DIM, CONTEXT_LAYOUT, vocabulary,
+                               objects=tuple(meta["objects"]), horizon_s=float(meta["horizon"]) / float(meta["control_hz"]))
     else:
         episodes = load_episodes(bag, embodiment, at_actions=True)
         spec = ObservationSpec(len(embodiment.names))
     config = TrainConfig(head=args.head, chunk=args.chunk, hidden=args.hidden, layers=args.layers, steps=args.steps,
                          seed=args.seed, device=args.device)
     _interrupt_on_sigterm()  # Ctrl-C or SIGTERM: stop at once, exit 130, write no checkpoint
-    learner, loss = train_bc(episodes, stats, config, stats.protocol, args.output, tasks=(task,),
-                             single_arm=bool(meta.get("single_arm", False)), spec=spec)
+    from .progress import Progress
+
+    with Progress(f"training {task}", config.steps, "steps") as progress:
+        _, loss = train_bc(episodes, stats, config, stats.protocol, args.output, tasks=(task,),
+                           single_arm=bool(meta.get("single_arm", False)), spec=spec,
+                           on_step=lambda done, loss: progress.update(1, loss=loss))
     seen = f"observation {spec.dim} dims" + (f" + cameras {', '.join(cameras)} at {args.image_size} px" if cameras else "")
     print(f"wrote {args.output}: {task}, {len(episodes)} episodes, {args.head} head, final loss {loss:.5f}, "
           f"{seen}, trained under {stats.fingerprint}")

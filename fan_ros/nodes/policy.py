@@ -3,8 +3,11 @@
 It acts only under the coordinate system its policy was trained in: the statistics come from the stats
 server (`fan/get_norm_stats`, or the latched `fan/norm_stats`) or a file, and when their fingerprint differs
 from the checkpoint's (backend torch) or from the one the policy server's metadata states (backend openpi),
-or there are none, the node refuses and holds. It also holds (re-commands the measured position) when joint
-states or cameras go stale, the policy output is not finite, or the policy server is away (it reconnects with
+or there are none, the node refuses and holds. A checkpoint whose observation has context features (object and
+tool-centre-point poses, the episode phase: fan_ros.policy.context) gets them from perception: it subscribes to
+perception/<object>/pose and <arm>/tcp_pose (geometry_msgs/PoseStamped in frame "world") for the objects its
+observation spec names, and the phase counts from the first tick it acts (`~/reset_episode` starts a new
+episode). It also holds (re-commands the measured position) when joint states, cameras or perception go stale, the policy output is not finite, or the policy server is away (it reconnects with
 backoff; the network call never blocks the control loop, fan_ros.policy.remote); every hold has a reason on
 `diagnostics`, with per-dim saturation, clamp counts, loop timing and the server connection.
 """
@@ -18,17 +21,20 @@ from pathlib import Path
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import PoseStamped
 from fan_ros_msgs.msg import HybridAction, NormStats as NormStatsMsg
 from fan_ros_msgs.srv import GetNormStats
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import Image, JointState
+from std_srvs.srv import Trigger
 
 from ..config import load_embodiment, load_layout
 from ..core.deploy import ActionPipeline, SafetyCounters
 from ..core.errors import FanError, NonFiniteError, StatsFileError
 from ..core.stats_file import NormStats
 from ..policy.backends import make_backend
+from ..policy.context import CONTEXT_LAYOUT, PerceivedContext
 from ..policy.remote import LocalPolicy, RemotePolicy
 from ..ros import qos
 from ..ros.conversions import diagnostic_status, hybrid_action_msg, joint_positions, joint_state, norm_stats_from_msg
@@ -70,6 +76,11 @@ class PolicyNode(Node):
         record_dir = p("record_dir", "", "Folder for this node's MCAP recording ('' = do not record)")
         cameras = p("cameras", [""], "Camera namespaces whose color/image_raw must be fresh to act (e.g. "
                     "['cam_head', 'cam_left_wrist']); [''] = none. A stale camera holds like a stale joint topic")
+        task = p("task", "", "The task to perform, from the checkpoint's task vocabulary ('' = its first task)", read_only=True)
+        objects = p("perception_objects", [""], "A checkpoint with context: the perceived objects in its slot order "
+                    "([''] = the ones its observation spec names)", read_only=True)
+        horizon_s = p("horizon_s", 0.0, "A checkpoint with context: the task's horizon [s], the phase's denominator "
+                      "(0 = its observation spec's)", read_only=True)
         if backend not in ("torch", "openpi"):
             raise StartupError(f"policy: parameter 'backend' must be 'torch' or 'openpi', not {backend!r}")
         if backend == "torch" and not checkpoint:
@@ -92,6 +103,7 @@ class PolicyNode(Node):
             # the checkpoint names its coordinate system: other statistics are refused when they arrive
             self.expected: str | None = self.runner.backend.metadata.fingerprint
             auto_single_arm = self.runner.backend.metadata.single_arm
+            self.perceived = self._perceived_context(self.runner.backend, task, [o for o in objects if o], horizon_s)
         else:
             try:
                 peer_layout = load_layout(layout, self.embodiment)
@@ -103,6 +115,7 @@ class PolicyNode(Node):
                 raise StartupError(f"policy: backend openpi: {exc}") from exc
             self.expected = None  # the server's metadata names it; checked against the statistics at every tick
             auto_single_arm = False
+            self.perceived = None
         if single_arm not in ("auto", "true", "false", True, False):
             raise StartupError(f"policy: parameter 'single_arm' must be auto, true or false, not {single_arm!r}")
         self.single_arm = auto_single_arm if single_arm == "auto" else single_arm in ("true", True)
@@ -117,6 +130,10 @@ class PolicyNode(Node):
         self.images: dict[str, Image] = {}
         for camera in self.cameras:
             self.create_subscription(Image, f"{camera}/color/image_raw", lambda m, c=camera: self._on_image(c, m), qos.IMAGE)
+        for topic in (self.perceived.topics if self.perceived is not None else ()):
+            self.create_subscription(PoseStamped, topic, lambda m, t=topic: self._on_pose(t, m), qos.STATE)
+        if self.perceived is not None:
+            self.create_service(Trigger, "~/reset_episode", self._reset_episode)
         self.commands = {arm: self.create_publisher(JointState, f"{arm}/joint_ctrl_single", qos.COMMAND) for arm in self.embodiment.arms}
         for arm in self.embodiment.arms:
             self.create_subscription(JointState, f"{arm}/joint_states_single", lambda m, a=arm: self._on_state(a, m), qos.STATE)
@@ -148,19 +165,42 @@ class PolicyNode(Node):
         self.chunk_step = 0
         self.ticks_total = 0
         self.nonfinite = 0
-        # Ticks are paced by the robot: at the first joint state of the pacing arm that is at least one control
-        # period (node clock: sim time under use_sim_time) after the previous tick. A steady-clock watchdog
-        # ticks when no state comes at all, so silence is noticed and held on. (rclpy timers on a ROS clock
-        # that is not running yet at startup may never fire; nothing here depends on them.)
+        # Ticks are paced by the robot: at the first joint state of the pacing arm stamped at least one control
+        # period after the previous tick (unstamped states: by the node clock, sim time under use_sim_time). A steady-clock watchdog
+        # ticks (and holds) when the states stop for stale_after_s, so silence is noticed and held on. (rclpy
+        # timers on a ROS clock that is not running yet at startup may never fire; nothing here depends on them.)
         self.period = 1.0 / rate
         self.pacing_arm = self.embodiment.single_arm_active
         self.next_tick: float | None = None
+        self.state_time = 0.0  # time of the pacing arm's latest joint state (its stamp)
         self.last_tick_wall = time.monotonic()
         self.create_timer(self.period, self._watchdog, clock=self.steady)
         self.create_timer(1.0, self._diagnose, clock=self.steady)
         where = f"checkpoint {checkpoint} trained under {self.expected}" if backend == "torch" else \
             f"policy server {server_url} (normalization {normalization}, layout {layout})"
         self.get_logger().info(f"policy up: {where}; stats from {self.stats_source}")
+
+    def _perceived_context(self, backend, task: str, objects: list[str], horizon_s: float) -> PerceivedContext | None:
+        """The perception a checkpoint with context features needs (None for one without)."""
+        spec = backend.spec
+        if task:
+            if spec.tasks and task not in spec.tasks:
+                raise StartupError(f"policy: parameter 'task' {task!r} is not in the checkpoint's tasks {list(spec.tasks)}")
+            backend.task = task
+        if not spec.context_dim:
+            return None
+        if spec.context_layout != CONTEXT_LAYOUT:
+            raise StartupError(f"policy: the checkpoint's context ({spec.context_layout!r}) is not the layout this "
+                               f"node builds from perception ({CONTEXT_LAYOUT!r})")
+        objects = objects or list(spec.objects)
+        horizon_s = horizon_s or spec.horizon_s
+        if not objects or horizon_s <= 0:
+            raise StartupError("policy: the checkpoint sees perceived objects but its observation spec names none "
+                               "(or no horizon); set parameters 'perception_objects' and 'horizon_s'")
+        try:
+            return PerceivedContext(objects, horizon_s, self.stale_after)
+        except FanError as exc:
+            raise StartupError(f"policy: {exc}") from exc
 
     # -- statistics -----------------------------------------------------------------------------------------
     def _accept(self, stats: NormStats, where: str) -> None:
@@ -219,7 +259,11 @@ class PolicyNode(Node):
         if self.recorder:
             self.recorder.record(f"{arm}/joint_states_single", msg)
         if arm == self.pacing_arm:
-            now = self.get_clock().now().nanoseconds / 1e9
+            # paced by the measurement's own time: a burst of states (a lockstep simulator, a backlog) ticks at the
+            # state of each period boundary, not at whichever state is processed after the clock moved on
+            stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+            now = stamp if stamp > 0 else self.get_clock().now().nanoseconds / 1e9
+            self.state_time = now  # the episode phase counts on the same time
             due = self.next_tick
             if due is None or now >= due - 1e-9 or now < due - 2 * self.period:  # (a clock reset restarts the schedule)
                 # the next boundary stays on the grid, so ticks average the control rate exactly
@@ -234,8 +278,32 @@ class PolicyNode(Node):
         self.camera_seen[camera] = time.monotonic()
         self.images[camera] = msg
 
+    def _on_pose(self, topic: str, msg: PoseStamped) -> None:
+        if self.recorder:
+            self.recorder.record(topic, msg)
+        position, o = msg.pose.position, msg.pose.orientation
+        try:
+            self.perceived.update(topic, msg.header.frame_id, (position.x, position.y, position.z),
+                                  (o.x, o.y, o.z, o.w), time.monotonic())
+        except FanError as exc:
+            self.get_logger().error(f"refused: {exc}", throttle_duration_sec=1.0)
+
+    def _reset_episode(self, request, response):
+        self.perceived.episode_start = None
+        self.chunk = None
+        response.success, response.message = True, "the next acting tick starts a new episode (phase 0)"
+        return response
+
     def _watchdog(self) -> None:
-        if time.monotonic() - self.last_tick_wall > 2 * self.period:
+        """Hold when the joint states stopped (or never came). Only then: a tick between two joint states would
+        execute the next step of the action chunk with no new observation and no time passed on the robot (a
+        lockstep simulator waiting, a driver's hiccup), so the chunk would run ahead of the world."""
+        now = time.monotonic()
+        if now - self.last_tick_wall <= 2 * self.period:
+            return
+        silent = [arm for arm in self.embodiment.arms
+                  if arm not in self.arm_states or now - self.arm_states[arm][1] > self.stale_after]
+        if silent:
             self._tick()
 
     def _measured(self) -> tuple[np.ndarray | None, str]:
@@ -254,6 +322,8 @@ class PolicyNode(Node):
                 return measured, f"no images from {camera} yet"
             if now - self.camera_seen[camera] > self.stale_after:
                 return measured, f"{camera} images stale ({now - self.camera_seen[camera]:.2f} s)"
+        if self.perceived is not None and (problem := self.perceived.problem(now)):
+            return measured, problem
         return measured, ""
 
     def _hold(self, measured: np.ndarray | None, reason: str) -> None:
@@ -292,7 +362,11 @@ class PolicyNode(Node):
             if self.ticks_total - tick < len(chunk):
                 self.chunk, self.chunk_step = chunk, self.ticks_total - tick
         if (self.chunk is None or self.chunk_step >= min(self.replan_every, len(self.chunk))) and not self.runner.pending:
-            self.runner.request(measured, self._camera_frames() if self.runner.cameras else {}, self.ticks_total)
+            context = None
+            if self.perceived is not None:
+                context = self.perceived.row(self.state_time)
+            self.runner.request(measured, self._camera_frames() if self.runner.cameras else {}, self.ticks_total,
+                                context=context)
             arrived = self.runner.take()  # an in-process backend answers at once
             if arrived is not None:
                 self.chunk, self.chunk_step = arrived[0], self.ticks_total - arrived[1]

@@ -4,7 +4,7 @@
 was trained on: the vector `[normalize(state) (14), context (context_dim), one-hot of the task (len(tasks))]`
 and, for a policy with an image encoder, the frames of `cameras` resized to `image_size` x `image_size`
 (`prepare_images`). The context is what the simulator knows and a camera would show (object poses, the
-episode phase: see fan_ros.study.context); the deployable policy sees the cameras instead. The one-hot
+episode phase: see fan_ros.policy.context); the deployable policy sees the cameras instead. The one-hot
 stands in for the language prompt of a VLA.
 """
 
@@ -30,11 +30,21 @@ class ObservationSpec:
     tasks: tuple[str, ...] = ()  # the one-hot vocabulary (empty: no task input)
     cameras: tuple[str, ...] = ()  # camera namespaces the image encoder sees, in this order (empty: no images)
     image_size: int = 0  # frames are resized to image_size x image_size before the encoder
+    # For a context built from perception on a robot (fan_ros.policy.context): the objects in slot order and the
+    # task's horizon in seconds (the phase's denominator). Empty / 0 for multi-task policies that leave them to
+    # the deployment's parameters.
+    objects: tuple[str, ...] = ()
+    horizon_s: float = 0.0
 
     def __post_init__(self) -> None:
         if bool(self.cameras) != (self.image_size > 0):
             raise DimensionError(f"an observation spec with cameras needs an image_size > 0 and one without none; "
                                  f"got cameras {list(self.cameras)}, image_size {self.image_size}")
+        if (self.objects or self.horizon_s) and not self.context_dim:
+            raise DimensionError(f"an observation spec names perceived objects {list(self.objects)} / a horizon "
+                                 f"{self.horizon_s} s but has no context features")
+        if self.horizon_s < 0:
+            raise DimensionError(f"an observation spec's horizon must be >= 0 s, got {self.horizon_s}")
 
     @property
     def dim(self) -> int:
@@ -43,14 +53,16 @@ class ObservationSpec:
 
     def to_json(self) -> dict[str, Any]:
         return {"state_dim": self.state_dim, "context_dim": self.context_dim, "context_layout": self.context_layout,
-                "tasks": list(self.tasks), "cameras": list(self.cameras), "image_size": self.image_size}
+                "tasks": list(self.tasks), "cameras": list(self.cameras), "image_size": self.image_size,
+                "objects": list(self.objects), "horizon_s": self.horizon_s}
 
     @classmethod
     def from_json(cls, data: Mapping[str, Any] | None, state_dim: int) -> "ObservationSpec":
         if not data:  # checkpoints before the spec existed: the normalized state alone
             return cls(state_dim=state_dim)
         return cls(int(data["state_dim"]), int(data.get("context_dim", 0)), str(data.get("context_layout", "")),
-                   tuple(data.get("tasks", ())), tuple(data.get("cameras", ())), int(data.get("image_size", 0)))
+                   tuple(data.get("tasks", ())), tuple(data.get("cameras", ())), int(data.get("image_size", 0)),
+                   tuple(data.get("objects", ())), float(data.get("horizon_s", 0.0)))
 
     def task_onehot(self, task: str, rows: int) -> np.ndarray:
         out = np.zeros((rows, len(self.tasks)))

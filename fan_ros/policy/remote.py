@@ -25,6 +25,7 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
+from ..core.errors import FanError
 from ..core.layout import PeerLayout
 from ..core.stats_file import NormStats
 from ..core.wire import OpenpiCodec, check_server_metadata
@@ -271,7 +272,11 @@ class RemotePolicy:
             return f"refusing to act: policy server {self.connection.url}: {problem}"
         return ""
 
-    def request(self, state: np.ndarray, images: Mapping[str, np.ndarray], tick: int) -> bool:
+    def request(self, state: np.ndarray, images: Mapping[str, np.ndarray], tick: int,
+                context: np.ndarray | None = None) -> bool:
+        if context is not None:
+            raise FanError("an openpi policy server takes no context features (object poses); only a checkpoint "
+                           "run in this process does")
         codec, prompt, size = self.codec, self.prompt, self.layout.image_size
         if codec is None:
             return False
@@ -338,11 +343,14 @@ class LocalPolicy:
     def refusal(self) -> str:
         return "" if self.pipeline_normalize is not None else "no statistics"
 
-    def request(self, state: np.ndarray, images: Mapping[str, np.ndarray], tick: int) -> bool:
+    def request(self, state: np.ndarray, images: Mapping[str, np.ndarray], tick: int,
+                context: np.ndarray | None = None) -> bool:
         assert self.pipeline_normalize is not None
         observation: dict[str, Any] = {"state": self.pipeline_normalize(state)}
         if self.cameras:
             observation["images"] = images
+        if context is not None:
+            observation["context"] = context
         self._ready = (np.asarray(self.backend.infer(observation), dtype=np.float64), tick)
         return True
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import asdict, dataclass
-from typing import Any, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 import torch
@@ -123,12 +123,14 @@ class Learner:
 
     def fit(self, current: tuple[np.ndarray, ...], steps: int,
             buffer: tuple[np.ndarray, ...] | None = None, from_buffer: np.ndarray | None = None, *,
-            schedule: tuple[int, int] | None = None) -> FitReport:
+            schedule: tuple[int, int] | None = None,
+            on_step: Callable[[int, float], None] | None = None) -> FitReport:
         """`steps` optimizer steps; step i draws its batch from `buffer` when from_buffer[i], else from `current`.
         A source is (observations, target chunks) or, for a policy with cameras, (observations, target chunks,
         images) with rows aligned. The learning rate follows one warm-up + cosine schedule over the fit, or,
         with `schedule=(done, total)`, steps done..done+steps of a schedule over `total` steps (a run fitted in
-        pieces, e.g. to score it along the way, follows the same rates as one fit of `total` steps)."""
+        pieces, e.g. to score it along the way, follows the same rates as one fit of `total` steps).
+        `on_step(steps done, loss)` is called after every step (progress reports)."""
         offset, total = (0, steps) if schedule is None else (int(schedule[0]), int(schedule[1]))
         if offset < 0 or offset + steps > total:
             raise FanError(f"fit: schedule {schedule} does not contain {steps} steps")
@@ -169,6 +171,8 @@ class Learner:
             self.optimizer.step()
             self._update_ema()
             losses.append(loss.item())
+            if on_step is not None:
+                on_step(step + 1, losses[-1])
         self.total_steps += steps
         self.model.eval()
         tail = losses[-max(1, steps // 10):] if losses else [float("nan")]
@@ -242,15 +246,16 @@ def save_learner(learner: Learner, out: str, stats: NormStats, protocol: str, ta
 
 def train_bc(episodes: Sequence[Episode], stats: NormStats, config: TrainConfig, protocol: str, out: str,
              tasks: Sequence[str] = (), single_arm: bool = False,
-             spec: ObservationSpec | None = None) -> tuple[Learner, float]:
+             spec: ObservationSpec | None = None,
+             on_step: Callable[[int, float], None] | None = None) -> tuple[Learner, float]:
     """Fit a policy on one task's episodes (loaded with at_actions) under `stats`; save a checkpoint;
-    return (learner, final loss)."""
+    return (learner, final loss). `on_step(steps done, loss)` follows the training (Learner.fit)."""
     spec = spec or ObservationSpec(state_dim=len(stats.state.names))
     learner = Learner(spec, config, action_dim=len(stats.action.names))
     arrays = episode_arrays(episodes, stats, spec, config.chunk)
     if spec.cameras:
         arrays = (*arrays, episode_images(episodes, spec))
-    report = learner.fit(arrays, config.steps)
+    report = learner.fit(arrays, config.steps, on_step=on_step)
     save_learner(learner, out, stats, protocol, tasks, single_arm,
                  {"episodes": len(episodes), "final_loss": report.final_loss,
                   "samples_per_second": report.samples_per_second,

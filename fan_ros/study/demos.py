@@ -18,7 +18,7 @@ from ..cli.sim_cmd import OBJECT_POSES_TOPIC, camera_topic, record_demonstration
 from ..core.embodiment import Embodiment
 from ..core.errors import DimensionError
 from ..core.protocols import Episode
-from .context import context_rows
+from ..policy.context import context_rows, episode_phases
 
 __all__ = ["simulator_key", "demo_bag", "load_demos", "calibration_file"]
 
@@ -139,7 +139,7 @@ def _load_demos(path: Path, embodiment: Embodiment, kinematics, cameras: tuple[s
                 per_camera.append(mine)
             images = np.stack(per_camera, axis=1)
         out.append(Episode(episode.task, episode.actions, episode.states, episode.source,
-                           context_rows(tcp, rows, horizon), images))
+                           context_rows(tcp, rows, episode_phases(np.arange(len(rows)), horizon)), images))
     return out
 
 

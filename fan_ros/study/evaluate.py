@@ -19,7 +19,7 @@ from ..core.errors import NonFiniteError
 from ..core.stats_file import NormStats
 from ..policy.features import encode_observations, prepare_images
 from ..policy.train import Learner
-from .context import context_row
+from ..policy.context import context_row, episode_phases
 
 __all__ = ["Evaluation", "PolicyController", "evaluate"]
 
@@ -58,7 +58,8 @@ class PolicyController:
         measured = np.asarray(obs["q"], dtype=np.float64)
         if self.chunk is None or self.index >= self.execute:
             tcp = [self.world.link_pose(arm, "tcp")[0] for arm in ("left", "right")]
-            context = context_row(tcp, self.world.object_poses(), self.objects, int(obs["step"]), self.task.horizon)
+            context = context_row(tcp, self.world.object_poses(), self.objects,
+                                  float(episode_phases(int(obs["step"]), self.task.horizon)))
             x = encode_observations(self.learner.spec, self.pipeline.normalize_state(measured)[None, :],
                                     context[None, :], self.task.name)
             images = None

@@ -130,7 +130,7 @@ def study_observation_spec():
     from sim_bridge.pretraining import PRETRAINING_TASKS
 
     from ..policy.features import ObservationSpec
-    from .context import CONTEXT_DIM, CONTEXT_LAYOUT
+    from ..policy.context import CONTEXT_DIM, CONTEXT_LAYOUT
 
     return ObservationSpec(14, CONTEXT_DIM, CONTEXT_LAYOUT, TASK_VOCABULARY + tuple(sorted(PRETRAINING_TASKS)))
 

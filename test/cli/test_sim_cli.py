@@ -15,7 +15,7 @@ def test_sim_demos_writes_a_bag_that_stats_and_load_episodes_read(fan_ros_cli, e
     assert tasks["press_button"]["single_arm"] and not tasks["place_cola"]["single_arm"]
     assert tasks["press_button"]["horizon"] == 165
 
-    code, out, err = fan_ros_cli("sim", "demos", "--task", "press_button", "-n", "2", "-o", tmp_path, "--seed", "5")
+    code, out, err = fan_ros_cli("sim", "demos", "--task", "press_button", "-n", "2", "-o", tmp_path, "--seed", "5", "-v")
     assert code == 0, err
     assert "seed     5  score 100.0" in out and "seed     6  score 100.0" in out and "mean 100.0" in out
     bag = tmp_path / "press_button.mcap"
