@@ -17,6 +17,7 @@
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
@@ -28,6 +29,7 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
+  <exec_depend>python3-pil</exec_depend>
   <!-- Python libraries rosdep has no key for: mcap, rosbags, torch, safetensors, pybullet, websockets,
        openpi-client (pinned in requirements/python.txt; setup.py declares them). On a ROS install:
        pip install -r requirements/python.txt before colcon build. -->

@@ -47,6 +47,7 @@ setup(
         'rosbags',
         'tqdm',
         'matplotlib',
+        'pillow',
     ],
     extras_require={
         'policy': ['torch', 'safetensors'],

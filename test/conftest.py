@@ -111,11 +111,18 @@ def fan_ros_cli():
 import itertools
 import os
 
+import random
+
 _domains = itertools.count()
+# Plain `pytest` (not `make test`) sets neither: a base drawn per run keeps two runs on one machine apart, and
+# the localhost range is set here so that the test's own in-process nodes (the probe) keep to this machine as
+# well as the node processes it starts (rclpy reads it when a context is created).
+_BASE_DOMAIN = int(os.environ.get("ROS_DOMAIN_ID") or random.SystemRandom().randrange(100))
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 
 def _base_domain() -> int:
-    return int(os.environ.get("ROS_DOMAIN_ID", "0") or 0)
+    return _BASE_DOMAIN
 
 
 @pytest.fixture
@@ -223,30 +230,37 @@ def follower(probe):
 
 
 # -- `fan_ros serve` as a real process (openpi's websocket protocol), for the openpi backend tests -----------
-import socket
 import time
 import urllib.request
 
 from fan_ros.ros.processes import ManagedProcess
 
 
-def free_port() -> int:
-    """A TCP port on 127.0.0.1 that nothing listens on right now."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 class ServeProcess(ManagedProcess):
-    """`fan_ros serve CHECKPOINT --host 127.0.0.1 --port PORT ...` in its own process group, log to a file."""
+    """`fan_ros serve CHECKPOINT --host 127.0.0.1 --port PORT ...` in its own process group, log to a file. With
+    port None it binds port 0 and the port is read from the line the server prints when it listens (no window
+    between choosing a free port and binding it)."""
 
-    def __init__(self, checkpoint, port: int, log: Path, *args: str) -> None:
+    def __init__(self, checkpoint, port: int | None, log: Path, *args: str) -> None:
         self.port = port
-        self.url = f"ws://127.0.0.1:{port}"
         super().__init__([sys.executable, "-m", "fan_ros.cli.main", "serve", str(checkpoint), "--host", "127.0.0.1",
-                          "--port", str(port), *args], None, log, "fan_ros serve")
+                          "--port", str(port or 0), *args], None, log, "fan_ros serve")
+
+    @property
+    def url(self) -> str:
+        return f"ws://127.0.0.1:{self.port}"
+
+    def _listening_port(self) -> int | None:
+        import re
+
+        found = re.search(r" on ws://[^\s:]+:(\d+) ", self.log.read_text(errors="replace"))
+        return int(found.group(1)) if found else None
 
     def healthy(self) -> bool:
+        if self.port is None:
+            self.port = self._listening_port()
+            if self.port is None:
+                return False
         try:
             with urllib.request.urlopen(f"http://127.0.0.1:{self.port}/healthz", timeout=1.0) as response:
                 return response.status == 200
@@ -270,7 +284,7 @@ def fan_serve(tmp_path):
     started: list[ServeProcess] = []
 
     def start(checkpoint, *args: str, port: int | None = None, wait: bool = True) -> ServeProcess:
-        server = ServeProcess(checkpoint, port or free_port(), tmp_path / f"serve_{len(started)}.log", *args)
+        server = ServeProcess(checkpoint, port, tmp_path / f"serve_{len(started)}.log", *args)
         started.append(server)
         return server.wait_healthy() if wait else server
 

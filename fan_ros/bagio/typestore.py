@@ -17,7 +17,8 @@ from rosbags.typesys.store import Typestore
 
 from .errors import MessageTypeError
 
-__all__ = ["msg_specs_dir", "fan_typestore", "schema_text", "register_schema", "deserialize_cdr", "INTERFACE_PACKAGE"]
+__all__ = ["msg_specs_dir", "fan_typestore", "schema_text", "register_schema", "deserialize_cdr", "exact_cdr",
+           "INTERFACE_PACKAGE"]
 
 INTERFACE_PACKAGE = "fan_ros_msgs"
 
@@ -85,3 +86,17 @@ def deserialize_cdr(store: Typestore, data: bytes | memoryview, typename: str) -
         if len(data) - (pos + 4) > MAX_TRAILING_BYTES:
             raise
         return message
+
+
+def exact_cdr(data: bytes, typename: str, store: Typestore | None = None) -> bytes:
+    """`data` without the bytes rclpy leaves after the message (see MAX_TRAILING_BYTES), so that what a node
+    records deserializes with any reader as it is (rosbags' AnyReader, mcap_ros2). Unknown types and messages
+    that already end where they should come back unchanged; a message that does not parse raises SerdeError."""
+    store = store or fan_typestore()
+    if typename not in store.fielddefs or len(data) < 4:
+        return data
+    msgdef = store.get_msgdef(typename)
+    func = msgdef.deserialize_cdr_le if data[1] else msgdef.deserialize_cdr_be
+    _, pos = func(memoryview(data)[4:], 0, msgdef.cls, store)
+    end = pos + 4
+    return data if end >= len(data) else bytes(data[:end])

@@ -10,6 +10,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rclpy.serialization import serialize_message
 
+from ..bagio.typestore import exact_cdr
 from ..bagio.writer import BagWriter
 from .conversions import typename_of
 
@@ -35,7 +36,8 @@ class NodeRecorder:
     def record_raw(self, topic: str, typename: str, data: bytes, log_time_ns: int | None = None) -> None:
         # Bags carry the resolved name (namespace and remaps applied), as `ros2 bag record` would.
         name = self.node.resolve_topic_name(topic)
-        self.writer.write_cdr(name, typename, data, self._now_ns() if log_time_ns is None else log_time_ns)
+        # without rclpy's trailing bytes, so any reader (rosbags' AnyReader, mcap_ros2) opens the bag as it is
+        self.writer.write_cdr(name, typename, exact_cdr(data, typename), self._now_ns() if log_time_ns is None else log_time_ns)
 
     def subscribe(self, msg_type: type, topic: str, qos: QoSProfile) -> None:
         """Record every message on `topic` as it arrives (raw, no deserialization)."""

@@ -40,3 +40,25 @@ def test_more_than_the_allowed_trailing_bytes_is_still_an_error():
     data = rclpy_joint_states(1)[0] + b"\0" * (MAX_TRAILING_BYTES + 4)
     with pytest.raises(SerdeError, match="size mismatch"):
         deserialize_cdr(fan_typestore(), data, STATE)
+
+
+def test_exact_cdr_trims_what_rclpy_leaves_so_strict_readers_accept_it():
+    from rclpy.serialization import serialize_message
+    from rosbags.serde import SerdeError
+    from sensor_msgs.msg import Image
+
+    from fan_ros.bagio.typestore import exact_cdr
+
+    store = fan_typestore()
+    data = rclpy_joint_states(1)[0]
+    with pytest.raises(SerdeError, match="size mismatch"):
+        store.deserialize_cdr(data, STATE)  # rosbags as it is refuses what rclpy wrote
+    trimmed = exact_cdr(data, STATE)
+    assert len(trimmed) < len(data) and data.startswith(trimmed)
+    np.testing.assert_array_equal(store.deserialize_cdr(trimmed, STATE).position, [j for j in range(7)])
+    assert exact_cdr(trimmed, STATE) == trimmed  # already exact: unchanged
+    image = Image(width=2, height=1, encoding="rgb8", step=6)
+    image.data = bytes(range(6))
+    raw = bytes(serialize_message(image))
+    assert store.deserialize_cdr(exact_cdr(raw, "sensor_msgs/msg/Image"), "sensor_msgs/msg/Image").data.tolist() == list(range(6))
+    assert exact_cdr(b"\x00\x01\x00\x00", "vendor_msgs/msg/Unknown") == b"\x00\x01\x00\x00"  # unknown: as it is

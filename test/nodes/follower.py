@@ -30,6 +30,7 @@ class Follower:
         self.alpha = 1.0 - math.exp(-1.0 / (rate_hz * tau_s))
         self.paused = not publish
         self.commands: list[tuple[float, str, np.ndarray]] = []  # (monotonic time, arm, positions)
+        self.stamped: dict[str, list[tuple[float, np.ndarray]]] = {arm: [] for arm in embodiment.arms}  # (header stamp [s], positions)
         self.states: list[tuple[float, np.ndarray]] = []  # (monotonic time, 14-D state published)
         self._JointState = JointState
         self.node = probe.node
@@ -42,6 +43,7 @@ class Follower:
         index = {n: i for i, n in enumerate(msg.name)}
         values = np.array([msg.position[index[n]] for n in self.names])
         self.commands.append((time.monotonic(), arm, values))
+        self.stamped[arm].append((msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9, values))
         self.target[self.emb.arm_slice(arm)] = values
 
     def _tick(self) -> None:

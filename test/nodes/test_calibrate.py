@@ -154,7 +154,8 @@ def test_kill_9_mid_trajectory_loses_at_most_a_second(rig, probe, tmp_path, embo
     source.running = True
     assert call(probe, c["start"], Trigger.Request()).success
     assert call(probe, c["mark"], MarkChecklistItem.Request(item="reach")).success
-    probe.spin_for(3.0)
+    recorded_from = len(source.sent)
+    probe.spin_until(lambda: len(source.sent) >= recorded_from + 90, 20, "3 s of actions (90 at 30 Hz) recorded")
     killed_at = time.time()
     calibrate.stop(signal.SIGKILL)
     sent = [t for t in source.sent if t <= killed_at]

@@ -7,7 +7,7 @@ import shutil
 
 import numpy as np
 
-from conftest import free_port, make_mlp_checkpoint
+from conftest import make_mlp_checkpoint
 from test_policy import SAMPLE, checkpoint, diagnostics_of, subscribe_all  # noqa: F401  (session checkpoint fixture)
 
 
@@ -29,10 +29,10 @@ def test_served_policy_drives_the_sim_refuses_a_mismatch_and_survives_a_killed_s
     meta["fingerprint"] = "sha256:" + "0" * 64
     (other / "metadata.json").write_text(json.dumps(meta))
 
-    port = free_port()
     actions, diagnostics = subscribe_all(probe)
     commands = probe.collect(JointState, "right/joint_ctrl_single", qos.COMMAND)
-    mismatched = fan_serve(other, port=port)
+    mismatched = fan_serve(other)  # port 0: the port it got comes from its log
+    port = mismatched.port
     launch("fan_ros.nodes.stats_server", "-p", f"stats_file:={SAMPLE}")
     launch("sim_bridge.node", "-p", "task:=press_button", "-p", "seed:=3", "-p", "camera_width:=96", "-p", "camera_height:=96",
            "-p", "camera_rate_hz:=10.0")
@@ -61,9 +61,10 @@ def test_served_policy_drives_the_sim_refuses_a_mismatch_and_survives_a_killed_s
     server.stop(sig=9)
     status, _ = status_of(probe, diagnostics, lambda s: "not connected" in s.message, "a hold on the lost server")
     assert status.level == b"\x02"
-    probe.spin_for(1.0)
     count, held_from = len(actions), len(commands)
-    probe.spin_for(1.5)
+    seen = len(diagnostics)
+    probe.spin_until(lambda: len(diagnostics) >= seen + 2 and len(commands) > held_from + 10, 20,
+                     "two more diagnostics and ten held commands")
     assert len(actions) == count  # no policy actions while the server is away
     assert len(commands) > held_from  # the arm is still commanded: held where it is
     status, kv = status_of(probe, diagnostics, lambda s: "not connected" in s.message, "reconnect attempts")

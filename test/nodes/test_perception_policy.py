@@ -144,6 +144,20 @@ def test_a_recorded_rollout_becomes_a_video_and_a_plot(launch, probe, perception
     frames = images["/cam_front/color/image_raw"].count
     assert frames >= 15
     assert bag_info(record / "policy.mcap").topics["/perception/button/pose"].count > 0  # it records what it saw
+    # what the nodes record opens with a standard reader and every message deserializes as it is (rclpy leaves
+    # bytes after some messages, e.g. a JointState command without velocities; the recorder trims them)
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    read: dict[str, set[str]] = {}
+    for bag in sorted(record.glob("*.mcap")):
+        with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+            for connection, _, raw in reader.messages():
+                reader.deserialize(raw, connection.msgtype)
+                read.setdefault(bag.name, set()).add(connection.topic)
+    assert set(read) == {"policy.mcap", "sim_bridge.mcap", "sim_bridge_images.mcap"}
+    assert {"/right/joint_ctrl_single", "/fan/action", "/fan/norm_stats"} <= read["policy.mcap"]
+    assert "/right/joint_ctrl_single" in read["sim_bridge.mcap"]
 
     gif, png = tmp_path / "rollout.gif", tmp_path / "rollout.png"
     code, out, err = run_fan_ros("bag", "video", record / "sim_bridge_images.mcap", record / "sim_bridge.mcap",

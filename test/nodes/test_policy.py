@@ -47,6 +47,15 @@ def diagnostics_of(probe, received, timeout=20, predicate=lambda s: True, what="
     return status, {kv.key: kv.value for kv in status.values}
 
 
+def more_diagnostics(probe, received, n, timeout=20):
+    """Wait for n more policy diagnostics (one a second): time for something to happen, counted in messages."""
+    def count():
+        return sum(1 for array in received for status in array.status if status.name == "policy")
+
+    start = count()
+    probe.spin_until(lambda: count() >= start + n, timeout, f"{n} more policy diagnostics")
+
+
 def subscribe_all(probe):
     from diagnostic_msgs.msg import DiagnosticArray
     from fan_ros_msgs.msg import HybridAction
@@ -92,7 +101,7 @@ def test_without_a_stats_server_it_holds(launch, probe, follower, checkpoint):
     launch("fan_ros.nodes.policy", "-p", f"checkpoint:={checkpoint}")
     status, kv = diagnostics_of(probe, diagnostics, predicate=lambda s: s.level == b"\x02")
     assert "stats server not available" in status.message
-    probe.spin_for(0.5)
+    more_diagnostics(probe, diagnostics, 1)
     assert actions == []
     held = np.array(follower.commands["right"][-5:])
     assert len(held) == 5 and np.allclose(held, held[0], atol=1e-6)  # re-commands where it is
@@ -109,7 +118,7 @@ def test_other_statistics_are_refused(launch, probe, follower, checkpoint, tmp_p
     launch("fan_ros.nodes.policy", "-p", f"checkpoint:={checkpoint}")
     status, _ = diagnostics_of(probe, diagnostics, predicate=lambda s: "refusing" in s.message, what="a refusal")
     assert other.fingerprint in status.message and status.level == b"\x02"
-    probe.spin_for(1.0)
+    more_diagnostics(probe, diagnostics, 1)
     assert actions == []
 
 
@@ -131,10 +140,9 @@ def test_stale_joint_states_hold(launch, probe, follower, checkpoint):
     launch("fan_ros.nodes.policy", "-p", f"checkpoint:={checkpoint}", "-p", "stale_after_s:=0.2")
     probe.spin_until(lambda: len(actions) >= 10, 30, "the policy acting")
     follower.paused = True
-    probe.spin_for(0.6)
-    count = len(actions)
     status, kv = diagnostics_of(probe, diagnostics, predicate=lambda s: "stale" in s.message, what="a stale hold")
-    probe.spin_for(0.5)
+    count = len(actions)
+    more_diagnostics(probe, diagnostics, 2)
     assert len(actions) == count  # no new actions while stale
     follower.paused = False
     probe.spin_until(lambda: len(actions) > count + 5, 10, "acting again after the joints come back")
@@ -178,11 +186,10 @@ def test_stale_camera_holds(launch, probe, follower, checkpoint):
     launch("fan_ros.nodes.policy", "-p", f"checkpoint:={checkpoint}", "-p", "cameras:=['cam_test']", "-p", "stale_after_s:=0.2")
     probe.spin_until(lambda: len(actions) >= 10, 30, "the policy acting with a fresh camera")
     camera["on"] = False
-    probe.spin_for(0.6)
-    count = len(actions)
     status, _ = diagnostics_of(probe, diagnostics, predicate=lambda s: "cam_test images stale" in s.message, what="a camera hold")
     assert status.level == b"\x02"
-    probe.spin_for(0.5)
+    count = len(actions)
+    more_diagnostics(probe, diagnostics, 2)
     assert len(actions) == count
     held = np.array(follower.commands["right"][-3:])
     assert np.allclose(held, held[0], atol=1e-6)

@@ -116,12 +116,15 @@ def test_scripted_waits_for_joint_states_and_holds_when_they_go_stale(launch, pr
     probe.spin_until(lambda: teleop_says("playing trajectory 2"), 10, "trajectory 2")
     # stale joint states: teleop re-sends the measured position, sends no action, and resumes afterwards
     follower.paused = True
-    paused_at, held_state, n_actions = time.monotonic(), follower.states[-1][1], len(actions)
-    probe.spin_for(0.6)
+    held_state = follower.states[-1][1]
+    probe.spin_until(lambda: teleop_says("holding the measured position"), 10, "teleop holding on stale joint states")
+    # from the hold on: commands re-send the last measured position, and no action goes out
+    n_actions, n_commands = len(actions), len(follower.commands)
+    probe.spin_until(lambda: len(follower.commands) >= n_commands + 10, 10, "10 more (held) commands")
+    held = [(arm, q) for _, arm, q in follower.commands[n_commands:]]
+    assert all(np.array_equal(q, held_state[embodiment.arm_slice(arm)]) for arm, q in held)
+    assert len(actions) == n_actions
     follower.paused = False
-    held = [(arm, q) for t, arm, q in follower.commands if paused_at + 0.35 < t < paused_at + 0.6]
-    assert held and all(np.array_equal(q, held_state[embodiment.arm_slice(arm)]) for arm, q in held)
-    assert len(actions) - n_actions <= 10  # about 0.25 s of actions before it noticed, none while holding
     probe.spin_until(lambda: teleop.proc.poll() is not None, 20, "teleop to finish")
     assert teleop.proc.returncode == 0, teleop.output()
     out = teleop.output()
@@ -154,13 +157,19 @@ def test_replay_republishes_a_recorded_command_bag_in_time(launch, probe, tmp_pa
     teleop = launch("fan_ros.nodes.teleop", "-p", "source:=replay", "-p", f"bag:={bag}")
     probe.spin_until(lambda: teleop.proc.poll() is not None, 30, "the replay to finish")
     assert teleop.proc.returncode == 0, teleop.output()
-    probe.spin_for(0.2)
-    right = [(t, q) for t, arm, q in follower.commands if arm == "right"]
+    def replayed_commands():
+        right = [(t, q) for t, arm, q in follower.commands if arm == "right"]
+        return right, [(t, q) for t, q in right if any(np.array_equal(q, r) for r in recorded)][-len(recorded):]
+
+    probe.spin_until(lambda: len(replayed_commands()[1]) == len(recorded), 10, "every replayed command")
+    right, replayed = replayed_commands()
     # the approach ends at the first recorded command; then every recorded command follows
-    replayed = [(t, q) for t, q in right if any(np.array_equal(q, r) for r in recorded)][-len(recorded):]
     assert [q[0] for _, q in replayed] == [r[0] for r in recorded]  # every command, in order
-    span = replayed[-1][0] - replayed[0][0]
-    assert 0.8 < span < 1.3, span  # in time (0.98 s recorded)
+    # in time: the replay's own stamps span the recording's 0.98 s (as fast as possible would be ~0; wall-clock
+    # arrival times are not compared, they depend on the machine's load)
+    stamps = [s for s, q in follower.stamped["right"] if any(np.array_equal(q, r) for r in recorded)][-len(recorded):]
+    span = stamps[-1] - stamps[0]
+    assert 0.95 <= span < 3.0, span
     first = right.index(replayed[0])
     assert first > 0  # an approach from the measured position came first, not a jump
     assert len(actions) >= 40 and all(not a.normalized for a in actions)
@@ -174,7 +183,7 @@ def test_replay_republishes_a_recorded_command_bag_in_time(launch, probe, tmp_pa
     teleop = launch("fan_ros.nodes.teleop", "-p", "source:=replay", "-p", f"bag:={sample}", "-p", "replay_speed:=8", name="replay_actions")
     probe.spin_until(lambda: teleop.proc.poll() is not None, 30, "the action replay to finish")
     assert teleop.proc.returncode == 0, teleop.output()
-    probe.spin_for(0.2)
+    probe.spin_until(lambda: len(actions) >= len(recorded_actions), 10, "every replayed action")
     assert [list(a.values) for a in actions] == recorded_actions
 
 
@@ -199,12 +208,18 @@ def test_keyboard_moves_the_selected_joint_through_a_pty(probe, ros_domain, tmp_
                             start_new_session=True)
     os.close(slave)
     try:
-        probe.spin_until(lambda: follower.commands, 20, "keyboard teleop commanding")
-        start = follower.commands[-1][2].copy()
+        probe.spin_until(lambda: any(arm == "right" for _, arm, _ in follower.commands), 20, "keyboard teleop commanding")
+        start = [q for _, arm, q in follower.commands if arm == "right"][-1].copy()
         os.write(master, b"6+++")  # right joint6 up three steps of 0.05 rad
-        probe.spin_for(1.0)
-        last = [q for _, arm, q in follower.commands if arm == "right"][-1]
-        assert abs(last[5] - (start[5] + 0.15)) < 0.02, (last, start)
+
+        def right_joint6():
+            right = [q for _, arm, q in follower.commands if arm == "right"]
+            return right[-1][5] if right else float("nan")
+
+        probe.spin_until(lambda: abs(right_joint6() - (start[5] + 0.15)) < 0.02, 10, "right joint6 up by 0.15 rad")
+        seen = len(follower.commands)
+        probe.spin_until(lambda: len(follower.commands) >= seen + 20, 5, "20 more commands")
+        assert abs(right_joint6() - (start[5] + 0.15)) < 0.02  # and it stays there (no fourth step)
         os.write(master, b"q")
         assert proc.wait(timeout=10) == 0
     finally:

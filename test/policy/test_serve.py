@@ -139,19 +139,20 @@ def test_serve_binds_this_machine_only_by_default_and_warns_when_opened(tmp_path
     import subprocess
     import sys
 
-    from conftest import free_port
+    import re
 
     code, _, err = run_fan_ros("serve", mlp, "--port", "70000")
     assert code == 2 and "--port" in err and "Traceback" not in err
     for host, warned in (("127.0.0.1", False), ("0.0.0.0", True)):
-        port = free_port()
-        argv = [sys.executable, "-m", "fan_ros.cli.main", "serve", str(mlp), "--port", str(port)]
+        argv = [sys.executable, "-m", "fan_ros.cli.main", "serve", str(mlp), "--port", "0"]  # any free port, printed
         if host != "127.0.0.1":
             argv += ["--host", host]
         proc = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         try:
             line = proc.stdout.readline()
-            assert f"ws://{host}:{port}" in line, line
+            found = re.search(rf"ws://{re.escape(host)}:(\d+) ", line)
+            assert found and int(found.group(1)) > 0, line
+            port = int(found.group(1))
             # a second server on the same port: one line, exit 2
             code, _, err = run_fan_ros("serve", mlp, "--port", port, *(["--host", host] if host != "127.0.0.1" else []))
             assert code == 2 and "cannot listen" in err and "Traceback" not in err, err

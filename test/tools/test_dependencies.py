@@ -11,10 +11,10 @@ import xml.etree.ElementTree as ET
 from conftest import ROOT
 
 #: Import name -> distribution name, where they differ.
-DISTRIBUTION = {"yaml": "pyyaml", "openpi_client": "openpi-client", "mcap_ros2": "mcap-ros2-support"}
+DISTRIBUTION = {"yaml": "pyyaml", "openpi_client": "openpi-client", "mcap_ros2": "mcap-ros2-support", "PIL": "pillow"}
 #: Python libraries rosdep has a key for (package.xml names them).
 ROSDEP_KEYS = {"numpy": "python3-numpy", "yaml": "python3-yaml", "matplotlib": "python3-matplotlib",
-               "tqdm": "python3-tqdm"}
+               "tqdm": "python3-tqdm", "PIL": "python3-pil"}
 #: What the ROS install (package.xml) provides, not pip.
 ROS_PACKAGES = {"rclpy", "builtin_interfaces", "rcl_interfaces", "std_msgs", "sensor_msgs", "diagnostic_msgs",
                 "rosgraph_msgs", "std_srvs", "launch", "launch_ros", "fan_ros_msgs", "geometry_msgs"}

@@ -157,7 +157,7 @@ def test_every_bash_block_of_the_readme_runs_in_a_fresh_copy(fresh_copy, ros_dom
         assert proc.returncode == 0, f"README block failed:\n{body}\n--- stdout\n{proc.stdout[-3000:]}\n--- stderr\n{proc.stderr[-3000:]}"
     # what the tour and the nodes promise to leave behind
     for produced in ("build/tour/my_calibration.json", "build/tour/recovered.mcap", "build/live/policy.mcap",
-                     "build/policies/press_small/metadata.json"):
+                     "build/policies/press_small/metadata.json", "build/live/joints.png", "build/live/front.gif"):
         assert (fresh_copy / produced).exists(), produced
 
 
