@@ -80,6 +80,17 @@ VISION_CAMERAS = ("cam_head", "cam_right_wrist")
 
 
 @pytest.fixture(scope="session")
+def checkpoint(tmp_path_factory) -> Path:
+    """A tiny single-arm press_button policy (tools/make_demo_policy.py) under the sample q(C): one per test run,
+    shared by every module that deploys it (a fixture imported into several modules is made once per module)."""
+    out = tmp_path_factory.mktemp("policies") / "press_button"
+    proc = subprocess.run([sys.executable, str(ROOT / "tools" / "make_demo_policy.py"), "-o", str(out), "--steps", "300",
+                           "--single-arm"], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    return out
+
+
+@pytest.fixture(scope="session")
 def vision_demos(tmp_path_factory) -> Path:
     """Two press_button expert episodes with 32 px frames of VISION_CAMERAS (`fan_ros sim demos --cameras`)."""
     out = tmp_path_factory.mktemp("vision_demos")

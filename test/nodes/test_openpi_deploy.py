@@ -8,7 +8,7 @@ import shutil
 import numpy as np
 
 from conftest import make_mlp_checkpoint
-from test_policy import SAMPLE, checkpoint, diagnostics_of, subscribe_all  # noqa: F401  (session checkpoint fixture)
+from test_policy import SAMPLE, diagnostics_of, subscribe_all
 
 
 def status_of(probe, diagnostics, predicate, what, timeout=30):

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from test_policy import SAMPLE, checkpoint, diagnostics_of  # noqa: F401  (the session checkpoint fixture)
+from test_policy import SAMPLE, diagnostics_of
 
 
 def launch_pipeline(launch, checkpoint, camera_size: int, camera_rate_hz: float) -> None:
@@ -13,7 +13,7 @@ def launch_pipeline(launch, checkpoint, camera_size: int, camera_rate_hz: float)
            "-p", f"camera_height:={camera_size}", "-p", f"camera_rate_hz:={camera_rate_hz}")
 
 
-def test_policy_drives_the_simulated_arms_under_the_served_statistics(launch, probe, checkpoint):  # noqa: F811
+def test_policy_drives_the_simulated_arms_under_the_served_statistics(launch, probe, checkpoint):
     from diagnostic_msgs.msg import DiagnosticArray
     from fan_ros_msgs.msg import HybridAction
     from sensor_msgs.msg import Image, JointState

@@ -2,24 +2,12 @@
 and the faults it must survive (no server, other statistics, NaN output, stale joints, beyond-limit output)."""
 
 import shutil
-import subprocess
-import sys
 
 import numpy as np
-import pytest
 
 from conftest import ROOT
 
 SAMPLE = ROOT / "config" / "stats" / "sample_calibration.json"
-
-
-@pytest.fixture(scope="session")
-def checkpoint(tmp_path_factory):
-    out = tmp_path_factory.mktemp("policies") / "press_button"
-    proc = subprocess.run([sys.executable, str(ROOT / "tools" / "make_demo_policy.py"), "-o", str(out), "--steps", "300",
-                           "--single-arm"], capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 0, proc.stderr
-    return out
 
 
 def edited_checkpoint(source, dest, edit):
