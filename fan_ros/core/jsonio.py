@@ -9,23 +9,49 @@ from typing import Any
 
 from .errors import FanError
 
-__all__ = ["read_json", "write_text_atomic", "write_json_atomic"]
+__all__ = ["MAX_JSON_BYTES", "parse_json", "read_json", "write_text_atomic", "write_json_atomic"]
+
+#: The largest JSON document read (a stats file is a few kB, a study's results a few MB): a larger one, or a
+#: device or FIFO posing as one, is refused instead of filling memory or blocking forever.
+MAX_JSON_BYTES = 64 * 2**20
 
 
-def read_json(path: str | os.PathLike[str], error: type[FanError] = FanError, *, missing: str = "no such file") -> Any:
-    """The parsed contents of `path`; a missing, unreadable or malformed file raises `error`
-    ("PATH: <missing>", "PATH: cannot read (...)", "PATH: not valid JSON (...)")."""
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise error(f"{path}: {missing}") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise error(f"{path}: cannot read ({exc})") from exc
+def parse_json(text: str | bytes, what: str, error: type[FanError] = FanError, max_bytes: int = MAX_JSON_BYTES) -> Any:
+    """json.loads with the failures a hostile input can cause (too large, malformed, nested deeper than the
+    parser's recursion limit) as `error`("WHAT: ...")."""
+    if len(text) > max_bytes:
+        raise error(f"{what}: {len(text)} bytes of JSON, more than the {max_bytes} accepted")
     try:
         return json.loads(text)
     except json.JSONDecodeError as exc:
-        raise error(f"{path}: not valid JSON ({exc})") from exc
+        raise error(f"{what}: not valid JSON ({exc})") from exc
+    except RecursionError:
+        raise error(f"{what}: JSON nested too deeply to parse") from None
+    except (UnicodeDecodeError, ValueError) as exc:
+        raise error(f"{what}: not valid JSON ({exc})") from exc
+
+
+def read_json(path: str | os.PathLike[str], error: type[FanError] = FanError, *, missing: str = "no such file") -> Any:
+    """The parsed contents of `path`; a missing, unreadable, not regular (a FIFO, a device), oversized or
+    malformed file raises `error` ("PATH: <missing>", "PATH: cannot read (...)", "PATH: not valid JSON (...)")."""
+    path = Path(path)
+    try:
+        info = path.stat()
+    except FileNotFoundError:
+        raise error(f"{path}: {missing}") from None
+    except OSError as exc:
+        raise error(f"{path}: cannot read ({exc})") from exc
+    import stat
+
+    if not stat.S_ISREG(info.st_mode):
+        raise error(f"{path}: not a regular file (a directory, device or FIFO); refusing to read it")
+    if info.st_size > MAX_JSON_BYTES:
+        raise error(f"{path}: {info.st_size} bytes, more than the {MAX_JSON_BYTES} accepted for a JSON file")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise error(f"{path}: cannot read ({exc})") from exc
+    return parse_json(text, str(path), error)
 
 
 def write_text_atomic(path: str | os.PathLike[str], text: str) -> Path:

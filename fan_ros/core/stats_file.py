@@ -19,7 +19,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from .errors import FingerprintMismatchError, MissingKeyError, StatsFileError
-from .jsonio import read_json
+from .jsonio import parse_json, read_json
 from .normalizer import DEFAULT_EPS, QuantileNormalizer
 from .statistics import KeyStats
 
@@ -176,11 +176,7 @@ class NormStats:
 
     @classmethod
     def loads(cls, text: str, source: str = "<string>") -> "NormStats":
-        try:
-            data = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise StatsFileError(f"{source}: not valid JSON ({exc})") from exc
-        return cls.from_json(data, source)
+        return cls.from_json(parse_json(text, source, StatsFileError), source)
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> "NormStats":

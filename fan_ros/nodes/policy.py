@@ -213,8 +213,9 @@ class PolicyNode(Node):
         if self.pipeline is None:
             self.get_logger().info(f"statistics {stats.fingerprint} from {where} "
                                    + ("match the checkpoint" if self.expected else "accepted (the server's metadata must match)"))
-        self.pipeline = ActionPipeline(stats, self.embodiment, single_arm=self.single_arm)
-        self.runner.set_stats(stats)
+        pipeline = ActionPipeline(stats, self.embodiment, single_arm=self.single_arm)
+        self.runner.set_stats(stats)  # raises for statistics the policy cannot use (the node then holds)
+        self.pipeline = pipeline
         self.stats_problem = ""
 
     def _on_stats_msg(self, msg: NormStatsMsg) -> None:
@@ -222,7 +223,7 @@ class PolicyNode(Node):
             self.recorder.record("fan/norm_stats", msg)
         try:
             self._accept(norm_stats_from_msg(msg), "fan/norm_stats")
-        except StatsFileError as exc:
+        except FanError as exc:  # malformed, tampered, or not for this embodiment/server: refuse and hold, never die
             self.pipeline = None
             self.stats_problem = f"refusing to act: {exc}"
             self.get_logger().error(self.stats_problem)
@@ -244,7 +245,7 @@ class PolicyNode(Node):
             return
         try:
             self._accept(norm_stats_from_msg(response.stats, "fan/get_norm_stats"), "the stats server")
-        except StatsFileError as exc:
+        except FanError as exc:
             self.stats_problem = f"refusing to act: {exc}"
 
     # -- control loop ---------------------------------------------------------------------------------------

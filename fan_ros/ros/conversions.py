@@ -13,6 +13,7 @@ from sensor_msgs.msg import JointState
 
 from ..core.embodiment import by_name
 from ..core.errors import DimensionError, StatsFileError
+from ..core.jsonio import parse_json
 from ..core.normalizer import check_finite
 from ..core.statistics import KeyStats
 from ..core.stats_file import FORMAT, NormStats
@@ -104,12 +105,17 @@ def norm_stats_msg(stats: NormStats, stamp: Time, source_path: str = "") -> Norm
     return msg
 
 
+#: A statistics message's provenance is a few kB; a larger one is refused unparsed.
+MAX_PROVENANCE_BYTES = 1 << 20
+
+
 def norm_stats_from_msg(msg: NormStatsMsg, what: str = "fan/norm_stats") -> NormStats:
     """NormStats from the wire; the fingerprint is recomputed and must equal the one the message claims."""
     if msg.format != FORMAT:
         raise StatsFileError(f"{what}: unknown statistics format {msg.format!r}")
     try:
-        provenance = json.loads(msg.provenance_json) if msg.provenance_json else {}
+        provenance = parse_json(msg.provenance_json, f"{what}: provenance_json", StatsFileError,
+                                max_bytes=MAX_PROVENANCE_BYTES) if msg.provenance_json else {}
         stats = NormStats(_key_stats(msg.action), _key_stats(msg.state), msg.protocol, provenance, msg.eps)
     except (ValueError, TypeError) as exc:
         raise StatsFileError(f"{what}: malformed statistics ({exc})") from exc

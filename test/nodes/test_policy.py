@@ -95,6 +95,31 @@ def test_without_a_stats_server_it_holds(launch, probe, follower, checkpoint):
     assert len(held) == 5 and np.allclose(held, held[0], atol=1e-6)  # re-commands where it is
 
 
+def test_a_hostile_statistics_message_is_refused_and_the_node_lives(launch, probe, follower, checkpoint):
+    """A latched fan/norm_stats whose provenance nests 200,000 levels (it killed the node with RecursionError, and
+    a restarted node again) is refused with a reason while the node holds; the real statistics then arrive."""
+    from builtin_interfaces.msg import Time
+    from fan_ros_msgs.msg import NormStats as NormStatsMsg
+
+    from fan_ros.core.stats_file import NormStats
+    from fan_ros.ros import qos
+    from fan_ros.ros.conversions import norm_stats_msg
+
+    hostile = norm_stats_msg(NormStats.load(SAMPLE), Time())
+    hostile.provenance_json = "[" * 200_000 + "]" * 200_000
+    publisher = probe.node.create_publisher(NormStatsMsg, "fan/norm_stats", qos.LATCHED)
+    publisher.publish(hostile)
+    actions, diagnostics = subscribe_all(probe)
+    policy = launch("fan_ros.nodes.policy", "-p", f"checkpoint:={checkpoint}")
+    status, _ = diagnostics_of(probe, diagnostics, predicate=lambda s: "nested too deeply" in s.message,
+                               what="a refusal of the hostile statistics")
+    assert status.level == b"\x02" and "refusing to act" in status.message and actions == []
+    assert policy.proc.poll() is None, policy.output()
+    launch("fan_ros.nodes.stats_server", "-p", f"stats_file:={SAMPLE}")  # the service answers with the real file
+    probe.spin_until(lambda: len(actions) >= 10, 30, "acting once real statistics come")
+    assert policy.proc.poll() is None
+
+
 def test_other_statistics_are_refused(launch, probe, follower, checkpoint, tmp_path):
     from fan_ros.core.stats_file import NormStats
 
