@@ -11,7 +11,7 @@ from pathlib import Path
 from ..config import load_embodiment
 from ..core.errors import DegenerateDimensionWarning, StatsFileError
 from ..core.interop import from_lerobot, from_openpi, to_lerobot, to_openpi
-from ..core.jsonio import read_json
+from ..core.jsonio import read_json, write_text_atomic
 from ..core.normalizer import DEGENERATE_WIDTH
 from ..core.stats_file import NormStats
 
@@ -210,17 +210,24 @@ def cmd_export(args: argparse.Namespace) -> int:
     stats = NormStats.load(args.stats)
     layout = load_layout(args.layout)
     out = Path(args.output)
-    out.mkdir(parents=True, exist_ok=True)
+    if out.exists() and not out.is_dir():
+        raise StatsFileError(f"{out}: exists and is not a folder; export into a new or empty folder")
     peer = layout.peer_stats(stats)
     data = to_openpi(peer) if args.format == "openpi" else to_lerobot(peer)
-    target = out / FORMATS[args.format]
-    target.write_text(json.dumps(data, indent=2) + "\n")
-    sidecar = out / SIDECAR
-    if sidecar.exists() and NormStats.load(sidecar).fingerprint != stats.fingerprint:
-        raise StatsFileError(f"{sidecar}: holds other statistics; export into an empty folder")
-    sidecar.write_text(stats.dumps())
+    target, sidecar = out / FORMATS[args.format], out / SIDECAR
+    files = {target: json.dumps(data, indent=2) + "\n", sidecar: stats.dumps()}
     if not layout.is_identity:
-        (out / "fan_ros_layout.json").write_text(json.dumps(layout.to_json(), indent=2) + "\n")
+        files[out / "fan_ros_layout.json"] = json.dumps(layout.to_json(), indent=2) + "\n"
+    # check everything first: an existing export of other statistics (or another layout) is never touched
+    if sidecar.exists() and NormStats.load(sidecar).fingerprint != stats.fingerprint:
+        raise StatsFileError(f"{sidecar}: holds other statistics; export into a new or empty folder")
+    for path, text in files.items():
+        if path.exists() and path.read_text(errors="replace") != text:
+            raise StatsFileError(f"{path}: exists with other contents (another layout or format version); export "
+                                 "into a new or empty folder")
+    out.mkdir(parents=True, exist_ok=True)
+    for path, text in files.items():
+        write_text_atomic(path, text)
     print(f"wrote {target} and {sidecar} ({stats.fingerprint}, layout {layout.name})")
     return 0
 

@@ -121,6 +121,27 @@ def test_export_openpi_shape_and_round_trip(cal_json, tmp_path, fan_ros_cli):
     assert imported.provenance["imported_from"] == "openpi"
 
 
+def test_export_checks_first_and_never_replaces_another_export(cal_json, tmp_path, fan_ros_cli):
+    """Exporting other statistics into an existing export folder used to replace norm_stats.json and only then
+    say the folder held other statistics: now nothing is written and the error names the file."""
+    out = tmp_path / "openpi"
+    rc, _, err = fan_ros_cli("stats", "export", cal_json, "--format", "openpi", "-o", out)
+    assert rc == 0, err
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    original = NormStats.load(cal_json)
+    other = NormStats(original.action.expanded(2.0), original.state, "FAN-exp", {"derived_from": original.fingerprint})
+    other_file = other.save(tmp_path / "other.json")
+    rc, _, err = fan_ros_cli("stats", "export", other_file, "--format", "openpi", "-o", out)
+    assert rc == 2 and "holds other statistics" in err and "Traceback" not in err
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before  # untouched
+    rc, _, err = fan_ros_cli("stats", "export", cal_json, "--format", "openpi", "-o", out)
+    assert rc == 0, err  # the same export again: the same bytes, nothing refused
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    (tmp_path / "a_file").write_text("x")
+    rc, _, err = fan_ros_cli("stats", "export", cal_json, "--format", "openpi", "-o", tmp_path / "a_file")
+    assert rc == 2 and "is not a folder" in err and "Traceback" not in err
+
+
 def test_export_lerobot_shape_and_round_trip(cal_json, tmp_path, fan_ros_cli):
     original = NormStats.load(cal_json)
     out = tmp_path / "lerobot"
