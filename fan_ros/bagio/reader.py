@@ -16,7 +16,7 @@ from typing import Any, Iterable, Iterator, NamedTuple, Sequence
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.records import Channel, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
+from mcap.stream_reader import CRCValidationError, StreamReader
 from mcap.writer import CompressionType, Writer
 
 from .errors import BagError, MessageTypeError, TruncatedBagError
@@ -134,7 +134,8 @@ def _mcap_messages(path: Path, topics: Sequence[str] | None, ordered: bool) -> I
     checked: set[int] = set()
     with open(path, "rb") as f:
         try:
-            reader = make_reader(f)
+            # chunk CRCs checked: flipped bits in a chunk (bit rot, a bad copy) are an error, not numbers
+            reader = make_reader(f, validate_crcs=True)
             for schema, channel, message in reader.iter_messages(topics=topics, log_time_order=ordered):
                 if channel.id not in checked:
                     if channel.message_encoding != "cdr":
@@ -145,7 +146,7 @@ def _mcap_messages(path: Path, topics: Sequence[str] | None, ordered: bool) -> I
                     schema_texts[sid] = (schema.name, schema.data.decode()) if schema else ("", "")
                 name, text = schema_texts[sid]
                 yield RawMessage(channel.topic, name, message.log_time, message.data, text, source)
-        except McapError as exc:
+        except (McapError, CRCValidationError) as exc:
             raise BagError(f"{path}: damaged MCAP file ({exc}); try: fan_ros bag recover {path} -o RECOVERED.mcap") from exc
 
 

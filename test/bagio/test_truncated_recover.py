@@ -196,3 +196,29 @@ def test_sigkill_loses_at_most_about_a_second(tmp_path, fan_ros_cli):
     # the recovered messages are a gap-free prefix of what was written
     assert [int(v) for _, v in recovered] == list(range(len(recovered)))
     assert len(recovered) <= reported_count
+
+
+def test_flipped_bytes_in_a_chunk_are_an_error_not_numbers(tmp_path, fan_ros_cli, embodiment):
+    """Bit rot: 8 bytes changed inside an uncompressed chunk once gave left_joint4 max 1234.5 and were accepted;
+    the chunk CRC now refuses the bag, naming it and the recovery command."""
+    import struct
+
+    path = tmp_path / "rotted.mcap"
+    rng = np.random.default_rng(5)
+    with BagWriter(path, metadata={"kind": "calibration", "session": "rot"}, compression="none") as w:
+        for i in range(300):
+            t, state, action = _messages(embodiment, i, rng)
+            w.write("joint_states", state, t)
+            w.write("teleop/action", action, t + DT // 2)
+    good = tmp_path / "good.json"
+    rc, _, err = fan_ros_cli("stats", "compute", path, "-o", good)
+    assert rc == 0, err
+    data = bytearray(path.read_bytes())
+    # one action value inside a chunk becomes 1234.5: the message still decodes, only the CRC can tell
+    first = data.find(struct.pack("<d", NormStats.load(good).action.max[3]))
+    assert first > 0
+    data[first:first + 8] = struct.pack("<d", 1234.5)
+    path.write_bytes(bytes(data))
+    rc, _, err = fan_ros_cli("stats", "compute", path, "-o", tmp_path / "rotted.json")
+    assert rc != 0 and str(path) in err and "damaged" in err and "Traceback" not in err, err
+    assert not (tmp_path / "rotted.json").exists()
