@@ -159,8 +159,19 @@ def _rosbag2_messages(path: Path, topics: Sequence[str] | None) -> Iterator[RawM
             connections = [c for c in reader.connections if topics is None or c.topic in topics]
             for connection, timestamp, data in reader.messages(connections=connections):
                 yield RawMessage(connection.topic, connection.msgtype, timestamp, bytes(data), connection.msgdef.data, str(path))
-    except ReaderError as exc:
-        raise BagError(f"{path}: cannot read rosbag2 directory ({exc})") from exc
+    except (ReaderError, McapError, CRCValidationError, OSError) as exc:
+        raise BagError(_rosbag2_problem(path, exc)) from exc
+
+
+def _rosbag2_problem(path: Path, exc: BaseException) -> str:
+    """What is wrong with a rosbag2 folder, and how to recover a crashed recording's storage file."""
+    storage = sorted(p for p in path.glob("*.mcap") if p.is_file())
+    hint = ""
+    if storage:  # what a crashed `ros2 bag record` leaves: metadata that does not match a truncated file
+        hint = (f"; if the recording crashed, recover its storage file: fan_ros bag recover {storage[0]} "
+                f"-o RECOVERED.mcap")
+    cause = " ".join(str(exc).split())  # one line (YAML errors span several)
+    return f"{path}: cannot read rosbag2 directory ({cause}){hint}"
 
 
 def read_messages(
@@ -206,12 +217,16 @@ def bag_info(path: str | os.PathLike[str]) -> BagInfo:
     path = Path(path)
     if _is_rosbag2_dir(path):
         from rosbags.rosbag2 import Reader
+        from rosbags.rosbag2.errors import ReaderError
 
-        with Reader(path) as reader:
-            topics = {c.topic: TopicInfo(c.topic, c.msgtype, c.msgcount) for c in reader.connections}
-            # rosbags' Reader keeps its storage files private: the folder's files other than metadata.yaml
-            files = sorted(str(p) for p in path.iterdir() if p.is_file() and p.name != "metadata.yaml")
-            return BagInfo(str(path), files, topics, reader.start_time, reader.end_time)
+        try:
+            with Reader(path) as reader:
+                topics = {c.topic: TopicInfo(c.topic, c.msgtype, c.msgcount) for c in reader.connections}
+                # rosbags' Reader keeps its storage files private: the folder's files other than metadata.yaml
+                files = sorted(str(p) for p in path.iterdir() if p.is_file() and p.name != "metadata.yaml")
+                return BagInfo(str(path), files, topics, reader.start_time, reader.end_time)
+        except (ReaderError, McapError, CRCValidationError, OSError) as exc:
+            raise BagError(_rosbag2_problem(path, exc)) from exc
     check_complete(path)
     with open(path, "rb") as f:
         try:
@@ -247,6 +262,9 @@ class RecoveryReport:
 def recover(source: str | os.PathLike[str], output: str | os.PathLike[str]) -> RecoveryReport:
     """Rewrite every complete, CRC-valid chunk of a (possibly truncated) MCAP file into a valid file."""
     source, output = Path(source), Path(output)
+    if not source.is_file():
+        inside = sorted(source.glob("*.mcap")) if source.is_dir() else []
+        raise BagError(f"{source}: not an MCAP file" + (f"; recover the file inside it, e.g. {inside[0]}" if inside else ""))
     if output.exists():
         raise BagError(f"{output}: exists already; choose another output path")
     if source.resolve() == output.resolve():

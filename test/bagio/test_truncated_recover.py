@@ -222,3 +222,26 @@ def test_flipped_bytes_in_a_chunk_are_an_error_not_numbers(tmp_path, fan_ros_cli
     rc, _, err = fan_ros_cli("stats", "compute", path, "-o", tmp_path / "rotted.json")
     assert rc != 0 and str(path) in err and "damaged" in err and "Traceback" not in err, err
     assert not (tmp_path / "rotted.json").exists()
+
+
+def test_broken_rosbag2_folders_and_directories_are_one_line_errors(tmp_path, fan_ros_cli):
+    """What a crashed `ros2 bag record` leaves (metadata.yaml beside a truncated .mcap), bad YAML, and `bag
+    recover` pointed at a folder: each a one-line error naming the folder (and the file to recover), no traceback."""
+    crashed = tmp_path / "crashed_bag"
+    crashed.mkdir()
+    (crashed / "crashed_bag_0.mcap").write_bytes((ROOT / "bags" / "calibration" / "sample" / "trajectory_00.mcap").read_bytes()[:3000])
+    (crashed / "metadata.yaml").write_text("rosbag2_bagfile_information:\n  version: 5\n  storage_identifier: mcap\n"
+                                           "  relative_file_paths: [crashed_bag_0.mcap]\n")
+    bad_yaml = tmp_path / "bad_yaml"
+    bad_yaml.mkdir()
+    (bad_yaml / "metadata.yaml").write_text("rosbag2_bagfile_information: [unclosed\n")
+    for argv, expected in (
+        (("bag", "info", crashed), f"fan_ros bag recover {crashed / 'crashed_bag_0.mcap'}"),
+        (("stats", "compute", crashed, "-o", tmp_path / "x.json"), "cannot read rosbag2 directory"),
+        (("bag", "info", bad_yaml), "cannot read rosbag2 directory (Could not load YAML"),
+        (("bag", "recover", crashed, "-o", tmp_path / "y.mcap"), "not an MCAP file; recover the file inside it"),
+        (("bag", "recover", tmp_path / "bad_yaml", "-o", tmp_path / "z.mcap"), "not an MCAP file"),
+    ):
+        rc, _, err = fan_ros_cli(*argv)
+        assert rc == 2 and expected in err and "Traceback" not in err, (argv, err)
+        assert len(err.strip().splitlines()) == 1, err
