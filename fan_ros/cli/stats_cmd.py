@@ -73,6 +73,8 @@ examples:
     p.add_argument("--fingerprint", help="also require this fingerprint (e.g. from a checkpoint)")
     p.add_argument("--against", metavar="DIR", help="a training asset folder that must hold exactly these statistics")
     p.add_argument("--layout", default="fan", help="layout the assets are in (config/openpi/<name>_layout.yaml; default fan)")
+    p.add_argument("--embodiment", default="piper_x_bimanual",
+                   help="the robot whose dimensions the file must name, in its order (default piper_x_bimanual)")
     p.set_defaults(func=cmd_verify)
 
     p = ssub.add_parser("export", formatter_class=R, help="write openpi's norm_stats.json or LeRobot's stats.json",
@@ -171,6 +173,12 @@ def cmd_show(args: argparse.Namespace) -> int:
 
 def cmd_verify(args: argparse.Namespace) -> int:
     stats = NormStats.load(args.stats)  # refuses a file whose numbers do not match its fingerprint
+    names = load_embodiment(args.embodiment).names
+    for key in ("action", "state"):
+        got = stats.key(key).names
+        if tuple(got) != tuple(names):
+            raise StatsFileError(f"{args.stats}: {key} names {list(got)} are not the {args.embodiment} dimensions "
+                                 f"{list(names)} in order (a recomputed fingerprint does not make a file fit a robot)")
     if args.fingerprint:
         stats.require_fingerprint(args.fingerprint, "--fingerprint")
     print(f"{args.stats}: OK {stats.fingerprint} ({stats.protocol}, {stats.action.count} action samples)")

@@ -59,6 +59,14 @@ class KeyStats:
             value.setflags(write=False)
             object.__setattr__(self, field, value)
         object.__setattr__(self, "names", tuple(self.names))
+        if not dim or len(set(self.names)) != dim or not all(isinstance(n, str) and n for n in self.names):
+            raise DimensionError(f"KeyStats: names must be distinct non-empty strings, got {list(self.names)}")
+        if np.any(self.std < 0):
+            bad = [self.names[i] for i in np.flatnonzero(self.std < 0)]
+            raise DimensionError(f"KeyStats: negative std for {bad}")
+        if np.any(self.min > self.max):
+            bad = [self.names[i] for i in np.flatnonzero(self.min > self.max)]
+            raise DimensionError(f"KeyStats: min > max for {bad}")
         if np.any(self.q01 > self.q99):
             bad = [self.names[i] for i in np.flatnonzero(self.q01 > self.q99)]
             raise DimensionError(f"KeyStats: q01 > q99 for {bad}")

@@ -98,6 +98,11 @@ def _key_from_json(data: Any, key: str, source: str) -> KeyStats:
         raise StatsFileError(f"{source}: '{key}' is invalid: {exc}") from exc
 
 
+#: The largest eps accepted: eps guards degenerate dimensions (default 1e-6); one comparable to a joint's range
+#: (1e-3 rad and up) would squeeze the normalized values of every dimension, silently.
+MAX_EPS = 1e-3
+
+
 @dataclass(frozen=True)
 class NormStats:
     """A frozen coordinate system: action and state statistics, eps, protocol and provenance."""
@@ -109,8 +114,9 @@ class NormStats:
     eps: float = DEFAULT_EPS
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.eps, (int, float)) and math.isfinite(self.eps) and self.eps > 0):
-            raise StatsFileError(f"eps must be a positive finite number, got {self.eps!r}")
+        if not (isinstance(self.eps, (int, float)) and math.isfinite(self.eps) and 0 < self.eps <= MAX_EPS):
+            raise StatsFileError(f"eps must be a positive number no larger than {MAX_EPS}, got {self.eps!r} (a large "
+                                 "eps squeezes every normalized value towards -1)")
         object.__setattr__(self, "eps", float(self.eps))
 
     @property

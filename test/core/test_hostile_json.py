@@ -1,4 +1,4 @@
-"""JSON inputs that used to hang or crash a reader: FIFOs and devices posing as stats files, files too large,
+"""Stats files that used to hang, crash or pass: JSON inputs that hung or crashed a reader: FIFOs and devices posing as stats files, files too large,
 and documents nested deeper than the parser's recursion limit. Each is one clear error naming the file."""
 
 import os
@@ -6,7 +6,7 @@ import os
 import pytest
 
 from conftest import run_fan_ros
-from fan_ros.core.errors import StatsFileError
+from fan_ros.core.errors import DimensionError, StatsFileError
 from fan_ros.core.jsonio import MAX_JSON_BYTES, parse_json, read_json
 from fan_ros.core.stats_file import NormStats
 
@@ -39,3 +39,38 @@ def test_deep_nesting_and_size_are_errors_not_crashes(tmp_path):
     with pytest.raises(StatsFileError, match="bytes, more than"):
         read_json(big, StatsFileError)
     assert parse_json('{"ok": [1]}', "msg") == {"ok": [1]}
+
+
+def _tampered(tmp_path, name, edit):
+    """The sample statistics edited by `edit` and saved with a freshly computed fingerprint (a careful forger)."""
+    import json
+
+    from conftest import ROOT
+
+    from fan_ros.core.stats_file import _key_from_json, fingerprint_of
+
+    data = json.loads((ROOT / "config" / "stats" / "sample_calibration.json").read_text())
+    edit(data)
+    try:
+        action, state = _key_from_json(data["action"], "action", name), _key_from_json(data["state"], "state", name)
+        data["fingerprint"] = fingerprint_of(action, state, float(data["eps"]))
+    except (DimensionError, StatsFileError):  # refused before a fingerprint can be computed: keep the old one
+        pass
+    path = tmp_path / f"{name}.json"
+    path.write_text(json.dumps(data))
+    return path
+
+
+@pytest.mark.parametrize("name, edit, message", [
+    ("thirteen_dims", lambda d: [d[k].update({f: v[:13] for f, v in d[k].items() if isinstance(v, list)}) for k in ("action", "state")],
+     "not the piper_x_bimanual dimensions"),
+    ("permuted_names", lambda d: d["action"].update(names=d["action"]["names"][::-1]), "not the piper_x_bimanual dimensions"),
+    ("duplicate_names", lambda d: d["state"]["names"].__setitem__(1, d["state"]["names"][0]), "has duplicates"),
+    ("negative_std", lambda d: d["action"]["std"].__setitem__(8, -5.0), "negative std"),
+    ("min_above_max", lambda d: d["action"].update(min=[v + 10 for v in d["action"]["max"]]), "min > max"),
+    ("huge_eps", lambda d: d.update(eps=1e6), "eps must be a positive number no larger than"),
+])
+def test_a_recomputed_fingerprint_does_not_make_a_meaningless_file_valid(tmp_path, name, edit, message):
+    path = _tampered(tmp_path, name, edit)
+    code, _, err = run_fan_ros("stats", "verify", path, timeout=30)
+    assert code == 2 and message in err and "Traceback" not in err, err
