@@ -58,6 +58,7 @@ def test_served_policy_drives_the_sim_refuses_a_mismatch_and_survives_a_killed_s
     assert float(kv["round_trip_ms_median"]) > 0
 
     # 3. the server is killed: the node holds (no actions, hold commands go on) and says why
+    del diagnostics[:]  # only what is said from now on (phase 2 had "not connected" while it reconnected)
     server.stop(sig=9)
     status, _ = status_of(probe, diagnostics, lambda s: "not connected" in s.message, "a hold on the lost server")
     assert status.level == b"\x02"
