@@ -31,7 +31,7 @@ class TorchBackend:
         self.metadata = load_metadata(checkpoint)
         self.model = build_model(self.metadata.model)
         try:
-            self.model.load_state_dict(load_tensors(checkpoint))
+            self.model.load_state_dict(load_tensors(checkpoint, self.metadata.fingerprint))
         except RuntimeError as exc:
             raise CheckpointError(f"{checkpoint}: weights do not fit the model in metadata.json ({exc})") from exc
         self.model.eval()

@@ -26,6 +26,28 @@ class CheckpointError(FanError, ValueError):
     """A checkpoint folder is missing, incomplete or malformed; the message names the file."""
 
 
+#: Bounds on the sizes a checkpoint's model may declare: far beyond any real policy here, but a metadata.json
+#: asking for 1e8 flow integration steps or a 200000-wide layer is refused on load instead of hanging a server.
+MODEL_BOUNDS = {"state_dim": (1, 4096), "action_dim": (1, 64), "chunk": (1, 256), "hidden": (1, 8192),
+                "layers": (1, 64), "integration_steps": (1, 1000)}
+VISION_BOUNDS = {"cameras": (1, 8), "image_size": (8, 512), "features": (1, 1024), "keypoints": (1, 512)}
+MODEL_KINDS = ("mlp", "flow")
+
+
+def _check_model(model: Mapping[str, Any], source: str) -> None:
+    if model.get("kind") not in MODEL_KINDS:
+        raise CheckpointError(f"{source}: unknown model kind {model.get('kind')!r}; known kinds: {list(MODEL_KINDS)}")
+    for bounds, values, where in ((MODEL_BOUNDS, model, "model"), (VISION_BOUNDS, model.get("vision") or {}, "model.vision")):
+        if not isinstance(values, Mapping):
+            raise CheckpointError(f"{source}: '{where}' must be an object")
+        for key, (lo, hi) in bounds.items():
+            if key not in values:
+                continue
+            value = values[key]
+            if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+                raise CheckpointError(f"{source}: {where}.{key} = {value!r} is not an integer in [{lo}, {hi}]")
+
+
 @dataclass(frozen=True)
 class CheckpointMetadata:
     fingerprint: str  # sha256:... of the statistics the targets were normalized with
@@ -52,6 +74,9 @@ class CheckpointMetadata:
                 raise CheckpointError(f"{source}: '{key}' is missing")
         if not str(data["fingerprint"]).startswith("sha256:"):
             raise CheckpointError(f"{source}: 'fingerprint' must be a sha256:... statistics fingerprint")
+        if not isinstance(data["model"], Mapping):
+            raise CheckpointError(f"{source}: 'model' must be an object")
+        _check_model(data["model"], source)
         return cls(str(data["fingerprint"]), str(data["protocol"]), dict(data["model"]), tuple(data.get("tasks", ())),
                    bool(data.get("single_arm", False)), str(data.get("embodiment", "piper_x_bimanual")), dict(data.get("training", {})))
 
@@ -76,13 +101,24 @@ def load_metadata(folder: str | os.PathLike[str]) -> CheckpointMetadata:
     return CheckpointMetadata.from_json(data, str(path))
 
 
-def load_tensors(folder: str | os.PathLike[str]) -> dict[str, Any]:
+def load_tensors(folder: str | os.PathLike[str], expected_fingerprint: str | None = None) -> dict[str, Any]:
+    """The weights; with `expected_fingerprint` (metadata.json's), the fingerprint the weights file itself was
+    saved with must be the same: editing metadata.json alone does not move a model to other statistics."""
+    from safetensors import safe_open
     from safetensors.torch import load_file
 
     path = Path(folder) / WEIGHTS
     if not path.is_file():
         raise CheckpointError(f"{path}: no such file")
     try:
+        if expected_fingerprint is not None:
+            with safe_open(str(path), framework="pt") as f:
+                saved = (f.metadata() or {}).get("fingerprint")
+            if saved != expected_fingerprint:
+                raise CheckpointError(f"{path}: the weights were saved under statistics {saved or '<none>'} but "
+                                      f"metadata.json says {expected_fingerprint}; the checkpoint was edited")
         return load_file(str(path))
+    except CheckpointError:
+        raise
     except Exception as exc:  # safetensors raises its own error types for damaged files
         raise CheckpointError(f"{path}: cannot read weights ({exc})") from exc

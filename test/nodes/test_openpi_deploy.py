@@ -2,8 +2,6 @@
 processes with the simulated robot. Actions flow under the served statistics, a server whose model was trained
 under other statistics is refused, a killed server makes the node hold and reconnect."""
 
-import json
-import shutil
 
 import numpy as np
 
@@ -23,11 +21,8 @@ def test_served_policy_drives_the_sim_refuses_a_mismatch_and_survives_a_killed_s
     from fan_ros.ros import qos
 
     fingerprint = NormStats.load(SAMPLE).fingerprint
-    other = tmp_path / "other_stats_model"  # the same weights, but trained (it says) under other statistics
-    shutil.copytree(checkpoint, other)
-    meta = json.loads((other / "metadata.json").read_text())
-    meta["fingerprint"] = "sha256:" + "0" * 64
-    (other / "metadata.json").write_text(json.dumps(meta))
+    # a model trained under other statistics (editing a checkpoint's metadata.json alone is refused on load)
+    other = make_mlp_checkpoint(tmp_path / "other_stats_model", "sha256:" + "0" * 64)
 
     actions, diagnostics = subscribe_all(probe)
     commands = probe.collect(JointState, "right/joint_ctrl_single", qos.COMMAND)

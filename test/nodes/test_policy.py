@@ -12,13 +12,16 @@ SAMPLE = ROOT / "config" / "stats" / "sample_calibration.json"
 
 def edited_checkpoint(source, dest, edit):
     """A copy of a real checkpoint with its last layer's bias changed by `edit` (a faulty model)."""
+    from safetensors import safe_open
     from safetensors.torch import load_file, save_file
 
     shutil.copytree(source, dest)
+    with safe_open(str(dest / "model.safetensors"), framework="pt") as f:
+        header = f.metadata()  # the fingerprint the weights were saved under stays
     tensors = load_file(str(dest / "model.safetensors"))
     last = sorted(k for k in tensors if k.endswith(".bias"))[-1]
     edit(tensors[last])
-    save_file(tensors, str(dest / "model.safetensors"))
+    save_file(tensors, str(dest / "model.safetensors"), metadata=header)
     return dest
 
 

@@ -100,6 +100,33 @@ def test_refused_configurations(mlp, tmp_path, stats):
     assert code == 2 and "metadata.json" in err
 
 
+def test_edited_or_unbounded_checkpoints_are_refused_on_load(mlp, tmp_path, stats):
+    """Editing only metadata.json's fingerprint made `serve --stats other.json` serve the model under other
+    statistics; a metadata.json asking for 1e8 flow integration steps made every request hang. Both are refused
+    on load with one line naming the file."""
+    import json
+    import shutil
+
+    from fan_ros.core.stats_file import NormStats
+
+    other = NormStats(stats.action.expanded(2.5), stats.state, "FAN-exp", {"derived_from": stats.fingerprint})
+    other_path = other.save(tmp_path / "other.json")
+    forged = tmp_path / "forged"
+    shutil.copytree(mlp, forged)
+    meta = json.loads((forged / "metadata.json").read_text())
+    (forged / "metadata.json").write_text(json.dumps({**meta, "fingerprint": other.fingerprint}))
+    code, _, err = run_fan_ros("serve", forged, "--normalization", "server", "--stats", other_path, "--port", "0")
+    assert code == 2 and "the checkpoint was edited" in err and stats.fingerprint in err and "Traceback" not in err, err
+    for edit, message in (({"integration_steps": 100_000_000, "kind": "flow"}, "integration_steps = 100000000"),
+                          ({"hidden": 200_000}, "hidden = 200000"), ({"chunk": -4}, "chunk = -4"),
+                          ({"kind": "transformer"}, "unknown model kind 'transformer'")):
+        bad = tmp_path / f"bad_{len(list(tmp_path.iterdir()))}"
+        shutil.copytree(mlp, bad)
+        (bad / "metadata.json").write_text(json.dumps({**meta, "model": {**meta["model"], **edit}}))
+        code, _, err = run_fan_ros("serve", bad, "--port", "0")
+        assert code == 2 and message in err and "metadata.json" in err and "Traceback" not in err, err
+
+
 def test_errors_reach_the_client_as_one_line_without_traceback_or_paths(fan_serve, mlp):
     import websockets.sync.client as ws
 
