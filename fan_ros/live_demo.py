@@ -259,7 +259,7 @@ def main(argv: list[str] | None = None) -> int:
                         "faster motions widen q(C): at 0.6 the action intervals were twice as wide and the policy "
                         "trained under them scored 0)")
     parser.add_argument("--rollouts", type=int, default=5, help="policy rollouts to score (default 5)")
-    parser.add_argument("--demos", type=int, default=40, help="expert demonstrations to train on (default 40)")
+    parser.add_argument("--demos", type=int, default=80, help="expert demonstrations to train on (default 80)")
     parser.add_argument("--steps", type=int, help="optimizer steps of the policy's training (default 6000; "
                         "camera 3000)")
     args = parser.parse_args(argv)
