@@ -283,12 +283,11 @@ def main(argv: list[str] | None = None) -> int:
         checkpoint = train_policy(out, stats_file, args.policy, args.demos, steps)
         print(f"({time.monotonic() - started:.0f} s so far)")
         step(f"3. deployment: stats_server + policy on {TASK} in the simulator, {args.rollouts} rollouts")
-        scores, made = [], []
+        scores = []
         for index in range(args.rollouts):
             score, record, actions = rollout(procs, watcher, out, stats_file, checkpoint, args.policy, index)
             scores.append(score)
             gif, png = pictures(record, index)
-            made.append((gif, png))
             print(f"rollout {index} (seed {1000 + index}): score {score:.1f} / 100 after {actions} policy actions; "
                   f"{gif.name}, {png.name}")
         from .core.stats_file import NormStats
