@@ -71,7 +71,7 @@ from std_msgs.msg import Float64
 
 from fan_ros.core.errors import FanError
 from fan_ros.core.interfaces import PERCEPTION_FRAME, object_pose_topic, tcp_pose_topic
-from fan_ros.nodes._run import use_default_dds_profile
+from fan_ros.nodes._run import shut_down_cleanly, use_default_dds_profile
 from fan_ros.ros import qos
 from fan_ros.ros.conversions import diagnostic_status, typename_of
 from fan_ros.ros.params import ParameterError, declare
@@ -601,17 +601,18 @@ def main(args: list[str] | None = None) -> int:
     node = None
     code = 0
     try:
-        node = SimBridgeNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
+        try:
+            node = SimBridgeNode()
+            rclpy.spin(node)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        except (ParameterError, FanError) as exc:
+            print(f"[FATAL] [sim_bridge] {exc}", file=sys.stderr, flush=True)
+            code = 1
+    except KeyboardInterrupt:  # a second signal while the first was being handled
         pass
-    except (ParameterError, FanError) as exc:
-        print(f"[FATAL] [sim_bridge] {exc}", file=sys.stderr, flush=True)
-        code = 1
     finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+        shut_down_cleanly(*([node.destroy_node] if node is not None else []), rclpy.try_shutdown)
     return code
 
 

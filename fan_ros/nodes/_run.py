@@ -8,13 +8,14 @@ import sys
 from typing import Callable, Sequence
 
 import rclpy
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
 from ..config import config_dir
 from ..core.errors import FanError
 
-__all__ = ["run_node", "StartupError", "use_default_dds_profile"]
+__all__ = ["run_node", "StartupError", "use_default_dds_profile", "shut_down_cleanly"]
 
 
 class StartupError(RuntimeError):
@@ -34,6 +35,23 @@ def use_default_dds_profile() -> None:
         os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(profile)
 
 
+def shut_down_cleanly(*steps: Callable[[], object]) -> None:
+    """Run the shutdown `steps` (close recordings, destroy the node, shut rclpy down) to the end. The signal
+    that stopped the node may still be on its way to Python as a KeyboardInterrupt (rclpy's handler shuts the
+    context down first and then calls Python's), and a second Ctrl-C may follow: either, arriving in the middle,
+    would leave a recording without its footer and the process dying of SIGINT. So further SIGINT/SIGTERM are
+    ignored from here (SIGKILL still ends it), and a step an interrupt cut short is run again."""
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, signal.SIG_IGN)
+    for step in steps:
+        for _ in range(3):
+            try:
+                step()
+                break
+            except KeyboardInterrupt:
+                continue
+
+
 def run_node(make: Callable[[], Node], args: Sequence[str] | None = None) -> int:
     """Create the node with `make`, spin until shutdown; a startup error is logged and exits with status 1.
 
@@ -42,24 +60,35 @@ def run_node(make: Callable[[], Node], args: Sequence[str] | None = None) -> int
     """
     use_default_dds_profile()
     rclpy.init(args=args)
-    # SIGTERM (e.g. from a test or launch) shuts down like Ctrl-C, so recordings get their footer.
-    signal.signal(signal.SIGTERM, lambda *_: rclpy.try_shutdown())
+    # Ctrl-C and SIGTERM (a test, launch) shut the context down from Python, so spin returns and the recordings
+    # get their footers. (rclpy's own SIGINT handler, installed by init, chains to the previous handler after
+    # shutting down; under load that ended a node by SIGINT itself now and then: exit -2, no footer.)
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: rclpy.try_shutdown())
     node = None
     code = 0
     try:
-        node = make()
-        rclpy.spin(node)
-    except (StartupError, FanError, ValueError) as exc:
-        print(f"[FATAL] {exc}", file=sys.stderr, flush=True)
-        code = 1
-    except (KeyboardInterrupt, ExternalShutdownException):
+        try:
+            node = make()
+            rclpy.spin(node)
+        except (StartupError, FanError, ValueError) as exc:
+            print(f"[FATAL] {exc}", file=sys.stderr, flush=True)
+            code = 1
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        except RCLError:
+            if rclpy.ok():  # a real error; a shut-down context (the signal above) only ends the spin
+                raise
+    except KeyboardInterrupt:  # the interrupt arrived while the first one was being handled
         pass
     finally:
+        steps: list[Callable[[], object]] = []
         if node is not None:
             code = code or int(getattr(node, "exit_code", 0) or 0)
             close = getattr(node, "close", None)
             if close is not None:
-                close()
-            node.destroy_node()
-        rclpy.try_shutdown()
+                steps.append(close)
+            steps.append(node.destroy_node)
+        steps.append(rclpy.try_shutdown)
+        shut_down_cleanly(*steps)
     return code
