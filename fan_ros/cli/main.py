@@ -14,16 +14,18 @@ from ..core.errors import FanError
 
 EPILOG = """\
 typical session:
-  fan_ros stats compute bags/calibration/sample -o config/stats/my_cal.json   # freeze q(C) once
-  fan_ros stats verify config/stats/my_cal.json                                # fingerprint intact?
+  fan_ros stats compute bags/calibration/sample -o build/stats/my_cal.json     # freeze q(C) once
+  fan_ros stats verify build/stats/my_cal.json                                 # fingerprint intact?
   fan_ros stats protocols --calibration bags/calibration/sample \\
-      --stream bags/tasks/press_button.mcap bags/tasks/stack_bowls.mcap -o out/  # why FAN
-  fan_ros stats export config/stats/my_cal.json --format openpi -o assets/piper   # train under FAN
+      --stream bags/tasks/press_button.mcap bags/tasks/stack_bowls.mcap -o build/protocols  # why FAN
+  fan_ros stats export build/stats/my_cal.json --format openpi -o build/assets/piper   # train under FAN
   fan_ros bag info bags/tasks/push_box.mcap
-  fan_ros bag recover crashed.mcap -o recovered.mcap
-  fan_ros sim demos --task press_button -n 20 -o bags/demos                      # expert demonstrations
-  fan_ros serve build/policies/press_button --port 8000                          # openpi protocol server
-  fan_ros study --quick --out build/study/quick                                  # the continual-learning study
+  fan_ros bag recover <crashed.mcap> -o build/recovered.mcap
+  fan_ros bag plot <a node's recording>.mcap -o build/joints.png
+  fan_ros sim demos --task press_button -n 20 -o build/demos                    # expert demonstrations
+  fan_ros train build/demos/press_button.mcap --stats build/stats/my_cal.json -o build/policies/pb
+  fan_ros serve build/policies/pb --port 8000                                   # openpi protocol server
+  fan_ros study --quick --out build/study/quick                                 # the continual-learning study
 """
 
 
