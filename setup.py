@@ -44,6 +44,7 @@ setup(
         'numpy',
         'pyyaml',
         'mcap',
+        'zstandard',
         'rosbags',
         'tqdm',
         'matplotlib',

@@ -18,6 +18,7 @@ from mcap.reader import make_reader
 from mcap.records import Channel, Message, Metadata, Schema
 from mcap.stream_reader import CRCValidationError, StreamReader
 from mcap.writer import CompressionType, Writer
+from zstandard import ZstdError
 
 from .errors import BagError, MessageTypeError, TruncatedBagError
 from .typestore import deserialize_cdr, fan_typestore, register_schema
@@ -146,7 +147,7 @@ def _mcap_messages(path: Path, topics: Sequence[str] | None, ordered: bool) -> I
                     schema_texts[sid] = (schema.name, schema.data.decode()) if schema else ("", "")
                 name, text = schema_texts[sid]
                 yield RawMessage(channel.topic, name, message.log_time, message.data, text, source)
-        except (McapError, CRCValidationError) as exc:
+        except (McapError, CRCValidationError, ZstdError) as exc:  # (a corrupted zstd chunk fails to decompress)
             raise BagError(f"{path}: damaged MCAP file ({exc}); try: fan_ros bag recover {path} -o RECOVERED.mcap") from exc
 
 

@@ -245,3 +245,13 @@ def test_broken_rosbag2_folders_and_directories_are_one_line_errors(tmp_path, fa
         rc, _, err = fan_ros_cli(*argv)
         assert rc == 2 and expected in err and "Traceback" not in err, (argv, err)
         assert len(err.strip().splitlines()) == 1, err
+
+
+def test_a_corrupted_zstd_chunk_is_a_one_line_error(tmp_path, fan_ros_cli):
+    """Zeroed bytes inside a compressed chunk fail to decompress: that was a zstandard traceback."""
+    bag = tmp_path / "corrupted.mcap"
+    data = bytearray((ROOT / "bags" / "tasks" / "press_button.mcap").read_bytes())
+    data[30_000:30_064] = bytes(64)  # inside the first chunk's zstd frame
+    bag.write_bytes(bytes(data))
+    rc, _, err = fan_ros_cli("stats", "compute", bag, "--force", "-o", tmp_path / "x.json")
+    assert rc == 2 and "damaged MCAP file" in err and f"fan_ros bag recover {bag}" in err and "Traceback" not in err, err
