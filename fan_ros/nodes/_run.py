@@ -8,7 +8,6 @@ import sys
 from typing import Callable, Sequence
 
 import rclpy
-from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
@@ -76,8 +75,8 @@ def run_node(make: Callable[[], Node], args: Sequence[str] | None = None) -> int
             code = 1
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
-        except RCLError:
-            if rclpy.ok():  # a real error; a shut-down context (the signal above) only ends the spin
+        except Exception:  # noqa: BLE001 - rclpy raises RCLError, InvalidHandle, ... from a spin it was shut under
+            if rclpy.ok():  # a real error; after the shutdown above it only ends the spin
                 raise
     except KeyboardInterrupt:  # the interrupt arrived while the first one was being handled
         pass
