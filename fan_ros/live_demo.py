@@ -175,8 +175,9 @@ def policy_spec(kind: str, stats):
     task = get_task(TASK)
     spec = ObservationSpec(len(stats.state.names), CONTEXT_DIM, CONTEXT_LAYOUT, (TASK,),
                            objects=tuple(observed_objects(task.scene)), horizon_s=task.horizon_s)
-    # the study's learner (fan_ros.study.runner.StudyConfig.train), trained from scratch
-    return spec, TrainConfig(head="flow", chunk=16, hidden=128, layers=3, batch_size=256, ema_decay=0.999)
+    from .study.runner import StudyConfig
+
+    return spec, StudyConfig().train  # the study's learner, trained from scratch (the demo sets the steps)
 
 
 def rollout(procs: Processes, watcher: Watcher, out: Path, stats_file: Path, checkpoint: Path, kind: str,
@@ -185,6 +186,7 @@ def rollout(procs: Processes, watcher: Watcher, out: Path, stats_file: Path, che
     from sim_bridge.tasks import get_task
 
     from .bagio.reader import bag_info
+    from .study.runner import StudyConfig
 
     horizon = get_task(TASK).horizon_s
     seed = 1000 + index
@@ -194,7 +196,7 @@ def rollout(procs: Processes, watcher: Watcher, out: Path, stats_file: Path, che
     server = procs.start(f"stats_server_rollout{index}", "fan_ros.nodes.stats_server", stats_file=stats_file,
                          record_dir=record)
     policy = procs.start(f"policy_rollout{index}", "fan_ros.nodes.policy", checkpoint=checkpoint, use_sim_time=True,
-                         record_dir=record, replan_every=8 if kind == "perception" else 1)
+                         record_dir=record, replan_every=StudyConfig().execute if kind == "perception" else 1)
     deadline = time.monotonic() + 60
     # up = its checkpoint is loaded and it listens for joint states (its timers wait for /clock, so it cannot
     # say so on diagnostics yet); the latched statistics reach it within moments

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import stat
 from pathlib import Path
 from typing import Any
 
@@ -41,8 +42,6 @@ def read_json(path: str | os.PathLike[str], error: type[FanError] = FanError, *,
         raise error(f"{path}: {missing}") from None
     except OSError as exc:
         raise error(f"{path}: cannot read ({exc})") from exc
-    import stat
-
     if not stat.S_ISREG(info.st_mode):
         raise error(f"{path}: not a regular file (a directory, device or FIFO); refusing to read it")
     if info.st_size > MAX_JSON_BYTES:

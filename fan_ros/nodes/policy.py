@@ -32,6 +32,7 @@ from std_srvs.srv import Trigger
 from ..config import load_embodiment, load_layout
 from ..core.deploy import ActionPipeline, SafetyCounters
 from ..core.errors import FanError, NonFiniteError, StatsFileError
+from ..core.images import rgb_frame
 from ..core.stats_file import NormStats
 from ..policy.backends import make_backend
 from ..policy.context import CONTEXT_LAYOUT, PerceivedContext
@@ -300,24 +301,24 @@ class PolicyNode(Node):
         execute the next step of the action chunk with no new observation and no time passed on the robot (a
         lockstep simulator waiting, a driver's hiccup), so the chunk would run ahead of the world."""
         now = time.monotonic()
-        if now - self.last_tick_wall <= 2 * self.period:
-            return
-        silent = [arm for arm in self.embodiment.arms
-                  if arm not in self.arm_states or now - self.arm_states[arm][1] > self.stale_after]
-        if silent:
+        if now - self.last_tick_wall > 2 * self.period and self._silent_arm(now) is not None:
             self._tick()
+
+    def _silent_arm(self, now: float) -> str | None:
+        """The first arm whose joint states never came or stopped more than stale_after_s ago (steady clock)."""
+        for arm in self.embodiment.arms:
+            if arm not in self.arm_states or now - self.arm_states[arm][1] > self.stale_after:
+                return arm
+        return None
 
     def _measured(self) -> tuple[np.ndarray | None, str]:
         now = time.monotonic()
-        parts = []
-        for arm in self.embodiment.arms:
-            if arm not in self.arm_states:
-                return None, f"no joint states from {arm} yet"
-            position, stamp = self.arm_states[arm]
-            if now - stamp > self.stale_after:
-                return np.concatenate([self.arm_states[a][0] for a in self.embodiment.arms]), f"{arm} joint states stale ({now - stamp:.2f} s)"
-            parts.append(position)
-        measured = np.concatenate(parts)
+        silent = self._silent_arm(now)
+        if silent is not None and silent not in self.arm_states:
+            return None, f"no joint states from {silent} yet"
+        measured = np.concatenate([self.arm_states[a][0] for a in self.embodiment.arms])
+        if silent is not None:
+            return measured, f"{silent} joint states stale ({now - self.arm_states[silent][1]:.2f} s)"
         for camera in self.cameras:
             if camera not in self.camera_seen:
                 return measured, f"no images from {camera} yet"
@@ -346,12 +347,8 @@ class PolicyNode(Node):
 
     def _camera_frames(self) -> dict[str, np.ndarray]:
         """The latest frame of each camera as (H, W, 3) uint8 (rgb8; bgr8 is reordered)."""
-        frames = {}
-        for camera, msg in self.images.items():
-            rows = np.frombuffer(msg.data, dtype=np.uint8).reshape(msg.height, msg.step)
-            image = rows[:, : msg.width * 3].reshape(msg.height, msg.width, 3)
-            frames[camera] = image[..., ::-1] if msg.encoding == "bgr8" else image
-        return frames
+        return {camera: rgb_frame(msg.data, msg.height, msg.width, msg.step, msg.encoding)
+                for camera, msg in self.images.items()}
 
     def _next_action(self, measured: np.ndarray) -> np.ndarray | None:
         """The normalized action for this tick from the current chunk, asking the policy for the next chunk when

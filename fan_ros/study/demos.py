@@ -17,6 +17,7 @@ from ..bagio.samples import EPISODE_TOPIC
 from ..cli.sim_cmd import OBJECT_POSES_TOPIC, camera_topic, record_demonstrations
 from ..core.embodiment import Embodiment
 from ..core.errors import DimensionError
+from ..core.images import rgb_frame
 from ..core.protocols import Episode
 from ..policy.context import context_rows, episode_phases
 
@@ -102,7 +103,7 @@ def _load_demos(path: Path, embodiment: Embodiment, kinematics, cameras: tuple[s
             if msg.encoding != "rgb8" or len(msg.data) != msg.height * msg.width * 3:
                 raise DimensionError(f"{path}: {raw.topic}: expected rgb8 frames, got {msg.encoding} "
                                      f"{msg.width}x{msg.height} with {len(msg.data)} bytes")
-            frames[i].append(np.asarray(msg.data, dtype=np.uint8).reshape(msg.height, msg.width, 3))
+            frames[i].append(rgb_frame(msg.data, msg.height, msg.width, msg.width * 3, msg.encoding))
             frame_times[i].append(raw.log_time_ns)
             continue
         pose_times.append(raw.log_time_ns)

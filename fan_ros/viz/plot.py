@@ -19,7 +19,7 @@ from ..bagio.errors import BagError
 from ..bagio.reader import bag_info, decode, read_messages
 from ..config import load_embodiment
 
-__all__ = ["JointPlot", "load_series", "plot_rollout", "find_topic"]
+__all__ = ["JointPlot", "load_series", "plot_rollout", "find_topic", "first_topic"]
 
 ARMS = ("left", "right")
 #: The driver's joint names, in the plot's column order.
@@ -42,18 +42,25 @@ def find_topic(topics: Sequence[str], suffix: str, where: str) -> str | None:
     return matches[0] if matches else None
 
 
-def _read(bags: Sequence[Path], suffix: str) -> tuple[list, list[int]] | None:
-    """(messages, log times) of the first bag holding a topic ending in `suffix`."""
+def first_topic(bags: Sequence[Path], suffix: str) -> tuple[Path, str] | None:
+    """(bag, topic) of the first of `bags` holding a topic ending in `suffix`; None if none does."""
     for bag in bags:
         topic = find_topic(list(bag_info(bag).topics), suffix, str(bag))
-        if topic is None:
-            continue
-        messages, times = [], []
-        for raw in read_messages(bag, [topic]):
-            messages.append(decode(raw))
-            times.append(raw.log_time_ns)
-        return messages, times
+        if topic is not None:
+            return bag, topic
     return None
+
+
+def _read(bags: Sequence[Path], suffix: str) -> tuple[list, list[int]] | None:
+    """(messages, log times) of the first bag holding a topic ending in `suffix`."""
+    found = first_topic(bags, suffix)
+    if found is None:
+        return None
+    messages, times = [], []
+    for raw in read_messages(found[0], [found[1]]):
+        messages.append(decode(raw))
+        times.append(raw.log_time_ns)
+    return messages, times
 
 
 def _joint_rows(messages: list, where: str) -> np.ndarray:

@@ -18,7 +18,8 @@ import numpy as np
 
 from ..bagio.errors import BagError
 from ..bagio.reader import bag_info, decode, read_messages
-from .plot import find_topic
+from ..core.images import rgb_frame
+from .plot import find_topic, first_topic
 
 __all__ = ["VideoReport", "write_video", "camera_frames"]
 
@@ -33,19 +34,16 @@ class VideoReport:
 def camera_frames(bags: Sequence[Path], camera: str) -> tuple[list[np.ndarray], np.ndarray]:
     """(frames as (H, W, 3) uint8 RGB, log times ns) of `camera` from the first bag that holds it."""
     suffix = f"{camera}/color/image_raw"
-    for bag in bags:
-        topic = find_topic(list(bag_info(bag).topics), suffix, str(bag))
-        if topic is None:
-            continue
+    found = first_topic(bags, suffix)
+    if found is not None:
+        bag, topic = found
         frames, times = [], []
         for raw in read_messages(bag, [topic]):
             msg = decode(raw)
             if msg.encoding not in ("rgb8", "bgr8") or msg.step < msg.width * 3 or len(msg.data) != msg.step * msg.height:
                 raise BagError(f"{bag}: {topic}: frame at t={raw.log_time_ns} ns is {msg.encoding} {msg.width}x"
                                f"{msg.height} with {len(msg.data)} bytes; only rgb8/bgr8 frames are supported")
-            image = np.asarray(msg.data, dtype=np.uint8).reshape(msg.height, msg.step)[:, : msg.width * 3]
-            image = image.reshape(msg.height, msg.width, 3)
-            frames.append(image[..., ::-1] if msg.encoding == "bgr8" else image)
+            frames.append(rgb_frame(msg.data, msg.height, msg.width, msg.step, msg.encoding))
             times.append(raw.log_time_ns)
         return frames, np.asarray(times, dtype=np.int64)
     raise BagError(f"{', '.join(str(b) for b in bags)}: no topic ends in {suffix} (record the bridge or the camera "
@@ -53,11 +51,11 @@ def camera_frames(bags: Sequence[Path], camera: str) -> tuple[list[np.ndarray], 
 
 
 def _scores(bags: Sequence[Path]) -> list[tuple[int, float]]:
-    for bag in bags:
-        topic = find_topic(list(bag_info(bag).topics), "sim/score", str(bag))
-        if topic is not None:
-            return [(raw.log_time_ns, float(decode(raw).data)) for raw in read_messages(bag, [topic])]
-    return []
+    found = first_topic(bags, "sim/score")
+    if found is None:
+        return []
+    bag, topic = found
+    return [(raw.log_time_ns, float(decode(raw).data)) for raw in read_messages(bag, [topic])]
 
 
 def _policy_states(bags: Sequence[Path]) -> list[tuple[int, str]]:
