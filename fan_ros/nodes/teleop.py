@@ -36,7 +36,6 @@ import time
 from dataclasses import asdict
 from pathlib import Path
 
-import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from fan_ros_msgs.msg import HybridAction
@@ -47,7 +46,6 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from ..config import load_embodiment
-from ..calibration.routine import calibration_routine
 from ..core.errors import FanError
 from ..core.interfaces import DIAGNOSTICS_TOPIC, TELEOP_ACTION_TOPIC, joint_command_topic, joint_states_topic
 from ..ros import qos
@@ -56,9 +54,9 @@ from ..ros.errors import StartupError
 from ..ros.params import declare_table
 from ..ros.recorder import NodeRecorder
 from ..ros.run import run_node
-from ..teleop.parameters import parameter_problems, teleop_parameters
-from ..teleop import (Command, Drive, Finished, Freeze, KeyboardSource, MarkItem, ReplaySource, ScriptedSource, StartTrajectory,
-                      StopTrajectory, TeleopError, Terminal, read_recording, select_trajectories)
+from ..teleop import Finished, Freeze, MarkItem, StartTrajectory, StopTrajectory
+from ..teleop.loop import TeleopLoop
+from ..teleop.parameters import command_rate_hz, parameter_problems, source_from_parameters, teleop_parameters
 
 #: The service type behind each request of the scripted source; the requests' fields are the services' fields.
 SERVICE_TYPES = {StartTrajectory: Trigger, StopTrajectory: Trigger, MarkItem: MarkChecklistItem, Freeze: FreezeStats}
@@ -85,87 +83,53 @@ class Teleop(Node):
             raise StartupError(f"teleop: parameter '{name}' {problem}")
         try:
             self.emb = load_embodiment(a["embodiment"])
+            source = source_from_parameters(a, self.emb, log=self.get_logger(), calibrate=CalibrateClients(self))
         except (FileNotFoundError, FanError) as exc:
             raise StartupError(f"teleop: {exc}") from exc
-        self.kind, self.exit_when_done, self.stale_s = a["source"], a["exit_when_done"], float(a["stale_s"])
-        self.rate = float(a["rate_hz"] or self.emb.action_rate_hz)
-        seed, duration_scale, selection = a["seed"], float(a["duration_scale"]), a["trajectories"]
-        drive, freeze_name, force_freeze = a["drive_calibration"], a["freeze_name"], a["force_freeze"]
-        service_timeout_s, freeze_timeout_s = float(a["service_timeout_s"]), float(a["freeze_timeout_s"])
-        bag, replay_speed, single_arm = a["bag"], float(a["replay_speed"]), bool(a["single_arm"])
-        key_step, record_dir = float(a["key_step"]), a["record_dir"]
+        if a["source"] == "replay":
+            self.get_logger().info(f"replaying {source.description}")
+        self.kind, self.exit_when_done = a["source"], a["exit_when_done"]
+        self.loop = TeleopLoop(self.emb, source, a["stale_s"])
         self.driver = {"speed_percent": float(a["speed_percent"]), "gripper_effort": float(a["gripper_effort"])}
-        try:
-            if self.kind == "scripted":
-                routine = calibration_routine(self.emb, int(seed), duration_scale=duration_scale, rate_hz=self.rate)
-                driving = Drive(CalibrateClients(self), Freeze(freeze_name, bool(force_freeze)), service_timeout_s,
-                                freeze_timeout_s) if drive else None
-                self.source = ScriptedSource(self.emb, select_trajectories(routine, selection), rate_hz=self.rate,
-                                             duration_scale=duration_scale, log=self.get_logger(), drive=driving)
-            elif self.kind == "replay":
-                self.source = ReplaySource(self.emb, read_recording(bag, self.emb), speed=replay_speed, rate_hz=self.rate,
-                                           single_arm=single_arm)
-                self.get_logger().info(f"replaying {self.source.description}")
-            else:
-                self.source = KeyboardSource(self.emb, key_step, Terminal(), single_arm=single_arm)
-        except TeleopError as exc:
-            raise StartupError(f"teleop: {exc}") from exc
-        self.measured: dict[str, np.ndarray] = {}
-        self.received: dict[str, float] = {}
-        self.last_command: np.ndarray | None = None
         self.exit_code = 0
-        self.holding = False
         self.commands = {arm: self.create_publisher(JointState, joint_command_topic(arm), qos.COMMAND) for arm in self.emb.arms}
         self.action_pub = self.create_publisher(HybridAction, TELEOP_ACTION_TOPIC, qos.ACTION)
         self.diagnostics = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, qos.DIAGNOSTICS)
         for arm in self.emb.arms:
             self.create_subscription(JointState, joint_states_topic(arm), lambda msg, arm=arm: self._on_state(arm, msg), qos.STATE)
-        self.recorder = (NodeRecorder(self, Path(record_dir) / "teleop.mcap", {"kind": "teleop", "source": self.kind})
-                         if record_dir else None)
+        self.recorder = (NodeRecorder(self, Path(a["record_dir"]) / "teleop.mcap", {"kind": "teleop", "source": self.kind})
+                         if a["record_dir"] else None)
         # replay republishes at its recorded times: tick fast enough not to bunch a 200 Hz driver's commands
-        self.create_timer(1.0 / (max(self.rate, 100.0) if self.kind == "replay" else self.rate), self._tick)
+        rate = command_rate_hz(a, self.emb)
+        self.create_timer(1.0 / (max(rate, 100.0) if self.kind == "replay" else rate), self._tick)
         self.create_timer(1.0, self._diagnose)
         self.get_logger().info(f"source {self.kind}; waiting for joint states on "
                                + ", ".join(joint_states_topic(a) for a in self.emb.arms))
 
     def _on_state(self, arm: str, msg: JointState) -> None:
         try:
-            self.measured[arm] = joint_positions(msg, self.emb.arm_joint_names, joint_states_topic(arm))
+            self.loop.joint_state(arm, joint_positions(msg, self.emb.arm_joint_names, joint_states_topic(arm)), time.monotonic())
         except FanError as exc:
             self.get_logger().error(str(exc), throttle_duration_sec=5.0)
             return
-        self.received[arm] = time.monotonic()
         if self.recorder:
             self.recorder.record(joint_states_topic(arm), msg)
 
-    # -- the tick: wait, hold, or publish what the source commands ------------------------------------------
     def _tick(self) -> None:
-        if len(self.measured) < len(self.emb.arms):
-            missing = [a for a in self.emb.arms if a not in self.measured]
-            self.get_logger().info(f"waiting for joint states of {', '.join(missing)} (commanding nothing yet)",
+        step = self.loop.tick(time.monotonic())
+        if step.waiting:
+            self.get_logger().info(f"waiting for joint states of {', '.join(step.waiting)} (commanding nothing yet)",
                                    throttle_duration_sec=5.0)
-            return
-        now = time.monotonic()
-        measured = np.concatenate([self.measured[a] for a in self.emb.arms])
-        stale = [a for a in self.emb.arms if now - self.received[a] > self.stale_s]
-        if stale:
-            if not self.holding:
-                self.get_logger().warning(f"joint states of {', '.join(stale)} older than {self.stale_s} s: holding the measured position")
-            self.holding = True
-            self._publish([Command(self.emb.within_limits(measured), self.emb.arms)])
-            return
-        if self.holding:
+        if step.started_holding:
+            self.get_logger().warning(f"joint states of {', '.join(step.started_holding)} older than "
+                                      f"{self.loop.stale_s} s: holding the measured position")
+        if step.resumed:
             self.get_logger().info("joint states are back: resuming")
-            self.holding = False
-        if self.source.finished:  # and teleop stays up: hold the last command
-            if self.last_command is not None:
-                self._publish([Command(self.last_command, self.emb.arms)])
-            return
-        self._publish(self.source.tick(measured, now, self.last_command))
-        if self.source.finished:
-            self._finish(self.source.finished)
+        self._publish(step.commands)
+        if step.finished:
+            self._finish(step.finished)
 
-    def _publish(self, commands: list[Command]) -> None:
+    def _publish(self, commands) -> None:
         stamp = self.get_clock().now().to_msg()
         for command in commands:
             for arm in command.arms:
@@ -174,7 +138,6 @@ class Teleop(Node):
             if command.action is not None:
                 msg = hybrid_action_msg(command.action, self.emb.names, normalized=False, fingerprint="", stamp=stamp)
                 self._send(self.action_pub, TELEOP_ACTION_TOPIC, msg)
-            self.last_command = command.positions
 
     def _send(self, publisher, topic: str, msg) -> None:
         publisher.publish(msg)
@@ -199,22 +162,15 @@ class Teleop(Node):
             rclpy.try_shutdown(context=self.context)
 
     def _diagnose(self) -> None:
-        now = time.monotonic()
-        ages = {a: (f"{now - self.received[a]:.3f}" if a in self.received else "never") for a in self.emb.arms}
-        if len(self.measured) < len(self.emb.arms):
-            level, message = DiagnosticStatus.WARN, "waiting for joint states (commanding nothing)"
-        elif self.holding:
-            level, message = DiagnosticStatus.WARN, "joint states stale: holding the measured position"
-        else:
-            level, message = DiagnosticStatus.OK, self.source.status
+        ok, message, values = self.loop.report(time.monotonic())
         array = DiagnosticArray()
         array.header.stamp = self.get_clock().now().to_msg()
-        array.status = [diagnostic_status("teleop", self.kind, level, message,
-                                          {"source": self.kind, **{f"{a} joint state age_s": v for a, v in ages.items()}})]
+        array.status = [diagnostic_status("teleop", self.kind, DiagnosticStatus.OK if ok else DiagnosticStatus.WARN, message,
+                                          {"source": self.kind, **values})]
         self.diagnostics.publish(array)
 
     def close(self) -> None:
-        self.source.close()
+        self.loop.source.close()
         if self.recorder:
             self.recorder.close()
 

@@ -1,15 +1,22 @@
-"""The `teleop` node's parameters (fan_ros.core.parameters rows) and their checks, without ROS. All are read once
-at startup (read-only); numbers are dynamically typed so `-p rate_hz:=30` works as well as `:=30.0`."""
+"""The `teleop` node's parameters (fan_ros.core.parameters rows), their checks, and the source they configure,
+without ROS. All are read once at startup (read-only); numbers are dynamically typed so `-p rate_hz:=30` works as
+well as `:=30.0`."""
 
 from __future__ import annotations
 
 import math
 from typing import Any, Mapping
 
+from ..calibration.routine import calibration_routine
 from ..config import DEFAULT_EMBODIMENT
+from ..core.embodiment import Embodiment
 from ..core.parameters import Parameter
+from .keyboard import KeyboardSource, Terminal
+from .replay import ReplaySource, read_recording
+from .scripted import CalibratePort, Drive, Freeze, Log, ScriptedSource, select_trajectories
+from .source import Source
 
-__all__ = ["SOURCES", "teleop_parameters", "parameter_problems", "POSITIVE"]
+__all__ = ["SOURCES", "teleop_parameters", "parameter_problems", "POSITIVE", "command_rate_hz", "source_from_parameters"]
 
 SOURCES = ("scripted", "replay", "keyboard")
 #: the parameters that must be positive numbers
@@ -62,3 +69,28 @@ def parameter_problems(a: Mapping[str, Any]) -> dict[str, str]:
     if a["source"] == "replay" and not a["bag"]:
         problems["bag"] = "is needed by source 'replay' (a recorded .mcap or rosbag2 folder)"
     return problems
+
+
+def command_rate_hz(a: Mapping[str, Any], embodiment: Embodiment) -> float:
+    """The source's command rate: `rate_hz`, or the embodiment's action rate when it is 0."""
+    return float(a["rate_hz"] or embodiment.action_rate_hz)
+
+
+def source_from_parameters(a: Mapping[str, Any], embodiment: Embodiment, *, log: Log, calibrate: CalibratePort) -> Source:
+    """The source the (checked) parameters `a` ask for. `calibrate` is used only when the scripted source drives
+    calibration. Raises TeleopError (e.g. an unreadable replay bag, an unknown trajectory index)."""
+    rate = command_rate_hz(a, embodiment)
+    single_arm = bool(a["single_arm"])
+    if a["source"] == "scripted":
+        scale = float(a["duration_scale"])
+        routine = calibration_routine(embodiment, int(a["seed"]), duration_scale=scale, rate_hz=rate)
+        drive = None
+        if a["drive_calibration"]:
+            drive = Drive(calibrate, Freeze(a["freeze_name"], bool(a["force_freeze"])), float(a["service_timeout_s"]),
+                          float(a["freeze_timeout_s"]))
+        return ScriptedSource(embodiment, select_trajectories(routine, a["trajectories"]), rate_hz=rate,
+                              duration_scale=scale, log=log, drive=drive)
+    if a["source"] == "replay":
+        return ReplaySource(embodiment, read_recording(a["bag"], embodiment), speed=float(a["replay_speed"]), rate_hz=rate,
+                            single_arm=single_arm)
+    return KeyboardSource(embodiment, float(a["key_step"]), Terminal(), single_arm=single_arm)
