@@ -29,7 +29,7 @@ from .checklist import Checklist
 from .coverage import LiveCoverage
 from .errors import SessionError
 
-__all__ = ["CalibrationSession", "Trajectory", "Outcome", "plain_name"]
+__all__ = ["CalibrationSession", "Trajectory", "Outcome", "plain_name", "stats_name_problem"]
 
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 _TRAJECTORY = re.compile(r"^trajectory_(\d+)")
@@ -38,6 +38,15 @@ _TRAJECTORY = re.compile(r"^trajectory_(\d+)")
 def plain_name(name: str) -> bool:
     """Whether `name` is a plain file name: letters, digits, _ . - (no folders, not hidden)."""
     return bool(_NAME.match(name))
+
+
+def stats_name_problem(name: str) -> str | None:
+    """Why `name` cannot name a frozen statistics file (`<stats_dir>/<name>.json`), or None."""
+    stem = name.strip()
+    stem = stem[:-5] if stem.endswith(".json") else stem
+    if not plain_name(stem):
+        return f"stats name {name!r} must be a plain file name (letters, digits, _ . -), without folders"
+    return None
 
 
 def now_iso() -> str:
@@ -181,10 +190,11 @@ class CalibrationSession:
         with the checklist and coverage in its provenance. Refused while required items are missing (unless
         `force`), for a name that is not plain, and for a file that exists (frozen statistics are never
         overwritten). Close the open trajectory first."""
+        problem = stats_name_problem(name)
+        if problem:
+            return Outcome(False, problem)
         name = name.strip()
         name = name[:-5] if name.endswith(".json") else name
-        if not plain_name(name):
-            return Outcome(False, f"stats name {name!r} must be a plain file name (letters, digits, _ . -), without folders")
         target = Path(stats_dir) / f"{name}.json"
         if target.exists():
             return Outcome(False, f"{target}: exists already; frozen statistics are never overwritten (choose a new name)")
@@ -244,6 +254,18 @@ class CalibrationSession:
         joints = [d for d, g in enumerate(self.embodiment.gripper_mask) if not g]
         message = f"joint range covered: mean {float(np.mean(share[joints])):.0%}, min {float(np.min(share[joints])):.0%}"
         return message, values
+
+
+    def recording_report(self, now_ns: int, state_age_s: float) -> tuple[bool, str, dict[str, str]]:
+        """(ok, message, values) about the open trajectory for diagnostics: not ok when its joint states stopped
+        (`state_age_s`, the time since the last one, over 1 s)."""
+        if self.open is None:
+            return True, f"idle; {len(self.recorded)} trajectories recorded in {self.folder}", {"trajectories": str(len(self.recorded))}
+        stale = state_age_s > 1.0
+        message = f"recording trajectory {self.open.index}" + (" (no joint states for over 1 s)" if stale else "")
+        return not stale, message, {
+            "path": str(self.open.path), "elapsed_s": f"{self.elapsed_s(now_ns):.1f}", "actions": str(self.open.actions),
+            "joint_states": str(self.open.states), "items": ", ".join(self.open.items)}
 
 
 def _interval(lo: float, hi: float) -> str:

@@ -37,8 +37,9 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from ..calibration.checklist import Checklist
-from ..calibration.session import CalibrationSession, now_iso, plain_name
-from ..config import DEFAULT_EMBODIMENT, config_dir, load_embodiment, read_yaml
+from ..calibration.parameters import calibrate_parameters
+from ..calibration.session import CalibrationSession, now_iso, plain_name, stats_name_problem
+from ..config import load_embodiment, read_yaml
 from ..core.errors import FanError
 from ..core.interfaces import (BAG_METADATA_NAME, CALIBRATE_FREEZE_SERVICE, CALIBRATE_MARK_SERVICE, CALIBRATE_START_SERVICE,
                                CALIBRATE_STOP_SERVICE, CHECKLIST_TOPIC, DIAGNOSTICS_TOPIC, TELEOP_ACTION_TOPIC,
@@ -46,7 +47,7 @@ from ..core.interfaces import (BAG_METADATA_NAME, CALIBRATE_FREEZE_SERVICE, CALI
 from ..ros import qos
 from ..ros.conversions import diagnostic_status, hybrid_action_values, joint_positions
 from ..ros.errors import StartupError
-from ..ros.params import declare
+from ..ros.params import declare_table
 from ..ros.recorder import NodeRecorder
 from ..ros.run import run_node
 
@@ -54,23 +55,14 @@ from ..ros.run import run_node
 class Calibrate(Node):
     def __init__(self) -> None:
         super().__init__("calibrate")
+        a = declare_table(self, calibrate_parameters(_dt.datetime.now().strftime("%Y%m%d-%H%M%S")))
+        if not plain_name(a["session"]):
+            raise StartupError(f"calibrate: session {a['session']!r} must be a plain name (letters, digits, _ . -)")
+        self.stats_dir = Path(a["stats_dir"])
         try:
-            default_checklist = str(config_dir() / "calibration" / "checklist.yaml")
-        except FileNotFoundError:
-            default_checklist = "config/calibration/checklist.yaml"
-        p = lambda *a, **k: declare(self, *a, read_only=True, **k)  # noqa: E731
-        name = p("session", _dt.datetime.now().strftime("%Y%m%d-%H%M%S"),
-                 "Calibration session: bags go to <bag_root>/<session>/ (default: the start time)")
-        bag_root = p("bag_root", "bags/calibration", "Folder of the calibration sessions")
-        self.stats_dir = Path(p("stats_dir", "config/stats", "Folder the frozen stats files are written to"))
-        checklist_path = p("checklist", default_checklist, "Calibration checklist YAML")
-        embodiment = p("embodiment", DEFAULT_EMBODIMENT, "Embodiment name (config/embodiment/<name>.yaml) or YAML path")
-        if not plain_name(name):
-            raise StartupError(f"calibrate: session {name!r} must be a plain name (letters, digits, _ . -)")
-        try:
-            self.embodiment = load_embodiment(embodiment)
-            checklist = Checklist.from_mapping(read_yaml(checklist_path), str(checklist_path))
-            self.session = CalibrationSession(name, bag_root, checklist, checklist_path, self.embodiment,
+            self.embodiment = load_embodiment(a["embodiment"])
+            checklist = Checklist.from_mapping(read_yaml(a["checklist"]), str(a["checklist"]))
+            self.session = CalibrationSession(a["session"], a["bag_root"], checklist, a["checklist"], self.embodiment,
                                               warn=self.get_logger().warning)
         except (FileNotFoundError, FanError) as exc:
             raise StartupError(f"calibrate: {exc}") from exc
@@ -175,14 +167,13 @@ class Calibrate(Node):
         return response
 
     def _freeze(self, request: FreezeStats.Request, response: FreezeStats.Response) -> FreezeStats.Response:
-        name = request.name.strip()
-        if not plain_name(name[:-5] if name.endswith(".json") else name):
-            response.success, response.stats_file, response.fingerprint = False, "", ""
-            response.message = f"stats name {request.name!r} must be a plain file name (letters, digits, _ . -), without folders"
+        problem = stats_name_problem(request.name)
+        if problem:
+            response.success, response.stats_file, response.fingerprint, response.message = False, "", "", problem
             return response
         if self.session.open is not None:
             self._close_open("freeze")
-        outcome = self.session.freeze(name, self.stats_dir, force=request.force)
+        outcome = self.session.freeze(request.name, self.stats_dir, force=request.force)
         response.success, response.message = outcome.success, outcome.message
         response.stats_file, response.fingerprint = outcome.stats_file, outcome.fingerprint
         if outcome.success:
@@ -200,14 +191,8 @@ class Calibrate(Node):
         array.status.append(diagnostic_status("calibrate: checklist", s.name, OK if complete else WARN, message, values))
         message, values = s.coverage_report()
         array.status.append(diagnostic_status("calibrate: coverage", s.name, OK, message, values))
-        if s.open is None:
-            level, message, values = OK, f"idle; {len(s.recorded)} trajectories recorded in {s.folder}", {"trajectories": str(len(s.recorded))}
-        else:
-            stale = time.monotonic() - self.last_state > 1.0
-            level = WARN if stale else OK
-            message = f"recording trajectory {s.open.index}" + (" (no joint states for over 1 s)" if stale else "")
-            values = {"path": str(s.open.path), "elapsed_s": f"{s.elapsed_s(self._now_ns()):.1f}", "actions": str(s.open.actions),
-                      "joint_states": str(s.open.states), "items": ", ".join(s.open.items)}
+        ok, message, values = s.recording_report(self._now_ns(), time.monotonic() - self.last_state)
+        level = OK if ok else WARN
         array.status.append(diagnostic_status("calibrate: recording", s.name, level, message, values))
         self.diagnostics.publish(array)
 

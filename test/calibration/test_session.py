@@ -119,3 +119,29 @@ def test_reports_name_missing_items_and_coverage(tmp_path, checklist, embodiment
     assert values["item reach"] == "missing (required)"
     message, values = s.coverage_report()
     assert message == "joint range covered: mean 0%, min 0%" and values["right_joint1 state"] == "none"
+
+
+def test_the_recording_report_says_idle_recording_or_silent(tmp_path, checklist, embodiment):
+    s = session(tmp_path, checklist, embodiment)
+    ok, message, values = s.recording_report(now_ns=10**9, state_age_s=5.0)
+    assert ok and message.startswith("idle; 0 trajectories recorded") and values == {"trajectories": "0"}
+    s.opened(s.next_trajectory(now_ns=10**9))
+    s.add_action(np.zeros(embodiment.dim))
+    ok, message, values = s.recording_report(now_ns=3 * 10**9, state_age_s=0.2)
+    assert ok and message == "recording trajectory 0"
+    assert values["elapsed_s"] == "2.0" and values["actions"] == "1" and values["path"].endswith("trajectory_00.mcap")
+    ok, message, _ = s.recording_report(now_ns=3 * 10**9, state_age_s=1.5)  # the joint states stopped
+    assert not ok and message == "recording trajectory 0 (no joint states for over 1 s)"
+
+
+@pytest.mark.parametrize("name", ["../qc", "a/b", "", " ", "qc json", ".json"])
+def test_stats_names_that_are_not_plain_file_names_are_refused_with_the_name(name):
+    from fan_ros.calibration.session import stats_name_problem
+    problem = stats_name_problem(name)
+    assert problem is not None and repr(name) in problem and "plain file name" in problem
+
+
+@pytest.mark.parametrize("name", ["qc", "qc.json", " my_cal-2.v1 "])
+def test_plain_stats_names_pass(name):
+    from fan_ros.calibration.session import stats_name_problem
+    assert stats_name_problem(name) is None

@@ -9,6 +9,8 @@ import pytest
 from conftest import ROOT
 
 ENTRY = re.compile(r"'([a-z_]+) = ([a-z_.]+):main'")
+#: a node's parameter table lives beside the code it configures (fan_ros.<package>.parameters)
+TABLE_IMPORT = re.compile(r"^from \.\.([a-z_]+)\.parameters import", re.M)
 #: other packages' nodes the launch files start, with the parameters their published interfaces declare
 #: (Piper_ros's piper_single_ctrl node; realsense-ros 4.x's camera node)
 FOREIGN = {
@@ -44,10 +46,13 @@ def test_launch_files_use_real_executables_and_parameters(path):
         assert executable in scripts, f"{path.name}: no console script {executable!r}"
         module = ROOT / (scripts[executable].replace(".", "/") + ".py")
         source = module.read_text()
+        for package_name in TABLE_IMPORT.findall(source):
+            source += (ROOT / "fan_ros" / package_name / "parameters.py").read_text()
         for name in params:
             if name == "use_sim_time":
                 continue  # every node has it
-            assert f'"{name}"' in source, f"{path.name}: {executable} declares no parameter {name!r}"
+            declared = f'declare(self, "{name}"' in source or f'Parameter("{name}"' in source or f'number("{name}"' in source
+            assert declared, f"{path.name}: {executable} declares no parameter {name!r}"
 
 
 def test_launch_files_are_installed():
