@@ -141,9 +141,14 @@ def fan_ros_cli():
 
 # -- ROS integration harness: real executables as separate processes, each test in its own ROS domain -----
 import itertools
+import math
 import os
-
 import random
+import time
+
+import numpy as np
+
+from fan_ros.calibration.routine import rest_pose
 
 _domains = itertools.count()
 # Plain `pytest` (not `make test`) sets neither: a base drawn per run keeps two runs on one machine apart, and
@@ -212,59 +217,71 @@ def probe(ros_domain):
     p.close()
 
 
-class FollowerRobot:
-    """Test scaffolding for a robot (used where the simulator is not the subject): publishes
-    `left|right/joint_states_single` at `rate_hz` and moves each joint a share of the way to the last command
-    on `left|right/joint_ctrl_single`. `paused = True` stops its joint states (a stale driver)."""
+class Follower:
+    """Test scaffolding for the robot (not a mock of the code under test), used where the simulator is not the
+    subject: publishes `left|right/joint_states_single` at `rate_hz`, each arm moving towards its latest
+    `left|right/joint_ctrl_single` command as a position-controlled arm would (first-order lag, time constant
+    `tau_s`). `paused` stops publishing (a stale driver)."""
 
-    HOME = [0.0, 1.2, -1.2, 0.0, 0.3, 0.0, 0.02]
-    NAMES = ["joint1", "joint2", "joint3", "joint4", "joint5", "joint6", "gripper"]
-
-    def __init__(self, probe: RosProbe, rate_hz: float = 100.0, gain: float = 0.5) -> None:
+    def __init__(self, probe, embodiment, *, rate_hz: float = 100.0, tau_s: float = 0.04, start: np.ndarray | None = None,
+                 publish: bool = True) -> None:
         from sensor_msgs.msg import JointState
 
         from fan_ros.ros import qos
 
-        self.JointState = JointState
-        self.node = probe.node
-        self.position = {arm: list(self.HOME) for arm in ("left", "right")}
-        self.target = {arm: list(self.HOME) for arm in ("left", "right")}
-        self.commands = {arm: [] for arm in ("left", "right")}
+        self.emb = embodiment
+        self.names = list(embodiment.arm_joint_names)
+        if start is None:
+            start = np.concatenate([np.append(rest_pose(embodiment) + 0.05, 0.01) for _ in embodiment.arms])
+        self.q = np.array(start, dtype=np.float64)
+        self.target = self.q.copy()
+        self.alpha = 1.0 - math.exp(-1.0 / (rate_hz * tau_s))
+        self.paused = not publish
+        self.commands: list[tuple[float, str, np.ndarray]] = []  # (monotonic time, arm, positions)
         self.driver_fields: list[tuple[str, list, list]] = []  # (arm, velocity, effort) of each command
-        self.paused = False
-        self.gain = gain
-        self.pubs = {arm: self.node.create_publisher(JointState, f"{arm}/joint_states_single", qos.STATE) for arm in self.position}
-        for arm in self.position:
-            self.node.create_subscription(JointState, f"{arm}/joint_ctrl_single", lambda m, a=arm: self._command(a, m), qos.COMMAND)
-        self.timer = self.node.create_timer(1.0 / rate_hz, self._publish)
+        self.stamped: dict[str, list[tuple[float, np.ndarray]]] = {arm: [] for arm in embodiment.arms}  # (header stamp [s], positions)
+        self.states: list[tuple[float, np.ndarray]] = []  # (monotonic time, 14-D state published)
+        self._JointState = JointState
+        self.node = probe.node
+        self.pubs = {arm: probe.node.create_publisher(JointState, f"{arm}/joint_states_single", qos.STATE) for arm in embodiment.arms}
+        for arm in embodiment.arms:
+            probe.node.create_subscription(JointState, f"{arm}/joint_ctrl_single", lambda m, arm=arm: self._on_command(arm, m), qos.COMMAND)
+        probe.node.create_timer(1.0 / rate_hz, self._tick)
 
-    def _command(self, arm, msg) -> None:
+    def _on_command(self, arm: str, msg) -> None:
         index = {n: i for i, n in enumerate(msg.name)}
-        target = [msg.position[index[n]] for n in self.NAMES]
-        self.commands[arm].append(target)
+        values = np.array([msg.position[index[n]] for n in self.names])
+        self.commands.append((time.monotonic(), arm, values))
         self.driver_fields.append((arm, list(msg.velocity), list(msg.effort)))
-        self.target[arm] = target
+        self.stamped[arm].append((msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9, values))
+        self.target[self.emb.arm_slice(arm)] = values
 
-    def _publish(self) -> None:
+    def _tick(self) -> None:
+        self.q += self.alpha * (self.target - self.q)
         if self.paused:
             return
         stamp = self.node.get_clock().now().to_msg()
-        for arm, pub in self.pubs.items():
-            self.position[arm] = [p + self.gain * (t - p) for p, t in zip(self.position[arm], self.target[arm])]
-            msg = self.JointState()
+        for arm in self.emb.arms:
+            msg = self._JointState()
             msg.header.stamp = stamp
-            msg.name = list(self.NAMES)
-            msg.position = [float(v) for v in self.position[arm]]
-            pub.publish(msg)
+            msg.name = self.names
+            msg.position = [float(v) for v in self.q[self.emb.arm_slice(arm)]]
+            self.pubs[arm].publish(msg)
+        self.states.append((time.monotonic(), self.q.copy()))
+
+    def commanded(self, arm: str) -> list[np.ndarray]:
+        """The positions commanded to `arm` so far, in order."""
+        return [q for _, a, q in self.commands if a == arm]
 
 
 @pytest.fixture
-def follower(probe):
-    return FollowerRobot(probe)
+def follower(probe, embodiment):
+    # a pose away from the joint limits, tracking fast (half the way per 100 Hz tick: tau = 1 / (100 ln 2) s)
+    start = np.array([0.0, 1.2, -1.2, 0.0, 0.3, 0.0, 0.02] * 2)
+    return Follower(probe, embodiment, start=start, tau_s=1.0 / (100.0 * math.log(2.0)))
 
 
 # -- `fan_ros serve` as a real process (openpi's websocket protocol), for the openpi backend tests -----------
-import time
 import urllib.request
 
 from fan_ros.ros.processes import ManagedProcess

@@ -9,8 +9,7 @@ import time
 import numpy as np
 import pytest
 
-from conftest import run_fan_ros
-from follower import Follower
+from conftest import Follower, run_fan_ros
 
 
 def call(probe, client, request, timeout=10.0):

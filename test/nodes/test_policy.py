@@ -64,12 +64,12 @@ def test_acts_under_the_served_statistics_within_limits(launch, probe, follower,
     actions, diagnostics = subscribe_all(probe)
     launch("fan_ros.nodes.stats_server", "-p", f"stats_file:={SAMPLE}")
     policy = launch("fan_ros.nodes.policy", "-p", f"checkpoint:={checkpoint}", "-p", f"record_dir:={tmp_path / 'rec'}")
-    probe.spin_until(lambda: len(actions) >= 30 and min(len(follower.commands[arm]) for arm in ("left", "right")) >= 30, 30,
+    probe.spin_until(lambda: len(actions) >= 30 and min(len(follower.commanded(arm)) for arm in ("left", "right")) >= 30, 30,
                      "30 actions on fan/action and 30 commands per arm")
     assert all(a.stats_fingerprint == fingerprint and not a.normalized for a in actions)
     e = load_embodiment()
     for arm in ("left", "right"):
-        commands = np.array(follower.commands[arm])
+        commands = np.array(follower.commanded(arm))
         assert len(commands) >= 30
         lower, upper = e.lower_limits[e.arm_slice(arm)], e.upper_limits[e.arm_slice(arm)]
         assert np.all(commands >= lower - 1e-12) and np.all(commands <= upper + 1e-12)
@@ -94,7 +94,7 @@ def test_without_a_stats_server_it_holds(launch, probe, follower, checkpoint):
     assert "stats server not available" in status.message
     more_diagnostics(probe, diagnostics, 1)
     assert actions == []
-    held = np.array(follower.commands["right"][-5:])
+    held = np.array(follower.commanded("right")[-5:])
     assert len(held) == 5 and np.allclose(held, held[0], atol=1e-6)  # re-commands where it is
 
 
@@ -146,7 +146,7 @@ def test_nan_output_holds_with_an_error(launch, probe, follower, checkpoint, tmp
     status, kv = diagnostics_of(probe, diagnostics, predicate=lambda s: "not finite" in s.message, what="a NaN hold")
     assert status.level == b"\x02" and int(kv["nonfinite_outputs"]) > 0
     assert actions == []
-    commands = np.array(follower.commands["right"])
+    commands = np.array(follower.commanded("right"))
     assert len(commands) > 0 and np.all(np.isfinite(commands))
 
 
@@ -173,7 +173,7 @@ def test_beyond_limit_outputs_are_clamped_and_counted(launch, probe, follower, c
     launch("fan_ros.nodes.policy", "-p", f"checkpoint:={wild}")
     probe.spin_until(lambda: len(actions) >= 60, 30, "actions")
     e = load_embodiment()
-    commands = np.array(follower.commands["right"])
+    commands = np.array(follower.commanded("right"))
     assert np.all(commands <= e.upper_limits[7:] + 1e-12) and np.all(commands >= e.lower_limits[7:] - 1e-12)
     assert np.isclose(commands[-1], e.upper_limits[7:]).sum() >= 6  # driven into the upper limits and stopped there
     values = np.array([a.values for a in actions])
@@ -207,7 +207,7 @@ def test_stale_camera_holds(launch, probe, follower, checkpoint):
     count = len(actions)
     more_diagnostics(probe, diagnostics, 2)
     assert len(actions) == count
-    held = np.array(follower.commands["right"][-3:])
+    held = np.array(follower.commanded("right")[-3:])
     assert np.allclose(held, held[0], atol=1e-6)
     camera["on"] = True
     probe.spin_until(lambda: len(actions) > count + 5, 10, "acting again once the camera is back")

@@ -9,8 +9,7 @@ import sys
 
 import numpy as np
 
-from conftest import ROOT, ros_env, run_fan_ros
-from follower import Follower
+from conftest import ROOT, Follower, ros_env, run_fan_ros
 
 
 def _sim_bridge_available() -> bool:
