@@ -88,7 +88,10 @@ examples:
     p = ssub.add_parser("export", formatter_class=R, help="write openpi's norm_stats.json or LeRobot's stats.json",
                         epilog="""\
 openpi: put DIR/norm_stats.json at <assets_dir>/<asset_id>/norm_stats.json.
-LeRobot: DIR/stats.json is the dataset's meta/stats.json (observation.state and action).
+LeRobot: copy DIR/stats.json to the dataset's meta/stats.json (observation.state and action); a policy set to
+NormalizationMode.QUANTILES for STATE and ACTION then normalizes exactly as FAN does (its q99 is written so that
+LeRobot's q99 - q01 is FAN's q99 - q01 + 1e-6; FAN's q99 travels beside it as fan_ros_q99). LeRobot's dataset
+writer rewrites meta/stats.json on every save_episode: copy it again after recording.
 Both get DIR/fan_ros_norm_stats.json beside them, the frozen file with its fingerprint.""")
     p.add_argument("stats", metavar="STATS.json")
     p.add_argument("--format", choices=sorted(FORMATS), required=True)
@@ -99,8 +102,12 @@ Both get DIR/fan_ros_norm_stats.json beside them, the frozen file with its finge
 
     p = ssub.add_parser("import", help="turn an openpi norm_stats.json or LeRobot stats.json into a stats file",
                         formatter_class=R,
-                        epilog="examples:\n  fan_ros stats import build/openpi/norm_stats.json -o build/from_openpi.json\n"
-                        "  fan_ros stats import build/lerobot -o build/from_lerobot.json --format lerobot")
+                        epilog="FILE_OR_DIR: the file, an export folder, openpi's asset folder or a LeRobot dataset "
+                        "(its meta/stats.json).\nA fan_ros export comes back with the same fingerprint; a stats.json "
+                        "LeRobot wrote is taken as written, with a note on how FAN's values then differ from LeRobot's.\n\n"
+                        "examples:\n  fan_ros stats import build/openpi/norm_stats.json -o build/from_openpi.json\n"
+                        "  fan_ros stats import build/lerobot -o build/from_lerobot.json --format lerobot\n"
+                        "  fan_ros stats import ~/lerobot/my_dataset -o build/from_dataset.json")
     p.add_argument("source", metavar="FILE_OR_DIR")
     p.add_argument("--format", choices=sorted(FORMATS), help="default: from the file name")
     p.add_argument("-o", "--output", required=True, help="new stats file")
@@ -242,16 +249,16 @@ def cmd_verify(args: argparse.Namespace) -> int:
     return 0
 
 
-def _asset_file(folder: Path) -> tuple[Path, str]:
-    """The statistics file of a training asset folder and its format."""
+def _asset_file(folder: Path, fmt: str | None = None) -> tuple[Path, str]:
+    """The statistics file of a training asset folder (or LeRobot dataset) and its format; only `fmt`'s if given."""
     candidates = [(folder / "norm_stats.json", "openpi"), (folder / "stats.json", "lerobot"), (folder / "meta" / "stats.json", "lerobot")]
-    found = [(p, f) for p, f in candidates if p.is_file()]
+    found = [(p, f) for p, f in candidates if p.is_file() and fmt in (None, f)]
     if not folder.is_dir():
         raise StatsFileError(f"{folder}: " + ("not a folder; --against takes the training asset folder" if folder.exists()
                                                else "no such folder"))
     if len(found) != 1:
         raise StatsFileError(f"{folder}: expected exactly one of norm_stats.json (openpi), stats.json or meta/stats.json "
-                             f"(LeRobot); found {[str(p) for p, _ in found] or 'none'}")
+                             f"(LeRobot){f' in {fmt} format' if fmt else ''}; found {[str(p) for p, _ in found] or 'none'}")
     return found[0]
 
 
@@ -293,12 +300,8 @@ def cmd_export(args: argparse.Namespace) -> int:
 def cmd_import(args: argparse.Namespace) -> int:
     source = Path(args.source)
     fmt = args.format
-    if source.is_dir():
-        candidates = [f for f, name in FORMATS.items() if (source / name).is_file() and (fmt is None or f == fmt)]
-        if len(candidates) != 1:
-            raise StatsFileError(f"{source}: expected exactly one of {list(FORMATS.values())} (or pass --format)")
-        fmt = candidates[0]
-        source = source / FORMATS[fmt]
+    if source.is_dir():  # an export folder, openpi's asset folder or a LeRobot dataset (its meta/stats.json)
+        source, fmt = _asset_file(source, fmt)
     elif fmt is None:
         fmt = next((f for f, name in FORMATS.items() if source.name == name), None)
         if fmt is None:
@@ -308,6 +311,8 @@ def cmd_import(args: argparse.Namespace) -> int:
     stats = (from_openpi if fmt == "openpi" else from_lerobot)(data, names, str(source), args.protocol)
     stats.save(args.output)
     print(f"wrote {args.output} ({stats.fingerprint}) from {fmt} {source}")
+    for note in stats.provenance.get("differs_from_lerobot", {}).values():
+        print(f"note: {note}")
     return 0
 
 

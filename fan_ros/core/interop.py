@@ -3,6 +3,9 @@
 - openpi: `norm_stats.json` = {"norm_stats": {"state"|"actions": {"mean", "std", "q01", "q99"}}}; openpi's
   quantile normalization uses the same eps (1e-6), so a FAN file exported there defines the same coordinates.
 - LeRobot: `meta/stats.json` = {"observation.state"|"action": {"min", "max", "mean", "std", "count", "q01", "q99"}}.
+  LeRobot's QUANTILES mode computes 2 (x - q01) / (q99 - q01) - 1, with its eps (1e-8) only where q99 == q01; FAN
+  adds 1e-6 to every width. So the export writes the q99 that makes LeRobot's denominator FAN's (`lerobot_q99`)
+  and keeps FAN's own q99 beside it under `fan_ros_q99`, which the import restores (same fingerprint).
 
 Neither format names the dimensions: names come from the embodiment on import, and the dimension count must
 match. openpi files carry no min/max/count: import sets them from q01/q99 and count 0 and says so in the
@@ -20,11 +23,19 @@ from .normalizer import DEFAULT_EPS
 from .statistics import KeyStats
 from .stats_file import NormStats
 
-__all__ = ["to_openpi", "from_openpi", "to_lerobot", "from_lerobot", "compare_assets", "OPENPI_KEYS", "LEROBOT_KEYS"]
+__all__ = ["to_openpi", "from_openpi", "to_lerobot", "from_lerobot", "lerobot_q99", "compare_assets", "OPENPI_KEYS",
+           "LEROBOT_KEYS", "LEROBOT_FAN_Q99"]
 
 #: Our key -> the peer's key.
 OPENPI_KEYS = {"state": "state", "action": "actions"}
 LEROBOT_KEYS = {"state": "observation.state", "action": "action"}
+#: FAN's own q99 in an exported LeRobot stats.json, beside the q99 LeRobot reads. A list of numbers because LeRobot
+#: turns every field of a feature's statistics into a tensor (a string would break its loader), and not named
+#: q<digits>, so LeRobot's aggregate_stats (run by its dataset writer on every save_episode) drops it: a stats.json
+#: LeRobot rewrote no longer claims to be fan_ros's export.
+LEROBOT_FAN_Q99 = "fan_ros_q99"
+#: How far around q01 + width + eps `lerobot_q99` looks for the best float (in ulps); one or two always suffice.
+_Q99_SEARCH_ULPS = 4
 
 
 def _floats(values: np.ndarray) -> list[float]:
@@ -40,12 +51,39 @@ def to_openpi(stats: NormStats) -> dict[str, Any]:
     }
 
 
+def lerobot_q99(q01: np.ndarray, q99: np.ndarray, eps: float) -> np.ndarray:
+    """The q99 to write for LeRobot: the float c nearest q01 + (q99 - q01 + eps) for which LeRobot's float64
+    denominator c - q01 comes closest to FAN's q99 - q01 + eps (the normalizer's own rounding of it).
+
+    Equal whenever some float c gives that difference, so LeRobot's formula then returns FAN's values bit for bit
+    (same operations in the same order, forward and inverse). It cannot be equal when |q01| is much larger than
+    the width: every difference c - q01 is then a multiple of q01's ulp and FAN's denominator need not be (a
+    constant joint at 1.2 rad: 1e-6 is not a multiple of 2^-52); the nearest one is then off by at most one ulp
+    of max(|q01|, |q99|), which moves a normalized value n by at most (n + 1) ulp / (width + eps), what moving
+    q99 by one ulp in FAN's own file would do (2e-10 relative for that joint, where its values sit at q01)."""
+    target = q99 - q01 + eps  # FAN's denominator, rounded as QuantileNormalizer rounds it
+    start = q01 + target
+    best, error = start, np.abs((start - q01) - target)
+    for direction in (np.inf, -np.inf):
+        candidate = start
+        for _ in range(_Q99_SEARCH_ULPS):
+            candidate = np.nextafter(candidate, direction)
+            candidate_error = np.abs((candidate - q01) - target)
+            closer = candidate_error < error
+            best, error = np.where(closer, candidate, best), np.where(closer, candidate_error, error)
+    return best
+
+
 def to_lerobot(stats: NormStats) -> dict[str, Any]:
+    """LeRobot's stats.json for `stats`: LeRobot's QUANTILES mode gives FAN's normalized values from it (see
+    `lerobot_q99`); min, max, mean, std and q01 are FAN's own numbers."""
     out: dict[str, Any] = {}
     for key in ("state", "action"):
         k = stats.key(key)
         out[LEROBOT_KEYS[key]] = {
-            **{f: _floats(getattr(k, f)) for f in ("min", "max", "mean", "std", "q01", "q99")},
+            **{f: _floats(getattr(k, f)) for f in ("min", "max", "mean", "std", "q01")},
+            "q99": _floats(lerobot_q99(k.q01, k.q99, stats.eps)),
+            LEROBOT_FAN_Q99: _floats(k.q99),
             "count": [k.count],
         }
     return out
@@ -107,11 +145,30 @@ def from_openpi(data: Any, names: Sequence[str] | Mapping[str, Sequence[str]], s
     )
 
 
+def _lerobot_own_quantiles_note(peer: str, names: Sequence[str], q01: np.ndarray, q99: np.ndarray) -> str:
+    """What importing LeRobot's own q01/q99 (no fan_ros_q99) changes: FAN adds eps to each width, LeRobot does not."""
+    width = q99 - q01
+    constant = [n for n, w in zip(names, width) if w == 0]
+    varying = width > 0
+    note = (f"{peer}: LeRobot's own q01/q99 (no {LEROBOT_FAN_Q99}: not a fan_ros export, or rewritten by LeRobot); "
+            f"FAN normalizes with q99 - q01 + {DEFAULT_EPS:g}, LeRobot with q99 - q01")
+    if varying.any():
+        worst = int(np.argmax(np.where(varying, DEFAULT_EPS / (width + DEFAULT_EPS), -1.0)))
+        note += (f", so values LeRobot maps into [-1, 1] differ by up to {2 * DEFAULT_EPS / (width[worst] + DEFAULT_EPS):.3g} "
+                 f"here ({names[worst]})")
+    if constant:
+        note += f"; constant dims {constant}: LeRobot divides by its eps 1e-8 there, 100x FAN's scale"
+    return note
+
+
 def from_lerobot(data: Any, names: Sequence[str] | Mapping[str, Sequence[str]], source: str, protocol: str = "FAN") -> NormStats:
-    """A LeRobot stats.json as NormStats (other features in the file are ignored)."""
+    """A LeRobot stats.json as NormStats (other features in the file are ignored). A fan_ros export comes back
+    exactly (FAN's q99 from fan_ros_q99, checked against the q99 LeRobot reads); any other file's q01/q99 are
+    taken as written, and the provenance says how FAN's normalized values then differ from LeRobot's."""
     if not isinstance(data, Mapping):
         raise StatsFileError(f"{source}: not a LeRobot stats.json (expected an object)")
     keys = {}
+    restored, differs = [], {}
     for key, peer in LEROBOT_KEYS.items():
         where = f"{source}: {peer}"
         entry = _entry(data, peer, where)
@@ -121,12 +178,28 @@ def from_lerobot(data: Any, names: Sequence[str] | Mapping[str, Sequence[str]], 
         count = count[0] if isinstance(count, list) and len(count) == 1 else count
         if isinstance(count, bool) or not isinstance(count, int) or not 0 <= count < 2**63:
             raise StatsFileError(f"{where}.count: must be a sample count (an integer >= 0, or a list of one), not {count!r}")
+        q01, q99 = _vector(entry, "q01", where, dim), _vector(entry, "q99", where, dim)
+        if LEROBOT_FAN_Q99 in entry:
+            fan_q99 = _vector(entry, LEROBOT_FAN_Q99, where, dim)
+            written = lerobot_q99(q01, fan_q99, DEFAULT_EPS)
+            edited = [n for n, a, b in zip(key_names, q99, written) if a != b]
+            if edited:
+                raise StatsFileError(f"{where}.q99: differs from what fan_ros exports for its q01 and {LEROBOT_FAN_Q99} in "
+                                     f"{edited} (edited after export?); export the frozen file again")
+            q99 = fan_q99
+            restored.append(peer)
+        else:
+            differs[key] = _lerobot_own_quantiles_note(peer, key_names, q01, q99)
         keys[key] = _key_stats(
-            where, key_names, _vector(entry, "q01", where, dim), _vector(entry, "q99", where, dim),
-            _vector(entry, "mean", where, dim), _vector(entry, "std", where, dim),
+            where, key_names, q01, q99, _vector(entry, "mean", where, dim), _vector(entry, "std", where, dim),
             _vector(entry, "min", where, dim), _vector(entry, "max", where, dim), count,
         )
-    return NormStats(keys["action"], keys["state"], protocol, {"imported_from": "lerobot", "source": source}, DEFAULT_EPS)
+    provenance: dict[str, Any] = {"imported_from": "lerobot", "source": source}
+    if restored:
+        provenance["q99_restored_from"] = [f"{peer}.{LEROBOT_FAN_Q99}" for peer in restored]
+    if differs:
+        provenance["differs_from_lerobot"] = differs  # `stats import` prints these
+    return NormStats(keys["action"], keys["state"], protocol, provenance, DEFAULT_EPS)
 
 
 def compare_assets(stats: NormStats, data: Any, fmt: str) -> list[str]:
@@ -150,7 +223,9 @@ def compare_assets(stats: NormStats, data: Any, fmt: str) -> list[str]:
             if field == "count":
                 continue  # bookkeeping, not a coordinate
             if field not in data[key]:
-                out.append(f"{key}.{field}: missing")
+                why = (" (LeRobot's dataset writer drops it when it rewrites meta/stats.json on save_episode: export "
+                       "again after recording)") if field == LEROBOT_FAN_Q99 else ""
+                out.append(f"{key}.{field}: missing{why}")
                 continue
             try:
                 theirs = np.asarray(data[key][field], dtype=np.float64).reshape(-1)

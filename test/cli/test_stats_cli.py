@@ -151,10 +151,13 @@ def test_export_lerobot_shape_and_round_trip(cal_json, tmp_path, fan_ros_cli):
     assert set(data) == {"observation.state", "action"}
     for peer, key in (("observation.state", original.state), ("action", original.action)):
         entry = data[peer]
-        assert set(entry) == {"min", "max", "mean", "std", "count", "q01", "q99"}
-        for field in ("min", "max", "mean", "std", "q01", "q99"):
+        assert set(entry) == {"min", "max", "mean", "std", "count", "q01", "q99", "fan_ros_q99"}
+        for field in ("min", "max", "mean", "std", "q01"):
             assert len(entry[field]) == 14
             assert entry[field] == [float(v) for v in getattr(key, field)]
+        assert entry["fan_ros_q99"] == [float(v) for v in key.q99]
+        # the q99 LeRobot reads: its q99 - q01 is FAN's width + eps (test/core/test_interop_lerobot.py)
+        np.testing.assert_allclose(np.subtract(entry["q99"], entry["q01"]), key.width + original.eps, rtol=0, atol=1e-15)
         assert entry["count"] == [key.count]
 
     back = tmp_path / "from_lerobot.json"

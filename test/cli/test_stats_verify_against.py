@@ -46,3 +46,36 @@ def test_lerobot_meta_stats_and_layouts(tmp_path):
     assert code == 1 and "action.q01: missing" in out
     code, _, err = run_fan_ros("stats", "verify", SAMPLE, "--against", tmp_path / "empty_nothing")
     assert code == 2 and "no such folder" in err
+
+
+def test_a_lerobot_dataset_round_trip_and_the_rewrite_after_recording(tmp_path):
+    """The README's LeRobot guide: the export copied into a dataset's meta/, verified and imported from the dataset
+    folder (its meta/stats.json) with the same fingerprint; after LeRobot's writer re-aggregated the file on
+    save_episode (fan_ros_q99 gone, the quantiles an envelope), verify names why and import says what differs."""
+    from fan_ros.core.stats_file import NormStats
+
+    export("lerobot", tmp_path / "export")
+    dataset = tmp_path / "dataset"
+    (dataset / "meta").mkdir(parents=True)
+    (dataset / "meta" / "stats.json").write_text((tmp_path / "export" / "stats.json").read_text())
+    code, out, err = run_fan_ros("stats", "verify", SAMPLE, "--against", dataset)
+    assert code == 0 and "holds exactly" in out, err
+    code, out, err = run_fan_ros("stats", "import", dataset, "-o", tmp_path / "back.json")
+    assert code == 0 and "meta/stats.json" in out and "note:" not in out, err
+    assert NormStats.load(tmp_path / "back.json").fingerprint == NormStats.load(SAMPLE).fingerprint
+
+    data = json.loads((dataset / "meta" / "stats.json").read_text())
+    for entry in data.values():  # what aggregate_stats keeps of it after one more episode
+        del entry["fan_ros_q99"]
+        entry["q99"] = [v + 0.01 for v in entry["q99"]]
+        entry["count"] = [entry["count"][0] + 100]
+    (dataset / "meta" / "stats.json").write_text(json.dumps(data))
+    code, out, _ = run_fan_ros("stats", "verify", SAMPLE, "--against", dataset)
+    assert code == 1 and "action.fan_ros_q99: missing (LeRobot's dataset writer drops it" in out
+    assert "action.q99[left_joint1]" in out
+    code, out, err = run_fan_ros("stats", "import", dataset, "-o", tmp_path / "lerobots.json", "--protocol", "dataset")
+    assert code == 0, err
+    assert out.count("note: ") == 2 and "LeRobot's own q01/q99 (no fan_ros_q99" in out and "differ by up to" in out
+    # a folder with none (or two) of the files is refused naming what it looked for
+    code, _, err = run_fan_ros("stats", "import", tmp_path / "export", "--format", "openpi", "-o", tmp_path / "x.json")
+    assert code == 2 and "norm_stats.json (openpi)" in err and "in openpi format" in err
