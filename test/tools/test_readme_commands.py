@@ -98,8 +98,9 @@ LEROBOT_TASKS = ["press the button", "stack the bowls"]
 
 
 def _write_lerobot_dataset(root: Path) -> None:
-    """A LeRobot v3.0 dataset as LeRobot writes one (meta/info.json, meta/tasks.parquet, data/chunk-000/
-    file-000.parquet): 50 episodes of 20 frames, 14-D action and observation.state named as our embodiment's."""
+    """A LeRobot v3.0 dataset as LeRobot writes one (meta/info.json, meta/stats.json, meta/tasks.parquet,
+    data/chunk-000/file-000.parquet): 50 episodes of 20 frames, 14-D action and observation.state named as our
+    embodiment's; its stats.json holds LeRobot's own statistics (min, max, mean, std, count, q01..q99)."""
     import json
 
     import pyarrow as pa
@@ -124,9 +125,15 @@ def _write_lerobot_dataset(root: Path) -> None:
     pq.write_table(pa.table({"task_index": pa.array(np.arange(len(LEROBOT_TASKS))),
                              "__index_level_0__": pa.array(LEROBOT_TASKS)}), root / "meta" / "tasks.parquet")
     (root / "data" / "chunk-000").mkdir(parents=True)
+    columns = {"action": rng.normal(0, 0.01, (n, 14)).astype(np.float32),
+               "observation.state": rng.normal(0, 0.3, (n, 14)).astype(np.float32)}
+    (root / "meta" / "stats.json").write_text(json.dumps({key: {
+        "min": x.min(0).tolist(), "max": x.max(0).tolist(), "mean": x.mean(0).tolist(), "std": x.std(0).tolist(),
+        "count": [n], **{f"q{q:02d}": np.quantile(x, q / 100, axis=0).tolist() for q in (1, 10, 50, 90, 99)}}
+        for key, x in columns.items()}))
     pq.write_table(pa.table({
-        "action": lists((rng.normal(0, 0.01, (n, 14))).astype(np.float32)),
-        "observation.state": lists((rng.normal(0, 0.3, (n, 14))).astype(np.float32)),
+        "action": lists(columns["action"]),
+        "observation.state": lists(columns["observation.state"]),
         "episode_index": pa.array(episode), "frame_index": pa.array(np.tile(np.arange(length), episodes)),
         "index": pa.array(np.arange(n)), "task_index": pa.array(episode % len(LEROBOT_TASKS)),
     }), root / "data" / "chunk-000" / "file-000.parquet")
@@ -212,6 +219,11 @@ def test_every_bash_block_of_the_readme_runs_in_a_fresh_copy(fresh_copy, ros_dom
     for produced in ("build/tour/my_calibration.json", "build/tour/recovered.mcap", "build/live/policy.mcap",
                      "build/policies/press_small/metadata.json", "build/live/joints.png", "build/live/front.gif"):
         assert (fresh_copy / produced).exists(), produced
+    # the LeRobot guide: the dataset's meta/stats.json gives back the frozen file
+    from fan_ros.core.stats_file import NormStats
+
+    frozen = NormStats.load(fresh_copy / "build" / "tour" / "my_calibration.json")
+    assert NormStats.load(fresh_copy / "build" / "tour" / "from_dataset.json").fingerprint == frozen.fingerprint
 
 
 def test_every_command_shown_but_not_run_parses(fresh_copy):
