@@ -9,6 +9,8 @@ arrays are read straight from the bytes. Any other message is decoded by rosbags
 re-serialization differs from the original bytes in anything but padding is never used: those messages all
 take the rosbags path. Alignment padding and trailing bytes, which carry no value
 (rmw_fastrtps leaves junk there), are ignored. Results are identical either way; only the speed differs.
+Measured (bench/fastdecode_vs_rosbags.py): 20-22x faster than rosbags on a list of payloads, 23-45x on whole
+MCAP chunks (decode_buffer); under 2x rosbags' time where no two messages share a layout.
 """
 
 from __future__ import annotations
@@ -112,11 +114,12 @@ class BatchDecoder:
         fixed = tuple((int(a), int(b)) for a, b in zip(edges[::2], edges[1::2]))  # runs of non-variable bytes
         return _Layout(template, fixed, fields, msg)
 
-    def _slow(self, data: bytes) -> DecodedGroup:
+    def _slow(self, data: bytes, index: np.ndarray) -> DecodedGroup:
+        """Message `index` (an array of one) decoded by rosbags."""
         msg = deserialize_cdr(self.store, data, self.typename)
         self.slow += 1
         arrays = {f: np.asarray(getattr(msg, f), dtype=np.float64)[None, :] for f in self.fields}
-        return DecodedGroup(np.zeros(0, dtype=np.int64), msg, arrays)
+        return DecodedGroup(index, msg, arrays)
 
     def decode(self, datas: Sequence[bytes]) -> list[DecodedGroup]:
         """Groups covering every message of the batch (each index exactly once)."""
@@ -157,7 +160,6 @@ class BatchDecoder:
         layouts = self._layouts.setdefault(int(length), [])
         rows = np.arange(len(members))
         while pending.size:
-            matched = False
             for layout in layouts:
                 if layout is None:
                     continue
@@ -182,16 +184,20 @@ class BatchDecoder:
                     groups.append(DecodedGroup(members[sel], layout.msg, arrays))
                     self.fast += len(sel)
                     rows, pending = rows[~ok], pending[~ok]
-                    matched = True
                 if not pending.size:
                     break
             if not pending.size:
                 break
-            if len(layouts) < MAX_LAYOUTS_PER_LENGTH and not matched:
+            # what is left matches none of the layouts
+            if len(layouts) < MAX_LAYOUTS_PER_LENGTH:
                 layouts.append(self._learn(data_of(pending[0])))
                 if layouts[-1] is not None:
                     continue
-            # rosbags for the first unmatched message; the rest get another chance at a layout
-            group = self._slow(data_of(pending[0]))
-            groups.append(dataclasses.replace(group, indices=pending[:1]))
-            rows, pending = rows[1:], pending[1:]
+                # rosbags for the message no layout can be learned from; the rest get another chance at one
+                groups.append(self._slow(data_of(pending[0]), pending[:1]))
+                rows, pending = rows[1:], pending[1:]
+                continue
+            # no more layouts for this length: rosbags for all the rest at once (comparing them again for each
+            # message, as this once did, made a batch without a shared layout quadratic: 100x rosbags at 4000)
+            groups.extend(self._slow(data_of(pending[k]), pending[k : k + 1]) for k in range(len(pending)))
+            break

@@ -11,6 +11,8 @@ from conftest import ROOT
 
 #: script -> (tiny arguments, a figure its output must show); {tmp} is a fresh folder.
 TINY = {
+    "fastdecode_vs_rosbags.py": (["--messages", "2000", "--shuffled", "200", "--repeats", "1", "--workdir", "{tmp}"],
+                                 "faster than rosbags"),
     "expert_noise.py": (["--tasks", "press_button", "--scales", "0.01", "--seeds", "2", "--jobs", "1"], "press_button"),
     "policy_loop.py": (["--ticks", "30"], "loop without it"),
     "serve_latency.py": (["-n", "5"], "ms"),
