@@ -46,6 +46,7 @@ __all__ = [
     "extract_samples",
     "iter_sample_chunks",
     "split_episodes",
+    "episode_slices",
 ]
 
 HYBRID_ACTION = "fan_ros_msgs/msg/HybridAction"
@@ -581,16 +582,19 @@ class _Extractor:
         return series.carry_time, series.carry_row
 
 
+def episode_slices(samples: BagSamples) -> list[tuple[int, int]]:
+    """(first, end) action indices of each episode: split at `fan/episode` markers, or the whole bag."""
+    bounds = [int(s) for s in samples.episode_starts if 0 < s < len(samples.actions)]
+    edges = [0, *bounds, len(samples.actions)]
+    return [(lo, hi) for lo, hi in zip(edges[:-1], edges[1:]) if hi > lo]
+
+
 def split_episodes(samples: BagSamples) -> Iterator[tuple[np.ndarray, np.ndarray]]:
     """(actions, states) per episode: split at `fan/episode` markers, or the whole bag as one episode.
 
     Each episode's states are those logged from its first action up to the next episode's first action.
     """
-    bounds = [int(s) for s in samples.episode_starts if 0 < s < len(samples.actions)]
-    edges = [0, *bounds, len(samples.actions)]
-    for lo, hi in zip(edges[:-1], edges[1:]):
-        if hi <= lo:
-            continue
+    for lo, hi in episode_slices(samples):
         t0 = samples.action_times[lo]
         t1 = samples.action_times[hi] if hi < len(samples.actions) else np.iinfo(np.int64).max
         in_episode = (samples.state_times >= t0) & (samples.state_times < t1)

@@ -19,12 +19,14 @@ normalization (choose the same on the robot; the robot refuses a server that say
   node    the robot normalizes the state and denormalizes the actions; this server applies no statistics
   server  the wire carries physical values; this server normalizes with --stats (the checkpoint's statistics)
 layout: the wire's conventions (config/openpi/<name>_layout.yaml or a path): 'fan' (default, FAN's own) or
-'aloha' (openpi's ALOHA signs and 0=open..1=closed gripper). A non-identity layout needs --stats in node mode too.
+'aloha_delta' (ALOHA's 0 = closed .. 1 = open gripper, FAN's delta joints). A non-identity layout needs --stats in
+node mode too. 'aloha' (absolute joint targets, openpi's own ALOHA servers) is refused: a fan_ros model predicts
+deltas. The metadata says fan_action_space 'delta'; the robot refuses a server whose action space differs.
 
 examples:
   fan_ros serve build/policies/press_button --port 8000
   fan_ros serve build/policies/press_button --normalization server --stats config/stats/sample_calibration.json \\
-      --layout aloha --host 0.0.0.0 --api-key "$(cat ~/.fan_ros_key)"
+      --layout aloha_delta --host 0.0.0.0 --api-key "$(cat ~/.fan_ros_key)"
   curl http://localhost:8000/healthz
 """)
     p.add_argument("checkpoint", metavar="CHECKPOINT", help="checkpoint folder (model.safetensors + metadata.json)")

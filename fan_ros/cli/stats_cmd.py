@@ -72,15 +72,18 @@ examples:
                         epilog="""\
 --against DIR: a training asset folder (openpi: DIR/norm_stats.json, LeRobot: DIR/stats.json or DIR/meta/stats.json)
 must hold exactly these statistics (every number, bit for bit, as `stats export` writes them); otherwise exit 1
-naming each differing key, field and dimension. Give the --layout the export used (default fan).
+naming each differing key, field and dimension. Give the --layout the export used (default fan), and for a
+layout other than fan the same --calibration and --action-horizon.
 
 examples:
   fan_ros stats verify config/stats/sample_calibration.json --against assets/pi05_piper/piper
-  fan_ros stats verify config/stats/sample_calibration.json --against assets/piper --layout aloha""")
+  fan_ros stats verify config/stats/sample_calibration.json --against assets/pi05_piper/piper --layout aloha \
+      --calibration bags/calibration/sample --action-horizon 50""")
     p.add_argument("stats", metavar="STATS.json")
     p.add_argument("--fingerprint", help="also require this fingerprint (e.g. from a checkpoint)")
     p.add_argument("--against", metavar="DIR", help="a training asset folder that must hold exactly these statistics")
     p.add_argument("--layout", default="fan", help="layout the assets are in (config/openpi/<name>_layout.yaml; default fan)")
+    _model_view_arguments(p)
     p.add_argument("--embodiment", default="piper_x_bimanual",
                    help="the robot whose dimensions the file must name, in its order (default piper_x_bimanual)")
     p.set_defaults(func=cmd_verify)
@@ -96,8 +99,9 @@ Both get DIR/fan_ros_norm_stats.json beside them, the frozen file with its finge
     p.add_argument("stats", metavar="STATS.json")
     p.add_argument("--format", choices=sorted(FORMATS), required=True)
     p.add_argument("-o", "--output", required=True, metavar="DIR")
-    p.add_argument("--layout", default="fan", help="write the statistics in a peer layout (e.g. aloha: the exact image of the "
-                   "frozen numbers under its joint signs and gripper map); default fan, FAN's own")
+    p.add_argument("--layout", default="fan", help="openpi: the layout the model is trained in (config/openpi/<name>_layout.yaml:"
+                   " fan, aloha, aloha_delta); default fan, FAN's own numbers (the frozen file as it is)")
+    _model_view_arguments(p)
     p.set_defaults(func=cmd_export)
 
     p = ssub.add_parser("import", help="turn an openpi norm_stats.json or LeRobot stats.json into a stats file",
@@ -133,6 +137,38 @@ example:
     p.add_argument("--seed", type=int, default=0, help="seed of the replay-buffer episode choice (ANS-IV)")
     p.add_argument("--embodiment", default="piper_x_bimanual")
     p.set_defaults(func=cmd_protocols)
+
+
+def _model_view_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--calibration", nargs="+", metavar="BAG_OR_DIR",
+                   help="layouts other than fan: the calibration bags the file was frozen from; openpi's statistics are "
+                   "those of these samples after the layout's openpi transforms (checked to give back the frozen file)")
+    p.add_argument("--action-horizon", type=int, metavar="H",
+                   help="layouts with openpi's use_delta_joint_actions: the model config's action_horizon (50 for "
+                   "pi0 and pi0.5), the length of the chunks whose steps are deltas to the chunk's first state")
+
+
+def _assets_statistics(args: argparse.Namespace, stats: NormStats, layout) -> NormStats:
+    """The statistics a training asset in `layout` holds: the frozen file where the model sees FAN's numbers,
+    else those of the calibration samples as openpi's transforms make them (bagio.openpi_stats)."""
+    if layout.model_sees_fan_values:
+        return stats
+    what = (f"--layout {layout.name}: openpi's model does not see FAN's numbers (action_space {layout.action_space}, "
+            f"adapt_to_pi {layout.openpi.adapt_to_pi}, use_delta_joint_actions {layout.openpi.use_delta_joint_actions})")
+    if getattr(args, "format", "openpi") != "openpi":
+        raise ConfigurationError(f"{what}; its statistics describe openpi's transforms: export LeRobot stats in the fan layout")
+    if not args.calibration:
+        raise ConfigurationError(f"{what}, so its statistics are computed from the calibration samples: pass "
+                                 "--calibration with the bags the file was frozen from")
+    horizon = args.action_horizon
+    if layout.openpi.use_delta_joint_actions and horizon is None:
+        raise ConfigurationError(f"{what}: its action samples are chunk steps relative to the chunk's first state; "
+                                 "pass --action-horizon (the model config's action_horizon, 50 for pi0 and pi0.5)")
+    if horizon is not None and horizon < 1:
+        raise ConfigurationError(f"--action-horizon must be a positive number of steps, got {horizon}")
+    from ..bagio.openpi_stats import openpi_model_stats
+
+    return openpi_model_stats(stats, layout, args.calibration, load_embodiment(getattr(args, "embodiment", "piper_x_bimanual")), horizon or 1)
 
 
 def _table(stats: NormStats) -> str:
@@ -238,14 +274,16 @@ def cmd_verify(args: argparse.Namespace) -> int:
         target, fmt = _asset_file(Path(args.against))
         data = read_json(target, StatsFileError)
         layout = load_layout(args.layout)
-        differences = compare_assets(layout.peer_stats(stats), data, fmt)
+        expected = _assets_statistics(args, stats, layout)
+        differences = compare_assets(expected, data, fmt)
         if differences:
             print(f"{target}: does NOT hold the frozen statistics {stats.fingerprint} (layout {layout.name}); "
                   f"{len(differences)} difference(s):")
             for line in differences:
                 print(f"  {line}")
             return 1
-        print(f"{target}: holds exactly the frozen statistics {stats.fingerprint} ({fmt} format, layout {layout.name})")
+        seen = "" if expected is stats else ": its calibration samples as openpi's model sees them"
+        print(f"{target}: holds exactly the frozen statistics {stats.fingerprint} ({fmt} format, layout {layout.name}{seen})")
     return 0
 
 
@@ -270,12 +308,13 @@ def cmd_export(args: argparse.Namespace) -> int:
     out = Path(args.output)
     if out.exists() and not out.is_dir():
         raise StatsFileError(f"{out}: exists and is not a folder; export into a new or empty folder")
-    peer = layout.peer_stats(stats)
+    peer = _assets_statistics(args, stats, layout)
     data = to_openpi(peer) if args.format == "openpi" else to_lerobot(peer)
     target, sidecar = out / FORMATS[args.format], out / SIDECAR
     files = {target: json.dumps(data, indent=2) + "\n", sidecar: stats.dumps()}
-    if not layout.is_identity:
-        files[out / "fan_ros_layout.json"] = json.dumps(layout.to_json(), indent=2) + "\n"
+    if peer is not stats:  # how these numbers were made from the frozen ones
+        described = {**layout.to_json(), "fingerprint": layout.fingerprint, "statistics": dict(peer.provenance)}
+        files[out / "fan_ros_layout.json"] = json.dumps(described, indent=2) + "\n"
     # check everything first: an existing export of other statistics (or another layout) is never touched
     if sidecar.exists():
         existing = NormStats.load(sidecar)
@@ -294,6 +333,9 @@ def cmd_export(args: argparse.Namespace) -> int:
     except OSError as exc:
         raise StatsFileError(f"{out}: cannot write the export ({exc.strerror or exc}: {exc.filename or out})") from exc
     print(f"wrote {target} and {sidecar} ({stats.fingerprint}, layout {layout.name})")
+    if args.format == "openpi":  # what the robot checks in the server's metadata (TrainConfig.policy_metadata)
+        print("policy_metadata: " + json.dumps({"fan_stats_fingerprint": stats.fingerprint, "fan_action_space": layout.action_space,
+                                                "fan_layout": layout.name, "fan_layout_fingerprint": layout.fingerprint}))
     return 0
 
 

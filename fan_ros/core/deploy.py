@@ -78,6 +78,12 @@ class ActionPipeline:
     def normalize_state(self, state: np.ndarray) -> np.ndarray:
         return self.state_normalizer.normalize(self.embodiment.check_vector(state, "state"))
 
+    def normalize_targets(self, targets: np.ndarray, measured: np.ndarray) -> np.ndarray:
+        """Absolute joint targets and gripper openings (one step of an absolute-action server's chunk) as the
+        normalized hybrid action that reaches them from `measured`, the state of the tick the step runs on."""
+        targets = self.embodiment.check_vector(targets, "joint targets")
+        return self.action_normalizer.normalize(self.embodiment.hybrid_action(targets, measured))
+
     def command(self, normalized_action: np.ndarray, measured: np.ndarray) -> Command:
         """Turn one normalized 14-D policy output into safe targets; raises NonFiniteError (hold!) on NaN/Inf."""
         normalized_action = np.asarray(normalized_action, dtype=np.float64)

@@ -2,19 +2,25 @@
 
 Both sides order the 14 dims alike (`[left joint1..6, left gripper, right joint1..6, right gripper]`); what
 differs is convention, and every difference is explicit here, loaded from a config file
-(`config/openpi/*_layout.yaml`), never guessed:
+(`config/openpi/*_layout.yaml`), never guessed. A layout has two parts:
 
-- a sign per dimension (e.g. openpi's ALOHA flip mask `[1, -1, -1, 1, 1, 1]` per arm): joint positions and
-  joint *deltas* flip alike, since `s * (q + dq) - s * q = s * dq`;
-- the gripper: FAN uses the opening in metres (0 = closed, 0.07 = open on PiPER-X); a peer may use
-  `0 = open .. 1 = closed`. The map is affine and applies to absolute values, which the gripper dims are in
-  the state and in the hybrid action alike (the action's gripper is an absolute target);
+The wire (what the robot and the server exchange, and what a training dataset in this layout holds):
+- a sign per dimension (1 on every dim of the shipped layouts: standard ALOHA joints are measured like ours;
+  openpi flips joints 2 and 3 itself, inside its server, when `adapt_to_pi`);
+- the gripper: FAN uses the opening in metres (0 = closed, 0.07 = open on PiPER-X); ALOHA a normalized value,
+  0 = closed .. 1 = open. The map is affine and applies to absolute values, which the gripper dims are in the
+  state and in every action;
+- `action_space`: 'delta' (FAN's hybrid action: joint deltas to the state measured when each step runs, absolute
+  gripper) or 'absolute' (joint position targets, as ALOHA datasets and openpi's ALOHA servers hold them);
 - camera names: our camera namespaces -> the peer's image keys (cam_head -> cam_high, ...).
-
 So one per-dimension affine map `peer = scale * ours + offset` (offset 0 on joints) converts states and
-hybrid actions both ways, exactly invertible. `peer_stats` carries a frozen statistics file through the same
-map: percentiles (numpy's linear definition) commute with an increasing affine map and swap q01 <-> q99 under
-a decreasing one, so the peer-layout numbers are the exact image of the frozen ones, not new statistics.
+actions both ways, exactly invertible.
+
+The server's model view (`openpi`: the TrainConfig switches of LeRobotAlohaDataConfig, see
+core.openpi_transforms): what openpi does to the wire values before it normalizes them. Its statistics are
+those of the calibration samples carried through the wire map *and* these transforms (`model_samples`), which
+are not all per-dimension affine (the state gripper's angular map, chunk-relative deltas), so they are
+computed from samples, not mapped from q01/q99.
 """
 
 from __future__ import annotations
@@ -27,12 +33,15 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from .errors import DimensionError, LayoutError, MissingKeyError
+from .openpi_transforms import OpenpiAloha, chunk_indices
 from .statistics import KeyStats
 from .stats_file import NormStats
 
-__all__ = ["GripperMap", "PeerLayout", "LAYOUT_FORMAT"]
+__all__ = ["GripperMap", "PeerLayout", "LAYOUT_FORMAT", "ACTION_SPACES"]
 
-LAYOUT_FORMAT = "fan_ros/peer_layout@1"
+LAYOUT_FORMAT = "fan_ros/peer_layout@2"
+#: What the joint dims of an action mean on the wire (see the module docstring).
+ACTION_SPACES = ("delta", "absolute")
 
 
 @dataclass(frozen=True)
@@ -40,7 +49,7 @@ class GripperMap:
     """Gripper opening in metres <-> the peer's gripper value, affine on absolute values.
 
     kind 'identity': the peer uses metres too. kind 'linear': `open_m` maps to `open_value` and `closed_m`
-    to `closed_value` (openpi-style 0 = open .. 1 = closed: open_value 0, closed_value 1)."""
+    to `closed_value` (ALOHA's 0 = closed .. 1 = open: closed_m 0 -> 0, open_m 0.07 -> 1)."""
 
     kind: str = "identity"
     open_m: float = 0.07
@@ -101,6 +110,8 @@ class PeerLayout:
     gripper: GripperMap
     cameras: tuple[tuple[str, str], ...]  # (our camera namespace, peer image key)
     image_size: tuple[int, int] | None = None  # (height, width) the robot side resizes (with padding) to
+    action_space: str = "delta"  # one of ACTION_SPACES
+    openpi: OpenpiAloha = OpenpiAloha(adapt_to_pi=False, use_delta_joint_actions=False)
 
     def __post_init__(self) -> None:
         dim = len(self.names)
@@ -108,6 +119,12 @@ class PeerLayout:
         mask = np.asarray(self.gripper_mask, dtype=bool)
         if signs.shape != (dim,) or mask.shape != (dim,):
             raise DimensionError(f"layout {self.name}: signs and gripper_mask need {dim} entries, got {signs.shape}, {mask.shape}")
+        if self.action_space not in ACTION_SPACES:
+            raise LayoutError(f"layout {self.name}: action_space must be one of {ACTION_SPACES}, not {self.action_space!r}")
+        if self.action_space == "delta" and self.openpi.use_delta_joint_actions:
+            # openpi's DeltaActions takes the dataset's actions as absolute targets and subtracts the state
+            raise LayoutError(f"layout {self.name}: openpi.use_delta_joint_actions needs action_space 'absolute' "
+                              "(DeltaActions subtracts the state from absolute targets; these actions are deltas already)")
         scale = np.where(mask, self.gripper.scale, signs)
         offset = np.where(mask, self.gripper.offset, 0.0)
         for field, value in (("signs", signs), ("gripper_mask", mask), ("scale", scale), ("offset", offset)):
@@ -121,9 +138,13 @@ class PeerLayout:
         """Validate a layout config (see config/openpi/aloha_layout.yaml) for the embodiment's dims."""
         if not isinstance(data, Mapping):
             raise LayoutError(f"{source}: a layout must be a mapping")
+        if data.get("format") == "fan_ros/peer_layout@1":
+            raise LayoutError(f"{source}: format fan_ros/peer_layout@1 predates 'action_space' and 'openpi' (and its "
+                              "aloha gripper map was reversed); write a fan_ros/peer_layout@2 file (see "
+                              "config/openpi/aloha_layout.yaml)")
         if data.get("format") != LAYOUT_FORMAT:
             raise LayoutError(f"{source}: 'format' must be {LAYOUT_FORMAT!r}, not {data.get('format')!r}")
-        for key in ("name", "signs", "gripper", "cameras"):
+        for key in ("name", "signs", "gripper", "cameras", "action_space", "openpi"):
             if key not in data:
                 raise MissingKeyError(f"{source}: layout key '{key}' is missing")
         names = tuple(names)
@@ -149,9 +170,23 @@ class PeerLayout:
             if not (isinstance(size, Sequence) and len(size) == 2 and all(isinstance(v, int) and v > 0 for v in size)):
                 raise LayoutError(f"{source}: 'image_size' must be [height, width] (positive integers) or null, not {size!r}")
             size = (int(size[0]), int(size[1]))
-        return cls(str(data["name"]), names, np.asarray(signs, dtype=np.float64), mask,
-                   GripperMap.from_mapping(data["gripper"], source),
-                   tuple((str(k), str(v)) for k, v in cameras.items()), size)
+        if data["action_space"] not in ACTION_SPACES:
+            raise LayoutError(f"{source}: 'action_space' must be one of {ACTION_SPACES}, not {data['action_space']!r}")
+        openpi = data["openpi"]
+        switches = ("adapt_to_pi", "use_delta_joint_actions")
+        if not isinstance(openpi, Mapping) or set(openpi) != set(switches):
+            raise LayoutError(f"{source}: 'openpi' must give exactly {list(switches)} (openpi's LeRobotAlohaDataConfig "
+                              f"settings), got {openpi!r}")
+        bad = [k for k in switches if not isinstance(openpi[k], bool)]
+        if bad:
+            raise LayoutError(f"{source}: openpi.{bad[0]} must be true or false, not {openpi[bad[0]]!r}")
+        try:
+            return cls(str(data["name"]), names, np.asarray(signs, dtype=np.float64), mask,
+                       GripperMap.from_mapping(data["gripper"], source),
+                       tuple((str(k), str(v)) for k, v in cameras.items()), size, str(data["action_space"]),
+                       OpenpiAloha(**{k: openpi[k] for k in switches}))
+        except LayoutError as exc:
+            raise LayoutError(f"{source}: {exc}") from None
 
     @classmethod
     def identity(cls, names: Sequence[str], gripper_mask: np.ndarray, cameras: Mapping[str, str], name: str = "identity") -> "PeerLayout":
@@ -161,20 +196,29 @@ class PeerLayout:
     def to_json(self) -> dict[str, Any]:
         return {
             "format": LAYOUT_FORMAT, "name": self.name, "signs": [int(s) for s in self.signs],
-            "gripper": self.gripper.to_json(), "cameras": dict(self.cameras),
-            "image_size": list(self.image_size) if self.image_size else None,
+            "gripper": self.gripper.to_json(), "action_space": self.action_space,
+            "openpi": {"adapt_to_pi": self.openpi.adapt_to_pi,
+                       "use_delta_joint_actions": self.openpi.use_delta_joint_actions},
+            "cameras": dict(self.cameras), "image_size": list(self.image_size) if self.image_size else None,
         }
 
     @property
     def fingerprint(self) -> str:
-        """sha256 over what defines the conventions (signs, gripper map, camera keys), not the name."""
-        body = {k: v for k, v in self.to_json().items() if k in ("signs", "gripper", "cameras")}
+        """sha256 over what defines the conventions (signs, gripper map, action space, openpi's switches, camera
+        keys), not the name."""
+        body = {k: v for k, v in self.to_json().items() if k in ("signs", "gripper", "cameras", "action_space", "openpi")}
         body["dims"] = list(self.names)
         return "sha256:" + hashlib.sha256(json.dumps(body, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
 
     @property
     def is_identity(self) -> bool:
-        return bool(np.all(self.scale == 1.0) and np.all(self.offset == 0.0))
+        """The wire carries FAN's own numbers (no sign, no gripper map, FAN's hybrid actions)."""
+        return bool(np.all(self.scale == 1.0) and np.all(self.offset == 0.0)) and self.action_space == "delta"
+
+    @property
+    def model_sees_fan_values(self) -> bool:
+        """openpi's model sees exactly FAN's numbers, so the frozen file itself is its statistics."""
+        return self.is_identity and not self.openpi.adapt_to_pi
 
     # -- conversions ----------------------------------------------------------------------------------------
     def _check(self, values: Any, what: str) -> np.ndarray:
@@ -191,8 +235,45 @@ class PeerLayout:
         """The exact inverse of `to_peer`."""
         return (self._check(values, f"layout {self.name} peer input") - self.offset) / self.scale
 
+    def wire_actions(self, actions: Any, states: Any) -> np.ndarray:
+        """FAN hybrid actions (n, 14) with the state each was taken from (n, 14) -> this layout's wire actions
+        (absolute targets `state + delta` on the joints when the action space is 'absolute')."""
+        actions = self._check(actions, f"layout {self.name} actions")
+        if self.action_space == "absolute":
+            actions = np.where(self.gripper_mask, actions, self._check(states, f"layout {self.name} states") + actions)
+        return self.to_peer(actions)
+
+    def model_samples(self, states: Any, episodes: Sequence[tuple[Any, Any]], horizon: int) -> tuple[np.ndarray, np.ndarray]:
+        """What an openpi model trained in this layout sees of a calibration set, before Normalize.
+
+        `states` (m, 14): FAN state samples (those the frozen statistics were computed over); `episodes`: per
+        episode, (the state at each action (n, 14), the FAN hybrid actions (n, 14)), one training frame per
+        action. Returns (the states (m, 14), the action samples) through the wire map and openpi's transforms
+        (core.openpi_transforms). With `use_delta_joint_actions` a chunk step's value depends on its offset k
+        (`target[t + k] - state[t]`), so the samples are every frame's chunk of `horizon` steps (sum n*H, 14,
+        the last action repeated at an episode's end as LeRobot pads); otherwise a step's value is its frame's
+        own, and each frame counts once (sum n, 14), as in q(C): openpi's statistics script would count each H
+        times plus the end padding, a weighting of the frames, not another quantity."""
+        if not isinstance(horizon, int) or isinstance(horizon, bool) or horizon < 1:
+            raise LayoutError(f"layout {self.name}: the action horizon must be a positive integer, not {horizon!r}")
+        seen_states = self.openpi.state_in(self.to_peer(states))
+        chunks = []
+        for frame_states, actions in episodes:
+            frame_states = self._check(frame_states, f"layout {self.name} episode states")
+            wire = self.wire_actions(actions, frame_states)
+            if len(wire) != len(frame_states):
+                raise DimensionError(f"layout {self.name}: an episode has {len(wire)} actions but {len(frame_states)} states")
+            steps = horizon if self.openpi.use_delta_joint_actions else 1
+            chunk = wire[chunk_indices(len(wire), steps)]  # (n, steps, 14)
+            chunks.append(self.openpi.actions_in(chunk, self.to_peer(frame_states)).reshape(-1, len(self.names)))
+        if not chunks:
+            raise DimensionError(f"layout {self.name}: no episodes to take action samples from")
+        return seen_states, np.concatenate(chunks)
+
     def peer_key_stats(self, stats: KeyStats) -> KeyStats:
-        """A key's statistics carried through the map (q01/q99 and min/max swap where the scale is negative)."""
+        """A key's statistics carried through the wire map (q01/q99 and min/max swap where the scale is
+        negative): the wire's own encoding in normalization 'node' (core.wire), not what openpi normalizes with
+        (that is `model_samples`' statistics)."""
         if tuple(stats.names) != self.names:
             raise DimensionError(f"layout {self.name}: statistics dims {list(stats.names)} differ from the layout's {list(self.names)}")
         a, b = self.scale, self.offset
@@ -203,7 +284,9 @@ class PeerLayout:
                         np.abs(a) * stats.std, np.where(neg, mx, mn), np.where(neg, mn, mx), stats.count)
 
     def peer_stats(self, stats: NormStats) -> NormStats:
-        """The frozen statistics in the peer's conventions (the same file when the layout is the identity)."""
+        """The frozen statistics carried through the wire map (the same file when the layout is the identity)."""
+        if self.action_space != "delta":
+            raise LayoutError(f"layout {self.name}: absolute joint targets have no image of the frozen delta statistics")
         if self.is_identity:
             return stats
         return NormStats(self.peer_key_stats(stats.action), self.peer_key_stats(stats.state), stats.protocol,

@@ -1,14 +1,19 @@
 """What crosses the wire between the robot (policy node) and a policy server speaking openpi's protocol.
 
 The observation is openpi's ALOHA dict: `state` (14,), `images` {peer camera key: uint8 (3, H, W)}, `prompt`;
-the reply holds `actions` (H, 14). Both sides agree on two things, checked through the server's metadata:
+the reply holds `actions` (H, 14). Both sides agree on three things, checked through the server's metadata:
 - the layout (core.layout.PeerLayout): the wire is always in the peer's conventions;
+- the action space (`fan_action_space`, the layout's `action_space`): 'delta' replies are FAN's hybrid actions
+  (joint deltas to the state measured when each step runs); 'absolute' replies are joint position targets, as an
+  openpi ALOHA server sends them (its AbsoluteActions adds the state back), and the robot turns each into a
+  delta against the state it measures on the tick the step runs (`PolicyRuntime`). Reading one as the other is off by
+  the whole joint position, so a server that does not state it is refused;
 - who normalizes (`normalization`):
   * 'node': the robot normalizes the state and denormalizes the actions; the server's model sees and emits
     normalized values and the server applies no statistics (identity);
   * 'server': the wire carries physical values; the server normalizes with the frozen statistics.
-  In both modes the statistics are the frozen FAN file, carried into the peer layout (PeerLayout.peer_stats),
-  so a norm_stats.json exported with the same layout normalizes exactly like the node does.
+  'node' carries the frozen FAN file through the wire map (PeerLayout.peer_stats) and needs delta actions
+  (there are no frozen statistics of absolute targets); an openpi server normalizes itself ('server').
 
 `OpenpiCodec` is used by both ends, mirror-symmetric: the robot encodes observations and decodes actions,
 the server (`fan_ros serve`) decodes observations and encodes actions. Internally every chunk handed to the
@@ -37,14 +42,16 @@ METADATA_KEYS = {
     "normalization": "fan_normalization",
     "layout": "fan_layout",
     "layout_fingerprint": "fan_layout_fingerprint",
+    "action_space": "fan_action_space",
 }
 
 
 def check_server_metadata(metadata: Any, *, stats_fingerprint: str, normalization: str, layout: PeerLayout) -> str:
     """'' when a server with this metadata may drive the robot under these statistics, else why not.
 
-    The stats fingerprint is required (a server that does not say under which statistics its model acts is
-    refused); normalization and layout, when the server states them, must equal ours."""
+    The stats fingerprint and the action space are required (a server that does not say under which
+    statistics its model acts, or whether it replies deltas or absolute targets, is refused); normalization and
+    layout, when the server states them, must equal ours."""
     if not isinstance(metadata, Mapping):
         return f"server metadata is not a mapping ({type(metadata).__name__})"
     served = metadata.get(METADATA_KEYS["fingerprint"])
@@ -53,6 +60,16 @@ def check_server_metadata(metadata: Any, *, stats_fingerprint: str, normalizatio
                 "was trained under (openpi: set policy_metadata in the TrainConfig)")
     if served != stats_fingerprint:
         return f"server's model was trained under {served} but the statistics here are {stats_fingerprint}"
+    key = METADATA_KEYS["action_space"]
+    space = metadata.get(key)
+    if space is None:
+        return (f"server metadata has no '{key}': it does not say whether its actions are joint deltas or absolute "
+                f"targets (this node's layout '{layout.name}' expects action_space '{layout.action_space}'; openpi: set "
+                f"policy_metadata {{'{key}': ...}} in the TrainConfig)")
+    if space != layout.action_space:
+        return (f"server replies '{space}' joint actions ({key}) but this node's layout '{layout.name}' has "
+                f"action_space '{layout.action_space}' (parameter layout); reading one as the other is off by the "
+                "joint positions")
     mode = metadata.get(METADATA_KEYS["normalization"])
     if mode is not None and mode != normalization:
         return f"server normalizes in mode '{mode}' but this node is configured with normalization '{normalization}'"
@@ -78,12 +95,17 @@ class OpenpiCodec:
         if stats is None and not self.passthrough:
             raise ConfigurationError(f"statistics are needed for normalization '{normalization}' with layout '{layout.name}'")
         self.dim = len(layout.names)
+        self.absolute = layout.action_space == "absolute"
+        if self.absolute and normalization != "server":
+            raise ConfigurationError(f"layout '{layout.name}' replies absolute joint targets: it needs normalization "
+                                     "'server' (there are no frozen statistics of absolute targets to normalize them)")
         if stats is not None:
-            peer = layout.peer_stats(stats)
             self.fan_state = stats.normalizer("state", warn=False)
             self.fan_action = stats.normalizer("action", warn=False)
-            self.peer_state = peer.normalizer("state", warn=False)
-            self.peer_action = peer.normalizer("action", warn=False)
+            if normalization == "node":  # the wire's normalized encoding (never with absolute targets, above)
+                peer = layout.peer_stats(stats)
+                self.peer_state = peer.normalizer("state", warn=False)
+                self.peer_action = peer.normalizer("action", warn=False)
 
     @property
     def fingerprint(self) -> str | None:
@@ -112,7 +134,8 @@ class OpenpiCodec:
         return {"state": np.asarray(wire, dtype=np.float64), "images": out_images, "prompt": str(prompt)}
 
     def decode_actions(self, reply: Any) -> np.ndarray:
-        """The server's reply -> (H, 14) actions, FAN-normalized in FAN's layout (what the deploy pipeline takes)."""
+        """The server's reply -> (H, 14) actions in FAN's layout: FAN-normalized (what the deploy pipeline takes),
+        or with `absolute` the physical joint targets and gripper openings (made deltas tick by tick)."""
         if not isinstance(reply, Mapping) or "actions" not in reply:
             raise MissingKeyError(f"server reply has no 'actions' (keys: {sorted(reply) if isinstance(reply, Mapping) else type(reply).__name__})")
         actions = np.asarray(reply["actions"])
@@ -128,6 +151,8 @@ class OpenpiCodec:
         if self.passthrough:
             return actions
         physical = actions if self.normalization == "server" else self.peer_action.denormalize(actions)
+        if self.absolute:
+            return self.layout.from_peer(physical)
         return self.fan_action.normalize(self.layout.from_peer(physical))
 
     # -- server side ----------------------------------------------------------------------------------------
@@ -154,7 +179,11 @@ class OpenpiCodec:
         return out
 
     def encode_actions(self, normalized: np.ndarray) -> dict[str, Any]:
-        """A backend's (H, 14) FAN-normalized chunk -> the wire reply."""
+        """A backend's (H, 14) FAN-normalized chunk -> the wire reply (delta action spaces only: a fan_ros
+        model's joint deltas are to states measured later, which the server does not know)."""
+        if self.absolute:
+            raise ConfigurationError(f"layout '{self.layout.name}' replies absolute joint targets; a FAN chunk holds "
+                                     "deltas to the states measured when each step runs, unknown here")
         chunk = np.asarray(normalized, dtype=np.float64)
         if chunk.ndim != 2 or chunk.shape[1] != self.dim:
             raise DimensionError(f"policy output has shape {chunk.shape}; expected (H, {self.dim})")

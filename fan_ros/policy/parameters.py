@@ -20,7 +20,9 @@ POLICY_PARAMETERS = (
     Parameter("normalization", "", "openpi, required: node (this node normalizes, the server is identity) | server "
               "(physical values on the wire, the server normalizes with the frozen statistics)"),
     Parameter("layout", "fan", "openpi: wire conventions, config/openpi/<name>_layout.yaml or a path: fan (FAN's "
-              "own) | aloha (openpi's ALOHA joint signs, gripper 0=open..1=closed, camera keys)"),
+              "own) | aloha (openpi's ALOHA servers: gripper 0=closed..1=open, absolute joint targets) | aloha_delta "
+              "(ALOHA gripper, FAN's delta joints; fan_ros serve); its action_space must equal the server's "
+              "fan_action_space"),
     Parameter("prompt", "", "openpi: the prompt sent with every observation (fan_ros serve: the task name)"),
     Parameter("reconnect_min_s", 0.25, "openpi: first reconnect delay [s]; doubles per failed attempt", at_least=0.0),
     Parameter("reconnect_max_s", 5.0, "openpi: largest reconnect delay [s]", at_least=0.0),

@@ -5,8 +5,10 @@ same interface (`LocalPolicy`).
 The node's side of the interface, called from its control loop only:
     refusal()                      '' when the policy may act, else why it must not (the node holds)
     request(state, images, tick)   ask for a chunk for the observation of this tick; never blocks on the network
-    take()                         a chunk that arrived since (FAN-normalized (H, 14), tick of its observation)
+    take()                         a chunk that arrived since ((H, 14), tick of its observation): FAN-normalized,
+                                   or physical joint targets when `absolute_targets` (the layout's action_space)
     pending                        a request is in flight
+    absolute_targets               take() gives joint targets, made deltas against each tick's measured state
     status()                       values for the node's diagnostics
 
 `OpenpiConnection` owns one `openpi_client.websocket_client_policy.WebsocketClientPolicy` (whose frames it reads
@@ -255,6 +257,10 @@ class RemotePolicy:
     def __init__(self, url: str, layout: PeerLayout, normalization: str, *, prompt: str = "",
                  log: Callable[[str], None] | None = None, **connection: Any) -> None:
         self.layout = layout
+        self.absolute_targets = layout.action_space == "absolute"
+        if self.absolute_targets and normalization != "server":
+            raise PolicyError(f"layout '{layout.name}' has action_space 'absolute' (an openpi server replying joint "
+                              "targets): it needs normalization 'server'")
         self.normalization = normalization
         self.prompt = prompt
         self.codec: OpenpiCodec | None = None
@@ -348,6 +354,7 @@ class RemotePolicy:
             "server_connections": self.connection.connections, "server_failed_attempts": self.connection.failed_attempts,
             "server_fingerprint": self.server_fingerprint, "server_last_error": self.connection.last_error,
             "request_errors": self.errors, "normalization": self.normalization, "layout": self.layout.name,
+            "action_space": self.layout.action_space,
             "round_trip_ms_median": f"{np.median(rtt):.3f}", "round_trip_ms_p99": f"{np.percentile(rtt, 99):.3f}",
         }
 
@@ -360,6 +367,7 @@ class LocalPolicy:
 
     kind = "torch"
     pending = False
+    absolute_targets = False  # fan_ros models predict FAN's hybrid actions
 
     def __init__(self, backend: Any) -> None:
         self.backend = backend

@@ -199,6 +199,8 @@ class PolicyRuntime:
             return None
         normalized = self.chunk[self.chunk_step]
         self.chunk_step += 1
+        if self.runner.absolute_targets:  # a step of absolute targets: the delta from where the arm is now
+            normalized = self.pipeline.normalize_targets(normalized, measured)
         return normalized
 
     # -- reporting --------------------------------------------------------------------------------------------

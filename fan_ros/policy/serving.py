@@ -7,7 +7,9 @@ The protocol is openpi's (`openpi.serving.websocket_policy_server`, spoken by `o
 - an error is answered with the traceback as a text frame, then the connection is closed (1011);
 - `GET /healthz` answers 200 OK (a plain HTTP request, no websocket).
 The metadata carries what the robot checks before acting: `fan_stats_fingerprint` (the checkpoint's),
-`fan_normalization`, `fan_layout` and `fan_layout_fingerprint`, plus the action horizon and dims.
+`fan_action_space` ('delta': a fan_ros model predicts FAN's hybrid actions), `fan_normalization`, `fan_layout`
+and `fan_layout_fingerprint`, plus the action horizon and dims. A layout of absolute joint targets (aloha) is
+refused: a chunk's later steps are deltas to states measured later, which the server cannot know.
 
 The model runs through `make_backend("torch", checkpoint=...)`, unchanged: `ServedPolicy` converts the wire
 (peer layout; normalized or physical) to what the backend takes (FAN-normalized, FAN layout) and back with
@@ -43,6 +45,10 @@ class ServedPolicy:
                  embodiment: str = DEFAULT_EMBODIMENT) -> None:
         if normalization not in NORMALIZATION_MODES:
             raise PolicyError(f"normalization must be one of {NORMALIZATION_MODES}, not {normalization!r}")
+        if layout.action_space != "delta":
+            raise PolicyError(f"--layout {layout.name}: its action_space is '{layout.action_space}' (joint targets), but a "
+                              "fan_ros checkpoint predicts joint deltas to the state measured when each step runs, "
+                              "which only the robot knows; serve it with a delta layout (fan, aloha_delta)")
         self.backend = make_backend("torch", checkpoint=checkpoint)
         meta = self.backend.metadata
         # a model for another robot would be fed this robot's 14 dims (or fail on every request): refuse it here
@@ -67,6 +73,7 @@ class ServedPolicy:
             METADATA_KEYS["normalization"]: normalization,
             METADATA_KEYS["layout"]: layout.name,
             METADATA_KEYS["layout_fingerprint"]: layout.fingerprint,
+            METADATA_KEYS["action_space"]: layout.action_space,
             "server": "fan_ros serve",
             "protocol": meta.protocol,
             "tasks": list(meta.tasks),

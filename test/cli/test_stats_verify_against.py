@@ -32,11 +32,14 @@ def test_lerobot_meta_stats_and_layouts(tmp_path):
     export("lerobot", dataset / "meta")
     code, out, err = run_fan_ros("stats", "verify", SAMPLE, "--against", dataset)  # finds meta/stats.json
     assert code == 0 and "lerobot format" in out, err
-    # assets exported in the ALOHA layout hold the frozen statistics in that layout, not in FAN's
-    export("openpi", tmp_path / "aloha", "--layout", "aloha")
+    # assets exported in the ALOHA layout hold what openpi's model sees of the calibration set, not FAN's numbers
+    model_view = ("--calibration", ROOT / "bags" / "calibration" / "sample", "--action-horizon", "50")
+    export("openpi", tmp_path / "aloha", "--layout", "aloha", *model_view)
     assert (tmp_path / "aloha" / "fan_ros_layout.json").is_file()
-    code, out, _ = run_fan_ros("stats", "verify", SAMPLE, "--against", tmp_path / "aloha", "--layout", "aloha")
+    code, out, _ = run_fan_ros("stats", "verify", SAMPLE, "--against", tmp_path / "aloha", "--layout", "aloha", *model_view)
     assert code == 0, out
+    code, _, err = run_fan_ros("stats", "verify", SAMPLE, "--against", tmp_path / "aloha", "--layout", "aloha")
+    assert code == 2 and "pass --calibration" in err
     code, out, _ = run_fan_ros("stats", "verify", SAMPLE, "--against", tmp_path / "aloha")
     assert code == 1 and "actions.q01[left_joint2]" in out and "actions.q99[right_gripper]" in out
     data = json.loads((dataset / "meta" / "stats.json").read_text())

@@ -1,5 +1,6 @@
 """core.wire: the robot's and the server's ends of openpi's observation/action dicts are mirror images, in
-both normalization modes and under a non-identity layout; bad replies and observations are errors."""
+both normalization modes and under a non-identity layout; an absolute-target reply decodes to targets; bad
+replies, observations and server metadata are errors."""
 
 import numpy as np
 import pytest
@@ -25,7 +26,7 @@ def images(size=(8, 6)):
     return {cam: rng.integers(0, 256, size=(*size, 3), dtype=np.uint8) for cam in ("cam_head", "cam_front", "cam_left_wrist", "cam_right_wrist")}
 
 
-@pytest.mark.parametrize("layout_name", ["fan", "aloha"])
+@pytest.mark.parametrize("layout_name", ["fan", "aloha_delta"])
 @pytest.mark.parametrize("mode", ["node", "server"])
 def test_robot_and_server_ends_are_inverse(stats, embodiment, layout_name, mode):
     layout = load_layout(layout_name, embodiment)
@@ -61,13 +62,27 @@ def test_node_mode_with_fan_layout_passes_normalized_values_unchanged(stats, emb
     server_side = OpenpiCodec(None, load_layout("fan", embodiment), "node")  # no statistics needed there
     assert np.array_equal(server_side.decode_observation({"state": chunk[0]})["state"], chunk[0])
     with pytest.raises(ValueError, match="statistics are needed"):
-        OpenpiCodec(None, load_layout("aloha", embodiment), "node")
+        OpenpiCodec(None, load_layout("aloha_delta", embodiment), "node")
     with pytest.raises(ValueError, match="statistics are needed"):
         OpenpiCodec(None, load_layout("fan", embodiment), "server")
 
 
+def test_an_absolute_target_reply_decodes_to_the_targets_and_only_the_server_mode_takes_it(stats, embodiment):
+    """openpi's ALOHA server replies joint targets in ALOHA space: the robot gets them back in FAN's units (the
+    runtime makes each a delta on the tick it runs); a FAN chunk cannot be sent as targets, and there are no
+    frozen statistics of targets for the node to normalize them with."""
+    layout = load_layout("aloha", embodiment)
+    codec = OpenpiCodec(stats, layout, "server")
+    targets = np.random.default_rng(3).uniform(embodiment.lower_limits, embodiment.upper_limits, size=(3, 14))
+    assert np.allclose(codec.decode_actions({"actions": layout.to_peer(targets)}), targets, rtol=0, atol=1e-15)
+    with pytest.raises(ValueError, match="replies absolute joint targets"):
+        codec.encode_actions(np.zeros((2, 14)))
+    with pytest.raises(ValueError, match="needs normalization 'server'"):
+        OpenpiCodec(stats, layout, "node")
+
+
 def test_bad_replies_and_observations_are_named_errors(stats, embodiment):
-    codec = OpenpiCodec(stats, load_layout("aloha", embodiment), "server")
+    codec = OpenpiCodec(stats, load_layout("aloha_delta", embodiment), "server")
     with pytest.raises(MissingKeyError, match="no 'actions'"):
         codec.decode_actions({"action": np.zeros((2, 14))})
     with pytest.raises(DimensionError, match=r"shape \(2, 7\)"):
@@ -89,11 +104,16 @@ def test_bad_replies_and_observations_are_named_errors(stats, embodiment):
 def test_server_metadata_check(stats, embodiment):
     layout = load_layout("aloha", embodiment)
     good = {"fan_stats_fingerprint": stats.fingerprint, "fan_normalization": "server", "fan_layout": "aloha",
-            "fan_layout_fingerprint": layout.fingerprint}
+            "fan_layout_fingerprint": layout.fingerprint, "fan_action_space": "absolute"}
     check = lambda md, mode="server": check_server_metadata(md, stats_fingerprint=stats.fingerprint, normalization=mode, layout=layout)  # noqa: E731
     assert check(good) == ""
-    assert check({"fan_stats_fingerprint": stats.fingerprint}) == ""  # an openpi server need not state the rest
+    # an openpi server need not state the rest, but the statistics and the action space it must
+    assert check({"fan_stats_fingerprint": stats.fingerprint, "fan_action_space": "absolute"}) == ""
     assert "no 'fan_stats_fingerprint'" in check({})
+    missing = check({"fan_stats_fingerprint": stats.fingerprint})
+    assert "no 'fan_action_space'" in missing and "expects action_space 'absolute'" in missing
+    mismatch = check({**good, "fan_action_space": "delta"})
+    assert "replies 'delta' joint actions (fan_action_space)" in mismatch and "(parameter layout)" in mismatch
     assert "trained under sha256:other" in check({**good, "fan_stats_fingerprint": "sha256:other"})
     assert "mode 'server'" in check(good, mode="node")
     other = PeerLayout.identity(embodiment.names, embodiment.gripper_mask, dict(layout.cameras), "fan")

@@ -94,16 +94,24 @@ def test_server_normalization_with_the_aloha_layout_acts_and_a_mode_mismatch_is_
 
     probe.node.create_timer(0.05, frames)
     actions, diagnostics = subscribe_all(probe)
-    server = fan_serve(model, "--normalization", "server", "--stats", str(SAMPLE), "--layout", "aloha")
-    node_mode = fan_serve(model, "--normalization", "node", "--stats", str(SAMPLE), "--layout", "aloha")
+    server = fan_serve(model, "--normalization", "server", "--stats", str(SAMPLE), "--layout", "aloha_delta")
+    node_mode = fan_serve(model, "--normalization", "node", "--stats", str(SAMPLE), "--layout", "aloha_delta")
     refused = launch("fan_ros.nodes.policy", "-p", "backend:=openpi", "-p", f"server_url:={node_mode.url}",
-                     "-p", "normalization:=server", "-p", "layout:=aloha", "-p", "stats_source:=file", "-p", f"stats_file:={SAMPLE}",
+                     "-p", "normalization:=server", "-p", "layout:=aloha_delta", "-p", "stats_source:=file", "-p", f"stats_file:={SAMPLE}",
                      name="policy_mode_mismatch")
     status, _ = status_of(probe, diagnostics, lambda s: "normalizes in mode 'node'" in s.message, "a normalization refusal", timeout=60)
     assert status.level == b"\x02" and actions == []
     assert refused.stop() == 0, refused.output()
+    # openpi's own ALOHA layout expects absolute joint targets; this server says it replies deltas
+    refused = launch("fan_ros.nodes.policy", "-p", "backend:=openpi", "-p", f"server_url:={server.url}",
+                     "-p", "normalization:=server", "-p", "layout:=aloha", "-p", "stats_source:=file", "-p", f"stats_file:={SAMPLE}",
+                     name="policy_action_space_mismatch")
+    status, _ = status_of(probe, diagnostics, lambda s: "replies 'delta' joint actions (fan_action_space)" in s.message,
+                          "an action-space refusal", timeout=60)
+    assert status.level == b"\x02" and actions == []
+    assert refused.stop() == 0, refused.output()
     launch("fan_ros.nodes.policy", "-p", "backend:=openpi", "-p", f"server_url:={server.url}", "-p", "normalization:=server",
-           "-p", "layout:=aloha", "-p", "stats_source:=file", "-p", f"stats_file:={SAMPLE}")
+           "-p", "layout:=aloha_delta", "-p", "stats_source:=file", "-p", f"stats_file:={SAMPLE}")
     probe.spin_until(lambda: len(actions) >= 20, 60, "actions in server-normalization mode")
     assert {a.stats_fingerprint for a in actions} == {fingerprint}
     values = np.array([a.values for a in actions])

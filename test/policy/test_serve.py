@@ -51,11 +51,12 @@ def test_node_mode_serves_the_models_own_chunk(fan_serve, mlp, stats):
 def test_server_mode_with_the_aloha_layout_speaks_physical_peer_values(fan_serve, mlp, stats, embodiment):
     from fan_ros.config import load_layout
 
-    layout = load_layout("aloha", embodiment)
-    server = fan_serve(mlp, "--normalization", "server", "--stats", str(SAMPLE), "--layout", "aloha")
+    layout = load_layout("aloha_delta", embodiment)
+    server = fan_serve(mlp, "--normalization", "server", "--stats", str(SAMPLE), "--layout", "aloha_delta")
     client = WebsocketClientPolicy(host=server.url)
     meta = client.get_server_metadata()
-    assert (meta["fan_normalization"], meta["fan_layout"], meta["fan_layout_fingerprint"]) == ("server", "aloha", layout.fingerprint)
+    assert (meta["fan_normalization"], meta["fan_layout"], meta["fan_layout_fingerprint"], meta["fan_action_space"]) == (
+        "server", "aloha_delta", layout.fingerprint, "delta")
     physical = 0.5 * (embodiment.lower_limits + embodiment.upper_limits)
     reply = client.infer(observation(layout.to_peer(physical)))
     fan_chunk = local_chunk(mlp, stats.normalizer("state", warn=False).normalize(physical))
@@ -94,8 +95,11 @@ def test_refused_configurations(mlp, tmp_path, stats):
     assert code == 2 and "refusing to mix coordinate systems" in err and other.fingerprint in err
     code, _, err = run_fan_ros("serve", mlp, "--normalization", "server", "--port", "0")
     assert code == 2 and "needs --stats" in err
-    code, _, err = run_fan_ros("serve", mlp, "--layout", "aloha", "--port", "0")
+    code, _, err = run_fan_ros("serve", mlp, "--layout", "aloha_delta", "--port", "0")
     assert code == 2 and "needs --stats" in err
+    # openpi's own ALOHA layout replies joint targets, which a fan_ros model's deltas cannot be turned into
+    code, _, err = run_fan_ros("serve", mlp, "--normalization", "server", "--stats", SAMPLE, "--layout", "aloha", "--port", "0")
+    assert code == 2 and "action_space is 'absolute'" in err and "aloha_delta" in err
     code, _, err = run_fan_ros("serve", tmp_path / "nothing", "--port", "0")
     assert code == 2 and "metadata.json" in err
 
