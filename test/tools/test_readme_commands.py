@@ -217,7 +217,9 @@ def test_every_bash_block_of_the_readme_runs_in_a_fresh_copy(fresh_copy, ros_dom
         assert proc.returncode == 0, f"README block failed:\n{body}\n--- stdout\n{proc.stdout[-3000:]}\n--- stderr\n{proc.stderr[-3000:]}"
     # what the tour and the nodes promise to leave behind
     for produced in ("build/tour/my_calibration.json", "build/tour/recovered.mcap", "build/live/policy.mcap",
-                     "build/policies/press_small/metadata.json", "build/live/joints.png", "build/live/front.gif"):
+                     "build/policies/press_small/metadata.json", "build/live/joints.png", "build/live/front.gif",
+                     "build/tour/assets/pi05_piper/piper/norm_stats.json",  # the openpi guide's exports
+                     "build/tour/assets/pi05_piper_aloha/piper/fan_ros_layout.json"):
         assert (fresh_copy / produced).exists(), produced
     # the LeRobot guide: the dataset's meta/stats.json gives back the frozen file
     from fan_ros.core.stats_file import NormStats
