@@ -7,7 +7,7 @@ SHELL := /bin/bash
 PYTHON_VENV := .venv/bin/python
 PYTEST_ARGS ?=
 
-.PHONY: venv test demo bags bench bench-training clean distclean
+.PHONY: venv test demo bags bench bench-training mutants clean distclean
 
 venv:
 	@tools/bootstrap_venv.sh
@@ -35,6 +35,21 @@ bench: venv
 
 bench-training: venv
 	@for f in $(BENCH_TRAINING); do echo "== $$f"; $(PYTHON_VENV) "$$f"; done
+
+# Mutation testing of fan_ros/core and fan_ros/bagio (tools/mutants.py): mutmut, pinned in
+# requirements/mutation.txt and installed into .venv by this target only, runs in a copy of the working tree
+# (build/mutants/tree), never in the checkout; incremental and resumable. Prints the kill rate, writes
+# build/mutants/{summary.json,summary.md,survivors.txt}. MUTANTS_ARGS="--modules fan_ros/core/normalizer.py"
+# narrows it, "--fresh" starts over; MUTANTS_JOBS (default 1) and MUTANTS_NICE (default 10) set the load.
+MUTANTS_ARGS ?=
+mutants: venv
+	@stamp=.venv/.mutation-stamp; key=$$(cat requirements/mutation.txt requirements/python.txt | sha256sum); \
+	if [ ! -f $$stamp ] || [ "$$(cat $$stamp)" != "$$key" ]; then \
+	echo "make mutants: installing requirements/mutation.txt into .venv"; \
+	$(PYTHON_VENV) -m pip install -q --disable-pip-version-check -r requirements/mutation.txt \
+	-c requirements/python.txt 2> >(grep -v 'is ignored: it is neither a file nor a directory' >&2); \
+	echo "$$key" > $$stamp; fi; \
+	$(PYTHON_VENV) tools/mutants.py $(MUTANTS_ARGS)
 
 # Build products and caches; keeps .venv (use distclean to drop it too).
 clean:

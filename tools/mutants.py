@@ -1,0 +1,258 @@
+#!/usr/bin/env python3
+"""Mutation testing of fan_ros/core and fan_ros/bagio with mutmut (`make mutants`).
+
+mutmut rewrites the files it mutates, so it never runs in a developer's checkout: this script copies the
+working tree (tracked files plus untracked ones git does not ignore) into build/mutants/tree, writes the mutmut
+configuration there (tree/pyproject.toml; the repo itself has none) and runs `mutmut run` in that copy.
+mutmut keeps its results in build/mutants/tree/mutants/, so a second run is incremental: it re-tests only
+mutants of functions whose source changed, and survivors of functions that new or edited tests now cover.
+A run stopped part-way (Ctrl-C) resumes where it stopped. `--fresh` throws the results away first.
+
+Afterwards it prints a summary (mutants, killed, survived, timed out, no tests, kill rate, per module) and
+writes build/mutants/summary.json, build/mutants/summary.md and build/mutants/survivors.txt (every survivor
+with its diff). Kill rate = (killed + timed out) / (all mutants - skipped): a mutant that no selected test
+runs ("no tests") counts as not killed.
+
+Usage: tools/mutants.py [--modules GLOB ...] [--tests PATH ...] [--rev REV] [--max-children N] [--fresh] [--report-only]
+"""
+
+from __future__ import annotations
+
+import argparse
+import fnmatch
+import json
+import os
+import random
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from collections import Counter, defaultdict
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+OUT = ROOT / "build" / "mutants"
+TREE = OUT / "tree"
+
+#: What gets mutated: the two numpy/stdlib-and-bag-library layers every consumer builds on.
+DEFAULT_MODULES = ["fan_ros/core/*.py", "fan_ros/bagio/*.py"]
+#: The tests that exercise core and bagio in-process (mutmut maps each test to the functions it calls, in
+#: this process only: a test that reaches core only through a `fan_ros` subprocess kills nothing here).
+#: test/core and test/bagio are the suites of these two packages and take about 40 s; the others (calibration,
+#: teleop, the stats CLI) add little in-process coverage of core/bagio and much time per mutant (each runs
+#: every test that covers the mutated function), and test/nodes, test/policy, test/sim_bridge, test/hostile
+#: bring ROS graphs, torch and PyBullet, which are slow and not fork-safe under mutmut's forking runner.
+DEFAULT_TESTS = ["test/core", "test/bagio"]
+#: Tests about the source text itself, which mutmut's trampolines change (core then imports mutmut).
+DESELECT = ["test/core/test_core_imports_pure.py"]
+#: Never mutated: the public names and error classes (declarations, no behaviour to kill).
+DO_NOT_MUTATE = ["fan_ros/core/__init__.py", "fan_ros/core/errors.py", "fan_ros/bagio/errors.py"]
+#: Copied into the tree besides what mutmut copies itself (test/, setup.cfg, pyproject.toml).
+ALSO_COPY = ["config", "bags", "tools", "resource", "package.xml", "setup.py", "msg_specs", "pytest.ini"]
+
+
+def log(msg: str) -> None:
+    print(f"mutants: {msg}", flush=True)
+
+
+def working_tree_files(root: Path = ROOT) -> list[str]:
+    out = subprocess.run(["git", "ls-files", "-z", "--cached", "--others", "--exclude-standard"], cwd=root,
+                         check=True, capture_output=True).stdout.decode()
+    return sorted({p for p in out.split("\0") if p and (root / p).is_file()})
+
+
+def sync_tree(source: Path, files: list[str]) -> None:
+    """Make TREE a copy of `files` under `source`. A file is rewritten only when its content differs, so an
+    unchanged file keeps the mtime mutmut compares to decide whether its mutants must be regenerated; files
+    gone from the source go from the tree."""
+    keep = set(files)
+    copied = 0
+    for rel in files:
+        src, dst = source / rel, TREE / rel
+        data = src.read_bytes()
+        if dst.is_file() and dst.read_bytes() == data:
+            continue
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        dst.write_bytes(data)
+        shutil.copymode(src, dst)
+        copied += 1
+    removed = 0
+    for path in sorted(TREE.rglob("*"), reverse=True):
+        rel = path.relative_to(TREE).as_posix()
+        if rel.split("/")[0] in ("mutants", "pyproject.toml") or "__pycache__" in rel.split("/"):
+            continue
+        if path.is_file() and rel not in keep:
+            path.unlink()
+            removed += 1
+        elif path.is_dir() and not any(path.iterdir()):
+            path.rmdir()
+    log(f"tree {TREE.relative_to(ROOT)}: {copied} file(s) changed, {removed} removed, {len(files)} in all")
+
+
+def sync_from(rev: str | None) -> None:
+    """Copy the working tree (rev None) or the committed tree of `rev` into TREE."""
+    if rev is None:
+        sync_tree(ROOT, working_tree_files())
+        return
+    with tempfile.TemporaryDirectory(prefix="mutants-src-") as tmp:
+        archive = subprocess.run(["git", "archive", rev], cwd=ROOT, check=True, capture_output=True).stdout
+        subprocess.run(["tar", "-x", "-C", tmp], input=archive, check=True)
+        files = sorted(p.relative_to(tmp).as_posix() for p in Path(tmp).rglob("*") if p.is_file())
+        sync_tree(Path(tmp), files)
+
+
+def toml_list(items: list[str]) -> str:
+    return "[" + ", ".join(json.dumps(i) for i in items) + "]"
+
+
+def write_config(modules: list[str], tests: list[str]) -> None:
+    pytest_args = (["-q", "-p", "no:cacheprovider", "-p", "fan_ros_mutants_plugin"]
+                   + [f"--ignore={d}" for d in DESELECT])
+    text = "\n".join([
+        "# written by tools/mutants.py for `make mutants`; edit that script, not this copy",
+        "[tool.mutmut]",
+        # the whole package is copied (so every import resolves inside the tree), only `modules` is mutated
+        f"source_paths = {toml_list(['fan_ros', 'sim_bridge'])}",
+        f"only_mutate = {toml_list(modules)}",
+        f"do_not_mutate = {toml_list(DO_NOT_MUTATE)}",
+        f"also_copy = {toml_list(ALSO_COPY)}",
+        f"pytest_add_cli_args_test_selection = {toml_list(tests)}",
+        f"pytest_add_cli_args = {toml_list(pytest_args)}",
+        # the tree lies inside the checkout's git repository: git would answer for the checkout, not the copy
+        "use_git_change_detection = false",
+        "",
+    ])
+    path = TREE / "pyproject.toml"
+    if not path.is_file() or path.read_text() != text:
+        path.write_text(text)
+
+
+def make_sample_bags(env: dict[str, str]) -> Path:
+    """The sample bags, made once per run by the unmutated copy (see tools/fan_ros_mutants_plugin.py)."""
+    out = OUT / "sample_bags"
+    shutil.rmtree(out, ignore_errors=True)
+    subprocess.run([sys.executable, "tools/make_sample_bags.py", "-o", str(out)], cwd=TREE, check=True,
+                   env=dict(env, PYTHONPATH=str(TREE)), stdout=subprocess.DEVNULL)
+    return out
+
+
+def run_mutmut(max_children: int, env: dict[str, str]) -> int:
+    cmd = ["nice", "-n", os.environ.get("MUTANTS_NICE", "10"), sys.executable, "-m", "mutmut", "run",
+           "--max-children", str(max_children)]
+    log(f"running {' '.join(cmd[3:])} in {TREE.relative_to(ROOT)} (nice {cmd[2]}; "
+        f"ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']})")
+    return subprocess.run(cmd, cwd=TREE, env=env).returncode
+
+
+def report(started: float | None) -> dict:
+    """Read mutmut's results in the tree (in-process: its API is pinned with mutmut==3.10.0) and write them."""
+    os.chdir(TREE)
+    from mutmut.mutation.diff_apply import get_diff_for_mutant
+    from mutmut.mutation.data import SourceFileMutationData
+    from mutmut.stats import status_by_exit_code
+    from mutmut.utils.file_utils import walk_mutatable_files
+
+    per_module: dict[str, Counter] = defaultdict(Counter)
+    survivors: list[tuple[str, str, str]] = []
+    for path in walk_mutatable_files():
+        if not (Path("mutants") / (str(path) + ".meta")).exists():
+            continue
+        m = SourceFileMutationData(path=path)
+        m.load()
+        for name, code in m.exit_code_by_key.items():
+            status = status_by_exit_code[code]
+            per_module[str(path)][status] += 1
+            if status in ("survived", "no tests", "suspicious"):
+                survivors.append((str(path), name, status))
+    total = sum(per_module.values(), Counter())
+
+    def rate(c: Counter) -> float:
+        checked = sum(c.values()) - c["skipped"] - c["not checked"]
+        return 100.0 * (c["killed"] + c["timeout"]) / checked if checked else 0.0
+
+    summary = {
+        "tool": "mutmut " + _version(),
+        "mutants": sum(total.values()), "killed": total["killed"], "survived": total["survived"],
+        "timeout": total["timeout"], "no_tests": total["no tests"], "suspicious": total["suspicious"],
+        "skipped": total["skipped"], "not_checked": total["not checked"], "kill_rate_percent": round(rate(total), 1),
+        "wall_s": round(time.monotonic() - started) if started is not None else None,
+        "modules": {p: dict(c, kill_rate_percent=round(rate(c), 1)) for p, c in sorted(per_module.items())},
+    }
+    (OUT / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+
+    with open(OUT / "survivors.txt", "w", encoding="utf-8") as f:
+        f.write(f"# {len(survivors)} mutants not killed (survived, no tests, suspicious); "
+                f"`cd {TREE.relative_to(ROOT)} && ../../../.venv/bin/python -m mutmut show NAME` shows one\n")
+        for path, name, status in sorted(survivors):
+            try:
+                diff = get_diff_for_mutant(name, path=path)
+            except Exception as e:  # a diff we cannot render must not lose the rest of the list
+                diff = f"(no diff: {e})"
+            f.write(f"\n## {name}: {status}\n{diff}\n")
+
+    cols = ["killed", "survived", "timeout", "no tests", "suspicious"]
+    lines = ["| module | mutants | " + " | ".join(cols) + " | kill rate |", "|---" * (len(cols) + 3) + "|"]
+    for p, c in sorted(per_module.items()):
+        lines.append(f"| {p} | {sum(c.values())} | " + " | ".join(str(c[k]) for k in cols) + f" | {rate(c):.1f}% |")
+    lines.append(f"| **all** | {sum(total.values())} | " + " | ".join(str(total[k]) for k in cols)
+                 + f" | {rate(total):.1f}% |")
+    (OUT / "summary.md").write_text("\n".join(lines) + "\n")
+
+    print("\n".join(lines))
+    print(f"mutants: {summary['mutants']}  killed: {summary['killed']}  survived: {summary['survived']}  "
+          f"timed out: {summary['timeout']}  no tests: {summary['no_tests']}  suspicious: {summary['suspicious']}  "
+          f"kill rate: {summary['kill_rate_percent']}%")
+    log(f"survivors with diffs: {(OUT / 'survivors.txt').relative_to(ROOT)}; "
+        f"summary: {(OUT / 'summary.json').relative_to(ROOT)}, {(OUT / 'summary.md').relative_to(ROOT)}")
+    return summary
+
+
+def _version() -> str:
+    from importlib.metadata import version
+
+    return version("mutmut")
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--modules", nargs="+", default=DEFAULT_MODULES, help="globs of files to mutate (repo paths)")
+    ap.add_argument("--tests", nargs="+", default=DEFAULT_TESTS, help="test files or folders to run")
+    ap.add_argument("--max-children", type=int, default=int(os.environ.get("MUTANTS_JOBS", "1")))
+    ap.add_argument("--fresh", action="store_true", help="drop earlier results and start over")
+    ap.add_argument("--rev", help="mutate this commit's tree (e.g. HEAD) instead of the working tree, so that "
+                                  "uncommitted edits in the checkout stay out of the run")
+    ap.add_argument("--report-only", action="store_true", help="only summarise the results already there")
+    args = ap.parse_args()
+    for m in args.modules:
+        if not any(fnmatch.fnmatch(p, m) for p in working_tree_files()):
+            ap.error(f"--modules {m}: matches no file of the checkout")
+
+    if not args.report_only:
+        if args.fresh and TREE.exists():
+            shutil.rmtree(TREE)
+        TREE.mkdir(parents=True, exist_ok=True)
+        sync_from(args.rev)
+        # exists before mutmut starts: PYTHONPATH names it, and a path missing at startup is never searched
+        (TREE / "mutants").mkdir(exist_ok=True)
+        write_config(args.modules, args.tests)
+        env = dict(os.environ)
+        env.setdefault("ROS_DOMAIN_ID", str(random.randint(1, 100)))
+        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+        env["FAN_ROS_MUTANTS_SAMPLE_BAGS"] = str(make_sample_bags(env))
+        # subprocesses the tests start (`python tools/...`) import fan_ros from the mutated copy too; tools/
+        # holds the pytest plugin (both exist before mutmut starts, or Python would never search them)
+        env["PYTHONPATH"] = os.pathsep.join([str(TREE / "mutants"), str(TREE / "tools")])
+        started = time.monotonic()
+        rc = run_mutmut(args.max_children, env)
+        if rc != 0:
+            log(f"mutmut run exited {rc}; the results so far stay in {TREE.relative_to(ROOT)}/mutants")
+            return rc
+    else:
+        started = None
+    report(started)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
