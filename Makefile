@@ -6,8 +6,11 @@ SHELL := /bin/bash
 
 PYTHON_VENV := .venv/bin/python
 PYTEST_ARGS ?=
+# two worker processes, each running whole test files (module fixtures are built once); TEST_WORKERS=0 runs serially
+TEST_WORKERS ?= 2
+PYTEST_RUN = $(PYTHON_VENV) -m pytest test -q -n $(TEST_WORKERS) --dist loadfile
 
-.PHONY: venv test demo bags bench bench-training mutants clean distclean
+.PHONY: venv test test-fast demo bags bench bench-training mutants clean distclean
 
 venv:
 	@tools/bootstrap_venv.sh
@@ -16,7 +19,14 @@ venv:
 test: venv
 	@export ROS_DOMAIN_ID=$$(( RANDOM % 100 + 1 )) ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST; \
 	echo "make test: ROS_DOMAIN_ID=$$ROS_DOMAIN_ID ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST"; \
-	$(PYTHON_VENV) -m pytest test -q $(PYTEST_ARGS)
+	$(PYTEST_RUN) $(PYTEST_ARGS)
+
+# the same without the tests marked slow (the README walk-through, the quick study, ...): for the edit-test loop;
+# CI and `make test` run everything
+test-fast: venv
+	@export ROS_DOMAIN_ID=$$(( RANDOM % 100 + 1 )) ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST; \
+	echo "make test-fast: ROS_DOMAIN_ID=$$ROS_DOMAIN_ID ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST"; \
+	$(PYTEST_RUN) -m "not slow" $(PYTEST_ARGS)
 
 demo: venv
 	$(PYTHON_VENV) -m fan_ros.demo

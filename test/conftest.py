@@ -11,6 +11,13 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def pytest_collection_modifyitems(config, items):
+    """The slow files first (a stable sort: the order within each file is kept), so that the two workers of
+    `make test` start on the long files and share the short ones at the end, instead of one long file starting
+    last."""
+    items.sort(key=lambda item: item.get_closest_marker("slow") is None)
+
+
 @pytest.fixture(scope="session")
 def embodiment():
     from fan_ros.config import load_embodiment
@@ -154,7 +161,9 @@ _domains = itertools.count()
 # Plain `pytest` (not `make test`) sets neither: a base drawn per run keeps two runs on one machine apart, and
 # the localhost range is set here so that the test's own in-process nodes (the probe) keep to this machine as
 # well as the node processes it starts (rclpy reads it when a context is created).
-_BASE_DOMAIN = int(os.environ.get("ROS_DOMAIN_ID") or random.SystemRandom().randrange(100))
+# (pytest-xdist's workers share the run's id: they draw the same base and split its sequence, see ros_domain)
+_RUN_ID = os.environ.get("PYTEST_XDIST_TESTRUNUID")
+_BASE_DOMAIN = int(os.environ.get("ROS_DOMAIN_ID") or (int(_RUN_ID, 16) % 100 if _RUN_ID else random.SystemRandom().randrange(100)))
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 
@@ -162,10 +171,17 @@ def _base_domain() -> int:
     return _BASE_DOMAIN
 
 
+#: under pytest-xdist (`make test` runs two workers) each worker takes every n-th domain of the run's sequence
+_WORKER = int(os.environ.get("PYTEST_XDIST_WORKER", "gw0")[2:] or 0)
+_WORKERS = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+
+
 @pytest.fixture
 def ros_domain() -> int:
-    """A ROS_DOMAIN_ID of this test alone (1..100), derived from the run's own so parallel runs differ too."""
-    return (_base_domain() + 7 * next(_domains)) % 100 + 1
+    """A ROS_DOMAIN_ID of this test alone (1..100), derived from the run's own so parallel runs differ too: the
+    k-th test of worker w gets the (k * workers + w)-th of the run's sequence, so two workers never share one
+    while fewer than 100 tests run at once."""
+    return (_base_domain() + 7 * (next(_domains) * _WORKERS + _WORKER)) % 100 + 1
 
 
 def ros_env(domain: int, **extra: str) -> dict[str, str]:

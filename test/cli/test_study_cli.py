@@ -10,6 +10,8 @@ import pytest
 from fan_ros.core import metrics
 from fan_ros.core.protocols import Protocol
 
+pytestmark = pytest.mark.slow  # (make test-fast skips it; make test and CI run it)
+
 PROTOCOLS = [p.value for p in Protocol]
 
 

@@ -16,6 +16,8 @@ import pytest
 
 from conftest import ROOT, interrupt_fan_ros, run_fan_ros
 
+pytestmark = pytest.mark.slow  # (make test-fast skips it; make test and CI run it)
+
 TINY = ["--streams", "A=press_button,push_box", "--protocols", "FAN", "ANS-I", "--seeds", "0", "--demos", "4",
         "--rollouts", "2", "--rollouts-other", "1", "--steps", "40", "--hidden", "32", "--layers", "1", "--jobs", "1",
         "--pretrain-episodes", "2", "--pretrain-steps", "40"]

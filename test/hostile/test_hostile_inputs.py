@@ -35,6 +35,8 @@ import pytest
 from conftest import ROOT, ServeProcess
 from fan_ros.cli.main import main as fan_ros_main
 
+pytestmark = pytest.mark.slow  # (make test-fast skips it; make test and CI run it)
+
 SAMPLE = ROOT / "config" / "stats" / "sample_calibration.json"
 CAL_BAG = ROOT / "bags" / "calibration" / "sample" / "trajectory_00.mcap"
 TASK_BAG = ROOT / "bags" / "tasks" / "press_button.mcap"

@@ -4,9 +4,12 @@ under other statistics is refused, a killed server makes the node hold and recon
 
 
 import numpy as np
+import pytest
 
 from conftest import make_mlp_checkpoint
 from test_policy import SAMPLE, diagnostics_of, subscribe_all
+
+pytestmark = pytest.mark.slow  # (make test-fast skips it; make test and CI run it)
 
 
 def status_of(probe, diagnostics, predicate, what, timeout=30):

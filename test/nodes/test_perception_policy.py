@@ -11,6 +11,8 @@ import pytest
 from conftest import ROOT, run_fan_ros
 from test_policy import SAMPLE, diagnostics_of
 
+pytestmark = pytest.mark.slow  # (make test-fast skips it; make test and CI run it)
+
 PERCEPTION = ["perception/button/pose", "left/tcp_pose", "right/tcp_pose"]
 
 

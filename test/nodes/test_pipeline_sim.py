@@ -1,8 +1,11 @@
 """The deployed pipeline on the simulated robot: sim_bridge + stats_server + policy as separate processes."""
 
 import numpy as np
+import pytest
 
 from test_policy import SAMPLE, diagnostics_of
+
+pytestmark = pytest.mark.slow  # (make test-fast skips it; make test and CI run it)
 
 
 def launch_pipeline(launch, checkpoint, camera_size: int, camera_rate_hz: float) -> None:

@@ -24,6 +24,8 @@ import pytest
 
 from conftest import ROOT, ros_env
 
+pytestmark = pytest.mark.slow  # (make test-fast skips it; make test and CI run it)
+
 BLOCK = re.compile(r"(<!-- readme-test: (?P<mark>[a-z]+) -->\n)?```(?P<lang>[a-z]+)\n(?P<body>.*?)```", re.S)
 PLACEHOLDER = re.compile(r"<[A-Za-z_][A-Za-z0-9_. ]*>")
 
