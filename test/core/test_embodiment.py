@@ -70,3 +70,62 @@ def test_within_limits_clamps_both_ends_per_dimension_and_keeps_what_is_inside()
     assert np.array_equal(e.within_limits(mixed), np.where(np.arange(e.dim) % 2 == 0, e.lower_limits, e.upper_limits))
     batch = e.within_limits(np.stack([low, inside, high]))
     assert np.array_equal(batch, np.stack([e.lower_limits, inside, e.upper_limits]))
+
+
+# -- behaviour the mutation run (make mutants) found untested ---------------------------------------------------
+
+
+def test_by_name_reorders_the_last_axis_by_name_and_names_what_is_wrong():
+    from fan_ros.core.embodiment import by_name
+
+    names, order = ["b", "c", "a"], ["a", "b", "c"]
+    row = by_name(names, [2, 3, 1], order, "msg")  # integers in, float64 out
+    assert row.dtype == np.float64
+    np.testing.assert_array_equal(row, [1.0, 2.0, 3.0])
+    np.testing.assert_array_equal(by_name(names, [[2, 3, 1], [20, 30, 10]], order, "msg"), [[1, 2, 3], [10, 20, 30]])
+    np.testing.assert_array_equal(by_name(names, [2, 3, 1], ["c", "a"], "msg"), [3.0, 1.0])  # a subset, in order
+    with pytest.raises(DimensionError, match=r"^msg: 3 names but 2 values$"):
+        by_name(names, [1, 2], order, "msg")
+    with pytest.raises(DimensionError, match=r"^msg: 3 names but 0 values$"):
+        by_name(names, 5.0, order, "msg")
+    with pytest.raises(MissingKeyError, match=r"msg: dimension\(s\) \['d'\] missing \(message has \['b', 'c', 'a'\]\)"):
+        by_name(names, [2, 3, 1], ["a", "d"], "msg")
+
+
+def test_check_names_says_exactly_what_differs():
+    e = load_embodiment()
+    head = "bag: names do not match embodiment piper_x_bimanual"
+    cases = {
+        tuple(reversed(e.names)): head + "; same names in another order",
+        e.names[:-1]: head + "; missing ['right_gripper']",
+        e.names + ("extra",): head + "; unexpected ['extra']",
+        e.names[:-1] + ("extra",): head + "; missing ['right_gripper']; unexpected ['extra']",
+    }
+    for names, message in cases.items():
+        with pytest.raises(DimensionError) as info:
+            e.check_names(names, "bag")
+        assert str(info.value) == message
+
+
+def test_lookups_vectors_and_errors_name_their_subject():
+    e = load_embodiment()
+    assert e.index("right_gripper") == 13 and e.index("left_joint1") == 0
+    assert e.arm_slice("right") == slice(7, 14)
+    with pytest.raises(MissingKeyError, match=r"'middle' is not an arm of embodiment piper_x_bimanual \(left, right\)"):
+        e.arm_slice("middle")
+    with pytest.raises(MissingKeyError, match=r"\(left_joint1, left_joint2, .*, right_gripper\)"):
+        e.index("middle_joint")
+    ints = np.zeros(14, dtype=np.int64)
+    assert e.check_vector(ints, "v").dtype == np.float64
+    good, bad = np.zeros(14), np.zeros(13)
+    calls = {
+        "action": lambda: e.joint_targets(bad, good),
+        "measured state": lambda: e.joint_targets(good, bad),
+        "command": lambda: e.hybrid_action(bad, good),
+        "measured state ": lambda: e.hybrid_action(good, bad),
+        "action  ": lambda: e.clamp_single_arm(bad),
+        "joint positions": lambda: e.within_limits(bad),
+    }
+    for what, call in calls.items():
+        with pytest.raises(DimensionError, match=rf"^{what.strip()}: expected shape \(\.\.\., 14\), got \(13,\)$"):
+            call()
