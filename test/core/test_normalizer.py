@@ -99,3 +99,77 @@ def test_invalid_parameters():
         QuantileNormalizer(NAMES, np.zeros(14), np.ones(14), eps=0.0)
     with pytest.raises(NonFiniteError):
         QuantileNormalizer(NAMES, np.full(14, np.nan), np.ones(14))
+
+
+# -- behaviour the mutation run (make mutants) found untested ---------------------------------------------------
+
+
+def test_normalize_mapping_matches_values_by_name_whatever_their_order():
+    n = QuantileNormalizer(NAMES, np.arange(14.0), np.arange(14.0) + 2.0)
+    x = np.linspace(-3, 20, 14)
+    by_name = {name: int(v) if i % 2 else float(v) for i, (name, v) in reversed(list(enumerate(zip(NAMES, x))))}
+    expected = n.normalize(np.array([by_name[name] for name in NAMES], dtype=np.float64))
+    np.testing.assert_array_equal(n.normalize_mapping(by_name), expected)
+    assert n.normalize_mapping(by_name).dtype == np.float64
+
+
+def test_from_stats_keeps_the_eps_it_is_given_and_warns_at_the_caller():
+    q01, q99 = np.zeros(14), np.ones(14)
+    stats = KeyStats(NAMES, q01, q99, np.zeros(14), np.zeros(14), q01, q99, 10)
+    n = QuantileNormalizer.from_stats(stats, eps=1e-3)
+    assert n.eps == 1e-3
+    np.testing.assert_array_equal(n.normalize(np.ones(14)), 2.0 / (1.0 + 1e-3) - 1.0)
+    q99 = q99.copy()
+    q99[0] = 0.0
+    with pytest.warns(DegenerateDimensionWarning) as caught:
+        QuantileNormalizer.from_stats(KeyStats(NAMES, q01, q99, np.zeros(14), np.zeros(14), q01, q99, 10))
+    assert caught[0].filename == __file__  # stacklevel: the warning points at the code that asked for it
+
+
+def test_the_coordinate_system_is_a_read_only_float64_copy():
+    q01 = np.zeros(14, dtype=np.float32) + np.float32(0.1)
+    q99 = np.ones(14, dtype=np.float32)
+    n = QuantileNormalizer(list(NAMES), q01, q99)
+    assert n.names == NAMES
+    for field in (n.q01, n.q99):
+        assert field.dtype == np.float64 and not field.flags.writeable
+        with pytest.raises(ValueError, match="read-only"):
+            field[0] = 5.0
+    assert n.q01[0] == float(np.float32(0.1))  # the float32 value, exactly, in float64
+    q01[0] = 0.5  # the caller's array is not the normalizer's
+    assert n.q01[0] == float(np.float32(0.1))
+    ints = n.normalize(np.zeros(14, dtype=np.int64))
+    assert ints.dtype == np.float64 and ints[1] == 2.0 * (0 - n.q01[1]) / (n.q99[1] - n.q01[1] + n.eps) - 1.0
+
+
+def test_saturation_of_one_row_of_a_vector_and_of_nothing():
+    n = QuantileNormalizer(NAMES, np.zeros(14), np.ones(14))
+    one = np.zeros(14)
+    one[0] = 2.0
+    np.testing.assert_array_equal(n.saturation(one), np.eye(14)[0])
+    np.testing.assert_array_equal(n.saturation(one[None, :]), np.eye(14)[0])
+    empty = n.saturation(np.zeros((0, 14)))
+    assert empty.shape == (14,) and not empty.any()
+
+
+def test_errors_name_the_operation_the_dims_and_the_bad_dims_only():
+    n = QuantileNormalizer(NAMES, np.zeros(14), np.ones(14))
+    for call, what in ((n.normalize, "normalize input"), (n.denormalize, "denormalize input"),
+                       (n.saturation, "saturation input")):
+        with pytest.raises(DimensionError, match=rf"^{what}: expected shape \(\.\.\., 14\) for dims d0..d13, got \(13,\)$"):
+            call(np.zeros(13))
+        bad = np.zeros(14)
+        bad[9] = np.nan
+        with pytest.raises(NonFiniteError, match=rf"^{what}: non-finite value nan in dimension 'd9'$"):
+            call(bad)
+    for field in ("q01", "q99"):
+        args = {"q01": np.zeros(14), "q99": np.ones(14), field: np.zeros(13)}
+        with pytest.raises(DimensionError, match=rf"^normalizer {field}: expected shape \(14,\), got \(13,\)$"):
+            QuantileNormalizer(NAMES, args["q01"], args["q99"])
+        args[field] = np.full(14, np.inf)
+        with pytest.raises(NonFiniteError, match=rf"^normalizer {field}: non-finite value inf in dimension 'd0'$"):
+            QuantileNormalizer(NAMES, args["q01"], args["q99"])
+    q01, q99 = np.zeros(14), np.zeros(14)  # equal ends are allowed (a constant dim), only q01 > q99 is not
+    q01[1] = 1.0
+    with pytest.raises(DimensionError, match=r"^normalizer: q01 > q99 for \['d1'\]$"):
+        QuantileNormalizer(NAMES, q01, q99)
