@@ -136,3 +136,35 @@ def test_streaming_selection_stays_within_bounded_memory_and_exact(kind):
     assert stats.passes >= 3
     # the fixed part: the 14 x 65,536 selection histogram and its cumulative sum (7.3 MB each)
     assert peak < 18e6, f"peak {peak / 1e6:.1f} MB"
+
+
+# -- behaviour the mutation run (make mutants) found untested ---------------------------------------------------
+
+
+def test_expanded_narrows_too_and_refuses_a_factor_that_is_not_positive():
+    from fan_ros.core.errors import ConfigurationError
+
+    stats = compute_key_stats(heavy_tailed(1000), NAMES)
+    for factor in (0.5, 1.0):
+        scaled = stats.expanded(factor)
+        np.testing.assert_allclose(scaled.width, factor * stats.width, rtol=1e-12)
+        np.testing.assert_allclose(scaled.q01 + scaled.q99, stats.q01 + stats.q99, atol=1e-15)
+    for factor in (0.0, -2.5, float("nan")):
+        with pytest.raises(ConfigurationError, match=f"expansion factor must be positive, got {factor}"):
+            stats.expanded(factor)
+
+
+def test_streaming_selection_when_the_wanted_rank_lies_in_the_first_sub_bin():
+    """A bin too full to keep is split again; here both wanted ranks sit in the first of its sub-bins (a tight
+    cluster at the bottom of a range stretched by a few outliers), where nothing lies below them."""
+    rng = np.random.default_rng(3)
+    n = 200_000
+    data = np.column_stack([rng.uniform(0.0, 1e-3, n), rng.uniform(0.0, 1e-3, n)])
+    data[rng.choice(n, 10, replace=False), 0] = 1e6  # one selection bin is 15 wide: the cluster fills bin 0
+    data[rng.choice(n, 10, replace=False), 1] = -1e6  # and here the last one
+    chunks = [data[i:i + 10_000] for i in range(0, n, 10_000)]
+    stats = StreamingStats(["a", "b"], max_buffer_values=1000)
+    result = stats.compute(lambda: iter(chunks))
+    assert stats.passes >= 4  # histogram, at least one refinement, then the kept samples
+    np.testing.assert_array_equal(result.q01, np.quantile(data, 0.01, axis=0))
+    np.testing.assert_array_equal(result.q99, np.quantile(data, 0.99, axis=0))
