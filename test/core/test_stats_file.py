@@ -129,3 +129,38 @@ def test_files_from_before_content_hashes_still_load_with_the_same_fingerprint(t
     # the coordinate fingerprint's definition is unchanged: checkpoints, bags and exports made before still match
     assert old.fingerprint == data["fingerprint"] == "sha256:904f774be925b098d8b9985d6ff3c8846352ca060611268ea1bfd436757ed8e4"
     assert old.to_json()["content_hash"] == json.loads((ROOT / "config" / "stats" / "sample_calibration.json").read_text())["content_hash"]
+
+
+# -- behaviour the mutation run (make mutants) found untested ---------------------------------------------------
+
+
+def test_save_makes_missing_folders_and_names_a_file_in_the_way(tmp_path):
+    stats = make_stats(0)
+    path = stats.save(tmp_path / "config" / "stats" / "cal.json")
+    assert NormStats.load(path).fingerprint == stats.fingerprint
+    assert sorted(p.name for p in path.parent.iterdir()) == ["cal.json"]
+    (tmp_path / "plain").write_text("a file, not a folder")
+    with pytest.raises(StatsFileError) as info:
+        stats.save(tmp_path / "plain" / "sub" / "cal.json")
+    assert str(info.value) == f"{tmp_path / 'plain' / 'sub' / 'cal.json'}: cannot create it ({tmp_path / 'plain'} is a file, not a folder)"
+
+
+def test_loads_reads_what_dumps_writes_and_names_its_source():
+    stats = make_stats(0)
+    back = NormStats.loads(stats.dumps(), "fan/norm_stats")
+    assert back.fingerprint == stats.fingerprint and back.loaded_content_hash == stats.content_hash
+    assert back.to_json() == stats.to_json()
+    with pytest.raises(StatsFileError, match="^fan/norm_stats: "):
+        NormStats.loads("{not json", "fan/norm_stats")
+    with pytest.raises(StatsFileError, match="^<string>: "):
+        NormStats.loads("[]")
+
+
+def test_require_fingerprint_says_which_two_coordinate_systems_differ():
+    stats = make_stats(0)
+    other = make_stats(1).fingerprint
+    for expected, shown in ((other, other), ("", "<none>")):
+        with pytest.raises(FingerprintMismatchError) as info:
+            stats.require_fingerprint(expected, "checkpoint")
+        assert str(info.value) == (f"checkpoint was made under statistics {shown}, but these are {stats.fingerprint}: "
+                                   "refusing to mix coordinate systems")
