@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 
 from fan_ros.core import DimensionError, KeyStats, NonFiniteError, StreamingStats, compute_key_stats
+from fan_ros.core.errors import ConfigurationError
 from fan_ros.core.statistics import linear_quantile_ranks
 
 NAMES = [f"d{i}" for i in range(14)]
@@ -168,3 +169,57 @@ def test_streaming_selection_when_the_wanted_rank_lies_in_the_first_sub_bin():
     assert stats.passes >= 4  # histogram, at least one refinement, then the kept samples
     np.testing.assert_array_equal(result.q01, np.quantile(data, 0.01, axis=0))
     np.testing.assert_array_equal(result.q99, np.quantile(data, 0.99, axis=0))
+
+
+def test_the_buffer_counts_every_chunk_up_to_exactly_its_limit():
+    rng = np.random.default_rng(4)
+    chunks = [rng.normal(size=(10, 14)) for _ in range(8)]  # 140 values each, 1120 in all
+    data = np.concatenate(chunks)
+    for limit, overflowed in ((1120, False), (1119, True), (980, True)):
+        stats = StreamingStats(NAMES, max_buffer_values=limit)
+        for chunk in chunks:
+            stats.add(chunk)
+        assert stats.overflowed is overflowed, limit
+        result = stats.finish(lambda: iter(chunks))
+        assert (stats.passes > 1) is overflowed  # what did not fit is selected in further passes
+        np.testing.assert_array_equal(result.q01, np.quantile(data, 0.01, axis=0))
+        np.testing.assert_array_equal(result.q99, np.quantile(data, 0.99, axis=0))
+
+
+def test_selection_takes_exactly_two_more_passes_when_every_wanted_bin_fits():
+    rng = np.random.default_rng(6)
+    data = rng.uniform(-1.0, 1.0, size=(50_000, 2))  # about one sample per selection bin
+    chunks = [data[i:i + 5000] for i in range(0, len(data), 5000)]
+    stats = StreamingStats(["a", "b"], max_buffer_values=5000)
+    result = stats.compute(lambda: iter(chunks))
+    assert stats.overflowed and stats.passes == 3  # the moments, the histogram, the kept samples
+    np.testing.assert_array_equal(result.q99, np.quantile(data, 0.99, axis=0))
+
+
+def test_a_constant_dimension_streams_without_numpy_warnings():
+    import warnings
+
+    data = np.column_stack([np.full(20_000, 0.25), np.random.default_rng(1).normal(size=20_000)])
+    chunks = [data[i:i + 4000] for i in range(0, len(data), 4000)]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # e.g. "invalid value encountered in divide" from a zero span
+        result = StreamingStats(["c", "n"], max_buffer_values=1000).compute(lambda: iter(chunks))
+    assert result.q01[0] == result.q99[0] == 0.25
+
+
+def test_streaming_errors_name_what_is_being_computed():
+    acc = StreamingStats(NAMES, what="left arm bag")
+    with pytest.raises(DimensionError, match=r"^left arm bag: expected samples of shape \(n, 14\), got \(3, 13\)$"):
+        acc.add(np.zeros((3, 13)))
+    with pytest.raises(DimensionError, match="^left arm bag: no samples to compute statistics from$"):
+        acc.finish()
+    with pytest.raises(DimensionError, match="^samples: no samples"):
+        StreamingStats(NAMES).finish()
+    small = StreamingStats(NAMES, max_buffer_values=10, what="left arm bag")
+    small.add(np.zeros((5, 14)))
+    with pytest.raises(ConfigurationError, match="^left arm bag: 5 samples exceed the buffer; pass the source"):
+        small.finish()
+    changed = np.zeros((5, 14))
+    changed[2, 3] = np.nan  # a source that changed since pass 1
+    with pytest.raises(NonFiniteError, match="^left arm bag: 1 non-finite value.*sample 2 dimension 'd3'$"):
+        small.finish(lambda: iter([changed]))
