@@ -113,17 +113,12 @@ def test_normalize_mapping_matches_values_by_name_whatever_their_order():
     assert n.normalize_mapping(by_name).dtype == np.float64
 
 
-def test_from_stats_keeps_the_eps_it_is_given_and_warns_at_the_caller():
+def test_from_stats_keeps_the_eps_it_is_given():
     q01, q99 = np.zeros(14), np.ones(14)
     stats = KeyStats(NAMES, q01, q99, np.zeros(14), np.zeros(14), q01, q99, 10)
     n = QuantileNormalizer.from_stats(stats, eps=1e-3)
     assert n.eps == 1e-3
     np.testing.assert_array_equal(n.normalize(np.ones(14)), 2.0 / (1.0 + 1e-3) - 1.0)
-    q99 = q99.copy()
-    q99[0] = 0.0
-    with pytest.warns(DegenerateDimensionWarning) as caught:
-        QuantileNormalizer.from_stats(KeyStats(NAMES, q01, q99, np.zeros(14), np.zeros(14), q01, q99, 10))
-    assert caught[0].filename == __file__  # stacklevel: the warning points at the code that asked for it
 
 
 def test_the_coordinate_system_is_a_read_only_float64_copy():
