@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -9,6 +10,10 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+# torch in this process and in every process a test starts (they inherit it): one intra-op thread. The suite's
+# policies are small, and with the other core busy (a second test worker, a node process) a second thread made
+# training 10x slower (tools/make_demo_policy.py: 63 s with 2 threads, 6 s with 1, on the loaded 2-core machine)
+os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 
 def pytest_collection_modifyitems(config, items):
@@ -149,7 +154,6 @@ def fan_ros_cli():
 # -- ROS integration harness: real executables as separate processes, each test in its own ROS domain -----
 import itertools
 import math
-import os
 import random
 import time
 

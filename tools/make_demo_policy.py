@@ -38,6 +38,9 @@ def main(argv=None) -> int:
     stats = NormStats.load(args.stats)
     episodes = load_episodes(args.task_bag, load_embodiment(), at_actions=True)
     task = task_name(args.task_bag)
+    import torch
+
+    torch.set_num_threads(1)  # a tiny model: a second thread only waits (10x slower when the other core is busy)
     _, loss = train_bc(episodes, stats, TrainConfig(head=args.head, chunk=args.chunk, steps=args.steps, seed=args.seed), stats.protocol,
                        args.output, tasks=(task,), single_arm=args.single_arm)
     print(f"wrote {args.output}: {task}, {len(episodes)} episodes, final loss {loss:.4f}, trained under {stats.fingerprint}")

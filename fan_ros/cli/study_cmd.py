@@ -89,6 +89,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--layers", type=int, default=3)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="cpu", help="cpu (default) or cuda (a GPU torch sees)")
+    p.add_argument("--threads", type=int, default=1, metavar="N",
+                   help="CPU threads torch may use (default 1: these policies are small, and with the other cores "
+                   "busy a second thread made training 10x slower on a 2-core machine)")
     p.add_argument("--state-only", action="store_true", help="ignore the simulator's context even if the bag has it")
     p.add_argument("--cameras", default="", metavar="CAM[,CAM..]",
                    help="the deployable policy: joint state + these cameras through an image encoder (no simulator "
@@ -215,6 +218,8 @@ def _interrupt_on_sigterm() -> None:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
+    if args.threads < 1:
+        raise FanError(f"--threads must be at least 1, got {args.threads}")
     from ..bagio.dataset import load_episodes, task_name
     from ..bagio.reader import bag_files, bag_info
     from ..config import load_embodiment
@@ -251,6 +256,9 @@ def cmd_train(args: argparse.Namespace) -> int:
         spec = ObservationSpec(len(embodiment.names))
     config = TrainConfig(head=args.head, chunk=args.chunk, hidden=args.hidden, layers=args.layers, steps=args.steps,
                          seed=args.seed, device=args.device)
+    import torch
+
+    torch.set_num_threads(args.threads)
     _interrupt_on_sigterm()  # Ctrl-C or SIGTERM: stop at once, exit 130, write no checkpoint
     from .progress import Progress
 

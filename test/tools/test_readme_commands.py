@@ -202,22 +202,35 @@ def test_the_readme_follows_the_rules_this_test_relies_on():
         assert (ROOT / target).exists(), f"the README links to {target}, which is not in the repository"
 
 
-def test_every_bash_block_of_the_readme_runs_in_a_fresh_copy(fresh_copy, ros_domain):
+#: the README's bash blocks, in order: each is one test (its own timeout, its own line in the report), all run
+#: in one fresh copy because later blocks use what earlier ones made
+BASH_BLOCKS = [(mark, body) for lang, mark, body in readme_blocks() if lang == "bash"]
+_failed_blocks: list[int] = []
+
+
+@pytest.mark.parametrize("index", range(len(BASH_BLOCKS)), ids=lambda i: f"block{i + 1}")
+def test_each_bash_block_of_the_readme_runs_in_a_fresh_copy(fresh_copy, ros_domain, index):
+    if _failed_blocks:
+        pytest.fail(f"not run: README bash block {_failed_blocks[0] + 1} failed, and this one builds on what it makes")
+    mark, body = BASH_BLOCKS[index]
+    _failed_blocks.append(index)  # until it has passed
     env = _env(ros_domain)
-    for lang, mark, body in readme_blocks():
-        if lang != "bash":
-            continue
-        body = _substitute(body, fresh_copy)
-        if "make venv" in body:  # the copy's bootstrap must agree with the repository's: nothing to rebuild
-            probe = subprocess.run(["make", "venv"], cwd=fresh_copy, env=env, capture_output=True, text=True, timeout=120)
-            assert probe.returncode == 0 and "up to date" in probe.stderr, probe.stderr[-2000:]
-        if mark == "background":
-            _run_background(body, fresh_copy, env)
-            continue
+    body = _substitute(body, fresh_copy)
+    if "make venv" in body:  # the copy's bootstrap must agree with the repository's: nothing to rebuild
+        probe = subprocess.run(["make", "venv"], cwd=fresh_copy, env=env, capture_output=True, text=True, timeout=120)
+        assert probe.returncode == 0 and "up to date" in probe.stderr, probe.stderr[-2000:]
+    if mark == "background":
+        _run_background(body, fresh_copy, env)
+    else:
         proc = subprocess.run(["bash", "-euo", "pipefail", "-c", body], cwd=fresh_copy, env=env, capture_output=True,
-                              text=True, timeout=600)
+                              text=True, timeout=280)
         assert proc.returncode == 0, f"README block failed:\n{body}\n--- stdout\n{proc.stdout[-3000:]}\n--- stderr\n{proc.stderr[-3000:]}"
-    # what the tour and the nodes promise to leave behind
+    _failed_blocks.remove(index)
+
+
+def test_the_readme_blocks_leave_what_they_promise(fresh_copy):
+    """(After every block above: a test file's tests run in order.)"""
+    assert not _failed_blocks, "a README block failed"
     for produced in ("build/tour/my_calibration.json", "build/tour/recovered.mcap", "build/live/policy.mcap",
                      "build/policies/press_small/metadata.json", "build/live/joints.png", "build/live/front.gif",
                      "build/tour/assets/pi05_piper/piper/norm_stats.json",  # the openpi guide's exports
