@@ -7,13 +7,17 @@ configuration there (tree/pyproject.toml; the repo itself has none) and runs `mu
 mutmut keeps its results in build/mutants/tree/mutants/, so a second run is incremental: it re-tests only
 mutants of functions whose source changed, and survivors of functions that new or edited tests now cover.
 A run stopped part-way (Ctrl-C) resumes where it stopped. `--fresh` throws the results away first.
+mutmut re-tests every mutant of a function that a changed test file covered; after only adding tests,
+`--retest-survivors` re-tests just the mutants not caught before and keeps the earlier kills (a test added
+cannot un-kill a mutant), which is what measures the kill rate before and after new tests.
 
 Afterwards it prints a summary (mutants, killed, survived, timed out, no tests, kill rate, per module) and
 writes build/mutants/summary.json, build/mutants/summary.md and build/mutants/survivors.txt (every survivor
 with its diff). Kill rate = (killed + timed out) / (all mutants - skipped): a mutant that no selected test
-runs ("no tests") counts as not killed.
+runs ("no tests") counts as not killed; mutants not checked yet (a run stopped part-way) are left out.
 
-Usage: tools/mutants.py [--modules GLOB ...] [--tests PATH ...] [--rev REV] [--max-children N] [--fresh] [--report-only]
+Usage: tools/mutants.py [--modules GLOB ...] [--tests PATH ...] [--rev REV] [--max-children N] [--fresh]
+                        [--retest-survivors] [--report-only]
 """
 
 from __future__ import annotations
@@ -32,7 +36,8 @@ from collections import Counter, defaultdict
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-OUT = ROOT / "build" / "mutants"
+#: Where the tree, the results and the summaries go (MUTANTS_OUT moves them, e.g. for a second run beside one).
+OUT = Path(os.environ.get("MUTANTS_OUT", ROOT / "build" / "mutants")).resolve()
 TREE = OUT / "tree"
 
 #: What gets mutated: the two numpy/stdlib-and-bag-library layers every consumer builds on.
@@ -50,6 +55,10 @@ DESELECT = ["test/core/test_core_imports_pure.py"]
 DO_NOT_MUTATE = ["fan_ros/core/__init__.py", "fan_ros/core/errors.py", "fan_ros/bagio/errors.py"]
 #: Copied into the tree besides what mutmut copies itself (test/, setup.cfg, pyproject.toml).
 ALSO_COPY = ["config", "bags", "tools", "resource", "package.xml", "setup.py", "msg_specs", "pytest.ini"]
+
+
+def _rel(path: Path) -> str:
+    return str(path.relative_to(ROOT)) if path.is_relative_to(ROOT) else str(path)
 
 
 def log(msg: str) -> None:
@@ -87,7 +96,7 @@ def sync_tree(source: Path, files: list[str]) -> None:
             removed += 1
         elif path.is_dir() and not any(path.iterdir()):
             path.rmdir()
-    log(f"tree {TREE.relative_to(ROOT)}: {copied} file(s) changed, {removed} removed, {len(files)} in all")
+    log(f"tree {_rel(TREE)}: {copied} file(s) changed, {removed} removed, {len(files)} in all")
 
 
 def sync_from(rev: str | None) -> None:
@@ -137,10 +146,52 @@ def make_sample_bags(env: dict[str, str]) -> Path:
     return out
 
 
-def run_mutmut(max_children: int, env: dict[str, str]) -> int:
+#: mutmut's exit codes that mean the tests caught the mutant (killed, pytest's internal error, timeouts).
+CAUGHT = {1, 3, 36, 24, -24, 152, 255}
+
+
+def _module_of(meta: Path) -> str:
+    return meta.relative_to(TREE / "mutants").as_posix()[: -len(".meta")]
+
+
+def _function_of(mutant: str) -> str:
+    return mutant.rpartition(".")[2].rsplit("__mutmut_", 1)[0]
+
+
+def verdicts() -> dict[str, tuple[int | None, str | None, Path]]:
+    """Every mutant's cached exit code, with the hash of its function when it was judged and its .meta file."""
+    out = {}
+    for meta in (TREE / "mutants").rglob("*.py.meta"):
+        data = json.loads(meta.read_text())
+        hashes = data.get("hash_by_function_name", {})
+        for name, code in data["exit_code_by_key"].items():
+            out[name] = (code, hashes.get(_function_of(name)), meta)
+    return out
+
+
+def restore_caught(before: dict[str, tuple[int | None, str | None, Path]]) -> int:
+    """After a survivors-only run: mutmut resets every verdict of a function whose tests' file changed, but a
+    mutant the earlier tests caught stays caught when tests were only added. Put those verdicts back, only
+    where the function is unchanged (same hash) and the mutant was not re-tested."""
+    restored = 0
+    by_meta: dict[Path, list[tuple[str, int]]] = defaultdict(list)
+    now = verdicts()
+    for name, (code, digest, meta) in before.items():
+        if code in CAUGHT and name in now and now[name][0] is None and now[name][1] == digest:
+            by_meta[meta].append((name, code))
+    for meta, items in by_meta.items():
+        data = json.loads(meta.read_text())
+        for name, code in items:
+            data["exit_code_by_key"][name] = code
+            restored += 1
+        meta.write_text(json.dumps(data, indent=4))
+    return restored
+
+
+def run_mutmut(max_children: int, env: dict[str, str], names: list[str] | None = None) -> int:
     cmd = ["nice", "-n", os.environ.get("MUTANTS_NICE", "10"), sys.executable, "-m", "mutmut", "run",
-           "--max-children", str(max_children)]
-    log(f"running {' '.join(cmd[3:])} in {TREE.relative_to(ROOT)} (nice {cmd[2]}; "
+           "--max-children", str(max_children), *(names or [])]
+    log(f"running {' '.join(cmd[3:10])}{f' ({len(names)} named mutants)' if names else ''} in {_rel(TREE)} (nice {cmd[2]}; "
         f"ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']})")
     return subprocess.run(cmd, cwd=TREE, env=env).returncode
 
@@ -183,7 +234,7 @@ def report(started: float | None) -> dict:
 
     with open(OUT / "survivors.txt", "w", encoding="utf-8") as f:
         f.write(f"# {len(survivors)} mutants not killed (survived, no tests, suspicious); "
-                f"`cd {TREE.relative_to(ROOT)} && ../../../.venv/bin/python -m mutmut show NAME` shows one\n")
+                f"`cd {TREE} && {sys.executable} -m mutmut show NAME` shows one\n")
         for path, name, status in sorted(survivors):
             try:
                 diff = get_diff_for_mutant(name, path=path)
@@ -203,8 +254,8 @@ def report(started: float | None) -> dict:
     print(f"mutants: {summary['mutants']}  killed: {summary['killed']}  survived: {summary['survived']}  "
           f"timed out: {summary['timeout']}  no tests: {summary['no_tests']}  suspicious: {summary['suspicious']}  "
           f"kill rate: {summary['kill_rate_percent']}%")
-    log(f"survivors with diffs: {(OUT / 'survivors.txt').relative_to(ROOT)}; "
-        f"summary: {(OUT / 'summary.json').relative_to(ROOT)}, {(OUT / 'summary.md').relative_to(ROOT)}")
+    log(f"survivors with diffs: {_rel(OUT / 'survivors.txt')}; "
+        f"summary: {_rel(OUT / 'summary.json')}, {_rel(OUT / 'summary.md')}")
     return summary
 
 
@@ -223,6 +274,10 @@ def main() -> int:
     ap.add_argument("--rev", help="mutate this commit's tree (e.g. HEAD) instead of the working tree, so that "
                                   "uncommitted edits in the checkout stay out of the run")
     ap.add_argument("--report-only", action="store_true", help="only summarise the results already there")
+    ap.add_argument("--retest-survivors", action="store_true",
+                    help="after adding tests (and changing no existing test or product code): re-test only the "
+                         "mutants not caught last time and keep the earlier kills, instead of everything that "
+                         "mutmut's change detection resets")
     args = ap.parse_args()
     for m in args.modules:
         if not any(fnmatch.fnmatch(p, m) for p in working_tree_files()):
@@ -244,9 +299,20 @@ def main() -> int:
         # holds the pytest plugin (both exist before mutmut starts, or Python would never search them)
         env["PYTHONPATH"] = os.pathsep.join([str(TREE / "mutants"), str(TREE / "tools")])
         started = time.monotonic()
-        rc = run_mutmut(args.max_children, env)
+        names = None
+        if args.retest_survivors:
+            before = verdicts()
+            names = sorted(n for n, (code, _, meta) in before.items()
+                           if code not in CAUGHT and any(fnmatch.fnmatch(_module_of(meta), g) for g in args.modules))
+            if not names:
+                log("no survivors to re-test")
+                report(started)
+                return 0
+        rc = run_mutmut(args.max_children, env, names)
+        if args.retest_survivors:
+            log(f"kept {restore_caught(before)} earlier kill(s) that mutmut's test-change detection had reset")
         if rc != 0:
-            log(f"mutmut run exited {rc}; the results so far stay in {TREE.relative_to(ROOT)}/mutants")
+            log(f"mutmut run exited {rc}; the results so far stay in {_rel(TREE)}/mutants")
             return rc
     else:
         started = None
