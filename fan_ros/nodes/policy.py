@@ -28,7 +28,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import Image, JointState
 from std_srvs.srv import Trigger
 
-from ..config import load_embodiment, load_layout
+from ..config import load_embodiment
 from ..core.errors import FanError, StatsFileError
 from ..core.images import rgb_frame
 from ..core.interfaces import (DIAGNOSTICS_TOPIC, NORM_STATS_SERVICE, NORM_STATS_TOPIC, NORMALIZED_ACTION_TOPIC,
@@ -37,8 +37,7 @@ from ..core.interfaces import (DIAGNOSTICS_TOPIC, NORM_STATS_SERVICE, NORM_STATS
 from ..core.stats_file import NormStats
 from ..policy.observations import RobotObservations, TickPacer
 from ..policy.parameters import POLICY_PARAMETERS, parameter_problems
-from ..policy.remote import RemotePolicy
-from ..policy.runtime import PolicyRuntime, checkpoint_runner
+from ..policy.runtime import PolicyRuntime, setup_from_parameters
 from ..ros import qos
 from ..ros.conversions import diagnostic_status, hybrid_action_msg, joint_positions, joint_state
 from ..ros.errors import StartupError
@@ -55,28 +54,13 @@ class PolicyNode(Node):
         super().__init__("policy")
         a = self._read_parameters()
         self.embodiment = load_embodiment(a["embodiment"])
-        if a["backend"] == "torch":
-            try:
-                self.runner, perceived = checkpoint_runner(
-                    a["checkpoint"], task=a["task"], objects=[o for o in a["perception_objects"] if o],
-                    horizon_s=a["horizon_s"], stale_after_s=a["stale_after_s"])
-            except FanError as exc:
-                raise StartupError(f"policy: cannot load checkpoint: {exc}") from exc
-            # the checkpoint names its coordinate system: other statistics are refused when they arrive
-            expected, auto_single_arm = self.runner.server_fingerprint, self.runner.backend.metadata.single_arm
-        else:
-            try:
-                self.runner = RemotePolicy(a["server_url"], load_layout(a["layout"], self.embodiment), a["normalization"],
-                                           prompt=a["prompt"], log=self.get_logger().info, api_key=a["server_api_key"] or None,
-                                           backoff_min_s=a["reconnect_min_s"], backoff_max_s=a["reconnect_max_s"],
-                                           request_timeout_s=a["request_timeout_s"])
-            except (FanError, FileNotFoundError) as exc:
-                raise StartupError(f"policy: backend openpi: {exc}") from exc
-            expected, auto_single_arm, perceived = None, False, None  # the server's metadata names it, checked per tick
-        single_arm = a["single_arm"]
+        try:
+            setup = setup_from_parameters(a, self.embodiment, self.get_logger().info)
+        except FanError as exc:
+            raise StartupError(f"policy: {exc}") from exc
+        self.runner, expected, perceived = setup.runner, setup.expected, setup.perceived
         self.runtime = PolicyRuntime(self.runner, self.embodiment, expected=expected, replan_every=a["replan_every"],
-                                     single_arm=auto_single_arm if single_arm == "auto" else single_arm in ("true", True),
-                                     single_arm_from_server=a["backend"] == "openpi" and single_arm == "auto")
+                                     single_arm=setup.single_arm, single_arm_from_server=setup.single_arm_from_server)
         self.runtime.waiting_for(WAITING)
         cameras = list(dict.fromkeys([c for c in a["cameras"] if c] + self.runner.cameras))
         self.observed = RobotObservations(self.embodiment.arms, cameras, a["stale_after_s"], perceived)
@@ -118,9 +102,7 @@ class PolicyNode(Node):
         self.create_timer(self.pacer.period, self._watchdog, clock=self.steady)
         self.create_timer(1.0, self._diagnose, clock=self.steady)
         self.add_on_set_parameters_callback(self._on_set)
-        where = f"checkpoint {a['checkpoint']} trained under {expected}" if a["backend"] == "torch" else \
-            f"policy server {a['server_url']} (normalization {a['normalization']}, layout {a['layout']})"
-        self.get_logger().info(f"policy up: {where}; stats from {a['stats_source']}")
+        self.get_logger().info(f"policy up: {setup.description}; stats from {a['stats_source']}")
 
     def _read_parameters(self) -> dict:
         """Every parameter (policy.parameters), declared with its description and range, and checked together."""

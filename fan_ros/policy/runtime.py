@@ -277,3 +277,50 @@ def checkpoint_runner(checkpoint: str, *, task: str = "", objects: Sequence[str]
         raise PolicyError("the checkpoint sees perceived objects but its observation spec names none (or no horizon); "
                           "set parameters 'perception_objects' and 'horizon_s'")
     return runner, PerceivedContext(objects, horizon_s, stale_after_s)
+
+
+@dataclass(frozen=True)
+class PolicySetup:
+    """What the policy node runs, from its parameters: `runner` (a LocalPolicy or RemotePolicy), `expected` (the
+    fingerprint a checkpoint was trained under; None for a policy server, whose metadata names it on each tick),
+    `single_arm` (the runtime's single-arm setting), `single_arm_from_server` (follow the server's metadata),
+    `perceived` (the PerceivedContext a checkpoint's context features need, or None) and `description` (a line
+    for the log)."""
+
+    runner: Any
+    expected: str | None
+    single_arm: bool
+    single_arm_from_server: bool
+    perceived: Any
+    description: str
+
+
+def setup_from_parameters(a: Mapping[str, Any], embodiment: Embodiment, log: Callable[[str], None]) -> PolicySetup:
+    """The backend the (checked) policy parameters `a` ask for (fan_ros.policy.parameters). Raises PolicyError
+    saying which backend could not come up and why."""
+    auto = a["single_arm"] == "auto"
+    forced = a["single_arm"] in ("true", True)
+    if a["backend"] == "torch":
+        try:
+            runner, perceived = checkpoint_runner(
+                a["checkpoint"], task=a["task"], objects=[o for o in a["perception_objects"] if o],
+                horizon_s=a["horizon_s"], stale_after_s=a["stale_after_s"])
+        except FanError as exc:
+            raise PolicyError(f"cannot load checkpoint: {exc}") from exc
+        # the checkpoint names its coordinate system: other statistics are refused when they arrive
+        expected = runner.server_fingerprint
+        return PolicySetup(runner, expected, runner.backend.metadata.single_arm if auto else forced, False, perceived,
+                           f"checkpoint {a['checkpoint']} trained under {expected}")
+    from ..config import load_layout
+    from .remote import RemotePolicy
+
+    try:
+        runner = RemotePolicy(a["server_url"], load_layout(a["layout"], embodiment), a["normalization"],
+                              prompt=a["prompt"], log=log, api_key=a["server_api_key"] or None,
+                              backoff_min_s=a["reconnect_min_s"], backoff_max_s=a["reconnect_max_s"],
+                              request_timeout_s=a["request_timeout_s"])
+    except (FanError, FileNotFoundError) as exc:
+        raise PolicyError(f"backend openpi: {exc}") from exc
+    return PolicySetup(runner, None, forced, auto, None,
+                       f"policy server {a['server_url']} (normalization {a['normalization']}, layout {a['layout']})")
+
