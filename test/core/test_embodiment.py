@@ -129,3 +129,35 @@ def test_lookups_vectors_and_errors_name_their_subject():
     for what, call in calls.items():
         with pytest.raises(DimensionError, match=rf"^{what.strip()}: expected shape \(\.\.\., 14\), got \(13,\)$"):
             call()
+
+
+def test_from_mapping_keeps_every_field_and_refuses_each_malformed_one():
+    good = {
+        "name": "x", "arms": ["left", "right"], "arm_joint_names": ["j1", "gripper"], "gripper_joint": "gripper",
+        "joint_limits": {"j1": [-1, 1], "gripper": [0, 0.07]}, "max_joint_delta_per_step": 0.1,
+        "single_arm_active": "right", "action_rate_hz": 0.5,
+    }
+    e = Embodiment.from_mapping(good)
+    assert (e.name, e.arms, e.arm_joint_names, e.gripper_joint) == ("x", ("left", "right"), ("j1", "gripper"), "gripper")
+    assert dict(e.joint_limits) == {"j1": (-1.0, 1.0), "gripper": (0.0, 0.07)}
+    assert (e.max_joint_delta_per_step, e.single_arm_active, e.action_rate_hz) == (0.1, "right", 0.5)
+    with pytest.raises(EmbodimentError, match=r"^e.yaml: an embodiment must be a mapping, got list$"):
+        Embodiment.from_mapping([good], "e.yaml")
+    with pytest.raises(EmbodimentError, match=r"^<mapping>: an embodiment must be a mapping"):
+        Embodiment.from_mapping("x")
+    refused = [
+        ("'arms' must be non-empty and unique, got \\['left', 'left'\\]", {"arms": ["left", "left"]}),
+        ("'arms' must be non-empty and unique, got \\[\\]", {"arms": []}),
+        ("'arm_joint_names' must be unique and contain the gripper 'gripper', got \\['j1', 'j1', 'gripper'\\]",
+         {"arm_joint_names": ["j1", "j1", "gripper"]}),
+        ("'arm_joint_names' must be unique and contain the gripper 'gripper', got \\['j1'\\]", {"arm_joint_names": ["j1"]}),
+        ("joint_limits\\['j1'\\] must be \\[lower, upper\\] with lower < upper",
+         {"joint_limits": {"j1": [1, 1], "gripper": [0, 0.07]}}),
+        ("max_joint_delta_per_step and action_rate_hz must be positive", {"max_joint_delta_per_step": 0.0}),
+        ("max_joint_delta_per_step and action_rate_hz must be positive", {"action_rate_hz": 0.0}),
+    ]
+    for message, change in refused:
+        with pytest.raises(EmbodimentError, match="^e.yaml: " + message + "$"):
+            Embodiment.from_mapping({**good, **change}, "e.yaml")
+    with pytest.raises(MissingKeyError, match=r"e.yaml: joint_limits has no entry for 'j1'"):
+        Embodiment.from_mapping({**good, "joint_limits": {"gripper": [0, 0.07]}}, "e.yaml")
