@@ -3,7 +3,7 @@ import json
 import numpy as np
 import pytest
 
-from fan_ros.core import FingerprintMismatchError, NormStats, StatsFileError, compute_key_stats
+from fan_ros.core import FingerprintMismatchError, MissingKeyError, NormStats, StatsFileError, compute_key_stats
 from fan_ros.core.stats_file import FORMAT
 
 NAMES = [f"left_joint{i}" for i in range(14)]
@@ -164,3 +164,31 @@ def test_require_fingerprint_says_which_two_coordinate_systems_differ():
             stats.require_fingerprint(expected, "checkpoint")
         assert str(info.value) == (f"checkpoint was made under statistics {shown}, but these are {stats.fingerprint}: "
                                    "refusing to mix coordinate systems")
+
+
+def test_from_json_errors_name_the_source_the_key_and_the_cause():
+    doc = make_stats(0).to_json()
+    cases = [
+        ("a stats file must hold a JSON object", []),
+        ("'provenance' must be an object", {**doc, "provenance": ["calibration bags"]}),
+        ("'content_hash' must be 'sha256:' and 64 hex digits, not 'sha256:abc'", {**doc, "content_hash": "sha256:abc"}),
+        ("'action.q01' must be a list of numbers", {**doc, "action": {**doc["action"], "q01": "0.1"}}),
+        ("'state' must be an object", {**doc, "state": [1, 2]}),
+        ("eps must be a positive number no larger than 0.001, got 0.5", {**doc, "eps": 0.5}),
+    ]
+    for cause, data in cases:
+        with pytest.raises(StatsFileError) as info:
+            NormStats.from_json(data, "cal.json")
+        assert str(info.value).startswith(f"cal.json: {cause}"), str(info.value)
+        assert str(info.value).count("cal.json") == 1  # named once, also where the check lies deeper
+    with pytest.raises(StatsFileError, match="^<json>: a stats file must hold a JSON object$"):
+        NormStats.from_json(None)
+    with pytest.raises(MissingKeyError, match=r"stats key 'images' does not exist; keys are \('action', 'state'\)"):
+        make_stats(0).key("images")
+
+
+def test_a_file_with_its_own_eps_loads_with_that_eps(tmp_path):
+    stats = make_stats(0)
+    own = NormStats(stats.action, stats.state, "FAN", dict(stats.provenance), eps=1e-4)
+    back = NormStats.load(own.save(tmp_path / "eps.json"))
+    assert back.eps == 1e-4 and back.fingerprint == own.fingerprint != stats.fingerprint
