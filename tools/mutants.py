@@ -8,8 +8,9 @@ mutmut keeps its results in build/mutants/tree/mutants/, so a second run is incr
 mutants of functions whose source changed, and survivors of functions that new or edited tests now cover.
 A run stopped part-way (Ctrl-C) resumes where it stopped. `--fresh` throws the results away first.
 mutmut re-tests every mutant of a function that a changed test file covered; after only adding tests,
-`--retest-survivors` re-tests just the mutants not caught before and keeps the earlier kills (a test added
-cannot un-kill a mutant), which is what measures the kill rate before and after new tests.
+`--retest-survivors` re-tests just the mutants judged and not caught before (survived, no tests, suspicious) and
+keeps the earlier kills (a test added cannot un-kill a mutant), which measures the kill rate before and after
+new tests over the same mutants.
 
 Afterwards it prints a summary (mutants, killed, survived, timed out, no tests, kill rate, per module) and
 writes build/mutants/summary.json, build/mutants/summary.md and build/mutants/survivors.txt (every survivor
@@ -303,7 +304,8 @@ def main() -> int:
         if args.retest_survivors:
             before = verdicts()
             names = sorted(n for n, (code, _, meta) in before.items()
-                           if code not in CAUGHT and any(fnmatch.fnmatch(_module_of(meta), g) for g in args.modules))
+                           if code is not None and code not in CAUGHT  # not checked yet: a normal run's job
+                           and any(fnmatch.fnmatch(_module_of(meta), g) for g in args.modules))
             if not names:
                 log("no survivors to re-test")
                 report(started)
