@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
@@ -43,7 +42,7 @@ from ..ros.conversions import diagnostic_status, hybrid_action_msg, joint_positi
 from ..ros.errors import StartupError
 from ..ros.params import declare_table
 from ..ros.stats_client import StatsClient
-from ..ros.recorder import NodeRecorder
+from ..ros.recorder import node_recorder
 from ..ros.run import run_node
 
 WAITING = f"stats server not available (waiting for {NORM_STATS_TOPIC} or {NORM_STATS_SERVICE})"
@@ -82,11 +81,9 @@ class PolicyNode(Node):
         self.action_pub = self.create_publisher(HybridAction, POLICY_ACTION_TOPIC, qos.ACTION)
         self.normalized_pub = self.create_publisher(HybridAction, NORMALIZED_ACTION_TOPIC, qos.ACTION)
         self.diagnostics = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, qos.DIAGNOSTICS)
-        self.recorder = None
-        if a["record_dir"]:
-            self.recorder = NodeRecorder(self, Path(a["record_dir"]) / "policy.mcap", {
-                "kind": "deployment", "backend": a["backend"], "checkpoint": str(a["checkpoint"]),
-                "checkpoint_fingerprint": expected or "", "server_url": a["server_url"]})
+        self.recorder = node_recorder(self, a["record_dir"], "policy.mcap", {
+            "kind": "deployment", "backend": a["backend"], "checkpoint": str(a["checkpoint"]),
+            "checkpoint_fingerprint": expected or "", "server_url": a["server_url"]})
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         if a["stats_source"] == "file":
             try:
@@ -96,7 +93,7 @@ class PolicyNode(Node):
         else:
             self.stats = StatsClient(self, accept=self._accept, refuse=lambda why: self.get_logger().error(self.runtime.refuse(why)),
                                      waiting=lambda: self.runtime.waiting_for(WAITING), accepted=lambda: self.runtime.has_stats,
-                                     expected=expected or "", record=self.recorder.record if self.recorder else None)
+                                     expected=expected or "", record=self.recorder.record)
         # A steady-clock watchdog ticks (and holds) when the joint states stop, so silence is noticed and held on
         # (rclpy timers on a ROS clock that is not running yet at startup may never fire; nothing depends on them).
         self.create_timer(self.pacer.period, self._watchdog, clock=self.steady)
@@ -142,8 +139,7 @@ class PolicyNode(Node):
             self.get_logger().error(str(exc), throttle_duration_sec=1.0)
             return
         self.observed.joint_state(arm, position, time.monotonic())
-        if self.recorder:
-            self.recorder.record(joint_states_topic(arm), msg)
+        self.recorder.record(joint_states_topic(arm), msg)
         if arm == self.pacing_arm:
             stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
             self.state_time = stamp if stamp > 0 else self.get_clock().now().nanoseconds / 1e9
@@ -158,8 +154,7 @@ class PolicyNode(Node):
         self.observed.image(camera, msg, time.monotonic())
 
     def _on_pose(self, topic: str, msg: PoseStamped) -> None:
-        if self.recorder:
-            self.recorder.record(topic, msg)
+        self.recorder.record(topic, msg)
         position, o = msg.pose.position, msg.pose.orientation
         try:
             self.observed.perceived.update(topic, msg.header.frame_id, (position.x, position.y, position.z),
@@ -198,33 +193,25 @@ class PolicyNode(Node):
             stamp, names, fingerprint = self.get_clock().now().to_msg(), self.embodiment.names, self.runtime.fingerprint
             action = hybrid_action_msg(decision.command.action, names, normalized=False, fingerprint=fingerprint, stamp=stamp)
             raw = hybrid_action_msg(decision.normalized, names, normalized=True, fingerprint=fingerprint, stamp=stamp)
-            self.action_pub.publish(action)
-            self.normalized_pub.publish(raw)
-            if self.recorder:
-                self.recorder.record(POLICY_ACTION_TOPIC, action)
-                self.recorder.record(NORMALIZED_ACTION_TOPIC, raw)
+            self.recorder.publish(self.action_pub, POLICY_ACTION_TOPIC, action)
+            self.recorder.publish(self.normalized_pub, NORMALIZED_ACTION_TOPIC, raw)
 
     def _publish_targets(self, targets: np.ndarray) -> None:
         stamp = self.get_clock().now().to_msg()
         for arm in self.embodiment.arms:
             msg = joint_state(self.embodiment.arm_joint_names, targets[self.embodiment.arm_slice(arm)], stamp, **self.driver)
-            self.commands[arm].publish(msg)
-            if self.recorder:
-                self.recorder.record(joint_command_topic(arm), msg)
+            self.recorder.publish(self.commands[arm], joint_command_topic(arm), msg)
 
     def _diagnose(self) -> None:
         level, message, values = self.runtime.report()
         array = DiagnosticArray()
         array.header.stamp = self.get_clock().now().to_msg()
         array.status = [diagnostic_status("policy", self.runtime.fingerprint, bytes([level]), message, values)]
-        self.diagnostics.publish(array)
-        if self.recorder:
-            self.recorder.record(DIAGNOSTICS_TOPIC, array)
+        self.recorder.publish(self.diagnostics, DIAGNOSTICS_TOPIC, array)
 
     def close(self) -> None:
         self.runner.close()
-        if self.recorder:
-            self.recorder.close()
+        self.recorder.close()
 
 
 def main(args=None) -> int:

@@ -17,7 +17,7 @@ from ..core.stats_file import NormStats
 from ..ros import qos
 from ..ros.conversions import diagnostic_status, norm_stats_msg
 from ..ros.params import declare
-from ..ros.recorder import NodeRecorder
+from ..ros.recorder import node_recorder
 from ..ros.errors import StartupError
 from ..ros.run import run_node
 
@@ -38,13 +38,9 @@ class StatsServer(Node):
         self.publisher = self.create_publisher(NormStatsMsg, NORM_STATS_TOPIC, qos.LATCHED)
         self.service = self.create_service(GetNormStats, NORM_STATS_SERVICE, self._serve)
         self.diagnostics = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, qos.DIAGNOSTICS)
-        self.recorder = None
-        if record_dir:
-            self.recorder = NodeRecorder(self, Path(record_dir) / "stats_server.mcap",
-                                         {"kind": "stats_server", "fingerprint": self.stats.fingerprint, "stats_file": self.path})
-        self.publisher.publish(self.msg)
-        if self.recorder:
-            self.recorder.record(NORM_STATS_TOPIC, self.msg)
+        self.recorder = node_recorder(self, record_dir, "stats_server.mcap",
+                                      {"kind": "stats_server", "fingerprint": self.stats.fingerprint, "stats_file": self.path})
+        self.recorder.publish(self.publisher, NORM_STATS_TOPIC, self.msg)
         self.create_timer(1.0, self._diagnose)
         self.get_logger().info(f"serving {self.stats.fingerprint} ({self.stats.protocol}) from {self.path}")
 
@@ -68,8 +64,7 @@ class StatsServer(Node):
         self.diagnostics.publish(array)
 
     def close(self) -> None:
-        if self.recorder:
-            self.recorder.close()
+        self.recorder.close()
 
 
 def main(args=None) -> int:

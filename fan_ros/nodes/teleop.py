@@ -34,7 +34,6 @@ import datetime as _dt
 import sys
 import time
 from dataclasses import asdict
-from pathlib import Path
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -52,7 +51,7 @@ from ..ros import qos
 from ..ros.conversions import diagnostic_status, hybrid_action_msg, joint_positions, joint_state
 from ..ros.errors import StartupError
 from ..ros.params import declare_table
-from ..ros.recorder import NodeRecorder
+from ..ros.recorder import node_recorder
 from ..ros.run import run_node
 from ..teleop import Finished, Freeze, MarkItem, StartTrajectory, StopTrajectory
 from ..teleop.loop import TeleopLoop
@@ -97,8 +96,7 @@ class Teleop(Node):
         self.diagnostics = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, qos.DIAGNOSTICS)
         for arm in self.emb.arms:
             self.create_subscription(JointState, joint_states_topic(arm), lambda msg, arm=arm: self._on_state(arm, msg), qos.STATE)
-        self.recorder = (NodeRecorder(self, Path(a["record_dir"]) / "teleop.mcap", {"kind": "teleop", "source": self.kind})
-                         if a["record_dir"] else None)
+        self.recorder = node_recorder(self, a["record_dir"], "teleop.mcap", {"kind": "teleop", "source": self.kind})
         # replay republishes at its recorded times: tick fast enough not to bunch a 200 Hz driver's commands
         rate = command_rate_hz(a, self.emb)
         self.create_timer(1.0 / (max(rate, 100.0) if self.kind == "replay" else rate), self._tick)
@@ -112,8 +110,7 @@ class Teleop(Node):
         except FanError as exc:
             self.get_logger().error(str(exc), throttle_duration_sec=5.0)
             return
-        if self.recorder:
-            self.recorder.record(joint_states_topic(arm), msg)
+        self.recorder.record(joint_states_topic(arm), msg)
 
     def _tick(self) -> None:
         step = self.loop.tick(time.monotonic())
@@ -134,15 +131,10 @@ class Teleop(Node):
         for command in commands:
             for arm in command.arms:
                 msg = joint_state(self.emb.arm_joint_names, command.positions[self.emb.arm_slice(arm)], stamp, **self.driver)
-                self._send(self.commands[arm], joint_command_topic(arm), msg)
+                self.recorder.publish(self.commands[arm], joint_command_topic(arm), msg)
             if command.action is not None:
                 msg = hybrid_action_msg(command.action, self.emb.names, normalized=False, fingerprint="", stamp=stamp)
-                self._send(self.action_pub, TELEOP_ACTION_TOPIC, msg)
-
-    def _send(self, publisher, topic: str, msg) -> None:
-        publisher.publish(msg)
-        if self.recorder:
-            self.recorder.record(topic, msg)
+                self.recorder.publish(self.action_pub, TELEOP_ACTION_TOPIC, msg)
 
     def _finish(self, finished: Finished) -> None:
         """Exit with the source's code if it failed or `exit_when_done`, right away if the operator quit; else hold."""
@@ -171,8 +163,7 @@ class Teleop(Node):
 
     def close(self) -> None:
         self.loop.source.close()
-        if self.recorder:
-            self.recorder.close()
+        self.recorder.close()
 
 
 def main(args=None) -> int:

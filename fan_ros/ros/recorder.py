@@ -14,7 +14,7 @@ from ..bagio.typestore import exact_cdr
 from ..bagio.writer import BagWriter
 from .conversions import typename_of
 
-__all__ = ["NodeRecorder"]
+__all__ = ["NodeRecorder", "NotRecording", "node_recorder"]
 
 
 class NodeRecorder:
@@ -39,6 +39,11 @@ class NodeRecorder:
         # without rclpy's trailing bytes, so any reader (rosbags' AnyReader, mcap_ros2) opens the bag as it is
         self.writer.write_cdr(name, typename, exact_cdr(data, typename), self._now_ns() if log_time_ns is None else log_time_ns)
 
+    def publish(self, publisher: Any, topic: str, msg: object) -> None:
+        """Publish `msg` on `publisher` (whose topic is `topic`) and record it: what a node does is in its bag."""
+        publisher.publish(msg)
+        self.record(topic, msg)
+
     def subscribe(self, msg_type: type, topic: str, qos: QoSProfile) -> None:
         """Record every message on `topic` as it arrives (raw, no deserialization)."""
         typename = typename_of(msg_type)
@@ -51,3 +56,31 @@ class NodeRecorder:
     def close(self) -> None:
         self._timer.cancel()
         self.writer.close()
+
+
+class NotRecording:
+    """A node's recorder when it records nothing (`record_dir` ''): the same calls, writing nowhere, so a node
+    reads the same either way."""
+
+    path = None
+
+    def record(self, topic: str, msg: object, log_time_ns: int | None = None) -> None:
+        pass
+
+    def record_raw(self, topic: str, typename: str, data: bytes, log_time_ns: int | None = None) -> None:
+        pass
+
+    def publish(self, publisher: Any, topic: str, msg: object) -> None:
+        publisher.publish(msg)
+
+    def subscribe(self, msg_type: type, topic: str, qos: QoSProfile) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def node_recorder(node: Node, record_dir: str | Path, filename: str, metadata: Mapping[str, Any]) -> NodeRecorder | NotRecording:
+    """`<record_dir>/<filename>` recording `node`, or NotRecording when `record_dir` is ''."""
+    return NodeRecorder(node, Path(record_dir) / filename, metadata) if record_dir else NotRecording()
+
