@@ -18,7 +18,7 @@ with its diff). Kill rate = (killed + timed out) / (all mutants - skipped): a mu
 runs ("no tests") counts as not killed; mutants not checked yet (a run stopped part-way) are left out.
 
 Usage: tools/mutants.py [--modules GLOB ...] [--tests PATH ...] [--rev REV] [--max-children N] [--fresh]
-                        [--retest-survivors] [--report-only]
+                        [--retest-survivors [--names GLOB ...]] [--report-only]
 """
 
 from __future__ import annotations
@@ -279,6 +279,8 @@ def main() -> int:
                     help="after adding tests (and changing no existing test or product code): re-test only the "
                          "mutants not caught last time and keep the earlier kills, instead of everything that "
                          "mutmut's change detection resets")
+    ap.add_argument("--names", nargs="+", metavar="GLOB",
+                    help="with --retest-survivors: only the survivors whose mutmut name matches one of these")
     args = ap.parse_args()
     for m in args.modules:
         if not any(fnmatch.fnmatch(p, m) for p in working_tree_files()):
@@ -305,7 +307,8 @@ def main() -> int:
             before = verdicts()
             names = sorted(n for n, (code, _, meta) in before.items()
                            if code is not None and code not in CAUGHT  # not checked yet: a normal run's job
-                           and any(fnmatch.fnmatch(_module_of(meta), g) for g in args.modules))
+                           and any(fnmatch.fnmatch(_module_of(meta), g) for g in args.modules)
+                           and (not args.names or any(fnmatch.fnmatch(n, g) for g in args.names)))
             if not names:
                 log("no survivors to re-test")
                 report(started)

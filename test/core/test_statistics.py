@@ -157,14 +157,22 @@ def test_expanded_narrows_too_and_refuses_a_factor_that_is_not_positive():
 
 def test_streaming_selection_when_the_wanted_rank_lies_in_the_first_sub_bin():
     """A bin too full to keep is split again; here both wanted ranks sit in the first of its sub-bins (a tight
-    cluster at the bottom of a range stretched by a few outliers), where nothing lies below them."""
+    cluster at the bottom of a range stretched by a few outliers), where nothing lies below them, or in the
+    second, with exactly one sample below."""
     rng = np.random.default_rng(3)
     n = 200_000
     data = np.column_stack([rng.uniform(0.0, 1e-3, n), rng.uniform(0.0, 1e-3, n)])
     data[rng.choice(n, 10, replace=False), 0] = 1e6  # one selection bin is 15 wide: the cluster fills bin 0
     data[rng.choice(n, 10, replace=False), 1] = -1e6  # and here the last one
+    # and the second bin and second sub-bin: one sample lies below each (the minimum 0, and one just inside the
+    # bin), the cluster just above it (bin width 1e6 / 65536, sub-bin width that / 4096)
+    width = 1e6 / 65536
+    sub = width / 4096
+    c = rng.uniform(width + 1.2 * sub, width + 1.8 * sub, n)
+    c[:12] = [0.0, width + 0.5 * sub] + [1e6] * 10
+    data = np.column_stack([data, c])
     chunks = [data[i:i + 10_000] for i in range(0, n, 10_000)]
-    stats = StreamingStats(["a", "b"], max_buffer_values=1000)
+    stats = StreamingStats(["a", "b", "c"], max_buffer_values=1000)
     result = stats.compute(lambda: iter(chunks))
     assert stats.passes >= 4  # histogram, at least one refinement, then the kept samples
     np.testing.assert_array_equal(result.q01, np.quantile(data, 0.01, axis=0))

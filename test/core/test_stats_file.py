@@ -192,3 +192,22 @@ def test_a_file_with_its_own_eps_loads_with_that_eps(tmp_path):
     own = NormStats(stats.action, stats.state, "FAN", dict(stats.provenance), eps=1e-4)
     back = NormStats.load(own.save(tmp_path / "eps.json"))
     assert back.eps == 1e-4 and back.fingerprint == own.fingerprint != stats.fingerprint
+
+
+def test_the_normalizer_of_a_file_uses_its_eps_and_reports_near_constant_dimensions():
+    from fan_ros.core import DegenerateDimensionWarning
+
+    stats = make_stats(0)
+    q99 = stats.action.q99.copy()
+    q99[2] = stats.action.q01[2]  # a constant dimension (a clamped arm)
+    action = stats.action.with_quantiles(stats.action.q01, q99)
+    own = NormStats(action, stats.state, "FAN", eps=1e-4)
+    with pytest.warns(DegenerateDimensionWarning, match="left_joint2"):
+        normalizer = own.normalizer("action")
+    assert normalizer.eps == 1e-4
+    np.testing.assert_array_equal(normalizer.q01, action.q01)
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert own.normalizer("state").eps == 1e-4 and own.normalizer("action", warn=False).eps == 1e-4
