@@ -170,15 +170,17 @@ def verdicts() -> dict[str, tuple[int | None, str | None, Path]]:
     return out
 
 
-def restore_caught(before: dict[str, tuple[int | None, str | None, Path]]) -> int:
-    """After a survivors-only run: mutmut resets every verdict of a function whose tests' file changed, but a
-    mutant the earlier tests caught stays caught when tests were only added. Put those verdicts back, only
-    where the function is unchanged (same hash) and the mutant was not re-tested."""
+def restore_verdicts(before: dict[str, tuple[int | None, str | None, Path]], retested: set[str]) -> int:
+    """After a survivors-only run: mutmut resets every verdict of a function whose tests' file changed. Put back
+    the verdicts of the mutants this run did not re-test, where the function is unchanged (same hash): a mutant
+    the earlier tests caught stays caught when tests were only added, and one not re-tested (outside --names)
+    keeps its old verdict (so the kill rate is then a lower bound)."""
     restored = 0
     by_meta: dict[Path, list[tuple[str, int]]] = defaultdict(list)
     now = verdicts()
     for name, (code, digest, meta) in before.items():
-        if code in CAUGHT and name in now and now[name][0] is None and now[name][1] == digest:
+        if (code is not None and name not in retested and name in now and now[name][0] is None
+                and now[name][1] == digest):
             by_meta[meta].append((name, code))
     for meta, items in by_meta.items():
         data = json.loads(meta.read_text())
@@ -243,7 +245,7 @@ def report(started: float | None) -> dict:
                 diff = f"(no diff: {e})"
             f.write(f"\n## {name}: {status}\n{diff}\n")
 
-    cols = ["killed", "survived", "timeout", "no tests", "suspicious"]
+    cols = ["killed", "survived", "timeout", "no tests", "suspicious", "not checked"]
     lines = ["| module | mutants | " + " | ".join(cols) + " | kill rate |", "|---" * (len(cols) + 3) + "|"]
     for p, c in sorted(per_module.items()):
         lines.append(f"| {p} | {sum(c.values())} | " + " | ".join(str(c[k]) for k in cols) + f" | {rate(c):.1f}% |")
@@ -254,7 +256,7 @@ def report(started: float | None) -> dict:
     print("\n".join(lines))
     print(f"mutants: {summary['mutants']}  killed: {summary['killed']}  survived: {summary['survived']}  "
           f"timed out: {summary['timeout']}  no tests: {summary['no_tests']}  suspicious: {summary['suspicious']}  "
-          f"kill rate: {summary['kill_rate_percent']}%")
+          f"not checked: {summary['not_checked']}  kill rate: {summary['kill_rate_percent']}%")
     log(f"survivors with diffs: {_rel(OUT / 'survivors.txt')}; "
         f"summary: {_rel(OUT / 'summary.json')}, {_rel(OUT / 'summary.md')}")
     return summary
@@ -315,7 +317,8 @@ def main() -> int:
                 return 0
         rc = run_mutmut(args.max_children, env, names)
         if args.retest_survivors:
-            log(f"kept {restore_caught(before)} earlier kill(s) that mutmut's test-change detection had reset")
+            log(f"kept {restore_verdicts(before, set(names or []))} earlier verdict(s) of mutants not re-tested that "
+                "mutmut's test-change detection had reset")
         if rc != 0:
             log(f"mutmut run exited {rc}; the results so far stay in {_rel(TREE)}/mutants")
             return rc
