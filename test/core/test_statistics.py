@@ -231,3 +231,18 @@ def test_streaming_errors_name_what_is_being_computed():
     changed[2, 3] = np.nan  # a source that changed since pass 1
     with pytest.raises(NonFiniteError, match="^left arm bag: 1 non-finite value.*sample 2 dimension 'd3'$"):
         small.finish(lambda: iter([changed]))
+
+
+def test_a_bin_still_too_full_after_the_last_refinement_keeps_its_samples_and_stays_exact():
+    """Distinct values packed closer than 2 / (65536 x 4096^8) (here within 1e-200 of zero, in a range of 2) are
+    never split apart: after MAX_REFINEMENTS the bin's samples are kept whatever their number."""
+    rng = np.random.default_rng(8)
+    n = 50_000
+    data = rng.uniform(0.0, 1e-200, (n, 1))
+    data[:5, 0], data[5:10, 0] = -1.0, 1.0
+    chunks = [data[i:i + 5000] for i in range(0, n, 5000)]
+    stats = StreamingStats(["tiny"], max_buffer_values=100)
+    result = stats.compute(lambda: iter(chunks))
+    assert stats.passes == 2 + StreamingStats.MAX_REFINEMENTS + 1
+    np.testing.assert_array_equal(result.q01, np.quantile(data, 0.01, axis=0))
+    np.testing.assert_array_equal(result.q99, np.quantile(data, 0.99, axis=0))
