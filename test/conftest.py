@@ -375,3 +375,31 @@ def make_mlp_checkpoint(folder: Path, fingerprint: str, chunk: int = 4, seed: in
     model = build_model({"kind": "mlp", "state_dim": 14, "action_dim": 14, "chunk": chunk, "hidden": 32, "layers": 2})
     save_checkpoint(folder, model.state_dict(), CheckpointMetadata(fingerprint, "FAN", model.config(), ("press_button",), single_arm))
     return folder
+
+
+@pytest.fixture
+def websocket_servers():
+    """serve(handler) -> ws://127.0.0.1:PORT: a websockets server on a port of its own running `handler(websocket)`
+    for each connection (a client dropping the connection ends the handler quietly); all shut down at teardown."""
+    import threading
+
+    from websockets.sync.server import serve as websockets_serve
+
+    servers = []
+
+    def serve(handler) -> str:
+        def quietly(websocket):
+            try:
+                handler(websocket)
+            except Exception:  # the client dropping the connection ends the handler
+                pass
+
+        server = websockets_serve(quietly, "127.0.0.1", 0)
+        threading.Thread(target=server.serve_forever, daemon=True).start()
+        servers.append(server)
+        return f"ws://127.0.0.1:{server.socket.getsockname()[1]}"
+
+    yield serve
+    for server in servers:
+        server.shutdown()
+

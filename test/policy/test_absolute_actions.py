@@ -10,7 +10,6 @@ which action space it replies in or says the other one."""
 
 from __future__ import annotations
 
-import threading
 import time
 
 import numpy as np
@@ -32,36 +31,27 @@ MODEL_CHUNK[:, [6, 13]] = 0.3
 
 
 @pytest.fixture
-def openpi_like_server():
+def openpi_like_server(websocket_servers):
     """start(metadata) -> ws URL of a server replying what an openpi ALOHA server makes of MODEL_CHUNK."""
     from openpi_client import msgpack_numpy
-    from websockets.sync.server import serve
 
     openpi = OpenpiAloha(adapt_to_pi=True, use_delta_joint_actions=True)
-    servers, seen = [], []
+    seen = []
 
     def start(metadata: dict) -> str:
         def handler(websocket):
             packer = msgpack_numpy.Packer()
-            try:
-                websocket.send(packer.pack(metadata))
-                for frame in websocket:
-                    observation = msgpack_numpy.unpackb(frame)
-                    seen.append(np.asarray(observation["state"], dtype=np.float64))
-                    actions = openpi.actions_out(MODEL_CHUNK, openpi.state_in(observation["state"]))
-                    websocket.send(packer.pack({"actions": actions, "server_timing": {"infer_ms": 0.1}}))
-            except Exception:  # the client dropping the connection ends the handler
-                pass
+            websocket.send(packer.pack(metadata))
+            for frame in websocket:
+                observation = msgpack_numpy.unpackb(frame)
+                seen.append(np.asarray(observation["state"], dtype=np.float64))
+                actions = openpi.actions_out(MODEL_CHUNK, openpi.state_in(observation["state"]))
+                websocket.send(packer.pack({"actions": actions, "server_timing": {"infer_ms": 0.1}}))
 
-        server = serve(handler, "127.0.0.1", 0)
-        threading.Thread(target=server.serve_forever, daemon=True).start()
-        servers.append(server)
-        return f"ws://127.0.0.1:{server.socket.getsockname()[1]}"
+        return websocket_servers(handler)
 
     start.seen = seen
-    yield start
-    for server in servers:
-        server.shutdown()
+    return start
 
 
 def run_ticks(url, embodiment, measured_per_tick, timeout=20.0):

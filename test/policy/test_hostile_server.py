@@ -4,7 +4,6 @@ text frame. The client refuses each with a reason and stays alive; nothing reach
 
 from __future__ import annotations
 
-import threading
 import time
 
 import msgpack
@@ -25,30 +24,19 @@ OBJECT_REPLY = msgpack.packb({"actions": ndarray(b"\x41" * 112, "|O", [14])})
 
 
 @pytest.fixture
-def hostile_server():
+def hostile_server(websocket_servers):
     """start(metadata, reply) -> ws://127.0.0.1:PORT of a server sending `metadata` on connect and `reply` to
     every request (bytes, or a str for a text frame)."""
-    from websockets.sync.server import serve
-
-    servers = []
 
     def start(metadata: bytes, reply: bytes | str) -> str:
         def handler(websocket):
-            try:
-                websocket.send(metadata)
-                for _ in websocket:
-                    websocket.send(reply)
-            except Exception:  # the client dropping the connection ends the handler
-                pass
+            websocket.send(metadata)
+            for _ in websocket:
+                websocket.send(reply)
 
-        server = serve(handler, "127.0.0.1", 0)
-        threading.Thread(target=server.serve_forever, daemon=True).start()
-        servers.append(server)
-        return f"ws://127.0.0.1:{server.socket.getsockname()[1]}"
+        return websocket_servers(handler)
 
-    yield start
-    for server in servers:
-        server.shutdown()
+    return start
 
 
 def wait_for(predicate, timeout: float, what: str) -> None:
