@@ -159,6 +159,8 @@ def _rosbag2_messages(path: Path, topics: Sequence[str] | None) -> Iterator[RawM
     try:
         with Reader(path) as reader:
             connections = [c for c in reader.connections if topics is None or c.topic in topics]
+            if not connections:  # rosbags reads every connection when given none: no wanted topic, no messages
+                return
             for connection, timestamp, data in reader.messages(connections=connections):
                 yield RawMessage(connection.topic, connection.msgtype, timestamp, bytes(data), connection.msgdef.data, str(path))
     except (ReaderError, McapError, CRCValidationError, OSError) as exc:
