@@ -8,6 +8,7 @@ a changed line of the reader fails a test in this process (what mutation testing
 from __future__ import annotations
 
 import shutil
+import uuid
 from pathlib import Path
 
 import numpy as np
@@ -175,7 +176,8 @@ def test_decode_learns_a_foreign_type_from_its_schema():
     from rosbags.typesys import Stores, get_typestore, get_types_from_msg
 
     text = "float64 x\nstring label\nint32[] counts\n"
-    typename = "reader_test_pkg/msg/Reading"
+    # a name no earlier call registered in the shared typestore (a forked test runner inherits its state)
+    typename = f"reader_test_{uuid.uuid4().hex[:12]}/msg/Reading"
     store = get_typestore(Stores.ROS2_JAZZY)
     store.register(get_types_from_msg(text, typename))
     data = bytes(store.serialize_cdr(store.types[typename](x=2.5, label="left", counts=np.array([3, 1], dtype=np.int32)), typename))
@@ -300,3 +302,137 @@ def test_split_episodes_gives_each_episode_its_actions_and_states():
     assert [s[:, 0].tolist() for _, s in episodes] == [[5, 15, 25], [35, 45, 55], [65]]
     whole = list(split_episodes(BagSamples("x.mcap", actions, action_times, states, state_times, choice)))
     assert len(whole) == 1 and len(whole[0][0]) == 6 and whole[0][1][:, 0].tolist() == state_times.tolist()
+
+
+# -- what the mutation run's survivors showed untested ---------------------------------------------------------
+
+
+def _raw_mcap(path: Path) -> Path:
+    """An MCAP file BagWriter never makes: a schemaless channel with channel metadata, a topic on two channels, a
+    channel without messages, and log times out of file order."""
+    from mcap.writer import Writer
+
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start(profile="ros2", library="test")
+        sid = w.register_schema("std_msgs/msg/String", "ros2msg", b"string data\n")
+        a = w.register_channel("/a", "cdr", sid, {"offered_qos_profiles": "depth: 10"})
+        a2 = w.register_channel("/a", "cdr", sid, {})
+        bare = w.register_channel("/bare", "cdr", 0, {"note": "no schema"})
+        w.register_channel("/silent", "cdr", sid, {})
+        for i, (channel, t) in enumerate([(a, 30), (bare, 10), (a2, 20), (a, 5)]):
+            w.add_message(channel, t, bytes([i]) * 4, t, i)
+        w.finish()
+    return path
+
+
+def test_an_unusual_mcap_file_reads_recovers_and_counts_per_topic(tmp_path):
+    bag = _raw_mcap(tmp_path / "raw.mcap")
+    ordered = [(m.topic, m.typename, m.log_time_ns, m.schema) for m in read_messages(bag)]
+    assert ordered == [("/a", "std_msgs/msg/String", 5, "string data\n"), ("/bare", "", 10, ""),
+                       ("/a", "std_msgs/msg/String", 20, "string data\n"), ("/a", "std_msgs/msg/String", 30, "string data\n")]
+    assert sorted(m.log_time_ns for m in read_messages(bag, ordered=False)) == [5, 10, 20, 30]
+    info = bag_info(bag)
+    assert {t: (i.typename, i.count) for t, i in info.topics.items()} == {
+        "/a": ("std_msgs/msg/String", 3), "/bare": ("", 1), "/silent": ("std_msgs/msg/String", 0)}
+    assert info.path == str(bag) and info.files == [str(bag)] and (info.start_ns, info.end_ns) == (5, 30)
+    out = tmp_path / "out.mcap"
+    report = recover(bag, out)
+    assert report.messages == 4 and report.topics == {"/a": 3, "/bare": 1} and report.last_log_time_ns == 30
+    with open(out, "rb") as f:
+        reader = make_reader(f)
+        channels = {(c.topic, tuple(sorted(c.metadata.items())), c.schema_id != 0)
+                    for c in reader.get_summary().channels.values()}
+    assert channels == {("/a", (("offered_qos_profiles", "depth: 10"),), True), ("/a", (), True),
+                        ("/bare", (("note", "no schema"),), False)}
+    assert [(m.topic, m.log_time_ns, m.data) for m in read_messages(out)] == [
+        (m.topic, m.log_time_ns, m.data) for m in read_messages(bag)]
+
+
+def test_recovered_files_are_zstd_compressed_and_stop_reasons_name_the_exception(written, tmp_path):
+    from mcap.records import Chunk
+    from mcap.stream_reader import StreamReader
+
+    bag, flushes = written
+    out = tmp_path / "out.mcap"
+    recover(bag, out)
+    with open(out, "rb") as f:
+        assert {r.compression for r in StreamReader(f, emit_chunks=True).records if isinstance(r, Chunk)} == {"zstd"}
+    # the reason names the exception class, and its message where it has one
+    head = tmp_path / "head.mcap"
+    head.write_bytes(bag.read_bytes()[: (flushes[1][0] + flushes[2][0]) // 2])  # cut inside a chunk
+    assert recover(head, tmp_path / "r1.mcap").stopped_by == "EndOfFile"
+    torn = tmp_path / "torn.mcap"
+    torn.write_bytes(bag.read_bytes()[:40])  # inside the header record's length-prefixed strings
+    assert recover(torn, tmp_path / "r2.mcap").stopped_by == "error: unpack requires a buffer of 8 bytes"
+
+
+def test_flipped_bits_in_an_uncompressed_chunk_fail_its_crc(tmp_path, embodiment):
+    bag = tmp_path / "plain.mcap"
+    with BagWriter(bag, compression="none", flush_interval_s=3600.0) as w:
+        for i in range(60):
+            t = T0 + i * DT
+            w.write("joint_states", _state(embodiment.names, t, np.full(14, 1.25)), t)
+            if i == 29:
+                w.flush()
+    data = bytearray(bag.read_bytes())
+    marker = np.full(14, 1.25).tobytes()
+    second = data.find(marker, len(data) // 2)  # a payload in the second chunk, which only its CRC protects
+    assert second > 0
+    data[second] ^= 0x01
+    damaged = tmp_path / "damaged.mcap"
+    damaged.write_bytes(bytes(data))
+    with pytest.raises(BagError) as info:
+        list(read_messages(damaged))
+    text = str(info.value)
+    assert text.startswith(f"{damaged}: damaged MCAP file (") and text.endswith(
+        f"); try: fan_ros bag recover {damaged} -o RECOVERED.mcap"), text
+    report = recover(damaged, tmp_path / "out.mcap")
+    assert report.messages == 30 and report.stopped_by != "end of file"
+
+
+def test_check_complete_and_bag_files_errors_name_the_path(tmp_path):
+    from fan_ros.bagio.errors import TruncatedBagError
+    from fan_ros.bagio.reader import MCAP_MAGIC, bag_files, check_complete
+
+    minimal = tmp_path / "minimal.mcap"
+    minimal.write_bytes(MCAP_MAGIC * 2)
+    check_complete(minimal)  # both magics, nothing else: complete as far as this check goes
+    short = tmp_path / "short.mcap"
+    short.write_bytes(MCAP_MAGIC + b"\x00" * 7)
+    with pytest.raises(TruncatedBagError) as info:
+        check_complete(short)
+    assert f"{short}: truncated MCAP file (no footer; only 15 bytes)" in str(info.value)
+    text = tmp_path / "notes.mcap"
+    text.write_bytes(b"not a bag at all")
+    with pytest.raises(BagError) as info:
+        check_complete(text)
+    assert str(info.value) == f"{text}: not an MCAP file (bad magic b'not a ba')"
+    with pytest.raises(BagError) as info:
+        bag_files([tmp_path / "gone"])
+    assert str(info.value) == f"{tmp_path / 'gone'}: no such file or directory"
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    with pytest.raises(BagError) as info:
+        bag_files([empty])
+    assert str(info.value) == f"{empty}: no .mcap files or rosbag2 directories inside"
+    with pytest.raises(BagError) as info:
+        bag_info(empty)
+    assert str(info.value) == f"{empty}: a folder without a metadata.yaml file, so neither an .mcap file nor a rosbag2 directory"
+    assert bag_files([minimal]) == [minimal]
+    tree = tmp_path / "tree"
+    (tree / "rec").mkdir(parents=True)
+    (tree / "rec" / "metadata.yaml").write_text("x: 1\n")
+    (tree / "rec" / "rec_0.mcap").write_bytes(b"")
+    (tree / "loose.mcap").write_bytes(b"")
+    assert bag_files([tree]) == [tree / "loose.mcap", tree / "rec"]
+    only_rosbag2 = tmp_path / "only"
+    (only_rosbag2 / "rec").mkdir(parents=True)
+    (only_rosbag2 / "rec" / "metadata.yaml").write_text("x: 1\n")
+    assert bag_files([only_rosbag2]) == [only_rosbag2 / "rec"]
+
+
+def test_decode_names_a_schema_it_cannot_parse():
+    with pytest.raises(MessageTypeError) as info:
+        decode(RawMessage("/x", "bad_schema_pkg/msg/Broken", 1, b"\x00\x01\x00\x00", "float64[[ x\n", "bad.mcap"))
+    assert str(info.value).startswith("bad.mcap: cannot parse the embedded schema of bad_schema_pkg/msg/Broken: ")
