@@ -436,3 +436,58 @@ def test_decode_names_a_schema_it_cannot_parse():
     with pytest.raises(MessageTypeError) as info:
         decode(RawMessage("/x", "bad_schema_pkg/msg/Broken", 1, b"\x00\x01\x00\x00", "float64[[ x\n", "bad.mcap"))
     assert str(info.value).startswith("bad.mcap: cannot parse the embedded schema of bad_schema_pkg/msg/Broken: ")
+
+
+def test_bag_info_names_a_damaged_footer_or_summary_and_the_recover_command(tmp_path):
+    import struct
+
+    from mcap.writer import Writer
+
+    from fan_ros.bagio.reader import MCAP_MAGIC
+
+    bag = _raw_mcap(tmp_path / "raw.mcap")
+    hint = "; try: fan_ros bag recover {} -o RECOVERED.mcap"
+    data = bytearray(bag.read_bytes())
+    footer = len(data) - len(MCAP_MAGIC) - 29  # opcode, length, summary start, summary offset start, crc
+    assert data[footer] == 0x02
+    for summary_start, cause in ((len(data) * 10, "EndOfFile"), (2**62, "its footer or summary points outside the file")):
+        struct.pack_into("<Q", data, footer + 9, summary_start)
+        broken = tmp_path / f"footer_{summary_start}.mcap"
+        broken.write_bytes(bytes(data))
+        with pytest.raises(BagError) as info:
+            bag_info(broken)
+        assert str(info.value) == f"{broken}: damaged MCAP file ({cause})" + hint.format(broken)
+    garbage = tmp_path / "garbage.mcap"
+    garbage.write_bytes(MCAP_MAGIC + b"\x00" * 200 + MCAP_MAGIC)
+    with pytest.raises(BagError) as info:
+        bag_info(garbage)
+    assert str(info.value) == (f"{garbage}: damaged MCAP file (unknown (opcode 0) record has length 950347762607425792 "
+                               "that exceeds limit 4294967296)" + hint.format(garbage))
+    no_stats = tmp_path / "no_stats.mcap"
+    with open(no_stats, "wb") as f:
+        w = Writer(f, use_statistics=False)
+        w.start(profile="ros2", library="test")
+        w.finish()
+    with pytest.raises(BagError) as info:
+        bag_info(no_stats)
+    assert str(info.value) == (f"{no_stats}: MCAP file has no summary section; rewrite it with: "
+                               f"fan_ros bag recover {no_stats} -o OUT.mcap")
+    unclosed = tmp_path / "unclosed.mcap"
+    unclosed.write_bytes(bag.read_bytes()[:-4])
+    with pytest.raises(BagError) as info:
+        bag_info(unclosed)
+    assert f"{unclosed}: truncated MCAP file (no footer; {len(data) - 4} bytes, no closing magic)" in str(info.value)
+    missing = tmp_path / "missing.mcap"
+    with pytest.raises(BagError) as info:
+        list(read_messages(missing))
+    assert str(info.value) == f"{missing}: neither an .mcap file nor a rosbag2 directory"
+
+
+def test_unordered_reading_keeps_file_order_and_a_rosbag2_folder_is_one_bag(tmp_path, embodiment):
+    from fan_ros.bagio.reader import bag_files
+
+    bag = _raw_mcap(tmp_path / "raw.mcap")
+    assert [m.log_time_ns for m in read_messages(bag, ordered=False)] == [30, 10, 20, 5]
+    folder = _rosbag2(tmp_path / "rec", embodiment, n=2)
+    assert bag_files([folder, bag]) == [folder, bag]
+    assert {t: i.topic for t, i in bag_info(folder).topics.items()} == {"/joint_states": "/joint_states", "/action": "/action"}
