@@ -178,8 +178,12 @@ def test_beyond_limit_outputs_are_clamped_and_counted(launch, probe, follower, c
     assert np.isclose(commands[-1], e.upper_limits[7:]).sum() >= 6  # driven into the upper limits and stopped there
     values = np.array([a.values for a in actions])
     assert np.all(np.abs(values[:, 7:13]) <= e.max_joint_delta_per_step + 1e-12)
-    status, kv = diagnostics_of(probe, diagnostics, predicate=lambda s: int(dict((v.key, v.value) for v in s.values).get("clamped:right_joint1", 0)) > 0)
-    assert float(kv["saturation:right_joint1"]) > 0.9 and status.level == b"\x01"
+    # a diagnostics message from a tick where the node acts: under a loaded machine a joint-state message can
+    # arrive late and the node rightly holds for that tick (ERROR, "holding: ..."), which is not what this checks
+    status, kv = diagnostics_of(probe, diagnostics, predicate=lambda s: int(dict((v.key, v.value) for v in s.values).get("clamped:right_joint1", 0)) > 0
+                                and not s.message.startswith("holding"))
+    assert float(kv["saturation:right_joint1"]) > 0.9, kv
+    assert status.level == b"\x01" and "outside [-1, 1]" in status.message, status.message
 
 
 def test_stale_camera_holds(launch, probe, follower, checkpoint):
