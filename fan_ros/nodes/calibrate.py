@@ -28,7 +28,7 @@ import sys
 import time
 from pathlib import Path
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from diagnostic_msgs.msg import DiagnosticStatus
 from fan_ros_msgs.msg import HybridAction
 from fan_ros_msgs.srv import FreezeStats, MarkChecklistItem
 from rclpy.node import Node
@@ -42,10 +42,10 @@ from ..calibration.session import CalibrationSession, now_iso, plain_name, stats
 from ..config import load_embodiment, read_yaml
 from ..core.errors import FanError
 from ..core.interfaces import (BAG_METADATA_NAME, CALIBRATE_FREEZE_SERVICE, CALIBRATE_MARK_SERVICE, CALIBRATE_START_SERVICE,
-                               CALIBRATE_STOP_SERVICE, CHECKLIST_TOPIC, DIAGNOSTICS_TOPIC, TELEOP_ACTION_TOPIC,
-                               joint_states_topic)
+                               CALIBRATE_STOP_SERVICE, CHECKLIST_TOPIC, TELEOP_ACTION_TOPIC, joint_states_topic)
 from ..ros import qos
-from ..ros.conversions import diagnostic_status, hybrid_action_values, joint_positions
+from ..ros.conversions import diagnostic_status, hybrid_action_values
+from ..ros.endpoints import Diagnostics, subscribe_joint_states
 from ..ros.errors import StartupError
 from ..ros.params import declare_table
 from ..ros.recorder import NodeRecorder
@@ -68,12 +68,10 @@ class Calibrate(Node):
             raise StartupError(f"calibrate: {exc}") from exc
         self.recorder: NodeRecorder | None = None  # the open trajectory's
         self.last_state = time.monotonic()
-        self._warned_normalized = False
         self.events = self.create_publisher(String, CHECKLIST_TOPIC, qos.EVENTS)
-        self.diagnostics = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, qos.DIAGNOSTICS)
+        self.diagnostics = Diagnostics(self)  # (its bag is a trajectory's: the calibration data only)
         self.create_subscription(HybridAction, TELEOP_ACTION_TOPIC, self._on_action, qos.ACTION)
-        for arm in self.embodiment.arms:
-            self.create_subscription(JointState, joint_states_topic(arm), lambda msg, arm=arm: self._on_state(arm, msg), qos.STATE)
+        subscribe_joint_states(self, self.embodiment, self._on_state, log_every_s=5.0)
         self.create_service(Trigger, CALIBRATE_START_SERVICE, self._start)
         self.create_service(Trigger, CALIBRATE_STOP_SERVICE, self._stop)
         self.create_service(MarkChecklistItem, CALIBRATE_MARK_SERVICE, self._mark)
@@ -90,29 +88,18 @@ class Calibrate(Node):
     def _on_action(self, msg: HybridAction) -> None:
         if self.recorder is None:
             return
-        if msg.normalized:
-            if not self._warned_normalized:
-                self.get_logger().error(f"{TELEOP_ACTION_TOPIC}: normalized actions are not calibration data; not recorded")
-                self._warned_normalized = True
-            return
         try:
-            values = hybrid_action_values(msg, self.embodiment.names, TELEOP_ACTION_TOPIC)
+            values = hybrid_action_values(msg, self.embodiment.names, TELEOP_ACTION_TOPIC, physical=True)
         except FanError as exc:
             self.get_logger().error(f"{TELEOP_ACTION_TOPIC}: {exc}; not recorded", throttle_duration_sec=5.0)
             return
         self.recorder.record(TELEOP_ACTION_TOPIC, msg)
         self.session.add_action(values)
 
-    def _on_state(self, arm: str, msg: JointState) -> None:
+    def _on_state(self, arm: str, position, msg: JointState) -> None:
         if self.recorder is None:
             return
-        topic = joint_states_topic(arm)
-        try:
-            position = joint_positions(msg, tuple(self.embodiment.arm_joint_names), topic)
-        except FanError as exc:
-            self.get_logger().error(f"{topic}: {exc}; not recorded", throttle_duration_sec=5.0)
-            return
-        self.recorder.record(topic, msg)
+        self.recorder.record(joint_states_topic(arm), msg)
         self.last_state = time.monotonic()
         self.session.add_state(arm, position)
 
@@ -185,16 +172,13 @@ class Calibrate(Node):
     # -- diagnostics ----------------------------------------------------------------------------------------
     def _diagnose(self) -> None:
         s, OK, WARN = self.session, DiagnosticStatus.OK, DiagnosticStatus.WARN
-        array = DiagnosticArray()
-        array.header.stamp = self.get_clock().now().to_msg()
-        complete, message, values = s.checklist_report()
-        array.status.append(diagnostic_status("calibrate: checklist", s.name, OK if complete else WARN, message, values))
-        message, values = s.coverage_report()
-        array.status.append(diagnostic_status("calibrate: coverage", s.name, OK, message, values))
-        ok, message, values = s.recording_report(self._now_ns(), time.monotonic() - self.last_state)
-        level = OK if ok else WARN
-        array.status.append(diagnostic_status("calibrate: recording", s.name, level, message, values))
-        self.diagnostics.publish(array)
+        complete, checklist, checklist_values = s.checklist_report()
+        coverage, coverage_values = s.coverage_report()
+        ok, recording, recording_values = s.recording_report(self._now_ns(), time.monotonic() - self.last_state)
+        self.diagnostics.publish(
+            diagnostic_status("calibrate: checklist", s.name, OK if complete else WARN, checklist, checklist_values),
+            diagnostic_status("calibrate: coverage", s.name, OK, coverage, coverage_values),
+            diagnostic_status("calibrate: recording", s.name, OK if ok else WARN, recording, recording_values))
 
     def close(self) -> None:
         if self.session.open is not None:

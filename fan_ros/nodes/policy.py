@@ -17,9 +17,6 @@ from __future__ import annotations
 import sys
 import time
 
-import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray
-from fan_ros_msgs.msg import HybridAction
 from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
@@ -29,21 +26,20 @@ from std_srvs.srv import Trigger
 
 from ..config import load_embodiment
 from ..core.errors import FanError, StatsFileError
-from ..core.images import rgb_frame
-from ..core.interfaces import (DIAGNOSTICS_TOPIC, NORM_STATS_SERVICE, NORM_STATS_TOPIC, NORMALIZED_ACTION_TOPIC,
-                               POLICY_ACTION_TOPIC, RESET_EPISODE_SERVICE, camera_image_topic, joint_command_topic,
-                               joint_states_topic)
+from ..core.interfaces import (NORM_STATS_SERVICE, NORM_STATS_TOPIC, NORMALIZED_ACTION_TOPIC, POLICY_ACTION_TOPIC,
+                               RESET_EPISODE_SERVICE, camera_image_topic, joint_states_topic)
 from ..core.stats_file import NormStats
 from ..policy.observations import RobotObservations, TickPacer
 from ..policy.parameters import POLICY_PARAMETERS, parameter_problems
 from ..policy.runtime import PolicyRuntime, setup_from_parameters
 from ..ros import qos
-from ..ros.conversions import diagnostic_status, hybrid_action_msg, joint_positions, joint_state
+from ..ros.conversions import diagnostic_status
+from ..ros.endpoints import ActionPublisher, ArmCommands, Diagnostics, subscribe_joint_states
 from ..ros.errors import StartupError
 from ..ros.params import declare_table
-from ..ros.stats_client import StatsClient
 from ..ros.recorder import node_recorder
 from ..ros.run import run_node
+from ..ros.stats_client import StatsClient
 
 WAITING = f"stats server not available (waiting for {NORM_STATS_TOPIC} or {NORM_STATS_SERVICE})"
 
@@ -51,7 +47,9 @@ WAITING = f"stats server not available (waiting for {NORM_STATS_TOPIC} or {NORM_
 class PolicyNode(Node):
     def __init__(self) -> None:
         super().__init__("policy")
-        a = self._read_parameters()
+        a = declare_table(self, POLICY_PARAMETERS)
+        for name, problem in parameter_problems(a).items():
+            raise StartupError(f"policy: parameter '{name}' {problem}")
         self.embodiment = load_embodiment(a["embodiment"])
         try:
             setup = setup_from_parameters(a, self.embodiment, self.get_logger().info)
@@ -64,27 +62,25 @@ class PolicyNode(Node):
         cameras = list(dict.fromkeys([c for c in a["cameras"] if c] + self.runner.cameras))
         self.observed = RobotObservations(self.embodiment.arms, cameras, a["stale_after_s"], perceived)
         self.pacer = TickPacer(a["control_rate_hz"])
-        self.driver = {"speed_percent": a["speed_percent"], "gripper_effort": a["gripper_effort"]}
         self.pacing_arm = self.embodiment.single_arm_active
         self.state_time = 0.0  # the stamp of the pacing arm's latest joint state; the episode phase counts on it
         self.last_tick_wall = time.monotonic()
 
+        self.recorder = node_recorder(self, a["record_dir"], "policy.mcap", {
+            "kind": "deployment", "backend": a["backend"], "checkpoint": str(a["checkpoint"]),
+            "checkpoint_fingerprint": expected or "", "server_url": a["server_url"]})
         for camera in cameras:
             self.create_subscription(Image, camera_image_topic(camera), lambda m, c=camera: self._on_image(c, m), qos.IMAGE)
         if perceived is not None:
             for topic in perceived.topics:
                 self.create_subscription(PoseStamped, topic, lambda m, t=topic: self._on_pose(t, m), qos.STATE)
             self.create_service(Trigger, RESET_EPISODE_SERVICE, self._reset_episode)
-        self.commands = {arm: self.create_publisher(JointState, joint_command_topic(arm), qos.COMMAND) for arm in self.embodiment.arms}
-        for arm in self.embodiment.arms:
-            self.create_subscription(JointState, joint_states_topic(arm), lambda m, a=arm: self._on_state(a, m), qos.STATE)
-        self.action_pub = self.create_publisher(HybridAction, POLICY_ACTION_TOPIC, qos.ACTION)
-        self.normalized_pub = self.create_publisher(HybridAction, NORMALIZED_ACTION_TOPIC, qos.ACTION)
-        self.diagnostics = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, qos.DIAGNOSTICS)
-        self.recorder = node_recorder(self, a["record_dir"], "policy.mcap", {
-            "kind": "deployment", "backend": a["backend"], "checkpoint": str(a["checkpoint"]),
-            "checkpoint_fingerprint": expected or "", "server_url": a["server_url"]})
-        self.steady = Clock(clock_type=ClockType.STEADY_TIME)
+        subscribe_joint_states(self, self.embodiment, self._on_state)
+        self.commands = ArmCommands(self, self.embodiment, self.recorder, speed_percent=a["speed_percent"],
+                                    gripper_effort=a["gripper_effort"])
+        self.actions = ActionPublisher(self, POLICY_ACTION_TOPIC, self.embodiment.names, self.recorder)
+        self.normalized_actions = ActionPublisher(self, NORMALIZED_ACTION_TOPIC, self.embodiment.names, self.recorder)
+        self.diagnostics = Diagnostics(self, self.recorder)
         if a["stats_source"] == "file":
             try:
                 self._accept(NormStats.load(a["stats_file"]), f"file {a['stats_file']}")
@@ -96,17 +92,11 @@ class PolicyNode(Node):
                                      expected=expected or "", record=self.recorder.record)
         # A steady-clock watchdog ticks (and holds) when the joint states stop, so silence is noticed and held on
         # (rclpy timers on a ROS clock that is not running yet at startup may never fire; nothing depends on them).
-        self.create_timer(self.pacer.period, self._watchdog, clock=self.steady)
-        self.create_timer(1.0, self._diagnose, clock=self.steady)
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(self.pacer.period, self._watchdog, clock=steady)
+        self.create_timer(1.0, self._diagnose, clock=steady)
         self.add_on_set_parameters_callback(self._on_set)
         self.get_logger().info(f"policy up: {setup.description}; stats from {a['stats_source']}")
-
-    def _read_parameters(self) -> dict:
-        """Every parameter (policy.parameters), declared with its description and range, and checked together."""
-        a = declare_table(self, POLICY_PARAMETERS)
-        for name, problem in parameter_problems(a).items():
-            raise StartupError(f"policy: parameter '{name}' {problem}")
-        return a
 
     def _on_set(self, params) -> SetParametersResult:
         """Apply a change to a live parameter (policy.parameters), or refuse it with the reason."""
@@ -122,22 +112,15 @@ class PolicyNode(Node):
             return SetParametersResult(successful=False, reason=str(exc))
         return SetParametersResult(successful=True)
 
-    # -- statistics -----------------------------------------------------------------------------------------
     def _accept(self, stats: NormStats, where: str) -> None:
         line = self.runtime.accept(stats, where)
-        if line:
-            if self.runtime.has_stats:
-                self.get_logger().info(line)
-            else:  # (rclpy ties a severity to each logging call site)
-                self.get_logger().error(line)
+        if line and self.runtime.has_stats:
+            self.get_logger().info(line)
+        elif line:  # (rclpy ties a severity to each logging call site)
+            self.get_logger().error(line)
 
     # -- observations and the control loop ------------------------------------------------------------------
-    def _on_state(self, arm: str, msg: JointState) -> None:
-        try:
-            position = joint_positions(msg, self.embodiment.arm_joint_names, joint_states_topic(arm))
-        except FanError as exc:
-            self.get_logger().error(str(exc), throttle_duration_sec=1.0)
-            return
+    def _on_state(self, arm: str, position, msg: JointState) -> None:
         self.observed.joint_state(arm, position, time.monotonic())
         self.recorder.record(joint_states_topic(arm), msg)
         if arm == self.pacing_arm:
@@ -147,11 +130,10 @@ class PolicyNode(Node):
                 self._tick()
 
     def _on_image(self, camera: str, msg: Image) -> None:
-        if msg.width == 0 or msg.height == 0 or len(msg.data) != msg.step * msg.height:
-            self.get_logger().error(f"{camera}: malformed image ({msg.width}x{msg.height}, {len(msg.data)} bytes)",
-                                    throttle_duration_sec=1.0)
-            return
-        self.observed.image(camera, msg, time.monotonic())
+        try:
+            self.observed.image(camera, msg, time.monotonic())
+        except FanError as exc:
+            self.get_logger().error(str(exc), throttle_duration_sec=1.0)
 
     def _on_pose(self, topic: str, msg: PoseStamped) -> None:
         self.recorder.record(topic, msg)
@@ -180,34 +162,22 @@ class PolicyNode(Node):
         self.last_tick_wall = time.monotonic()
         measured, stale = self.observed.measured(self.last_tick_wall)
         perceived = self.observed.perceived
-        decision = self.runtime.tick(
-            measured, stale, context=lambda: perceived.row(self.state_time) if perceived is not None else None,
-            images=lambda: {c: rgb_frame(m.data, m.height, m.width, m.step, m.encoding) for c, m in self.observed.images.items()})
+        decision = self.runtime.tick(measured, stale, images=self.observed.frames,
+                                     context=lambda: perceived.row(self.state_time) if perceived is not None else None)
         if decision.new_hold:
             self.get_logger().warn(f"holding: {decision.hold}")
         if decision.started_acting:
             self.get_logger().info(f"acting under {self.runtime.fingerprint}")
         if decision.targets is not None:
-            self._publish_targets(decision.targets)
+            self.commands.publish(decision.targets)
         if decision.acting:
-            stamp, names, fingerprint = self.get_clock().now().to_msg(), self.embodiment.names, self.runtime.fingerprint
-            action = hybrid_action_msg(decision.command.action, names, normalized=False, fingerprint=fingerprint, stamp=stamp)
-            raw = hybrid_action_msg(decision.normalized, names, normalized=True, fingerprint=fingerprint, stamp=stamp)
-            self.recorder.publish(self.action_pub, POLICY_ACTION_TOPIC, action)
-            self.recorder.publish(self.normalized_pub, NORMALIZED_ACTION_TOPIC, raw)
-
-    def _publish_targets(self, targets: np.ndarray) -> None:
-        stamp = self.get_clock().now().to_msg()
-        for arm in self.embodiment.arms:
-            msg = joint_state(self.embodiment.arm_joint_names, targets[self.embodiment.arm_slice(arm)], stamp, **self.driver)
-            self.recorder.publish(self.commands[arm], joint_command_topic(arm), msg)
+            stamp, fingerprint = self.get_clock().now().to_msg(), self.runtime.fingerprint  # one stamp joins the two
+            self.actions.publish(decision.command.action, fingerprint=fingerprint, stamp=stamp)
+            self.normalized_actions.publish(decision.normalized, normalized=True, fingerprint=fingerprint, stamp=stamp)
 
     def _diagnose(self) -> None:
         level, message, values = self.runtime.report()
-        array = DiagnosticArray()
-        array.header.stamp = self.get_clock().now().to_msg()
-        array.status = [diagnostic_status("policy", self.runtime.fingerprint, bytes([level]), message, values)]
-        self.recorder.publish(self.diagnostics, DIAGNOSTICS_TOPIC, array)
+        self.diagnostics.publish(diagnostic_status("policy", self.runtime.fingerprint, bytes([level]), message, values))
 
     def close(self) -> None:
         self.runner.close()

@@ -36,19 +36,17 @@ import time
 from dataclasses import asdict
 
 import rclpy
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from fan_ros_msgs.msg import HybridAction
+from diagnostic_msgs.msg import DiagnosticStatus
 from fan_ros_msgs.srv import FreezeStats, MarkChecklistItem
-from rclpy.duration import Duration
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from ..config import load_embodiment
 from ..core.errors import FanError
-from ..core.interfaces import DIAGNOSTICS_TOPIC, TELEOP_ACTION_TOPIC, joint_command_topic, joint_states_topic
-from ..ros import qos
-from ..ros.conversions import diagnostic_status, hybrid_action_msg, joint_positions, joint_state
+from ..core.interfaces import TELEOP_ACTION_TOPIC, joint_states_topic
+from ..ros.conversions import diagnostic_status
+from ..ros.endpoints import ActionPublisher, ArmCommands, Diagnostics, subscribe_joint_states
 from ..ros.errors import StartupError
 from ..ros.params import declare_table
 from ..ros.recorder import node_recorder
@@ -89,14 +87,13 @@ class Teleop(Node):
             self.get_logger().info(f"replaying {source.description}")
         self.kind, self.exit_when_done = a["source"], a["exit_when_done"]
         self.loop = TeleopLoop(self.emb, source, a["stale_s"])
-        self.driver = {"speed_percent": float(a["speed_percent"]), "gripper_effort": float(a["gripper_effort"])}
         self.exit_code = 0
-        self.commands = {arm: self.create_publisher(JointState, joint_command_topic(arm), qos.COMMAND) for arm in self.emb.arms}
-        self.action_pub = self.create_publisher(HybridAction, TELEOP_ACTION_TOPIC, qos.ACTION)
-        self.diagnostics = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, qos.DIAGNOSTICS)
-        for arm in self.emb.arms:
-            self.create_subscription(JointState, joint_states_topic(arm), lambda msg, arm=arm: self._on_state(arm, msg), qos.STATE)
         self.recorder = node_recorder(self, a["record_dir"], "teleop.mcap", {"kind": "teleop", "source": self.kind})
+        self.commands = ArmCommands(self, self.emb, self.recorder, speed_percent=a["speed_percent"],
+                                    gripper_effort=a["gripper_effort"])
+        self.actions = ActionPublisher(self, TELEOP_ACTION_TOPIC, self.emb.names, self.recorder)
+        self.diagnostics = Diagnostics(self, self.recorder)
+        subscribe_joint_states(self, self.emb, self._on_state, log_every_s=5.0)
         # replay republishes at its recorded times: tick fast enough not to bunch a 200 Hz driver's commands
         rate = command_rate_hz(a, self.emb)
         self.create_timer(1.0 / (max(rate, 100.0) if self.kind == "replay" else rate), self._tick)
@@ -104,12 +101,8 @@ class Teleop(Node):
         self.get_logger().info(f"source {self.kind}; waiting for joint states on "
                                + ", ".join(joint_states_topic(a) for a in self.emb.arms))
 
-    def _on_state(self, arm: str, msg: JointState) -> None:
-        try:
-            self.loop.joint_state(arm, joint_positions(msg, self.emb.arm_joint_names, joint_states_topic(arm)), time.monotonic())
-        except FanError as exc:
-            self.get_logger().error(str(exc), throttle_duration_sec=5.0)
-            return
+    def _on_state(self, arm: str, position, msg: JointState) -> None:
+        self.loop.joint_state(arm, position, time.monotonic())
         self.recorder.record(joint_states_topic(arm), msg)
 
     def _tick(self) -> None:
@@ -122,19 +115,13 @@ class Teleop(Node):
                                       f"{self.loop.stale_s} s: holding the measured position")
         if step.resumed:
             self.get_logger().info("joint states are back: resuming")
-        self._publish(step.commands)
+        stamp = self.get_clock().now().to_msg()  # a tick's commands and action share it
+        for command in step.commands:
+            self.commands.publish(command.positions, command.arms, stamp)
+            if command.action is not None:
+                self.actions.publish(command.action, stamp=stamp)
         if step.finished:
             self._finish(step.finished)
-
-    def _publish(self, commands) -> None:
-        stamp = self.get_clock().now().to_msg()
-        for command in commands:
-            for arm in command.arms:
-                msg = joint_state(self.emb.arm_joint_names, command.positions[self.emb.arm_slice(arm)], stamp, **self.driver)
-                self.recorder.publish(self.commands[arm], joint_command_topic(arm), msg)
-            if command.action is not None:
-                msg = hybrid_action_msg(command.action, self.emb.names, normalized=False, fingerprint="", stamp=stamp)
-                self.recorder.publish(self.action_pub, TELEOP_ACTION_TOPIC, msg)
 
     def _finish(self, finished: Finished) -> None:
         """Exit with the source's code if it failed or `exit_when_done`, right away if the operator quit; else hold."""
@@ -149,17 +136,14 @@ class Teleop(Node):
             self.exit_code = finished.code
             # reliable publishers hand messages to DDS asynchronously: wait (briefly) until every subscriber has
             # acknowledged the last commands and actions, so exiting right after the final one loses nothing
-            for publisher in (*self.commands.values(), self.action_pub):
-                publisher.wait_for_all_acked(Duration(seconds=1.0))
+            self.commands.wait_for_all_acked(1.0)
+            self.actions.wait_for_all_acked(1.0)
             rclpy.try_shutdown(context=self.context)
 
     def _diagnose(self) -> None:
         ok, message, values = self.loop.report(time.monotonic())
-        array = DiagnosticArray()
-        array.header.stamp = self.get_clock().now().to_msg()
-        array.status = [diagnostic_status("teleop", self.kind, DiagnosticStatus.OK if ok else DiagnosticStatus.WARN, message,
-                                          {"source": self.kind, **values})]
-        self.diagnostics.publish(array)
+        level = DiagnosticStatus.OK if ok else DiagnosticStatus.WARN
+        self.diagnostics.publish(diagnostic_status("teleop", self.kind, level, message, {"source": self.kind, **values}))
 
     def close(self) -> None:
         self.loop.source.close()

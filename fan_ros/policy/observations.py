@@ -13,7 +13,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from ..core.errors import ConfigurationError
+from ..core.errors import ConfigurationError, DimensionError
+from ..core.images import rgb_frame
 
 __all__ = ["RobotObservations", "TickPacer"]
 
@@ -46,8 +47,16 @@ class RobotObservations:
         self.arm_states[arm] = (np.asarray(position, dtype=np.float64), now)
 
     def image(self, camera: str, frame: Any, now: float) -> None:
+        """Keep `camera`'s latest frame (anything with sensor_msgs/Image's width, height, step, encoding and data:
+        it is decoded only when the policy asks for it); a frame whose size and bytes disagree is refused."""
+        if frame.width == 0 or frame.height == 0 or len(frame.data) != frame.step * frame.height:
+            raise DimensionError(f"{camera}: malformed image ({frame.width}x{frame.height}, {len(frame.data)} bytes)")
         self.camera_seen[camera] = now
         self.images[camera] = frame
+
+    def frames(self) -> dict[str, np.ndarray]:
+        """Every camera's latest frame as (height, width, 3) uint8 RGB."""
+        return {c: rgb_frame(m.data, m.height, m.width, m.step, m.encoding) for c, m in self.images.items()}
 
     def silent_arm(self, now: float) -> str | None:
         """The first arm whose joint states never came or stopped more than stale_after_s ago."""

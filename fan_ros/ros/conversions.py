@@ -86,8 +86,11 @@ def hybrid_action_msg(values: np.ndarray, names: Sequence[str], *, normalized: b
     return msg
 
 
-def hybrid_action_values(msg: HybridAction, names: Sequence[str], what: str) -> np.ndarray:
-    """The action's values in `names` order, by name."""
+def hybrid_action_values(msg: HybridAction, names: Sequence[str], what: str, *, physical: bool = False) -> np.ndarray:
+    """The action's values in `names` order, by name; with `physical`, a normalized action is refused (statistics
+    and calibration data are physical units)."""
+    if physical and msg.normalized:
+        raise DimensionError(f"{what}: the action is normalized (normalized=true); physical units are required")
     values = by_name(msg.names, np.asarray(msg.values, dtype=np.float64), names, what)
     check_finite(values, names, what)
     return values

@@ -4,13 +4,14 @@ reasons, chunk scheduling, the safety pipeline, diagnostics; RobotObservations' 
 from __future__ import annotations
 
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
 from fan_ros.config import load_embodiment
 from fan_ros.core.deploy import ActionPipeline
-from fan_ros.core.errors import ConfigurationError
+from fan_ros.core.errors import ConfigurationError, DimensionError
 from fan_ros.core.stats_file import NormStats
 from fan_ros.policy.errors import PolicyError
 from fan_ros.policy.observations import RobotObservations, TickPacer
@@ -187,8 +188,16 @@ def test_observations_say_which_arm_or_camera_is_stale(emb):
     seen.joint_state("right", np.ones(7), 10.0)
     measured, problem = seen.measured(10.1)
     assert problem == "no images from cam_head yet" and measured.tolist() == [0.0] * 7 + [1.0] * 7
-    seen.image("cam_head", object(), 10.1)
+    frame = SimpleNamespace(width=2, height=1, step=8, encoding="bgr8", data=bytes([1, 2, 3, 4, 5, 6, 0, 0]))
+    seen.image("cam_head", frame, 10.1)
     assert seen.measured(10.2)[1] == ""
+    # decoded on request: the row padding dropped, bgr8 reordered to RGB
+    assert seen.frames()["cam_head"].tolist() == [[[3, 2, 1], [6, 5, 4]]]
+    for bad in (SimpleNamespace(width=2, height=1, step=8, encoding="rgb8", data=bytes(7)),
+                SimpleNamespace(width=0, height=1, step=8, encoding="rgb8", data=bytes(8))):
+        with pytest.raises(DimensionError, match=r"cam_head: malformed image \((2|0)x1, (7|8) bytes\)"):
+            seen.image("cam_head", bad, 10.15)
+    assert seen.camera_seen["cam_head"] == 10.1  # a refused frame is not a fresh one
     assert seen.measured(10.35)[1] == "left joint states stale (0.35 s)" and seen.silent_arm(10.35) == "left"
     seen.joint_state("left", np.zeros(7), 10.35)
     seen.joint_state("right", np.zeros(7), 10.35)

@@ -1,0 +1,96 @@
+"""The publishers and subscriptions that several nodes share, each in one place: a node's diagnostics, per-arm
+joint commands, HybridAction actions and per-arm joint states. What they publish goes through the node's
+recorder, so it is in the node's bag."""
+
+from __future__ import annotations
+
+from typing import Any, Callable, Sequence
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from fan_ros_msgs.msg import HybridAction
+from rclpy.duration import Duration
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+
+from ..core.embodiment import Embodiment
+from ..core.errors import FanError
+from ..core.interfaces import DIAGNOSTICS_TOPIC, joint_command_topic, joint_states_topic
+from . import qos
+from .conversions import hybrid_action_msg, joint_positions, joint_state
+from .recorder import NotRecording
+
+__all__ = ["ActionPublisher", "ArmCommands", "Diagnostics", "subscribe_joint_states"]
+
+
+class Diagnostics:
+    """`diagnostics` (diagnostic_msgs/DiagnosticArray): one array of statuses, stamped with the node's clock."""
+
+    def __init__(self, node: Node, recorder: Any = None) -> None:
+        self.node, self.recorder = node, recorder if recorder is not None else NotRecording()
+        self.publisher = node.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, qos.DIAGNOSTICS)
+
+    def publish(self, *statuses: DiagnosticStatus) -> None:
+        array = DiagnosticArray()
+        array.header.stamp = self.node.get_clock().now().to_msg()
+        array.status = list(statuses)
+        self.recorder.publish(self.publisher, DIAGNOSTICS_TOPIC, array)
+
+
+class ArmCommands:
+    """Joint-position commands `<arm>/joint_ctrl_single` for each arm of the embodiment, carrying the PiPER
+    driver's speed percent and gripper effort (ros.conversions.joint_state)."""
+
+    def __init__(self, node: Node, embodiment: Embodiment, recorder: Any, *, speed_percent: float,
+                 gripper_effort: float) -> None:
+        self.node, self.embodiment, self.recorder = node, embodiment, recorder
+        self.driver = {"speed_percent": float(speed_percent), "gripper_effort": float(gripper_effort)}
+        self.publishers = {arm: node.create_publisher(JointState, joint_command_topic(arm), qos.COMMAND)
+                           for arm in embodiment.arms}
+
+    def publish(self, targets: np.ndarray, arms: Sequence[str] | None = None, stamp: Any = None) -> None:
+        """Command `arms` (all by default) to their slices of the whole-embodiment `targets`, stamped `stamp`
+        (builtin_interfaces/Time; now by default)."""
+        stamp = stamp if stamp is not None else self.node.get_clock().now().to_msg()
+        for arm in self.embodiment.arms if arms is None else arms:
+            msg = joint_state(self.embodiment.arm_joint_names, targets[self.embodiment.arm_slice(arm)], stamp, **self.driver)
+            self.recorder.publish(self.publishers[arm], joint_command_topic(arm), msg)
+
+    def wait_for_all_acked(self, seconds: float) -> None:
+        for publisher in self.publishers.values():
+            publisher.wait_for_all_acked(Duration(seconds=seconds))
+
+
+class ActionPublisher:
+    """HybridAction on `topic`, the embodiment's dimension names, physical units or normalized."""
+
+    def __init__(self, node: Node, topic: str, names: Sequence[str], recorder: Any) -> None:
+        self.node, self.topic, self.names, self.recorder = node, topic, tuple(names), recorder
+        self.publisher = node.create_publisher(HybridAction, topic, qos.ACTION)
+
+    def publish(self, values: np.ndarray, *, normalized: bool = False, fingerprint: str = "", stamp: Any = None) -> None:
+        """`stamp` (builtin_interfaces/Time; now by default) lets two topics' messages of one tick share a stamp."""
+        msg = hybrid_action_msg(values, self.names, normalized=normalized, fingerprint=fingerprint,
+                                stamp=stamp if stamp is not None else self.node.get_clock().now().to_msg())
+        self.recorder.publish(self.publisher, self.topic, msg)
+
+    def wait_for_all_acked(self, seconds: float) -> None:
+        self.publisher.wait_for_all_acked(Duration(seconds=seconds))
+
+
+def subscribe_joint_states(node: Node, embodiment: Embodiment, on_position: Callable[[str, np.ndarray, JointState], None],
+                           *, log_every_s: float = 1.0) -> None:
+    """Subscribe `<arm>/joint_states_single` for each arm; `on_position(arm, positions, msg)` gets each valid one
+    (the arm's joints by name). An invalid message (a missing joint, a length mismatch, a non-finite value) is
+    logged, naming the topic and the cause, at most every `log_every_s`, and dropped."""
+    def received(arm: str, msg: JointState) -> None:
+        topic = joint_states_topic(arm)
+        try:
+            position = joint_positions(msg, embodiment.arm_joint_names, topic)
+        except FanError as exc:
+            node.get_logger().error(f"{exc}; dropped", throttle_duration_sec=log_every_s)
+            return
+        on_position(arm, position, msg)
+
+    for arm in embodiment.arms:
+        node.create_subscription(JointState, joint_states_topic(arm), lambda msg, arm=arm: received(arm, msg), qos.STATE)
