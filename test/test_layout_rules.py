@@ -151,3 +151,36 @@ def test_library_code_raises_no_bare_builtin_or_base_errors():
                 if node.exc.func.id in {"ValueError", "RuntimeError", "TypeError", "KeyError", "FanError"}:
                     bare.append(f"{path.relative_to(ROOT)}:{node.lineno} raises {node.exc.func.id}")
     assert not bare, "\n".join(bare)
+
+
+def _lines_of_code(source: str) -> int:
+    """Lines that hold code: not blank, not only a comment, not part of a docstring (module, class, function)."""
+    import io
+    import tokenize
+
+    docstring_lines: set[int] = set()
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)) and node.body:
+            first = node.body[0]
+            if isinstance(first, ast.Expr) and isinstance(first.value, ast.Constant) and isinstance(first.value.value, str):
+                docstring_lines.update(range(first.lineno, first.end_lineno + 1))
+    code_lines: set[int] = set()
+    skip = {tokenize.COMMENT, tokenize.NL, tokenize.NEWLINE, tokenize.INDENT, tokenize.DEDENT, tokenize.ENDMARKER}
+    for token in tokenize.generate_tokens(io.StringIO(source).readline):
+        if token.type not in skip:
+            code_lines.update(range(token.start[0], token.end[0] + 1))
+    return len(code_lines - docstring_lines)
+
+
+def test_the_line_counter_skips_docstrings_comments_and_blank_lines():
+    source = '"""module\n\ndoc"""\n# a comment\n\nx = 1  # counted\n\n\ndef f():\n    """doc"""\n    return (x +\n            2)\n'
+    assert _lines_of_code(source) == 4  # x = 1; def f(); return (x +; 2)
+
+
+#: the nodes are parameters, pub/sub, timers and services over the packages (docs/architecture.md)
+NODE_LINES_OF_CODE = 150
+
+
+@pytest.mark.parametrize("path", _sources(PACKAGE / "nodes"), ids=lambda p: p.name)
+def test_every_node_stays_thin(path):
+    assert _lines_of_code(path.read_text()) <= NODE_LINES_OF_CODE

@@ -18,7 +18,6 @@ import sys
 import time
 
 from geometry_msgs.msg import PoseStamped
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import Image, JointState
@@ -36,7 +35,7 @@ from ..ros import qos
 from ..ros.conversions import diagnostic_status
 from ..ros.endpoints import ActionPublisher, ArmCommands, Diagnostics, subscribe_joint_states
 from ..ros.errors import StartupError
-from ..ros.params import declare_table
+from ..ros.params import apply_live_changes, declare_table
 from ..ros.recorder import node_recorder
 from ..ros.run import run_node
 from ..ros.stats_client import StatsClient
@@ -95,22 +94,18 @@ class PolicyNode(Node):
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(self.pacer.period, self._watchdog, clock=steady)
         self.create_timer(1.0, self._diagnose, clock=steady)
-        self.add_on_set_parameters_callback(self._on_set)
+        apply_live_changes(self, POLICY_PARAMETERS, {"control_rate_hz": self._set_control_rate,
+                                                     "stale_after_s": self._set_stale_after, "replan_every": self._set_replan_every})
         self.get_logger().info(f"policy up: {setup.description}; stats from {a['stats_source']}")
 
-    def _on_set(self, params) -> SetParametersResult:
-        """Apply a change to a live parameter (policy.parameters), or refuse it with the reason."""
-        try:
-            for param in params:
-                if param.name == "control_rate_hz":
-                    self.pacer = TickPacer(float(param.value))
-                elif param.name == "stale_after_s":
-                    self.observed.stale_after = float(param.value)  # (checked as at startup)
-                elif param.name == "replan_every":
-                    self.runtime.replan_every = int(param.value)
-        except FanError as exc:
-            return SetParametersResult(successful=False, reason=str(exc))
-        return SetParametersResult(successful=True)
+    def _set_control_rate(self, hz: float) -> None:
+        self.pacer = TickPacer(float(hz))
+
+    def _set_stale_after(self, seconds: float) -> None:
+        self.observed.stale_after = float(seconds)  # (checked as at startup)
+
+    def _set_replan_every(self, steps: int) -> None:
+        self.runtime.replan_every = int(steps)
 
     def _accept(self, stats: NormStats, where: str) -> None:
         line = self.runtime.accept(stats, where)

@@ -4,16 +4,17 @@ the node applies a change while it runs."""
 
 from __future__ import annotations
 
-from typing import Any, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 
+from ..core.errors import FanError
 from ..core.parameters import Parameter
 from .errors import ParameterError
 
-__all__ = ["declare", "declare_table"]
+__all__ = ["apply_live_changes", "declare", "declare_table"]
 
 
 def declare(node: Node, name: str, default: Any, description: str, *, read_only: bool = False,
@@ -43,3 +44,24 @@ def declare_table(node: Node, table: Sequence[Parameter]) -> dict[str, Any]:
     return {p.name: declare(node, p.name, p.default, p.description, read_only=not p.live,
                             dynamic_typing=p.dynamic_typing, at_least=p.at_least, at_most=p.at_most)
             for p in table}
+
+
+def apply_live_changes(node: Node, table: Sequence[Parameter], setters: Mapping[str, Callable[[Any], None]]) -> None:
+    """Apply `ros2 param set` of each live parameter of `table` through its setter, which raises a FanError to
+    refuse a value (the caller then sees the reason). Every live parameter needs a setter, so none accepts a
+    change and ignores it."""
+    live = {p.name for p in table if p.live}
+    if set(setters) != live:
+        raise ParameterError(f"{node.get_name()}: live parameters {sorted(live)} need exactly one setter each, "
+                             f"got setters for {sorted(setters)}")
+
+    def on_set(params) -> SetParametersResult:
+        for param in params:
+            if param.name in setters:
+                try:
+                    setters[param.name](param.value)
+                except FanError as exc:
+                    return SetParametersResult(successful=False, reason=f"parameter {param.name!r}: {exc}")
+        return SetParametersResult(successful=True)
+
+    node.add_on_set_parameters_callback(on_set)
