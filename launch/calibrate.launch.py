@@ -14,19 +14,16 @@ from launch.substitutions import EnvironmentVariable, LaunchConfiguration, PathJ
 from launch_ros.actions import Node
 from launch_ros.substitutions import FindPackageShare
 
+from fan_ros.ros.launch_arguments import launch_arguments
+
 
 def generate_launch_description() -> LaunchDescription:
     profile = PathJoinSubstitution([FindPackageShare("fan_ros"), "config", "fastdds_profile.xml"])
     session = LaunchConfiguration("session")
     return LaunchDescription([
-        DeclareLaunchArgument("session", default_value="calibration", description="calibration session name"),
-        DeclareLaunchArgument("freeze_name", default_value="calibration", description="stats file name to freeze into"),
-        DeclareLaunchArgument("sim", default_value="true", description="start the PyBullet stand-in robot"),
-        DeclareLaunchArgument("source", default_value="scripted", description="teleop source: scripted | replay | keyboard"),
-        DeclareLaunchArgument("bag_root", default_value="bags/calibration", description="where calibration bags go"),
-        DeclareLaunchArgument("stats_dir", default_value="config/stats", description="where frozen stats files go"),
-        # 16 MiB shared memory for camera frames (config/fastdds_profile.xml says why)
-        # a profile the user set wins; ours (16 MiB shared memory) is the default
+        *[DeclareLaunchArgument(**a) for a in launch_arguments("session", "freeze_name", "sim", "source", "bag_root",
+                                                               "stats_dir", sim="true")],
+        # a profile the user set wins; ours (16 MiB shared memory for camera frames: the file says why) is the default
         SetEnvironmentVariable("FASTRTPS_DEFAULT_PROFILES_FILE",
                                EnvironmentVariable("FASTRTPS_DEFAULT_PROFILES_FILE", default_value=profile)),
         Node(package="fan_ros", executable="sim_bridge", name="sim_bridge", condition=IfCondition(LaunchConfiguration("sim")),

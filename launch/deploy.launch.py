@@ -13,16 +13,15 @@ from launch.substitutions import EnvironmentVariable, LaunchConfiguration, PathJ
 from launch_ros.actions import Node
 from launch_ros.substitutions import FindPackageShare
 
+from fan_ros.ros.launch_arguments import launch_arguments
+
 
 def generate_launch_description() -> LaunchDescription:
     profile = PathJoinSubstitution([FindPackageShare("fan_ros"), "config", "fastdds_profile.xml"])
     sim = LaunchConfiguration("sim")
     return LaunchDescription([
-        DeclareLaunchArgument("stats_file", description="frozen statistics file to serve"),
-        DeclareLaunchArgument("checkpoint", description="policy checkpoint folder"),
-        DeclareLaunchArgument("sim", default_value="false", description="start the PyBullet stand-in robot"),
-        DeclareLaunchArgument("task", default_value="press_button", description="simulated task (with sim:=true)"),
-        DeclareLaunchArgument("record_dir", default_value="bags/deployment", description="where every node records"),
+        *[DeclareLaunchArgument(**a) for a in launch_arguments("stats_file", "checkpoint", "sim", "task", "record_dir",
+                                                               stats_file=None, checkpoint=None)],
         # a profile the user set wins; ours (16 MiB shared memory) is the default
         SetEnvironmentVariable("FASTRTPS_DEFAULT_PROFILES_FILE",
                                EnvironmentVariable("FASTRTPS_DEFAULT_PROFILES_FILE", default_value=profile)),

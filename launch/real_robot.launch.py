@@ -22,8 +22,8 @@ from launch.substitutions import EnvironmentVariable, LaunchConfiguration, PathJ
 from launch_ros.actions import Node, PushRosNamespace
 from launch_ros.substitutions import FindPackageShare
 
-#: the sim bridge's camera namespaces (sim_bridge.world.camera_namespace), one D435 each
-CAMERAS = ("cam_front", "cam_head", "cam_left_wrist", "cam_right_wrist")
+from fan_ros.ros.launch_arguments import REAL_CAMERAS as CAMERAS
+from fan_ros.ros.launch_arguments import launch_arguments
 
 
 def arm_driver(arm: str) -> GroupAction:
@@ -52,18 +52,10 @@ def generate_launch_description() -> LaunchDescription:
     profile = PathJoinSubstitution([FindPackageShare("fan_ros"), "config", "fastdds_profile.xml"])
     deploy = LaunchConfiguration("deploy")
     return LaunchDescription([
-        DeclareLaunchArgument("stats_file", default_value="", description="frozen statistics file to serve (deploy)"),
-        DeclareLaunchArgument("checkpoint", default_value="", description="policy checkpoint folder (deploy)"),
-        DeclareLaunchArgument("deploy", default_value="true", description="start stats_server and policy"),
-        DeclareLaunchArgument("can_left", default_value="can_left", description="CAN interface of the left arm"),
-        DeclareLaunchArgument("can_right", default_value="can_right", description="CAN interface of the right arm"),
-        DeclareLaunchArgument("auto_enable", default_value="true", description="drivers enable the arms at start"),
-        DeclareLaunchArgument("gripper_val_multiple", default_value="1", description="Piper_ros gripper scale"),
-        *[DeclareLaunchArgument(f"serial_{c.removeprefix('cam_')}", default_value="",
-                                description=f"serial number of the {c} D435 (e.g. _123456789012)") for c in CAMERAS],
-        DeclareLaunchArgument("color_profile", default_value="640x480x30", description="D435 colour stream"),
-        DeclareLaunchArgument("speed_percent", default_value="30.0", description="arm speed, 1-100 %"),
-        DeclareLaunchArgument("record_dir", default_value="bags/deployment", description="where every node records"),
+        # stats_file and checkpoint are needed only with deploy:=true
+        *[DeclareLaunchArgument(**a) for a in launch_arguments(
+            "stats_file", "checkpoint", "deploy", "can_left", "can_right", "auto_enable", "gripper_val_multiple",
+            *[f"serial_{c.removeprefix('cam_')}" for c in CAMERAS], "color_profile", "speed_percent", "record_dir")],
         # a profile the user set wins; ours (16 MiB shared memory for camera frames) is the default
         SetEnvironmentVariable("FASTRTPS_DEFAULT_PROFILES_FILE",
                                EnvironmentVariable("FASTRTPS_DEFAULT_PROFILES_FILE", default_value=profile)),

@@ -81,12 +81,49 @@ def test_the_real_robot_launch_puts_each_arm_in_its_namespace_and_names_cameras_
     <arm>/joint_ctrl_single), cameras named after the sim bridge's namespaces, speed_percent passed to the policy."""
     path = ROOT / "launch" / "real_robot.launch.py"
     source = path.read_text()
-    tree = ast.parse(source)
     assert "remappings" not in source
     assert 'arm_driver("left")' in source and 'arm_driver("right")' in source and "PushRosNamespace(arm)" in source
-    cameras = next(n for n in ast.walk(tree) if isinstance(n, ast.Assign) and getattr(n.targets[0], "id", "") == "CAMERAS")
+    assert "from fan_ros.ros.launch_arguments import REAL_CAMERAS as CAMERAS" in source
+    assert "*[camera(c) for c in CAMERAS]" in source
+    from fan_ros.ros.launch_arguments import REAL_CAMERAS
     from sim_bridge.world import CAMERAS as SIM_CAMERAS, camera_namespace
 
-    assert set(ast.literal_eval(cameras.value)) == {camera_namespace(c) for c in SIM_CAMERAS}
+    assert set(REAL_CAMERAS) == {camera_namespace(c) for c in SIM_CAMERAS}
     policy = [params for package, executable, params in nodes_in(path) if executable == "policy"]
     assert policy and "speed_percent" in policy[0]
+
+
+def _string_args(call: ast.Call) -> set[str]:
+    return {a.value for a in call.args if isinstance(a, ast.Constant) and isinstance(a.value, str)}
+
+
+@pytest.mark.parametrize("path", LAUNCH_FILES, ids=lambda p: p.name)
+def test_every_launch_configuration_a_launch_file_reads_is_declared_there(path):
+    """Each argument comes from fan_ros.ros.launch_arguments (one definition, one description) and every
+    LaunchConfiguration a file reads is one it declares."""
+    from fan_ros.ros.launch_arguments import ARGUMENTS
+
+    calls = [c for c in ast.walk(ast.parse(path.read_text())) if isinstance(c, ast.Call) and isinstance(c.func, ast.Name)]
+    declared = set().union(*[_string_args(c) for c in calls if c.func.id == "launch_arguments"])
+    read = set().union(*[_string_args(c) for c in calls if c.func.id == "LaunchConfiguration"])
+    assert declared and declared <= set(ARGUMENTS)
+    assert read <= declared, f"{path.name} reads undeclared argument(s) {read - declared}"
+    assert not [c for c in calls if c.func.id == "DeclareLaunchArgument" and c.args], "declared outside the table"
+
+
+def test_launch_arguments_take_the_table_and_a_file_s_own_defaults():
+    from fan_ros.core.errors import ConfigurationError
+    from fan_ros.ros.launch_arguments import ARGUMENTS, REAL_CAMERAS, launch_arguments
+
+    assert launch_arguments("sim", "stats_file") == [
+        {"name": "sim", "description": "start the PyBullet stand-in robot", "default_value": "false"},
+        {"name": "stats_file", "description": "frozen statistics file to serve", "default_value": ""}]
+    required = launch_arguments("sim", "stats_file", sim="true", stats_file=None)
+    assert required[0]["default_value"] == "true" and "default_value" not in required[1]  # no default: required
+    assert {f"serial_{c.removeprefix('cam_')}" for c in REAL_CAMERAS} <= set(ARGUMENTS)
+    with pytest.raises(ConfigurationError, match=r"\['nope'\] are not defined"):
+        launch_arguments("sim", nope="1")
+    used = set().union(*[_string_args(c) for p in LAUNCH_FILES for c in ast.walk(ast.parse(p.read_text()))
+                         if isinstance(c, ast.Call) and getattr(c.func, "id", "") == "launch_arguments"])
+    serials = {a for a in ARGUMENTS if a.startswith("serial_")}  # declared by a comprehension over REAL_CAMERAS
+    assert set(ARGUMENTS) - serials == used, "an argument no launch file declares"
