@@ -26,33 +26,44 @@ from .errors import TeleopError
 from .source import Command, Source, approach_path
 
 __all__ = [
-    "StartTrajectory", "MarkItem", "StopTrajectory", "Freeze", "Pending", "CalibratePort", "Log", "Drive",
+    "CalibrateRequest", "StartTrajectory", "MarkItem", "StopTrajectory", "Freeze", "Pending", "CalibratePort", "Log", "Drive",
     "ScriptedSource", "select_trajectories",
 ]
 
 
 # -- what the source asks calibrate: one request type per service, its fields those of the service's request --
 @dataclass(frozen=True)
-class StartTrajectory:
-    service: ClassVar[str] = CALIBRATE_START_SERVICE
+class CalibrateRequest:
+    """A request to one of calibrate's services; a subclass names it in its header (`service=`)."""
+
+    service: ClassVar[str]
+
+    def __init_subclass__(cls, service: str = "", **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        cls.service = service
+
+
+class StartTrajectory(CalibrateRequest, service=CALIBRATE_START_SERVICE):
+    """Open the session's next trajectory bag (std_srvs/Trigger)."""
 
 
 @dataclass(frozen=True)
-class MarkItem:
+class MarkItem(CalibrateRequest, service=CALIBRATE_MARK_SERVICE):
+    """The open trajectory has done checklist item `item`."""
+
     item: str
-    service: ClassVar[str] = CALIBRATE_MARK_SERVICE
+
+
+class StopTrajectory(CalibrateRequest, service=CALIBRATE_STOP_SERVICE):
+    """Close the open trajectory bag (std_srvs/Trigger)."""
 
 
 @dataclass(frozen=True)
-class StopTrajectory:
-    service: ClassVar[str] = CALIBRATE_STOP_SERVICE
+class Freeze(CalibrateRequest, service=CALIBRATE_FREEZE_SERVICE):
+    """Freeze the session's q(C) into stats file `name` (`force`: despite missing required items)."""
 
-
-@dataclass(frozen=True)
-class Freeze:
     name: str
     force: bool = False
-    service: ClassVar[str] = CALIBRATE_FREEZE_SERVICE
 
 
 Request = StartTrajectory | MarkItem | StopTrajectory | Freeze
