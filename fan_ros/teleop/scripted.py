@@ -185,12 +185,8 @@ class ScriptedSource(Source):
 
     def _start(self, traj: CalibrationTrajectory, measured: np.ndarray, now: float) -> Command:
         command = self._command(self.hold_target, measured, single_arm=traj.single_arm)
-        result = self._ask(StartTrajectory(), now)
-        if result is None:
-            return command
-        if not result.success:
-            self._finish(1, f"calibrate refused to start trajectory {traj.index}: {result.message}")
-        else:
+        result = self._ask(StartTrajectory(), now, f"calibrate refused to start trajectory {traj.index}")
+        if result is not None:
             self.log.info(f"trajectory {traj.index} ({traj.name}): {result.message}")
             self._enter("play", now)
         return command
@@ -221,12 +217,8 @@ class ScriptedSource(Source):
             if now - self.wait_since > self.drive.service_timeout_s:
                 self._finish(1, f"no answer from {MarkItem.service}")
             return command
-        result = self._ask(StopTrajectory(), now)
-        if result is None:
-            return command
-        if not result.success:
-            self._finish(1, f"calibrate could not stop trajectory {traj.index}: {result.message}")
-        else:
+        result = self._ask(StopTrajectory(), now, f"calibrate could not stop trajectory {traj.index}")
+        if result is not None:
             self.log.info(result.message)
             self._next(now)
         return command
@@ -244,18 +236,15 @@ class ScriptedSource(Source):
 
     def _freeze(self, measured: np.ndarray, now: float) -> Command:
         command = self._command(self.hold_target, measured, action=False)
-        result = self._ask(self.drive.freeze, now, self.drive.freeze_timeout_s)
-        if result is None:
-            return command
-        if result.success:
+        result = self._ask(self.drive.freeze, now, "calibrate refused to freeze", self.drive.freeze_timeout_s)
+        if result is not None:
             self._finish(0, f"calibration done: {result.stats_file} ({result.fingerprint})")
-        else:
-            self._finish(1, f"calibrate refused to freeze: {result.message}")
         return command
 
-    def _ask(self, request: Request, now: float, timeout_s: float | None = None) -> Any:
-        """calibrate's answer to `request`, None while waiting: first for the service to come up (then the
-        request is sent), then for the answer; either taking longer than the timeout ends the run with an error."""
+    def _ask(self, request: Request, now: float, refused: str, timeout_s: float | None = None) -> Any:
+        """calibrate's successful answer to `request`, None until then: it waits for the service to come up (then
+        sends the request), then for the answer; either taking longer than the timeout, or a refusal (`refused`:
+        the answer's message), ends the run with an error."""
         if self.pending is None:
             if not self.drive.services.ready(request.service):
                 if now - self.wait_since > self.drive.service_timeout_s:
@@ -266,6 +255,9 @@ class ScriptedSource(Source):
             self.wait_since = now
         if self.pending.done():
             result, self.pending = self.pending.result(), None
+            if not result.success:
+                self._finish(1, f"{refused}: {result.message}")
+                return None
             return result
         timeout_s = self.drive.service_timeout_s if timeout_s is None else timeout_s
         if now - self.wait_since > timeout_s:
