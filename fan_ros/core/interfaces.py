@@ -8,8 +8,10 @@ tool-centre-point pose as geometry_msgs/PoseStamped in PERCEPTION_FRAME.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 __all__ = [
-    "STATE_LEAF", "COMMAND_LEAF", "joint_states_topic", "joint_command_topic",
+    "NamespacedTopic", "joint_states_topic", "joint_command_topic",
     "TELEOP_ACTION_TOPIC", "POLICY_ACTION_TOPIC", "NORMALIZED_ACTION_TOPIC", "EPISODE_TOPIC",
     "NORM_STATS_TOPIC", "NORM_STATS_SERVICE", "DIAGNOSTICS_TOPIC", "CLOCK_TOPIC",
     "CALIBRATE_START_SERVICE", "CALIBRATE_STOP_SERVICE", "CALIBRATE_MARK_SERVICE", "CALIBRATE_FREEZE_SERVICE",
@@ -19,21 +21,23 @@ __all__ = [
     "BAG_METADATA_NAME",
 ]
 
+@dataclass(frozen=True)
+class NamespacedTopic:
+    """A topic of which there is one per arm, camera or object: `prefix` + name + `leaf`, e.g.
+    joint_states_topic("left") == "left/joint_states_single"."""
+
+    leaf: str
+    prefix: str = ""
+
+    def __call__(self, name: str) -> str:
+        return f"{self.prefix}{name}/{self.leaf}"
+
+
 # ---- the arm drivers (bridge or real PiPER-X driver), one pair per arm namespace ----------------------------
-#: An arm driver's feedback leaf: sensor_msgs/JointState joint1..6 + gripper (m), 200 Hz.
-STATE_LEAF = "joint_states_single"
-#: An arm driver's command leaf: sensor_msgs/JointState.
-COMMAND_LEAF = "joint_ctrl_single"
-
-
-def joint_states_topic(arm: str) -> str:
-    """An arm driver's feedback (sensor_msgs/JointState joint1..6, gripper in metres), 200 Hz."""
-    return f"{arm}/{STATE_LEAF}"
-
-
-def joint_command_topic(arm: str) -> str:
-    """An arm driver's command input (sensor_msgs/JointState)."""
-    return f"{arm}/{COMMAND_LEAF}"
+#: An arm driver's feedback (sensor_msgs/JointState joint1..6, gripper in metres), 200 Hz.
+joint_states_topic = NamespacedTopic("joint_states_single")
+#: An arm driver's command input (sensor_msgs/JointState).
+joint_command_topic = NamespacedTopic("joint_ctrl_single")
 
 
 # ---- actions and episodes ------------------------------------------------------------------------------------
@@ -77,9 +81,8 @@ SCORE_TOPIC = "sim/score"
 OBJECT_POSES_TOPIC = "sim/object_poses"
 
 
-def camera_image_topic(camera: str) -> str:
-    """A camera's colour frames (sensor_msgs/Image), under its namespace (e.g. cam_front)."""
-    return f"{camera}/color/image_raw"
+#: A camera's colour frames (sensor_msgs/Image), under its namespace (e.g. cam_front).
+camera_image_topic = NamespacedTopic("color/image_raw")
 
 
 # ---- perception ----------------------------------------------------------------------------------------------
@@ -88,14 +91,10 @@ def camera_image_topic(camera: str) -> str:
 PERCEPTION_FRAME = "world"
 
 
-def object_pose_topic(name: str) -> str:
-    """Where a perceived object's pose arrives (geometry_msgs/PoseStamped)."""
-    return f"perception/{name}/pose"
-
-
-def tcp_pose_topic(arm: str) -> str:
-    """Where an arm's tool-centre-point pose arrives (geometry_msgs/PoseStamped, the arm's forward kinematics)."""
-    return f"{arm}/tcp_pose"
+#: Where a perceived object's pose arrives (geometry_msgs/PoseStamped).
+object_pose_topic = NamespacedTopic("pose", prefix="perception/")
+#: Where an arm's tool-centre-point pose arrives (geometry_msgs/PoseStamped, the arm's forward kinematics).
+tcp_pose_topic = NamespacedTopic("tcp_pose")
 
 
 # ---- bags ----------------------------------------------------------------------------------------------------
