@@ -20,7 +20,6 @@ counts of refused frames by kind (1009 = too big, read no further; an error text
 from __future__ import annotations
 
 import argparse
-import base64
 import datetime as _dt
 import json
 import os
@@ -28,7 +27,6 @@ import platform
 import re
 import signal
 import socket
-import struct
 import subprocess
 import sys
 import tempfile
@@ -40,6 +38,8 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+from fan_ros.policy.rawsocket import binary_frame_header, close_code, handshake  # noqa: E402 (after the path)
 
 CAMERAS = ("cam_high", "cam_low", "cam_left_wrist", "cam_right_wrist")
 
@@ -128,59 +128,14 @@ def robot(url: str, rate_hz: float, stop: threading.Event, latencies: list, erro
         time.sleep(max(0.0, next_at - time.monotonic()))
 
 
-def _handshake(sock: socket.socket, port: int) -> bytes:
-    key = base64.b64encode(os.urandom(16)).decode()
-    sock.sendall((f"GET / HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
-                  f"Sec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n\r\n").encode())
-    data = b""
-    while b"\r\n\r\n" not in data:
-        chunk = sock.recv(65536)
-        if not chunk:
-            raise ConnectionError("closed during the handshake")
-        data += chunk
-    head, rest = data.split(b"\r\n\r\n", 1)
-    if not head.startswith(b"HTTP/1.1 101"):
-        raise ConnectionError(head[:80].decode(errors="replace"))
-    return rest
-
-
-def _close_code(sock: socket.socket, buffer: bytes) -> int | None:
-    """Read server frames (the metadata, then whatever follows) until a close frame; its code (None: reset)."""
-    while True:
-        while len(buffer) < 2:
-            chunk = sock.recv(65536)
-            if not chunk:
-                return None
-            buffer += chunk
-        opcode, length = buffer[0] & 0x0F, buffer[1] & 0x7F
-        head = 2 + {126: 2, 127: 8}.get(length, 0)
-        while len(buffer) < head:
-            chunk = sock.recv(65536)
-            if not chunk:
-                return None
-            buffer += chunk
-        if length == 126:
-            length = struct.unpack(">H", buffer[2:4])[0]
-        elif length == 127:
-            length = struct.unpack(">Q", buffer[2:10])[0]
-        while len(buffer) < head + length:
-            chunk = sock.recv(65536)
-            if not chunk:
-                return None
-            buffer += chunk
-        payload, buffer = buffer[head:head + length], buffer[head + length:]
-        if opcode == 0x8:
-            return struct.unpack(">H", payload[:2])[0] if len(payload) >= 2 else None
-
-
 def oversized(port: int, stop: threading.Event, counts: Counts, announce: int = 400 * 2**20) -> None:
     """Announce a 400 MB frame and stream its payload 1 MiB at a time until the server closes the connection."""
     block = os.urandom(1 << 20)
     while not stop.is_set():
         try:
             with socket.create_connection(("127.0.0.1", port), timeout=10) as sock:
-                rest = _handshake(sock, port)
-                sock.sendall(bytes([0x82, 0x80 | 127]) + struct.pack(">Q", announce) + os.urandom(4))
+                rest = handshake(sock, port)
+                sock.sendall(binary_frame_header(announce))
                 sent = 0
                 sock.settimeout(0.05)
                 while sent < announce and not stop.is_set():
@@ -210,7 +165,7 @@ def oversized(port: int, stop: threading.Event, counts: Counts, announce: int = 
 
 def _safe_close_code(sock: socket.socket, rest: bytes) -> int | None:
     try:
-        return _close_code(sock, rest)
+        return close_code(sock, rest)
     except OSError:
         return None
 

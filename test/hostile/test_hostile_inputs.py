@@ -805,49 +805,14 @@ def test_frame_row(name, what, build, expect, server):
     assert server.proc.poll() is None and server.healthy(), f"{what}: the server died\n{server.output()}"
 
 
-def _handshake(sock: socket.socket, port: int) -> None:
-    import base64
-
-    key = base64.b64encode(os.urandom(16)).decode()
-    sock.sendall((f"GET / HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
-                  f"Sec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n\r\n").encode())
-    response = b""
-    while b"\r\n\r\n" not in response:
-        response += sock.recv(4096)
-    assert response.startswith(b"HTTP/1.1 101"), response[:200]
-
-
-def _read_close_code(sock: socket.socket) -> int:
-    """Read server frames until a close frame; its status code."""
-    buffer = b""
-    while True:
-        while len(buffer) < 2:
-            chunk = sock.recv(65536)
-            assert chunk, "connection ended without a close frame"
-            buffer += chunk
-        opcode, length = buffer[0] & 0x0F, buffer[1] & 0x7F
-        head = 2 + {126: 2, 127: 8}.get(length, 0)
-        while len(buffer) < head:
-            buffer += sock.recv(65536)
-        if length == 126:
-            length = struct.unpack(">H", buffer[2:4])[0]
-        elif length == 127:
-            length = struct.unpack(">Q", buffer[2:10])[0]
-        while len(buffer) < head + length:
-            chunk = sock.recv(65536)
-            assert chunk, "connection ended without a close frame"
-            buffer += chunk
-        payload, buffer = buffer[head:head + length], buffer[head + length:]
-        if opcode == 0x8:
-            return struct.unpack(">H", payload[:2])[0]
-
-
 def conn_header_claims_2e62(server) -> Any:
     """A raw frame header announcing 2^62 payload bytes, and no payload: refused on the header alone."""
     with socket.create_connection(("127.0.0.1", server.port), timeout=30) as sock:
-        _handshake(sock, server.port)
-        sock.sendall(bytes([0x82, 0x80 | 127]) + struct.pack(">Q", 1 << 62) + os.urandom(4))
-        return _read_close_code(sock)
+        from fan_ros.policy.rawsocket import binary_frame_header, close_code, handshake
+
+        rest = handshake(sock, server.port)
+        sock.sendall(binary_frame_header(1 << 62))
+        return close_code(sock, rest)
 
 
 def conn_fragments_past_the_limit(server) -> Any:
