@@ -23,44 +23,52 @@ from sim_bridge.world import ARMS, CAMERAS, READY_POSE, BimanualWorld, egl_avail
 SIZES = ((96, 96), (160, 120), (320, 240))
 
 
-def bench_steps(runs: int, steps: int = 2000) -> float:
-    world = BimanualWorld(seed=0, scene="tabletop", renderer="tiny")
-    rng = np.random.default_rng(0)
+def median_rate(world: BimanualWorld, runs: int, one_run) -> float:
+    """The median over `runs` of one_run()'s units per second (one_run returns how many it did); the world is
+    closed afterwards, whatever happens."""
     rates = []
     try:
         for _ in range(runs):
-            world.reset(0)
             start = time.perf_counter()
-            for k in range(steps):
-                if k % 7 == 0:  # a new command per arm every control period, as in the node
-                    for arm in ARMS:
-                        world.set_joint_targets(arm, READY_POSE + rng.normal(0, 0.1, 7) * [1, 1, 1, 1, 1, 1, 0.1])
-                world.step()
-                for arm in ARMS:
-                    world.joint_state(arm)
-            rates.append(steps / (time.perf_counter() - start))
+            done = one_run()
+            rates.append(done / (time.perf_counter() - start))
     finally:
         world.close()
     return statistics.median(rates)
+
+
+def bench_steps(runs: int, steps: int = 2000) -> float:
+    world = BimanualWorld(seed=0, scene="tabletop", renderer="tiny")
+    rng = np.random.default_rng(0)
+
+    def one_run() -> int:
+        world.reset(0)
+        for k in range(steps):
+            if k % 7 == 0:  # a new command per arm every control period, as in the node
+                for arm in ARMS:
+                    world.set_joint_targets(arm, READY_POSE + rng.normal(0, 0.1, 7) * [1, 1, 1, 1, 1, 1, 0.1])
+            world.step()
+            for arm in ARMS:
+                world.joint_state(arm)
+        return steps
+
+    return median_rate(world, runs, one_run)
 
 
 def bench_cameras(renderer: str, width: int, height: int, runs: int, frames: int = 10) -> float:
     """Four-camera frame sets per second (each set is one image from each of the four cameras)."""
     world = BimanualWorld(seed=0, scene="tabletop", renderer=renderer, camera_width=width, camera_height=height)
-    rates = []
-    try:
-        for cam in CAMERAS:  # warm-up (EGL's first frame sets up its context)
-            world.render(cam)
-        for _ in range(runs):
-            start = time.perf_counter()
-            for _ in range(frames):
-                world.step(7)
-                for cam in CAMERAS:
-                    world.render(cam)
-            rates.append(frames / (time.perf_counter() - start))
-    finally:
-        world.close()
-    return statistics.median(rates)
+    for cam in CAMERAS:  # warm-up (EGL's first frame sets up its context)
+        world.render(cam)
+
+    def one_run() -> int:
+        for _ in range(frames):
+            world.step(7)
+            for cam in CAMERAS:
+                world.render(cam)
+        return frames
+
+    return median_rate(world, runs, one_run)
 
 
 def bench_node(runs: int, seconds: float = 2.0) -> float:
