@@ -20,7 +20,27 @@ from ..core.errors import NonFiniteError
 from ..core.normalizer import DEGENERATE_WIDTH
 from ..core.stats_file import NormStats
 
-__all__ = ["LiveCoverage", "outside_share", "amplification", "Amplification"]
+__all__ = ["LiveCoverage", "RunningInterval", "outside_share", "amplification", "Amplification"]
+
+
+class RunningInterval:
+    """Per dimension, the interval [min, max] of the rows seen so far, and how many rows that was."""
+
+    def __init__(self, dim: int) -> None:
+        self.lo, self.hi, self.count = np.full(dim, np.inf), np.full(dim, -np.inf), 0
+
+    def add(self, rows: np.ndarray) -> None:
+        if len(rows):
+            np.minimum(self.lo, rows.min(axis=0), out=self.lo)
+            np.maximum(self.hi, rows.max(axis=0), out=self.hi)
+            self.count += len(rows)
+
+    @property
+    def interval(self) -> tuple[np.ndarray, np.ndarray]:
+        """(min, max) per dim; NaN before the first row."""
+        if self.count == 0:
+            return np.full(self.lo.shape, np.nan), np.full(self.hi.shape, np.nan)
+        return self.lo.copy(), self.hi.copy()
 
 
 class LiveCoverage:
@@ -32,17 +52,9 @@ class LiveCoverage:
     """
 
     def __init__(self, embodiment: Embodiment) -> None:
-        self.embodiment = embodiment
-        self.names = embodiment.names
-        dim = embodiment.dim
-        self._lower = embodiment.lower_limits
-        self._upper = embodiment.upper_limits
-        self._action_lo = np.full(dim, np.inf)
-        self._action_hi = np.full(dim, -np.inf)
-        self._state_lo = np.full(dim, np.inf)
-        self._state_hi = np.full(dim, -np.inf)
-        self.action_count = 0
-        self.state_count = 0
+        self.embodiment, self.names = embodiment, embodiment.names
+        self._lower, self._upper = embodiment.lower_limits, embodiment.upper_limits
+        self.actions, self.states = RunningInterval(embodiment.dim), RunningInterval(embodiment.dim)
 
     def _rows(self, values: np.ndarray, what: str) -> np.ndarray:
         rows = np.atleast_2d(self.embodiment.check_vector(values, what))
@@ -51,41 +63,35 @@ class LiveCoverage:
         return rows
 
     def add_actions(self, values: np.ndarray) -> None:
-        rows = self._rows(values, "coverage action")
-        if len(rows):
-            np.minimum(self._action_lo, rows.min(axis=0), out=self._action_lo)
-            np.maximum(self._action_hi, rows.max(axis=0), out=self._action_hi)
-            self.action_count += len(rows)
+        self.actions.add(self._rows(values, "coverage action"))
 
     def add_states(self, values: np.ndarray) -> None:
-        rows = self._rows(values, "coverage state")
-        if len(rows):
-            np.minimum(self._state_lo, rows.min(axis=0), out=self._state_lo)
-            np.maximum(self._state_hi, rows.max(axis=0), out=self._state_hi)
-            self.state_count += len(rows)
+        self.states.add(self._rows(values, "coverage state"))
 
-    @staticmethod
-    def _interval(lo: np.ndarray, hi: np.ndarray, count: int) -> tuple[np.ndarray, np.ndarray]:
-        if count == 0:
-            return np.full(lo.shape, np.nan), np.full(hi.shape, np.nan)
-        return lo.copy(), hi.copy()
+    @property
+    def action_count(self) -> int:
+        return self.actions.count
+
+    @property
+    def state_count(self) -> int:
+        return self.states.count
 
     @property
     def action_interval(self) -> tuple[np.ndarray, np.ndarray]:
         """(min, max) per dim of the actions so far; NaN before the first."""
-        return self._interval(self._action_lo, self._action_hi, self.action_count)
+        return self.actions.interval
 
     @property
     def state_interval(self) -> tuple[np.ndarray, np.ndarray]:
-        return self._interval(self._state_lo, self._state_hi, self.state_count)
+        return self.states.interval
 
     @property
     def range_share(self) -> np.ndarray:
         """Per dim, the share in [0, 1] of [lower, upper] that the states covered; 0 before the first."""
-        if self.state_count == 0:
+        if self.states.count == 0:
             return np.zeros(len(self.names))
-        lo = np.clip(self._state_lo, self._lower, self._upper)
-        hi = np.clip(self._state_hi, self._lower, self._upper)
+        lo = np.clip(self.states.lo, self._lower, self._upper)
+        hi = np.clip(self.states.hi, self._lower, self._upper)
         return (hi - lo) / (self._upper - self._lower)
 
     def summary(self) -> dict[str, Any]:
