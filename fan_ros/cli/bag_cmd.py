@@ -6,54 +6,30 @@ import argparse
 import datetime as _dt
 
 from ..bagio.reader import bag_info, recover
+from .commands import add_command
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     bag = sub.add_parser("bag", help="inspect and recover MCAP bags")
     bsub = bag.add_subparsers(dest="bag_command", metavar="ACTION", required=True)
-    p = bsub.add_parser("info", help="topics, types, counts, duration and what the recording says it is",
-                        epilog="examples:\n  fan_ros bag info bags/calibration/sample/trajectory_00.mcap\n"
-                        "  fan_ros bag info build/live/policy.mcap      # a node's recording (record_dir)",
-                        formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("bag", metavar="BAG")
-    p.set_defaults(func=cmd_info)
-    p = bsub.add_parser(
-        "recover", help="rewrite every complete chunk of a crashed (truncated) MCAP file into a valid file",
-        description="A recorder killed mid-write leaves a file without its footer. This keeps every complete, "
-        "CRC-valid chunk (fan_ros recorders close a chunk at least every second) and writes a valid file.",
-        epilog="examples:\n  head -c 200000 build/live/sim_bridge.mcap > build/crashed.mcap    # what a kill -9 leaves\n"
-        "  fan_ros bag recover build/crashed.mcap -o build/recovered.mcap",
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    add_command(bsub, "info", cmd_info).add_argument("bag", metavar="BAG")
+    p = add_command(bsub, "recover", cmd_recover)
     p.add_argument("source", metavar="IN.mcap")
     p.add_argument("-o", "--output", required=True, metavar="OUT.mcap")
-    p.set_defaults(func=cmd_recover)
-    p = bsub.add_parser(
-        "plot", help="PNG of commanded vs measured joints and the normalized actions against [-1, 1]",
-        description="Per arm and joint the commanded (joint_ctrl_single) against the measured (joint_states_single) "
-        "position, and per dimension the policy's normalized actions (fan/action_normalized) against the [-1, 1] "
-        "band, from the bags given (each series from the first bag that has it).",
-        epilog="examples:\n  fan_ros bag plot build/demo/<time>/bags/deployment_0/policy.mcap -o rollout0.png\n"
-        "  fan_ros bag plot <your recording>.mcap -o joints.png --title 'pick, take 3'",
-        formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("bags", nargs="+", metavar="BAG")
-    p.add_argument("-o", "--output", required=True, metavar="OUT.png")
+    p = add_command(bsub, "plot", cmd_plot)
+    _bags_to(p, "OUT.png")
     p.add_argument("--title", default="", help="the figure's title")
-    p.set_defaults(func=cmd_plot)
-    p = bsub.add_parser(
-        "video", help="animated GIF of a camera with the time, the score so far and hold reasons",
-        description="The camera's color/image_raw frames as a GIF at the recorded rate, with the time, the task's "
-        "score so far (sim/score) and the policy's hold reason (its diagnostics) drawn under each frame; pass the "
-        "images bag and, for the overlay, the bags that hold the score and the policy's diagnostics.",
-        epilog="examples:\n  d=build/demo/<time>/bags/deployment_0\n"
-        "  fan_ros bag video $d/sim_bridge_images.mcap $d/sim_bridge.mcap $d/policy.mcap --camera cam_front -o r0.gif",
-        formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("bags", nargs="+", metavar="BAG")
+    p = add_command(bsub, "video", cmd_video)
+    _bags_to(p, "OUT.gif")
     p.add_argument("--camera", required=True, help="camera namespace, e.g. cam_front")
-    p.add_argument("-o", "--output", required=True, metavar="OUT.gif")
     p.add_argument("--scale", type=int, default=0, help="enlarge frames by this integer factor (default: to >= 320 px wide)")
     p.add_argument("--fps", type=float, default=0.0, help="playback rate (default: the recorded rate, real time)")
-    p.set_defaults(func=cmd_video)
+
+
+def _bags_to(parser: argparse.ArgumentParser, output: str) -> None:
+    """The bags a picture is drawn from, and the file it goes to."""
+    parser.add_argument("bags", nargs="+", metavar="BAG")
+    parser.add_argument("-o", "--output", required=True, metavar=output)
 
 
 def _time(ns: int | None) -> str:
@@ -63,6 +39,12 @@ def _time(ns: int | None) -> str:
 
 
 def cmd_info(args: argparse.Namespace) -> int:
+    """topics, types, counts, duration and what the recording says it is
+
+    examples:
+      fan_ros bag info bags/calibration/sample/trajectory_00.mcap
+      fan_ros bag info build/live/policy.mcap      # a node's recording (record_dir)
+    """
     info = bag_info(args.bag)
     print(f"bag       {info.path}")
     print(f"kind      {info.kind}")
@@ -80,6 +62,15 @@ def cmd_info(args: argparse.Namespace) -> int:
 
 
 def cmd_recover(args: argparse.Namespace) -> int:
+    """rewrite every complete chunk of a crashed (truncated) MCAP file into a valid file
+
+    A recorder killed mid-write leaves a file without its footer. This keeps every complete, CRC-valid chunk
+    (fan_ros recorders close a chunk at least every second) and writes a valid file.
+
+    examples:
+      head -c 200000 build/live/sim_bridge.mcap > build/crashed.mcap    # what a kill -9 leaves
+      fan_ros bag recover build/crashed.mcap -o build/recovered.mcap
+    """
     report = recover(args.source, args.output)
     print(f"recovered {report.messages} messages into {report.output} (stopped at: {report.stopped_by})")
     print(f"last message logged at {_time(report.last_log_time_ns)}")
@@ -89,6 +80,16 @@ def cmd_recover(args: argparse.Namespace) -> int:
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
+    """PNG of commanded vs measured joints and the normalized actions against [-1, 1]
+
+    Per arm and joint the commanded (joint_ctrl_single) against the measured (joint_states_single) position, and
+    per dimension the policy's normalized actions (fan/action_normalized) against the [-1, 1] band, from the bags
+    given (each series from the first bag that has it).
+
+    examples:
+      fan_ros bag plot build/demo/<time>/bags/deployment_0/policy.mcap -o rollout0.png
+      fan_ros bag plot <your recording>.mcap -o joints.png --title 'pick, take 3'
+    """
     from ..viz import plot_rollout
 
     plot = plot_rollout(args.bags, args.output, args.title)
@@ -97,6 +98,16 @@ def cmd_plot(args: argparse.Namespace) -> int:
 
 
 def cmd_video(args: argparse.Namespace) -> int:
+    """animated GIF of a camera with the time, the score so far and hold reasons
+
+    The camera's color/image_raw frames as a GIF at the recorded rate, with the time, the task's score so far
+    (sim/score) and the policy's hold reason (its diagnostics) drawn under each frame; pass the images bag and,
+    for the overlay, the bags that hold the score and the policy's diagnostics.
+
+    examples:
+      d=build/demo/<time>/bags/deployment_0
+      fan_ros bag video $d/sim_bridge_images.mcap $d/sim_bridge.mcap $d/policy.mcap --camera cam_front -o r0.gif
+    """
     from ..core.errors import FanError
     from ..viz import write_video
 
