@@ -115,9 +115,13 @@ class StagePlan:
 
     protocol: Protocol
     stage: int
+    #: what the current task's samples are normalized with
     train: NormStats
+    #: earlier task -> what its replayed samples are normalized with at this stage
     replay: Mapping[int, NormStats] = field(default_factory=dict)
+    #: task seen so far -> what its policy is evaluated under after this stage
     evaluation: Mapping[int, NormStats] = field(default_factory=dict)
+    #: earlier task -> the indices of its episodes in the replay buffer
     buffer: Mapping[int, Sequence[int]] = field(default_factory=dict)
 
     def fingerprints(self) -> set[str]:
