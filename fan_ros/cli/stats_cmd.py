@@ -9,7 +9,7 @@ import warnings
 from pathlib import Path
 
 
-from ..config import load_embodiment
+from ..config import DEFAULT_EMBODIMENT, load_embodiment
 from ..core.errors import ConfigurationError, DegenerateDimensionWarning, ProtocolError, StatsFileError
 from ..core.interop import from_lerobot, from_openpi, to_lerobot, to_openpi
 from ..core.jsonio import read_json, write_text_atomic
@@ -53,7 +53,7 @@ examples:
                    help="sample the latest state at each action instead of every state message")
     p.add_argument("--protocol", help="label: FAN (default when every bag is a calibration recording) or dataset")
     p.add_argument("--force", action="store_true", help="allow --protocol FAN on bags not marked as calibration")
-    p.add_argument("--embodiment", default="piper_x_bimanual", help="embodiment name or YAML path")
+    p.add_argument("--embodiment", default=DEFAULT_EMBODIMENT, help="embodiment name or YAML path")
     p.add_argument("--episodes", help="LeRobot dataset: only these episodes, e.g. 0-49,60 (default all)")
     p.add_argument("--task", action="append", metavar="NAME",
                    help="LeRobot dataset: only the frames of this task (from meta/tasks; repeat for several)")
@@ -84,7 +84,7 @@ examples:
     p.add_argument("--against", metavar="DIR", help="a training asset folder that must hold exactly these statistics")
     p.add_argument("--layout", default="fan", help="layout the assets are in (config/openpi/<name>_layout.yaml; default fan)")
     _model_view_arguments(p)
-    p.add_argument("--embodiment", default="piper_x_bimanual",
+    p.add_argument("--embodiment", default=DEFAULT_EMBODIMENT,
                    help="the robot whose dimensions the file must name, in its order (default piper_x_bimanual)")
     p.set_defaults(func=cmd_verify)
 
@@ -116,7 +116,7 @@ Both get DIR/fan_ros_norm_stats.json beside them, the frozen file with its finge
     p.add_argument("--format", choices=sorted(FORMATS), help="default: from the file name")
     p.add_argument("-o", "--output", required=True, help="new stats file")
     p.add_argument("--protocol", default="FAN", help="label of the imported statistics (default FAN)")
-    p.add_argument("--embodiment", default="piper_x_bimanual", help="names the dimensions (the formats carry none)")
+    p.add_argument("--embodiment", default=DEFAULT_EMBODIMENT, help="names the dimensions (the formats carry none)")
     p.set_defaults(func=cmd_import)
 
     p = ssub.add_parser(
@@ -135,7 +135,7 @@ example:
     p.add_argument("--stream", nargs="+", required=True, metavar="TASK_BAG")
     p.add_argument("-o", "--output", required=True, metavar="OUT_DIR")
     p.add_argument("--seed", type=int, default=0, help="seed of the replay-buffer episode choice (ANS-IV)")
-    p.add_argument("--embodiment", default="piper_x_bimanual")
+    p.add_argument("--embodiment", default=DEFAULT_EMBODIMENT)
     p.set_defaults(func=cmd_protocols)
 
 
@@ -168,7 +168,7 @@ def _assets_statistics(args: argparse.Namespace, stats: NormStats, layout) -> No
         raise ConfigurationError(f"--action-horizon must be a positive number of steps, got {horizon}")
     from ..bagio.openpi_stats import openpi_model_stats
 
-    return openpi_model_stats(stats, layout, args.calibration, load_embodiment(getattr(args, "embodiment", "piper_x_bimanual")), horizon or 1)
+    return openpi_model_stats(stats, layout, args.calibration, load_embodiment(getattr(args, "embodiment", DEFAULT_EMBODIMENT)), horizon or 1)
 
 
 def _table(stats: NormStats) -> str:
