@@ -32,7 +32,7 @@ from ..policy.observations import RobotObservations, TickPacer
 from ..policy.parameters import POLICY_PARAMETERS, parameter_problems
 from ..policy.runtime import PolicyRuntime, setup_from_parameters
 from ..ros import qos
-from ..ros.conversions import diagnostic_status
+from ..ros.conversions import diagnostic_status, stamp_of
 from ..ros.endpoints import ActionPublisher, ArmCommands, Diagnostics, subscribe_joint_states
 from ..ros.errors import StartupError
 from ..ros.params import apply_live_changes, declare_table
@@ -163,10 +163,13 @@ class PolicyNode(Node):
             self.get_logger().warn(f"holding: {decision.hold}")
         if decision.started_acting:
             self.get_logger().info(f"acting under {self.runtime.fingerprint}")
+        # one stamp joins a tick's messages; under sim time before the first /clock, the joint state's own
+        now = self.get_clock().now()
+        stamp = now.to_msg() if now.nanoseconds > 0 else stamp_of(int(self.state_time * 1e9))
         if decision.targets is not None:
-            self.commands.publish(decision.targets)
+            self.commands.publish(decision.targets, stamp=stamp)
         if decision.acting:
-            stamp, fingerprint = self.get_clock().now().to_msg(), self.runtime.fingerprint  # one stamp joins the two
+            fingerprint = self.runtime.fingerprint
             self.actions.publish(decision.command.action, fingerprint=fingerprint, stamp=stamp)
             self.normalized_actions.publish(decision.normalized, normalized=True, fingerprint=fingerprint, stamp=stamp)
 
