@@ -16,8 +16,8 @@ from typing import Callable
 import numpy as np
 
 from .assets_gen import CUBE
-from .tasks import (TIP_BELOW_TCP, Frame, Move, Pose, Stage, Task, _T, _carry_to, _facing, _ready_joints, _wrap,
-                    _yaw_of)
+from .tasks.base import _T, Frame, Move, Stage, Task, _facing, _ready_joints
+from .tasks.geometry import _carry_to, _wrap, _yaw_of
 from .world import BimanualWorld
 
 __all__ = ["PRETRAINING_TASKS", "PickLift", "PushBlock", "ReachAround", "PickPlaceBoth"]

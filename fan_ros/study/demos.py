@@ -29,9 +29,9 @@ def simulator_key() -> str:
 
     root = Path(sim_bridge.__file__).parent
     digest = hashlib.sha256(f"demos@{DEMO_FORMAT}".encode())
-    for path in sorted([*root.glob("*.py"), *(root / "assets").glob("*")]):
+    for path in sorted([*root.rglob("*.py"), *(root / "assets").glob("*")]):
         if path.is_file() and path.name != "node.py":  # the ROS node does not change what a rollout does
-            digest.update(path.name.encode())
+            digest.update(path.relative_to(root).as_posix().encode())
             digest.update(path.read_bytes())
     return digest.hexdigest()[:12]
 
