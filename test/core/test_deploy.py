@@ -169,17 +169,44 @@ def test_the_state_and_absolute_targets_are_normalized_under_the_same_statistics
 def test_errors_say_which_input_is_wrong(setup):
     e, stats, home = setup
     pipeline = ActionPipeline(stats, e)
-    with pytest.raises(DimensionError, match=r"policy output has shape \(13,\); expected \(14,\)"):
+    with pytest.raises(DimensionError, match=r"^policy output has shape \(13,\); expected \(14,\)$"):
         pipeline.command(np.zeros(13), home)
-    with pytest.raises(DimensionError, match="measured state"):
+    with pytest.raises(DimensionError, match=r"^measured state: expected shape"):
         pipeline.command(np.zeros(14), home[:13])
     measured = home.copy()
     measured[2] = np.nan
-    with pytest.raises(NonFiniteError, match="measured state is not finite"):
+    with pytest.raises(NonFiniteError, match="^measured state is not finite$"):
         pipeline.command(np.zeros(14), measured)
-    reversed_state = NormStats(stats.action, compute_key_stats(np.zeros((5, 14)) + np.arange(14), tuple(reversed(e.names))), "FAN")
-    with pytest.raises(DimensionError, match="state statistics"):
+    with pytest.raises(DimensionError, match="^state: expected shape"):
+        pipeline.normalize_state(home[:13])
+    with pytest.raises(DimensionError, match="^joint targets: expected shape"):
+        pipeline.normalize_targets(home[:13], home)
+    backwards = tuple(reversed(e.names))
+    reversed_state = NormStats(stats.action, compute_key_stats(np.zeros((5, 14)) + np.arange(14), backwards), "FAN")
+    with pytest.raises(DimensionError, match="^state statistics: names do not match"):
         ActionPipeline(reversed_state, e)
+    reversed_action = NormStats(compute_key_stats(np.zeros((5, 14)) + np.arange(14), backwards), stats.state, "FAN")
+    with pytest.raises(DimensionError, match="^action statistics: names do not match"):
+        ActionPipeline(reversed_action, e)
+
+
+def test_a_pipeline_over_a_clamped_arm_s_statistics_warns_nothing(setup):
+    """Single-arm data has a constant left arm (q01 == q99): the deployed pipeline knows and stays quiet (the
+    warning is for whoever computes or inspects the statistics), in a control loop that would repeat it."""
+    import warnings
+
+    e, _, home = setup
+    rng = np.random.default_rng(3)
+    actions = np.zeros((300, 14))
+    actions[:, 7:13] = rng.uniform(-0.05, 0.05, size=(300, 6))
+    actions[:, 13] = rng.uniform(0, 0.07, 300)
+    states = np.tile(home, (300, 1))
+    states[:, 7:] += rng.uniform(-0.1, 0.1, size=(300, 7))
+    stats = NormStats(compute_key_stats(actions, e.names), compute_key_stats(states, e.names), "FAN")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # any warning fails the test
+        pipeline = ActionPipeline(stats, e, single_arm=True)
+        pipeline.command(np.zeros(14), home)
 
 
 def test_safety_counters_start_at_zero_and_count_in_integers(setup):
@@ -189,3 +216,11 @@ def test_safety_counters_start_at_zero_and_count_in_integers(setup):
     assert counters.clamped.dtype == np.int64 and counters.saturated.dtype == np.int64
     counters.add(ActionPipeline(stats, e).command(np.full(14, 50.0), home))
     assert counters.saturation_share().tolist() == [1.0] * 14  # one tick, saturated everywhere
+
+
+def test_a_policy_output_of_integers_is_taken_as_floats(setup):
+    e, stats, home = setup
+    pipeline = ActionPipeline(stats, e)
+    as_ints = pipeline.command([0] * 14, home)
+    np.testing.assert_array_equal(as_ints.targets, pipeline.command(np.zeros(14), home).targets)
+    assert as_ints.targets.dtype == np.float64 and as_ints.action.dtype == np.float64

@@ -91,3 +91,12 @@ def test_atomic_writes_replace_the_file_and_leave_nothing_beside_it(tmp_path):
     assert write_text_atomic(tmp_path / "note.txt", "é\n") == tmp_path / "note.txt"
     assert (tmp_path / "note.txt").read_bytes() == "é\n".encode("utf-8")
     assert sorted(os.listdir(tmp_path)) == ["note.txt", "results.json"]  # no .partial left
+
+
+def test_bytes_that_are_not_utf8_and_a_path_through_a_file_are_named_errors(tmp_path):
+    with pytest.raises(StatsFileError, match=r"^doc: not valid JSON \("):
+        parse_json(b'{"a": "\xff"}', "doc", StatsFileError)
+    (tmp_path / "a_file").write_text("{}")
+    inside = tmp_path / "a_file" / "x.json"  # a path through a file: neither missing nor readable
+    with pytest.raises(StatsFileError, match=rf"^{inside}: cannot read \(.*Not a directory"):
+        read_json(inside, StatsFileError)
