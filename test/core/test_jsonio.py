@@ -8,7 +8,7 @@ import os
 
 import pytest
 
-from fan_ros.core.errors import StatsFileError
+from fan_ros.core.errors import FanError, StatsFileError
 from fan_ros.core.jsonio import MAX_JSON_BYTES, MAX_JSON_DEPTH, parse_json, read_json, write_json_atomic, write_text_atomic
 
 
@@ -58,6 +58,8 @@ def test_read_json_names_the_file_and_the_cause(tmp_path):
     good = tmp_path / "good.json"
     good.write_text('{"name": "café"}', encoding="utf-8")
     assert read_json(good) == {"name": "café"}
+    with pytest.raises(FanError, match=rf"^{tmp_path}/absent.json: no such file$"):  # the default wording
+        read_json(tmp_path / "absent.json")
     with pytest.raises(StatsFileError, match=rf"^{tmp_path}/absent.json: no stats here$"):
         read_json(tmp_path / "absent.json", StatsFileError, missing="no stats here")
     with pytest.raises(StatsFileError, match="not a regular file"):
