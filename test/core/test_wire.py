@@ -2,11 +2,13 @@
 both normalization modes and under a non-identity layout; an absolute-target reply decodes to targets; bad
 replies, observations and server metadata are errors."""
 
+import re
+
 import numpy as np
 import pytest
 
 from fan_ros.config import load_layout
-from fan_ros.core.errors import DimensionError, MissingKeyError, NonFiniteError
+from fan_ros.core.errors import ConfigurationError, DimensionError, MissingKeyError, NonFiniteError
 from fan_ros.core.layout import PeerLayout
 from fan_ros.core.stats_file import NormStats
 from fan_ros.core.wire import OpenpiCodec, check_server_metadata
@@ -146,3 +148,103 @@ def test_the_observation_dict_is_exactly_openpis_written_out_by_hand(stats, embo
     physical = OpenpiCodec(stats, load_layout("fan", embodiment), "server").encode_observation(
         np.asarray(stats.state.q01), frames, "press the button")
     assert physical["state"].tolist() == [float(v) for v in stats.state.q01] and physical["prompt"] == "press the button"
+
+
+# -- the edges the mutation run over wire.py found untested (bench/results/mutants.md) -------------------------
+
+def test_replies_of_the_wrong_kind_shape_or_emptiness_are_refused_with_what_came(stats, embodiment):
+    codec = OpenpiCodec(stats, load_layout("aloha_delta", embodiment), "server")
+    with pytest.raises(MissingKeyError, match=r"^server reply has no 'actions' \(keys: \['action', 'x'\]\)$"):
+        codec.decode_actions({"action": 1, "x": 2})
+    with pytest.raises(MissingKeyError, match=r"^server reply has no 'actions' \(keys: list\)$"):
+        codec.decode_actions([1, 2])
+    for bad, kind in ((np.zeros((2, 14), dtype=bool), "bool"), (np.array([["a"] * 14]), "<U1"),
+                      (np.zeros((2, 14), dtype=object), "object")):
+        with pytest.raises(DimensionError, match=rf"^server reply 'actions' has dtype {kind}; expected real numbers$"):
+            codec.decode_actions({"actions": bad})
+    with pytest.raises(DimensionError, match=r"^server reply 'actions' has shape \(0, 14\); expected \(H, 14\)$"):
+        codec.decode_actions({"actions": np.zeros((0, 14))})
+    with pytest.raises(DimensionError, match=r"has shape \(2, 3, 14\)"):
+        codec.decode_actions({"actions": np.zeros((2, 3, 14))})
+    with pytest.raises(NonFiniteError, match=r"^server reply 'actions' holds NaN or Inf$"):
+        codec.decode_actions({"actions": np.full((1, 14), np.inf)})
+    one = codec.decode_actions({"actions": np.zeros(14, dtype=np.int64)})  # one step, integers: (1, 14) floats
+    assert one.shape == (1, 14) and one.dtype == np.float64
+    single = codec.decode_actions({"actions": np.zeros((1, 14))})
+    np.testing.assert_array_equal(single, one)
+
+
+def test_observations_are_refused_naming_the_field_and_other_keys_pass_through(stats, embodiment):
+    layout = load_layout("aloha_delta", embodiment)
+    codec = OpenpiCodec(stats, layout, "server")
+    with pytest.raises(DimensionError, match=r"^observation must be a mapping, got list$"):
+        codec.decode_observation([1])
+    with pytest.raises(DimensionError, match=r"^observation 'state': expected 14 values, got shape \(2, 14\)$"):
+        codec.decode_observation({"state": np.zeros((2, 14))})
+    with pytest.raises(DimensionError, match=r"^observation 'state': expected 14 real numbers, got dtype bool$"):
+        codec.decode_observation({"state": np.zeros(14, dtype=bool)})
+    with pytest.raises(DimensionError, match=r"^observation 'state': expected 14 values, got list \("):
+        codec.decode_observation({"state": [[1.0], [1.0, 2.0]] + [0.0] * 12})
+    with pytest.raises(NonFiniteError, match="observation 'state'"):
+        codec.decode_observation({"state": np.full(14, np.nan)})
+    with pytest.raises(DimensionError, match=r"^observation 'images' must be a mapping of camera key -> image$"):
+        codec.decode_observation({"state": np.zeros(14), "images": [1]})
+    image = np.zeros((3, 2, 2), dtype=np.uint8)
+    out = codec.decode_observation({"state": np.zeros(14), "prompt": "p", "extra": 7,
+                                    "images": {"cam_high": image, "unknown_cam": image}})
+    assert sorted(out) == ["extra", "images", "prompt", "state"] and out["extra"] == 7 and out["prompt"] == "p"
+    assert sorted(out["images"]) == ["cam_head", "unknown_cam"]  # ours by name; a key the layout lacks as sent
+    assert out["state"].shape == (14,) and out["state"].dtype == np.float64
+    no_images = codec.decode_observation({"state": np.zeros(14)})
+    assert no_images["images"] == {}
+
+
+def test_the_robot_end_refuses_bad_images_states_and_chunks(stats, embodiment):
+    codec = OpenpiCodec(stats, load_layout("aloha_delta", embodiment), "server")
+    for shape, dtype in (((8, 6), np.uint8), ((8, 6, 4), np.uint8), ((8, 6, 3), np.float32), ((1, 8, 6, 3), np.uint8)):
+        frames = images()
+        frames["cam_head"] = np.zeros(shape, dtype=dtype)
+        with pytest.raises(DimensionError, match=rf"^camera 'cam_head': expected an \(H, W, 3\) uint8 image, got "
+                                                 rf"{re.escape(str(shape))} {np.dtype(dtype)}$"):
+            codec.encode_observation(np.zeros(14), frames, "")
+    with pytest.raises(DimensionError, match=r"^state: expected 14 values, got shape \(13,\)$"):
+        codec.encode_observation(np.zeros(13), images(), "")
+    wire = codec.encode_observation(np.zeros(14, dtype=np.int64), images(), 5)
+    assert wire["state"].dtype == np.float64 and wire["prompt"] == "5"
+    with pytest.raises(DimensionError, match=r"^policy output has shape \(14,\); expected \(H, 14\)$"):
+        codec.encode_actions(np.zeros(14))
+    with pytest.raises(DimensionError, match=r"^policy output has shape \(2, 13\); expected \(H, 14\)$"):
+        codec.encode_actions(np.zeros((2, 13)))
+    with pytest.raises(NonFiniteError, match="policy output"):
+        codec.encode_actions(np.full((1, 14), np.nan))
+    assert codec.encode_actions([[0] * 14])["actions"].dtype == np.float64
+    absolute = OpenpiCodec(stats, load_layout("aloha", embodiment), "server")
+    with pytest.raises(ConfigurationError, match=r"^layout 'aloha' replies absolute joint targets; a FAN chunk holds "
+                                                 r"deltas to the states measured when each step runs, unknown here$"):
+        absolute.encode_actions(np.zeros((1, 14)))
+
+
+def test_a_codec_without_statistics_says_what_it_needs(embodiment):
+    fan = load_layout("fan", embodiment)
+    with pytest.raises(ConfigurationError, match=r"^normalization must be one of .* not 'both'$"):
+        OpenpiCodec(None, fan, "both")
+    with pytest.raises(ConfigurationError, match=r"^statistics are needed for normalization 'server' with layout 'fan'$"):
+        OpenpiCodec(None, fan, "server")
+    bare = OpenpiCodec(None, fan, "node")  # nothing to convert: the server side needs no statistics
+    assert bare.fingerprint is None
+    with pytest.raises(ConfigurationError, match=r"^the robot side needs the statistics to encode observations$"):
+        bare.encode_observation(np.zeros(14), {}, "")
+
+
+def test_server_metadata_refusals_say_exactly_why(stats, embodiment):
+    layout = load_layout("aloha", embodiment)
+    check = lambda md: check_server_metadata(md, stats_fingerprint=stats.fingerprint, normalization="server", layout=layout)  # noqa: E731
+    assert check(None) == "server metadata is not a mapping (NoneType)"
+    assert check({}) == ("server metadata has no 'fan_stats_fingerprint': it does not say which statistics its model "
+                         "was trained under (openpi: set policy_metadata in the TrainConfig)")
+    good = {"fan_stats_fingerprint": stats.fingerprint, "fan_action_space": "absolute"}
+    assert check({**good, "fan_action_space": "delta"}) == (
+        "server replies 'delta' joint actions (fan_action_space) but this node's layout 'aloha' has action_space "
+        "'absolute' (parameter layout); reading one as the other is off by the joint positions")
+    assert check({**good, "fan_layout_fingerprint": "sha256:x"}) == (
+        f"server speaks layout '?' (sha256:x) but this node uses 'aloha' ({layout.fingerprint})")
