@@ -113,7 +113,7 @@ def test_the_rule_checker_reports_a_forbidden_import(where, source):
     assert _violations(PACKAGE / where, source)
 
 
-PACKAGES_WITH_ERRORS = ["core", "bagio", "ros", "policy", "demos", "study", "teleop"]
+PACKAGES_WITH_ERRORS = ["core", "bagio", "ros", "calibration", "policy", "demos", "study", "teleop", "cli"]
 
 
 @pytest.mark.parametrize("package", PACKAGES_WITH_ERRORS)
@@ -141,11 +141,10 @@ def test_no_error_class_is_defined_outside_an_errors_module():
 
 def test_library_code_raises_no_bare_builtin_or_base_errors():
     """A user's `except FanError` catches every error fan_ros raises on purpose; bare ValueError/RuntimeError
-    (or the base FanError, which names no kind) outside the CLI would slip past or say nothing."""
+    (or the base FanError, which names no kind) would slip past or say nothing. The CLI too: its own errors are
+    fan_ros.cli.errors'."""
     bare = []
     for path in _sources(PACKAGE):
-        if "cli" in path.relative_to(PACKAGE).parts:
-            continue
         for node in ast.walk(ast.parse(path.read_text())):
             if isinstance(node, ast.Raise) and isinstance(node.exc, ast.Call) and isinstance(node.exc.func, ast.Name):
                 if node.exc.func.id in {"ValueError", "RuntimeError", "TypeError", "KeyError", "FanError"}:

@@ -7,6 +7,7 @@ import datetime as _dt
 
 from ..bagio.reader import bag_info, recover
 from .commands import add_command
+from .errors import UsageError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -108,11 +109,10 @@ def cmd_video(args: argparse.Namespace) -> int:
       d=build/demo/<time>/bags/deployment_0
       fan_ros bag video $d/sim_bridge_images.mcap $d/sim_bridge.mcap $d/policy.mcap --camera cam_front -o r0.gif
     """
-    from ..core.errors import FanError
     from ..viz import write_video
 
     if args.scale < 0 or args.fps < 0 or not args.output.lower().endswith(".gif"):
-        raise FanError("bag video: --scale and --fps must be >= 0 and the output a .gif file")
+        raise UsageError("bag video: --scale and --fps must be >= 0 and the output a .gif file")
     video = write_video(args.bags, args.camera, args.output, scale=args.scale, fps=args.fps)
     print(f"wrote {video.path} ({video.frames} frames, {video.size[0]}x{video.size[1]}, {video.duration_s:.1f} s)")
     return 0

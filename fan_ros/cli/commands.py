@@ -8,6 +8,8 @@ import argparse
 import inspect
 from typing import Callable
 
+from .errors import CommandDefinitionError
+
 __all__ = ["add_command"]
 
 
@@ -15,7 +17,7 @@ def add_command(sub: argparse._SubParsersAction, name: str, run: Callable[[argpa
     """Add subcommand `name` to `sub`, run by `run(args)` and documented by its docstring."""
     doc = inspect.cleandoc(run.__doc__ or "")
     if not doc:
-        raise TypeError(f"fan_ros {name}: {run.__name__} has no docstring to document the command with")
+        raise CommandDefinitionError(f"fan_ros {name}: {run.__name__} has no docstring to document the command with")
     summary, _, rest = doc.partition("\n")
     description, marker, examples = rest.strip().partition("examples:")
     parser = sub.add_parser(name, help=summary.strip(), description=description.strip() or None,

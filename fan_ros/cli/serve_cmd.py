@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from ..core.wire import NORMALIZATION_MODES
+from .errors import UsageError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -50,12 +51,11 @@ def cmd_serve(args: argparse.Namespace) -> int:
 
     import sys
 
-    from ..core.errors import FanError
 
     if not 0 <= args.port <= 65535:
-        raise FanError(f"--port must be 0..65535, got {args.port}")
+        raise UsageError(f"--port must be 0..65535, got {args.port}")
     if not args.timeout > 0:
-        raise FanError(f"--timeout must be > 0 s, got {args.timeout}")
+        raise UsageError(f"--timeout must be > 0 s, got {args.timeout}")
     if not is_loopback(args.host):
         print(f"fan_ros serve: warning: listening on {args.host}, reachable from other machines"
               + ("" if args.api_key else " by anyone (no --api-key)"), file=sys.stderr, flush=True)
@@ -71,6 +71,6 @@ def cmd_serve(args: argparse.Namespace) -> int:
     try:
         serve(policy, args.host, args.port, ready, api_key=args.api_key, timeout_s=args.timeout)
     except OSError as exc:  # the port in use, an address this machine does not have
-        raise FanError(f"cannot listen on {args.host}:{args.port}: {exc.strerror or exc}") from exc
+        raise UsageError(f"cannot listen on {args.host}:{args.port}: {exc.strerror or exc}") from exc
     print("fan_ros serve: stopped", flush=True)
     return 0

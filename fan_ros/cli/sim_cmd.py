@@ -11,6 +11,7 @@ from pathlib import Path
 
 
 from ..config import DEFAULT_EMBODIMENT, load_embodiment
+from .errors import UsageError
 
 EPILOG = """\
 examples:
@@ -89,15 +90,14 @@ def cmd_tasks(args: argparse.Namespace) -> int:
 def cmd_demos(args: argparse.Namespace) -> int:
     from sim_bridge.tasks import get_task
 
-    from ..core.errors import FanError
     from ..demos.record import record_demonstrations
     from .progress import Progress
 
     path = Path(args.output) / f"{get_task(args.task).name}.mcap"
     if args.episodes < 1:
-        raise FanError(f"-n/--episodes must be at least 1, got {args.episodes}")
+        raise UsageError(f"-n/--episodes must be at least 1, got {args.episodes}")
     if path.exists() and not args.force:
-        raise FanError(f"{path}: exists already; pass --force to overwrite it")
+        raise UsageError(f"{path}: exists already; pass --force to overwrite it")
 
     def log(line: str) -> None:
         if args.verbose or not line.startswith("episode "):

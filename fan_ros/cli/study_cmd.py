@@ -15,8 +15,8 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from ..core.errors import FanError
 from ..core.jsonio import read_json
+from .errors import UsageError
 
 EPILOG = """\
 examples:
@@ -120,7 +120,7 @@ def _config(args: argparse.Namespace):
             elif item in PAPER_STREAMS:
                 streams[item] = PAPER_STREAMS[item]
             else:
-                raise FanError(f"--streams: {item!r} is neither NAME=T1,T2,.. nor one of {sorted(PAPER_STREAMS)}")
+                raise UsageError(f"--streams: {item!r} is neither NAME=T1,T2,.. nor one of {sorted(PAPER_STREAMS)}")
         config = replace(config, streams=streams)
     changes = {}
     if args.protocols:
@@ -129,7 +129,7 @@ def _config(args: argparse.Namespace):
         try:
             changes["seeds"] = tuple(int(s) for s in args.seeds.split(","))
         except ValueError as exc:
-            raise FanError(f"--seeds must be comma-separated integers, got {args.seeds!r}") from exc
+            raise UsageError(f"--seeds must be comma-separated integers, got {args.seeds!r}") from exc
     for key in ("demos", "rollouts", "rollouts_other", "calibration", "jobs", "cache"):
         if getattr(args, key) is not None:
             changes[key] = getattr(args, key)
@@ -168,7 +168,7 @@ def cmd_study(args: argparse.Namespace) -> int:
         for name in args.report:
             results = read_json(Path(name), missing="no such study results file")
             if not isinstance(results, dict) or results.get("format") != "fan_ros/study@1":
-                raise FanError(f"{name}: not a fan_ros study results file (format fan_ros/study@1 expected)")
+                raise UsageError(f"{name}: not a fan_ros study results file (format fan_ros/study@1 expected)")
             parts.append(results)
         if len(parts) == 1:
             results, out = parts[0], Path(args.report[0]).parent
@@ -219,7 +219,7 @@ def _interrupt_on_sigterm() -> None:
 
 def cmd_train(args: argparse.Namespace) -> int:
     if args.threads < 1:
-        raise FanError(f"--threads must be at least 1, got {args.threads}")
+        raise UsageError(f"--threads must be at least 1, got {args.threads}")
     from ..bagio.dataset import load_episodes, task_name
     from ..bagio.reader import bag_files, bag_info
     from ..config import load_embodiment
@@ -237,7 +237,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         from ..demos.load import load_demos
 
         if meta.get("objects") is None:
-            raise FanError(f"{bag}: holds no frames of {', '.join(cameras)}: --cameras needs a bag recorded by "
+            raise UsageError(f"{bag}: holds no frames of {', '.join(cameras)}: --cameras needs a bag recorded by "
                            "`fan_ros sim demos --cameras ...`")
         episodes = load_demos(bag, embodiment, cameras, context=False)
         spec = ObservationSpec(len(embodiment.names), tasks=(task,), cameras=cameras, image_size=args.image_size)

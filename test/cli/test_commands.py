@@ -7,6 +7,7 @@ import argparse
 import pytest
 
 from fan_ros.cli.commands import add_command
+from fan_ros.cli.errors import CommandDefinitionError
 
 
 def run_it(args):
@@ -35,5 +36,5 @@ def test_the_docstring_gives_help_description_and_examples():
 
 def test_a_command_without_a_docstring_is_refused():
     sub = argparse.ArgumentParser().add_subparsers()
-    with pytest.raises(TypeError, match="fan_ros bare: <lambda> has no docstring"):
+    with pytest.raises(CommandDefinitionError, match="fan_ros bare: <lambda> has no docstring"):
         add_command(sub, "bare", lambda args: 0)
