@@ -190,3 +190,48 @@ def test_lerobot_q99_makes_lerobot_s_denominator_fan_s():
     achieved = written - q01
     assert np.all(np.abs(achieved - fan) <= np.abs((q01 + fan) - q01 - fan))  # never worse than the plain sum
     np.testing.assert_array_equal(achieved[:2], fan[:2])  # exact where a float gives it
+
+
+def test_compare_assets_goes_on_after_a_missing_key_or_field_and_names_each_key_s_own_dims(stats):
+    from fan_ros.core.statistics import KeyStats
+
+    renamed = NormStats(stats.action, KeyStats(tuple(f"s{i}" for i in range(14)), *(getattr(stats.state, f) for f in
+                        ("q01", "q99", "mean", "std", "min", "max")), stats.state.count), "FAN")
+    data = copy.deepcopy(to_openpi(renamed))
+    del data["norm_stats"]["state"]
+    data["norm_stats"]["actions"]["mean"][0] += 1.0
+    assert [line.split(":")[0] for line in compare_assets(renamed, data, "openpi")] == ["state", "actions.mean[left_joint1]"]
+    data = copy.deepcopy(to_openpi(renamed))
+    del data["norm_stats"]["state"]["mean"]
+    data["norm_stats"]["state"]["q99"][2] += 1.0  # after the missing field, in the same key: still found
+    assert [line.split(":")[0] for line in compare_assets(renamed, data, "openpi")] == ["state.mean", "state.q99[s2]"]
+
+
+def test_lerobot_import_takes_names_per_key_and_names_meaningless_statistics(stats):
+    names = {"action": stats.action.names, "state": tuple(f"s{i}" for i in range(14))}
+    back = from_lerobot(to_lerobot(stats), names, "s.json")
+    assert back.state.names == names["state"] and back.action.names == stats.action.names
+    data = copy.deepcopy(to_lerobot(stats))
+    data["action"]["std"][1] = -1.0
+    with pytest.raises(StatsFileError, match=r"^s\.json: action: "):
+        from_lerobot(data, stats.action.names, "s.json")
+    data = copy.deepcopy(to_lerobot(stats))
+    data["action"][LEROBOT_FAN_Q99] = data["action"][LEROBOT_FAN_Q99][:13]
+    with pytest.raises(DimensionError, match=r"^s\.json: action\.fan_ros_q99: 13 values"):
+        from_lerobot(data, stats.action.names, "s.json")
+    data = copy.deepcopy(to_openpi(stats))
+    del data["norm_stats"]["actions"]["q99"]
+    with pytest.raises(StatsFileError, match=r"^s\.json: norm_stats\.actions: 'q99' is missing$"):
+        from_openpi(data, stats.action.names, "s.json")
+
+
+def test_the_note_on_lerobot_s_own_numbers_is_exact_for_a_narrow_dimension(stats):
+    data = copy.deepcopy(to_lerobot(stats))
+    for entry in data.values():
+        del entry[LEROBOT_FAN_Q99]
+    entry = data["action"]
+    entry["q99"][5] = entry["q01"][5] + 2e-6  # eps is half this dimension's width
+    entry["max"][5] = max(entry["max"][5], entry["q99"][5])
+    note = from_lerobot(data, stats.action.names, "s.json").provenance["differs_from_lerobot"]["action"]
+    width = entry["q99"][5] - entry["q01"][5]
+    assert f"differ by up to {2e-6 / (width + 1e-6):.3g} here ({stats.action.names[5]})" in note

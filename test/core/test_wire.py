@@ -248,3 +248,33 @@ def test_server_metadata_refusals_say_exactly_why(stats, embodiment):
         "'absolute' (parameter layout); reading one as the other is off by the joint positions")
     assert check({**good, "fan_layout_fingerprint": "sha256:x"}) == (
         f"server speaks layout '?' (sha256:x) but this node uses 'aloha' ({layout.fingerprint})")
+
+
+def test_a_state_of_one_row_is_refused_and_non_finite_output_names_the_dimension(stats, embodiment):
+    codec = OpenpiCodec(stats, load_layout("aloha_delta", embodiment), "server")
+    with pytest.raises(DimensionError, match=r"^observation 'state': expected 14 values, got shape \(1, 14\)$"):
+        codec.decode_observation({"state": np.zeros((1, 14))})  # 14 values, but not a vector
+    chunk = np.zeros((2, 14))
+    chunk[1, 3] = np.nan
+    with pytest.raises(NonFiniteError, match=r"^policy output: non-finite value nan in dimension "):
+        codec.encode_actions(chunk)
+    assert check_server_metadata([1], stats_fingerprint=stats.fingerprint, normalization="server",
+                                 layout=load_layout("aloha", embodiment)) == "server metadata is not a mapping (list)"
+
+
+def test_a_codec_over_a_clamped_arm_s_statistics_warns_nothing(embodiment):
+    """As the deploy pipeline: a control loop must not repeat the near-constant-dimension warning."""
+    import warnings
+
+    from fan_ros.core.statistics import compute_key_stats
+
+    rng = np.random.default_rng(4)
+    actions = np.zeros((200, 14))
+    actions[:, 7:] = rng.uniform(0, 0.05, size=(200, 7))
+    states = np.zeros((200, 14))
+    states[:, 7:] = rng.uniform(-0.5, 0.5, size=(200, 7))
+    stats = NormStats(compute_key_stats(actions, embodiment.names), compute_key_stats(states, embodiment.names), "FAN")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for mode in ("node", "server"):
+            OpenpiCodec(stats, load_layout("aloha_delta", embodiment), mode)
