@@ -42,10 +42,10 @@ class BagWriter:
         self.path = Path(path)
         if self.path.exists() and not overwrite:
             raise BagError(f"{self.path}: exists already; refusing to overwrite a recording")
-        self.path.parent.mkdir(parents=True, exist_ok=True)
         try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
             self._file = open(self.path, "wb")
-        except OSError as exc:
+        except OSError as exc:  # a file where a folder should be, a folder in the way, no permission
             raise BagError(f"{self.path}: cannot create ({exc})") from exc
         kinds = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
         if compression not in kinds:
