@@ -66,3 +66,28 @@ def test_statistics_sampled_another_way_are_refused(stats, embodiment):
     with pytest.raises(ProtocolError, match=r"^the frozen statistics' states were sampled as 'one per second'; the "
                                             r"export reads bags \(every state message, or the latest state at each action\)$"):
         openpi_model_stats(other, load_layout("aloha", embodiment), [BAGS], embodiment, 50)
+
+
+def test_statistics_of_the_latest_state_at_each_action_are_read_that_way(embodiment):
+    from fan_ros.bagio.dataset import compute_bag_stats
+
+    at_actions = compute_bag_stats([BAGS], embodiment, protocol="FAN", at_actions=True)
+    assert at_actions.provenance["state_sampling"] == "latest state at each action"
+    seen = openpi_model_stats(at_actions, load_layout("fan", embodiment), [BAGS], embodiment, 1)
+    np.testing.assert_array_equal(seen.state.q99, at_actions.state.q99)  # the same samples, so the same numbers
+    assert seen.state.count == at_actions.state.count
+
+
+def test_a_file_that_does_not_say_how_its_states_were_sampled_is_read_as_every_state_message(stats, embodiment):
+    silent = dataclasses.replace(stats, provenance={k: v for k, v in stats.provenance.items() if k != "state_sampling"})
+    seen = openpi_model_stats(silent, load_layout("fan", embodiment), [BAGS], embodiment, 1)
+    assert seen.state.count == stats.state.count
+
+
+def test_the_provenance_says_what_the_numbers_are_and_the_frame_rate_exactly(stats, embodiment):
+    seen = openpi_model_stats(stats, load_layout("aloha", embodiment), [BAGS], embodiment, 50)
+    assert seen.provenance["what"] == ("exact statistics of the calibration samples as openpi's model sees them (wire "
+                                       "map, then AlohaInputs and DeltaActions as configured), before Normalize")
+    steps = np.concatenate([np.diff(extract_samples(b, embodiment, at_actions=True).action_times)
+                            for b in sorted(BAGS.glob("*.mcap"))])
+    assert seen.provenance["frame_rate_hz"] == float(1e9 / np.median(steps))
