@@ -29,7 +29,7 @@ test-fast: venv
 	$(PYTEST_RUN) -m "not slow" $(PYTEST_ARGS)
 
 demo: venv
-	$(PYTHON_VENV) -m fan_ros.demo
+	$(PYTHON_VENV) -m fan_ros.cli.main demo
 
 bags: venv
 	$(PYTHON_VENV) tools/make_sample_bags.py

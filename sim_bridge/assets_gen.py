@@ -3,7 +3,8 @@
 The files are committed; this module is where their numbers come from, so a change is made here and the
 files regenerated with `python -m sim_bridge.assets_gen` (a test checks the committed files are current).
 
-PiPER-X kinematics (../shared/reference/piper_x_facts.md, metres / radians):
+PiPER-X kinematics (the numbers AgileX publishes in piper_sdk and Piper_ros's description package; metres /
+radians):
   joint1  z = 0.123 above the base, yaw about z
   joint2  rpy (1.5708, -0.13586, 3.1416) on joint1's frame, shoulder pitch about z: the upper arm lies along
           link2's +x, pointing back (and 7.8 deg up) at joint2 = 0 and forward at joint2 = pi

@@ -28,7 +28,6 @@ ALLOWED = {
     "study": {"core", "bagio", "config", "calibration", "demos", "policy", "sim_bridge"},
     "nodes": {"core", "bagio", "config", "ros", "calibration", "teleop", "policy"},
     "cli": None,  # anything
-    "demo": {"cli"},  # `python -m fan_ros.demo`: an entry point into the CLI, nothing else
     "__init__": set(),
 }
 

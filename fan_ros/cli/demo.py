@@ -1,25 +1,25 @@
-"""`make demo`: the live pipeline in the simulator (fan_ros.cli.live_demo); with --offline, the offline FAN path
-end to end on the sample bags:
-
-1. freeze q(C) from the calibration bags (`fan_ros stats compute`),
-2. verify its fingerprint (`fan_ros stats verify`),
-3. show why it matters on a task stream (`fan_ros stats protocols`),
-4. export it for openpi and LeRobot training (`fan_ros stats export`), and import both back.
-
-Outputs go to a fresh folder under build/demo/ (frozen files are never overwritten).
-"""
+"""`fan_ros demo` (what `make demo` runs): the live pipeline in the simulator (fan_ros.cli.live_demo), or with
+--offline the offline FAN path end to end on the sample bags (OFFLINE_STEPS)."""
 
 from __future__ import annotations
 
 import argparse
 import datetime as _dt
 import json
-import sys
 from pathlib import Path
 
 from .main import main as fan_ros
 
 ROOT = Path(__file__).resolve().parents[2]
+
+OFFLINE_STEPS = """\
+With --offline, the offline FAN path on the sample bags instead:
+1. freeze q(C) from the calibration bags (`fan_ros stats compute`),
+2. verify its fingerprint (`fan_ros stats verify`),
+3. show why it matters on a task stream (`fan_ros stats protocols`),
+4. export it for openpi and LeRobot training (`fan_ros stats export`), and import both back.
+Outputs go to a fresh folder under build/demo/ (frozen files are never overwritten).
+"""
 
 
 def step(title: str, argv: list[str]) -> None:
@@ -29,16 +29,30 @@ def step(title: str, argv: list[str]) -> None:
         raise SystemExit(f"demo: step '{title}' failed with exit code {code}")
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--bags", default=str(ROOT / "bags"), help="sample bags folder (default: bags/)")
-    parser.add_argument("-o", "--output", help="output folder (default: build/demo/<time>)")
-    parser.add_argument("--offline", action="store_true", help="the offline path on the sample bags (default: the live pipeline)")
-    args, rest = parser.parse_known_args(argv)
-    if not args.offline:
-        from .live_demo import main as live
+def register(sub: argparse._SubParsersAction) -> None:
+    from . import live_demo
 
-        return live(rest + (["-o", args.output] if args.output else []))
+    p = sub.add_parser("demo", help="the main job end to end on the simulated robot (what `make demo` runs); "
+                       "--offline: the statistics path on the sample bags",
+                       description=f"{live_demo.__doc__}\n{OFFLINE_STEPS}",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("-o", "--output", help="output folder (default: build/demo/<time>)")
+    p.add_argument("--offline", action="store_true", help="the offline path on the sample bags (default: the live "
+                   "pipeline)")
+    p.add_argument("--bags", default=str(ROOT / "bags"), help="with --offline: the sample bags folder (default: bags/)")
+    live_demo.add_arguments(p.add_argument_group("the live pipeline"))
+    p.set_defaults(func=cmd_demo)
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    if not args.offline:
+        from .live_demo import run
+
+        return run(args)
+    return offline(args)
+
+
+def offline(args: argparse.Namespace) -> int:
     bags = Path(args.bags)
     out = Path(args.output) if args.output else ROOT / "build" / "demo" / _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
     out.mkdir(parents=True, exist_ok=True)
@@ -69,7 +83,3 @@ protocol report  : {out / 'protocols' / 'report.md'} (+ report.json, intervals.p
 exports          : {out / 'openpi' / 'norm_stats.json'}, {out / 'lerobot' / 'stats.json'}
 ANS-II (first-task statistics) amplifies normalized motion up to {ans2:.1f}x relative to FAN on this stream.""")
     return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,4 +1,5 @@
-"""`make demo`: the live FAN pipeline end to end on the simulated robot, headless, no arguments.
+"""`fan_ros demo` (what `make demo` runs): the live FAN pipeline end to end on the simulated robot, headless, no
+arguments.
 
 1. calibrate: the sim bridge (two PiPER-X arms, four cameras), `calibrate` recording, and `teleop` walking the
    scripted calibration routine through calibrate's services; calibrate freezes q(C) into a stats file;
@@ -11,8 +12,7 @@
    stack would, and the front camera for the video), `stats_server` serving the frozen file, `policy` acting at
    30 Hz; the task's rubric scores each rollout, and each gets a GIF of the front camera (time, score, holds)
    and a PNG of commanded vs measured joints and normalized actions (`fan_ros bag video` / `fan_ros bag plot`).
-Every node records its MCAP; everything lands in a fresh build/demo/<time>/. The offline path on the sample
-bags is `python -m fan_ros.demo --offline`.
+Every node records its MCAP; everything lands in a fresh build/demo/<time>/.
 """
 
 from __future__ import annotations
@@ -21,11 +21,11 @@ import argparse
 import datetime as _dt
 import os
 import random
-import sys
 import time
 from dataclasses import replace
 from pathlib import Path
 
+from .errors import UsageError
 from .progress import Progress
 from ..core.interfaces import CLOCK_TOPIC, POLICY_ACTION_TOPIC, SCORE_TOPIC, joint_states_topic
 from ..ros.processes import NodeProcess, SideNode, ros_env, ros_params
@@ -253,9 +253,8 @@ def pictures(record: Path, index: int) -> tuple[Path, Path]:
     return video.path, plot.path
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("-o", "--output", help="output folder (default: build/demo/<time>)")
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The live demo's knobs (on `fan_ros demo`'s parser)."""
     parser.add_argument("--policy", choices=("perception", "camera"), default="perception",
                         help="perception (default): joint state + perceived poses; camera: joint state + two cameras")
     parser.add_argument("--duration-scale", type=float, default=1.0, help="speed of the calibration routine (<1 faster; "
@@ -265,10 +264,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--demos", type=int, default=80, help="expert demonstrations to train on (default 80)")
     parser.add_argument("--steps", type=int, help="optimizer steps of the policy's training (default 6000; "
                         "camera 3000)")
-    args = parser.parse_args(argv)
+
+
+def run(args: argparse.Namespace) -> int:
+    """The live demo with `fan_ros demo`'s parsed arguments (output, policy, duration_scale, rollouts, demos,
+    steps)."""
     steps = args.steps or (6000 if args.policy == "perception" else 3000)
     if args.rollouts < 1 or args.demos < 1 or steps < 1:
-        raise SystemExit("demo: --rollouts, --demos and --steps must be at least 1")
+        raise UsageError("--rollouts, --demos and --steps must be at least 1")
     started = time.monotonic()
     out = Path(args.output) if args.output else ROOT / "build" / "demo" / _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
     out.mkdir(parents=True, exist_ok=True)
@@ -309,7 +312,3 @@ pictures         : {out / 'pictures'}/rollout_*.gif, rollout_*.png
     finally:
         procs.stop_all()
         watcher.close()
-
-
-if __name__ == "__main__":
-    sys.exit(main())

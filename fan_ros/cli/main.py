@@ -26,11 +26,12 @@ typical session:
   fan_ros train build/demos/press_button.mcap --stats build/stats/my_cal.json -o build/policies/pb
   fan_ros serve build/policies/pb --port 8000                                   # openpi protocol server
   fan_ros study --quick --out build/study/quick                                 # the continual-learning study
+  fan_ros demo                                     # the live pipeline on the simulated robot (`make demo`)
 """
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from . import bag_cmd, run_cmd, serve_cmd, sim_cmd, stats_cmd, study_cmd
+    from . import bag_cmd, demo, run_cmd, serve_cmd, sim_cmd, stats_cmd, study_cmd
 
     parser = argparse.ArgumentParser(
         prog="fan_ros",
@@ -46,6 +47,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim_cmd.register(sub)
     serve_cmd.register(sub)
     study_cmd.register(sub)
+    demo.register(sub)
     return parser
 
 

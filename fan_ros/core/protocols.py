@@ -111,17 +111,19 @@ def stats_from_episodes(
 
 @dataclass(frozen=True)
 class StagePlan:
-    """The statistics each part of stage k uses. Task indices are 0-based positions in the stream."""
+    """The statistics each part of stage k uses. Task indices are 0-based positions in the stream.
+
+    - train: what the current task's samples are normalized with;
+    - replay: earlier task -> what its replayed samples are normalized with at this stage;
+    - evaluation: task seen so far -> what its policy is evaluated under after this stage;
+    - buffer: earlier task -> the indices of its episodes in the replay buffer.
+    """
 
     protocol: Protocol
     stage: int
-    #: what the current task's samples are normalized with
     train: NormStats
-    #: earlier task -> what its replayed samples are normalized with at this stage
     replay: Mapping[int, NormStats] = field(default_factory=dict)
-    #: task seen so far -> what its policy is evaluated under after this stage
     evaluation: Mapping[int, NormStats] = field(default_factory=dict)
-    #: earlier task -> the indices of its episodes in the replay buffer
     buffer: Mapping[int, Sequence[int]] = field(default_factory=dict)
 
     def fingerprints(self) -> set[str]:

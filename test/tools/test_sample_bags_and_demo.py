@@ -63,7 +63,7 @@ def test_streaming_selection_gives_the_same_file_as_in_memory(tmp_path):
 
 def test_demo_runs_the_offline_path(tmp_path):
     out = tmp_path / "demo"
-    proc = subprocess.run([sys.executable, "-m", "fan_ros.demo", "--offline", "-o", str(out)], capture_output=True, text=True,
+    proc = subprocess.run([sys.executable, "-m", "fan_ros.cli.main", "demo", "--offline", "-o", str(out)], capture_output=True, text=True,
                           timeout=300, cwd=ROOT)
     assert proc.returncode == 0, proc.stderr
     assert "identical after openpi and LeRobot round trips" in proc.stdout
