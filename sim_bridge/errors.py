@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from fan_ros.core.errors import FanError
 
-__all__ = ["SimError", "SceneError", "RendererError", "TaskError"]
+__all__ = ["SimError", "SceneError", "RendererError", "TaskError", "ScheduleError", "CommandError"]
 
 
 class SimError(FanError):
@@ -21,3 +21,12 @@ class RendererError(SimError, RuntimeError):
 
 class TaskError(SimError, ValueError):
     """An unknown task, or a controller that returned something other than 14 finite joint targets."""
+
+
+class ScheduleError(SimError, ValueError):
+    """A rate the 200 Hz physics cannot schedule (not in (0, 200] Hz)."""
+
+
+class CommandError(SimError, ValueError):
+    """A joint command the bridge refuses: unknown or duplicate names, names and positions of different lengths,
+    or a non-finite position."""

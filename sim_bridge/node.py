@@ -53,12 +53,10 @@ from __future__ import annotations
 import math
 import sys
 import time
-from fractions import Fraction
 from pathlib import Path
 
-import numpy as np
 from builtin_interfaces.msg import Time
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
 from rclpy.serialization import serialize_message
@@ -66,18 +64,20 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_msgs.msg import Float64
 
-from fan_ros.core.errors import DimensionError, FanError, NonFiniteError
-from fan_ros.core.interfaces import (CLOCK_TOPIC, DIAGNOSTICS_TOPIC, PERCEPTION_FRAME, SCORE_TOPIC, joint_command_topic,
+from fan_ros.core.errors import FanError
+from fan_ros.core.interfaces import (CLOCK_TOPIC, PERCEPTION_FRAME, SCORE_TOPIC, joint_command_topic,
                                      joint_states_topic, object_pose_topic, tcp_pose_topic)
 from fan_ros.ros.run import run_node
 from fan_ros.ros import qos
 from fan_ros.ros.conversions import diagnostic_status, stamp_ns, stamp_of, typename_of
-from fan_ros.ros.errors import ParameterError
-from fan_ros.ros.params import declare
+from fan_ros.ros.endpoints import Diagnostics
 from fan_ros.ros.recorder import NodeRecorder
 
-from .scenes import DEFAULT_SCENE, SCENES, observed_objects
-from .tasks import TASKS, get_task
+from .bridge_parameters import declare_bridge_parameters
+from .commands import ArmCommandCounters, clamped_joints, targets_from_command
+from .scenes import DEFAULT_SCENE, observed_objects
+from .schedule import Schedule
+from .tasks import get_task
 from .world import ARMS, CAMERAS, JOINT_NAMES, PHYSICS_HZ, BimanualWorld, camera_namespace
 
 __all__ = ["SimBridgeNode", "main", "Schedule"]
@@ -91,42 +91,9 @@ _JOINT_STATE_TYPE = typename_of(JointState)
 _IMAGE_TYPE = typename_of(Image)
 _CAMERA_INFO_TYPE = typename_of(CameraInfo)
 _CLOCK_TYPE = typename_of(Clock)
-_DIAGNOSTICS_TYPE = typename_of(DiagnosticArray)
 _SCORE_TYPE = typename_of(Float64)
 _POSE_TYPE = typename_of(PoseStamped)
-
-
-class Schedule:
-    """Which physics steps an event at `rate_hz` falls on: step n is due when floor(n * rate / 200) grows
-    (n = 0 is always due), i.e. the steps ceil(k * 200 / rate), k = 0, 1, ... Exact rational arithmetic."""
-
-    def __init__(self, rate_hz: float) -> None:
-        self.rate = Fraction(rate_hz).limit_denominator(1_000_000)
-        if not 0 < self.rate <= PHYSICS_HZ:
-            raise ParameterError(f"rate {rate_hz} Hz must be in (0, {PHYSICS_HZ}]")
-        self._k = 0
-
-    def step_of(self, k: int) -> int:
-        return math.ceil(k * PHYSICS_HZ / self.rate)
-
-    def due(self, n: int) -> bool:
-        """Whether step n is due; call with non-decreasing n."""
-        hit = False
-        while self.step_of(self._k) <= n:
-            hit = hit or self.step_of(self._k) == n
-            self._k += 1
-        return hit
-
-    def reset(self) -> None:
-        self._k = 0
-
-
-class _ArmCounters:
-    def __init__(self) -> None:
-        self.received = self.rejected = self.clamped_commands = self.clamped_values = 0
-        self.window_rejected = self.window_clamped = 0
-        self.last_clamped: list[str] = []
-        self.last_error = ""
+_LEVELS = {"ok": DiagnosticStatus.OK, "warn": DiagnosticStatus.WARN, "error": DiagnosticStatus.ERROR}
 
 
 class SimBridgeNode(Node):
@@ -135,7 +102,7 @@ class SimBridgeNode(Node):
     def __init__(self, **node_kwargs) -> None:
         # node_kwargs (context, parameter_overrides, ...) go to rclpy's Node, for in-process use and tests
         super().__init__("sim_bridge", **node_kwargs)
-        d = self._declare_parameters()
+        d = declare_bridge_parameters(self)
         self.task = get_task(d["task"]) if d["task"] else None
         if self.task is not None and d["scene"] != self.task.scene:
             if d["scene"] != DEFAULT_SCENE:
@@ -151,67 +118,6 @@ class SimBridgeNode(Node):
         except BaseException:
             self.world.close()
             raise
-
-    # -- parameters -----------------------------------------------------------------------------------------
-    def _declare_parameters(self) -> dict:
-        d = {
-            "camera_width": declare(self, "camera_width", 160, "Width of every camera image, pixels"),
-            "camera_height": declare(self, "camera_height", 120, "Height of every camera image, pixels"),
-            "camera_rate_hz": declare(self, "camera_rate_hz", 30.0,
-                                      "Camera frame rate in sim time, Hz (0 = no cameras)"),
-            "cameras": declare(self, "cameras", [camera_namespace(c) for c in CAMERAS],
-                               "Camera namespaces to render and publish (a subset of the four; fewer cameras "
-                               "leave more of the frame-rate budget to the others)"),
-            "perception_rate_hz": declare(self, "perception_rate_hz", 30.0,
-                                          "Rate of the perception/<object>/pose topics in sim time, Hz (0 = publish "
-                                          "no perception: neither these nor <arm>/tcp_pose, which comes with every "
-                                          "joint state)"),
-            "state_rate_hz": declare(self, "state_rate_hz", 200.0,
-                                     "Joint state rate in sim time, Hz (at most the 200 Hz physics rate)"),
-            "scene": declare(self, "scene", DEFAULT_SCENE, f"Scene on the table, one of {sorted(SCENES)}"),
-            "seed": declare(self, "seed", 0, "Seed of the object layout (same seed, same commands: same run)"),
-            "real_time_factor": declare(self, "real_time_factor", 1.0,
-                                        "Sim seconds per wall second (0 = as fast as possible)"),
-            "lockstep": declare(self, "lockstep", False,
-                                "Deterministic mode: advance one control period only after a command from every "
-                                "active arm (or lockstep_timeout_s); see the module docstring for the exact rule"),
-            "control_rate_hz": declare(self, "control_rate_hz", 30.0, "Control period of lockstep mode, Hz"),
-            "lockstep_timeout_s": declare(self, "lockstep_timeout_s", 1.0,
-                                          "Lockstep: wall seconds to wait for commands before advancing anyway "
-                                          "(0 = wait forever)"),
-            "active_arms": declare(self, "active_arms", list(ARMS),
-                                   "Lockstep: the arms whose commands release each control period"),
-            "record_dir": declare(self, "record_dir", "",
-                                  "Folder for the MCAP recordings ('' = do not record): sim_bridge.mcap (states, "
-                                  "commands, clock, diagnostics) and sim_bridge_images.mcap (cameras)"),
-            "task": declare(self, "task", "", f"Task to reset the world with and score on sim/score ('' = no task), "
-                                              f"one of {sorted(TASKS)}; it picks its own scene"),
-            "renderer": declare(self, "renderer", "auto", "Camera renderer: auto (TINY up to 160x120, where it is "
-                                                           "faster; EGL above if it loads, else TINY), egl or tiny"),
-        }
-        if d["camera_width"] <= 0 or d["camera_height"] <= 0:
-            raise ParameterError(f"camera_width and camera_height must be positive, got "
-                                 f"{d['camera_width']}x{d['camera_height']}")
-        for name in ("camera_rate_hz", "perception_rate_hz"):
-            if not 0 <= d[name] <= PHYSICS_HZ:
-                raise ParameterError(f"{name} must be in [0, {PHYSICS_HZ}], got {d[name]}")
-        known = [camera_namespace(c) for c in CAMERAS]
-        d["cameras"] = [c for c in d["cameras"] if c]
-        if unknown_cameras := [c for c in d["cameras"] if c not in known]:
-            raise ParameterError(f"cameras: unknown namespace(s) {unknown_cameras}; the simulator has {known}")
-        for name in ("state_rate_hz", "control_rate_hz"):
-            if not 0 < d[name] <= PHYSICS_HZ:
-                raise ParameterError(f"{name} must be in (0, {PHYSICS_HZ}], got {d[name]}")
-        if d["real_time_factor"] < 0 or d["lockstep_timeout_s"] < 0:
-            raise ParameterError("real_time_factor and lockstep_timeout_s must be >= 0")
-        unknown = [a for a in d["active_arms"] if a not in ARMS]
-        if unknown or not d["active_arms"]:
-            raise ParameterError(f"active_arms must be a non-empty subset of {list(ARMS)}, got {d['active_arms']}")
-        if d["scene"] not in SCENES:
-            raise ParameterError(f"scene must be one of {sorted(SCENES)}, got {d['scene']!r}")
-        if d["task"] and d["task"] not in TASKS:
-            raise ParameterError(f"task must be '' or one of {sorted(TASKS)}, got {d['task']!r}")
-        return d
 
     # -- set-up ---------------------------------------------------------------------------------------------
     def _setup(self, d: dict) -> None:
@@ -234,7 +140,6 @@ class SimBridgeNode(Node):
         self._state_pubs = {arm: self.create_publisher(JointState, joint_states_topic(arm), qos.STATE)
                             for arm in ARMS}
         self._clock_pub = self.create_publisher(Clock, CLOCK_TOPIC, qos.CLOCK)
-        self._diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, qos.DIAGNOSTICS)
         self.rubric = self.task.rubric() if self.task is not None else None
         self._score_pub = (self.create_publisher(Float64, SCORE_TOPIC, qos.LATCHED)
                            if self.task is not None else None)
@@ -246,7 +151,7 @@ class SimBridgeNode(Node):
                 self._cameras[cam] = (self.create_publisher(Image, f"{base}/image_raw", qos.IMAGE),
                                       self.create_publisher(CameraInfo, f"{base}/camera_info", qos.IMAGE),
                                       f"{base}/image_raw", f"{base}/camera_info", info)
-        self._counters = {arm: _ArmCounters() for arm in ARMS}
+        self._counters = {arm: ArmCommandCounters() for arm in ARMS}
         for arm in ARMS:
             self.create_subscription(JointState, joint_command_topic(arm),
                                      lambda msg, arm=arm: self._on_command(arm, msg), qos.COMMAND)
@@ -267,6 +172,7 @@ class SimBridgeNode(Node):
             if self._cameras:
                 self.image_recorder = NodeRecorder(self, folder / "sim_bridge_images.mcap",
                                                    {**meta, "stream": "images", "companion": "sim_bridge.mcap"})
+        self._diagnostics = Diagnostics(self, self.recorder)
         # bookkeeping for pacing, lockstep and diagnostics
         self._lockstep_timeouts = 0
         self._overruns = 0
@@ -381,26 +287,19 @@ class SimBridgeNode(Node):
         steps = self.world.steps - self._window_steps
         measured_rtf = (steps / PHYSICS_HZ) / wall if wall > 0 and steps > 0 else 0.0
         self._window_wall, self._window_steps = now, self.world.steps
-        array = DiagnosticArray()
-        array.header.stamp = stamp
+        statuses = []
         for arm in ARMS:
+            level, text = self._counters[arm].status()
             c = self._counters[arm]
-            if c.window_rejected:
-                level, text = DiagnosticStatus.ERROR, f"{c.window_rejected} command(s) rejected: {c.last_error}"
-            elif c.window_clamped:
-                level, text = DiagnosticStatus.WARN, f"{c.window_clamped} command(s) clamped to the joint limits"
-            else:
-                level, text = DiagnosticStatus.OK, "ok"
             targets = self.world.joint_targets(arm)
-            array.status.append(diagnostic_status(
-                f"sim_bridge: {arm} arm", f"sim_piper_x_{arm}", level, text, {
+            statuses.append(diagnostic_status(
+                f"sim_bridge: {arm} arm", f"sim_piper_x_{arm}", _LEVELS[level], text, {
                     "commands_received": c.received, "commands_rejected": c.rejected,
                     "commands_clamped": c.clamped_commands, "targets_clamped": c.clamped_values,
                     "last_clamped_joints": ",".join(c.last_clamped),
                     "targets": ",".join(f"{v:.6g}" for v in targets),
                 }))
-            c.window_rejected = c.window_clamped = 0
-        array.status.append(diagnostic_status(
+        statuses.append(diagnostic_status(
             "sim_bridge: world", "sim_bridge", DiagnosticStatus.OK, "ok", {
                 "sim_time_s": f"{self.world.sim_time:.3f}", "steps": self.world.steps, "scene": self.world.scene,
                 "seed": self.world.seed, "renderer": self.world.renderer, "camera_frames": self._camera_frames,
@@ -408,30 +307,14 @@ class SimBridgeNode(Node):
                 "real_time_factor_measured": f"{measured_rtf:.3f}", "overruns": self._overruns,
             }))
         if self.task is not None:
-            array.status.append(diagnostic_status(
+            statuses.append(diagnostic_status(
                 "sim_bridge: task", "sim_bridge", DiagnosticStatus.OK, f"{self.task.name}: {self.rubric.score:g}", {
                     "task": self.task.name, "score": f"{self.rubric.score:g}", "stages": self.rubric.summary(),
                     "horizon_s": f"{self.task.horizon_s:g}",
                 }))
-        self._publish(self._diag_pub, DIAGNOSTICS_TOPIC, _DIAGNOSTICS_TYPE, array, self.recorder, t_ns)
+        self._diagnostics.publish(*statuses, stamp=stamp, log_time_ns=t_ns)
 
     # -- commands -------------------------------------------------------------------------------------------
-    def _targets_from(self, arm: str, msg: JointState) -> np.ndarray:
-        if len(msg.name) != len(msg.position):
-            raise DimensionError(f"{len(msg.name)} names but {len(msg.position)} positions")
-        if len(set(msg.name)) != len(msg.name):
-            raise DimensionError(f"duplicate joint names {list(msg.name)}")
-        unknown = [n for n in msg.name if n not in JOINT_NAMES]
-        if unknown or not msg.name:
-            raise DimensionError(f"unknown joint name(s) {unknown} (expected a subset of {list(JOINT_NAMES)})"
-                                 if unknown else "no joint names")
-        targets = self.world.joint_targets(arm)
-        for name, value in zip(msg.name, msg.position):
-            if not math.isfinite(value):
-                raise NonFiniteError(f"non-finite position {value} for {name}")
-            targets[JOINT_NAMES.index(name)] = value
-        return targets
-
     def _on_command(self, arm: str, msg: JointState) -> None:
         t_ns = self.world.sim_time_ns
         topic = joint_command_topic(arm)
@@ -440,22 +323,15 @@ class SimBridgeNode(Node):
         c = self._counters[arm]
         c.received += 1
         try:
-            targets = self._targets_from(arm, msg)
+            targets = targets_from_command(list(msg.name), list(msg.position), self.world.joint_targets(arm))
             _, n_clamped = self.world.set_joint_targets(arm, targets)
         except (ValueError, FanError) as exc:  # the world's own checks, too
-            c.rejected += 1
-            c.window_rejected += 1
-            c.last_error = str(exc)
+            c.refused(exc)
             self.get_logger().error(f"{topic}: command rejected ({exc}); keeping the previous target",
                                     throttle_duration_sec=1.0)
             return
         if n_clamped:
-            c.clamped_commands += 1
-            c.clamped_values += n_clamped
-            c.window_clamped += 1
-            lo, hi = self.world.limits[:, 0], self.world.limits[:, 1]
-            c.last_clamped = [n for n, v in zip(JOINT_NAMES, targets) if not lo[JOINT_NAMES.index(n)] <= v
-                              <= hi[JOINT_NAMES.index(n)]]
+            c.clamped(n_clamped, clamped_joints(targets, self.world.limits))
         if self.lockstep:
             stamp = stamp_ns(msg.header.stamp)
             if stamp > self._previous_boundary_ns or stamp == 0:

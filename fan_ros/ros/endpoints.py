@@ -30,11 +30,13 @@ class Diagnostics:
         self.node, self.recorder = node, recorder if recorder is not None else NotRecording()
         self.publisher = node.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, qos.DIAGNOSTICS)
 
-    def publish(self, *statuses: DiagnosticStatus) -> None:
+    def publish(self, *statuses: DiagnosticStatus, stamp: Any = None, log_time_ns: int | None = None) -> None:
+        """`stamp` (builtin_interfaces/Time) and the recording's `log_time_ns` default to the node's clock; a node
+        that keeps its own time (the simulator's) passes both."""
         array = DiagnosticArray()
-        array.header.stamp = self.node.get_clock().now().to_msg()
+        array.header.stamp = stamp if stamp is not None else self.node.get_clock().now().to_msg()
         array.status = list(statuses)
-        self.recorder.publish(self.publisher, DIAGNOSTICS_TOPIC, array)
+        self.recorder.publish(self.publisher, DIAGNOSTICS_TOPIC, array, log_time_ns)
 
 
 class ArmCommands:

@@ -39,10 +39,10 @@ class NodeRecorder:
         # without rclpy's trailing bytes, so any reader (rosbags' AnyReader, mcap_ros2) opens the bag as it is
         self.writer.write_cdr(name, typename, exact_cdr(data, typename), self._now_ns() if log_time_ns is None else log_time_ns)
 
-    def publish(self, publisher: Any, topic: str, msg: object) -> None:
+    def publish(self, publisher: Any, topic: str, msg: object, log_time_ns: int | None = None) -> None:
         """Publish `msg` on `publisher` (whose topic is `topic`) and record it: what a node does is in its bag."""
         publisher.publish(msg)
-        self.record(topic, msg)
+        self.record(topic, msg, log_time_ns)
 
     def subscribe(self, msg_type: type, topic: str, qos: QoSProfile) -> None:
         """Record every message on `topic` as it arrives (raw, no deserialization)."""
@@ -70,7 +70,7 @@ class NotRecording:
     def record_raw(self, topic: str, typename: str, data: bytes, log_time_ns: int | None = None) -> None:
         pass
 
-    def publish(self, publisher: Any, topic: str, msg: object) -> None:
+    def publish(self, publisher: Any, topic: str, msg: object, log_time_ns: int | None = None) -> None:
         publisher.publish(msg)
 
     def subscribe(self, msg_type: type, topic: str, qos: QoSProfile) -> None:

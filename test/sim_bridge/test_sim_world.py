@@ -183,7 +183,7 @@ def test_auto_picks_tiny_for_small_frames():
 
 
 def test_schedules_fall_on_the_ceiling_steps_and_agree_with_control_boundaries():
-    from sim_bridge.node import Schedule
+    from sim_bridge.schedule import Schedule
 
     thirty = Schedule(30.0)
     assert [n for n in range(41) if thirty.due(n)] == [0, 7, 14, 20, 27, 34, 40]
