@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import importlib
 
+from .commands import add_command
+
 #: executable -> module with main(args); the same table as setup.py's console_scripts.
 NODES = {
     "calibrate": "fan_ros.nodes.calibrate",
@@ -16,17 +18,18 @@ NODES = {
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser(
-        "run", help="start a node (calibrate, stats_server, policy, teleop, sim_bridge)",
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-        description="Start one of fan_ros's nodes, as `ros2 run fan_ros NODE` does on a ROS install.",
-        epilog="example:\n  fan_ros run stats_server --ros-args -p stats_file:=config/stats/sample_calibration.json",
-    )
+    p = add_command(sub, "run", cmd_run)
     p.add_argument("node", choices=sorted(NODES))
     p.add_argument("ros_args", nargs=argparse.REMAINDER, help="passed to the node (e.g. --ros-args -p name:=value)")
-    p.set_defaults(func=cmd_run)
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    """start a node (calibrate, stats_server, policy, teleop, sim_bridge)
+
+    Start one of fan_ros's nodes, as `ros2 run fan_ros NODE` does on a ROS install.
+
+    example:
+      fan_ros run stats_server --ros-args -p stats_file:=config/stats/sample_calibration.json
+    """
     module = importlib.import_module(NODES[args.node])
     return int(module.main([args.node, *args.ros_args]) or 0)

@@ -5,31 +5,12 @@ from __future__ import annotations
 import argparse
 
 from ..core.wire import NORMALIZATION_MODES
+from .commands import add_command
 from .errors import UsageError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser(
-        "serve", formatter_class=argparse.RawDescriptionHelpFormatter,
-        help="serve a checkpoint over openpi's websocket protocol (for `policy` with backend:=openpi)",
-        description="Serve a fan_ros policy checkpoint over openpi's websocket protocol (msgpack with numpy arrays, "
-        "metadata with the statistics' fingerprint on connect, GET /healthz, errors as a text frame), so a robot PC "
-        "runs `policy` with backend:=openpi against a model on another machine; openpi-client talks to it too.",
-        epilog="""\
-normalization (choose the same on the robot; the robot refuses a server that says otherwise):
-  node    the robot normalizes the state and denormalizes the actions; this server applies no statistics
-  server  the wire carries physical values; this server normalizes with --stats (the checkpoint's statistics)
-layout: the wire's conventions (config/openpi/<name>_layout.yaml or a path): 'fan' (default, FAN's own) or
-'aloha_delta' (ALOHA's 0 = closed .. 1 = open gripper, FAN's delta joints). A non-identity layout needs --stats in
-node mode too. 'aloha' (absolute joint targets, openpi's own ALOHA servers) is refused: a fan_ros model predicts
-deltas. The metadata says fan_action_space 'delta'; the robot refuses a server whose action space differs.
-
-examples:
-  fan_ros serve build/policies/press_button --port 8000
-  fan_ros serve build/policies/press_button --normalization server --stats config/stats/sample_calibration.json \\
-      --layout aloha_delta --host 0.0.0.0 --api-key "$(cat ~/.fan_ros_key)"
-  curl http://localhost:8000/healthz
-""")
+    p = add_command(sub, "serve", cmd_serve)
     p.add_argument("checkpoint", metavar="CHECKPOINT", help="checkpoint folder (model.safetensors + metadata.json)")
     p.add_argument("--port", type=int, default=8000, help="TCP port (default 8000; 0 = any free port, printed)")
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1, this machine only; "
@@ -41,10 +22,30 @@ examples:
     p.add_argument("--normalization", choices=NORMALIZATION_MODES, default="node", help="who normalizes (default node)")
     p.add_argument("--stats", metavar="STATS.json", help="the frozen statistics (fingerprint must equal the checkpoint's)")
     p.add_argument("--layout", default="fan", help="wire layout name or YAML path (default fan)")
-    p.set_defaults(func=cmd_serve)
 
 
 def cmd_serve(args: argparse.Namespace) -> int:
+    """serve a checkpoint over openpi's websocket protocol (for `policy` with backend:=openpi)
+
+    Serve a fan_ros policy checkpoint over openpi's websocket protocol (msgpack with numpy arrays, metadata with the
+    statistics' fingerprint on connect, GET /healthz, errors as a text frame), so a robot PC runs `policy` with
+    backend:=openpi against a model on another machine; openpi-client talks to it too.
+
+    after the options:
+    normalization (choose the same on the robot; the robot refuses a server that says otherwise):
+      node    the robot normalizes the state and denormalizes the actions; this server applies no statistics
+      server  the wire carries physical values; this server normalizes with --stats (the checkpoint's statistics)
+    layout: the wire's conventions (config/openpi/<name>_layout.yaml or a path): 'fan' (default, FAN's own) or
+    'aloha_delta' (ALOHA's 0 = closed .. 1 = open gripper, FAN's delta joints). A non-identity layout needs --stats in
+    node mode too. 'aloha' (absolute joint targets, openpi's own ALOHA servers) is refused: a fan_ros model predicts
+    deltas. The metadata says fan_action_space 'delta'; the robot refuses a server whose action space differs.
+
+    examples:
+      fan_ros serve build/policies/press_button --port 8000
+      fan_ros serve build/policies/press_button --normalization server --stats config/stats/sample_calibration.json \\
+          --layout aloha_delta --host 0.0.0.0 --api-key "$(cat ~/.fan_ros_key)"
+      curl http://localhost:8000/healthz
+    """
     from ..config import load_layout
     from ..core.stats_file import NormStats
     from ..policy.serving import ServedPolicy, is_loopback, serve

@@ -11,8 +11,10 @@ from pathlib import Path
 
 
 from ..config import DEFAULT_EMBODIMENT, load_embodiment
+from .commands import add_command
 from .errors import UsageError
 
+#: `fan_ros sim --help`'s examples: the group has no run function whose docstring could hold them.
 EPILOG = """\
 examples:
   fan_ros sim tasks
@@ -26,24 +28,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     sim = sub.add_parser("sim", help="the simulated task suite: list tasks, record expert demonstrations",
                          description=__doc__, epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     ssub = sim.add_subparsers(dest="sim_command", metavar="ACTION", required=True)
-    p = ssub.add_parser("tasks", help="list the tasks: single-arm or bimanual, horizon, scene, rubric",
-                        epilog="examples:\n  fan_ros sim tasks\n  fan_ros sim tasks --json > tasks.json",
-                        formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--json", action="store_true", help="print the list as JSON")
-    p.set_defaults(func=cmd_tasks)
-    p = ssub.add_parser(
-        "demos", help="run N scripted-expert episodes of a task and write them as one MCAP bag, DIR/TASK.mcap",
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-        description="Records what a teleoperated dataset holds: `teleop/action` HybridAction at 30 Hz (the hybrid "
-        "action of the expert's joint targets against the measured position at each control step; single-arm tasks "
-        "with the left seven dims clamped to zero), `left|right/joint_states_single` JointState at every 200 Hz "
-        "physics step, `sim/object_poses` PoseArray at each control step (the scene's objects in the order the bag "
-        "metadata's `objects` lists; what the study's low-dimensional policy sees instead of images), and a "
-        "`fan/episode` UInt32 at each episode start. Episode i uses seed SEED + i.",
-        epilog="examples:\n  fan_ros sim demos --task press_button -n 40 -o build/demos      # ~11 s\n"
-        "  fan_ros sim demos --task press_button -n 20 -o build/demos_cam --cameras cam_head --image-size 32\n"
-        "  fan_ros sim demos --task place_cola -n 10 -o build/demos --hand 0 -v   # the ideal expert, a line per episode",
-    )
+    add_command(ssub, "tasks", cmd_tasks).add_argument("--json", action="store_true", help="print the list as JSON")
+    p = add_command(ssub, "demos", cmd_demos)
     p.add_argument("--task", required=True, help="task name (see `fan_ros sim tasks`)")
     p.add_argument("-n", "--episodes", type=int, default=10, help="number of episodes (default 10)")
     p.add_argument("-o", "--output", required=True, metavar="DIR", help="folder for TASK.mcap")
@@ -64,10 +50,15 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="side of the square camera frames recorded with --cameras (default 64)")
     p.add_argument("--embodiment", default=DEFAULT_EMBODIMENT, help="embodiment name or YAML path")
     p.add_argument("-v", "--verbose", action="store_true", help="a line per episode (score, stages reached)")
-    p.set_defaults(func=cmd_demos)
 
 
 def cmd_tasks(args: argparse.Namespace) -> int:
+    """list the tasks: single-arm or bimanual, horizon, scene, rubric
+
+    examples:
+      fan_ros sim tasks
+      fan_ros sim tasks --json > tasks.json
+    """
     from sim_bridge.tasks import CONTROL_HZ, TASKS
 
     rows = []
@@ -88,6 +79,20 @@ def cmd_tasks(args: argparse.Namespace) -> int:
 
 
 def cmd_demos(args: argparse.Namespace) -> int:
+    """run N scripted-expert episodes of a task and write them as one MCAP bag, DIR/TASK.mcap
+
+    Records what a teleoperated dataset holds: `teleop/action` HybridAction at 30 Hz (the hybrid action of the
+    expert's joint targets against the measured position at each control step; single-arm tasks with the left seven
+    dims clamped to zero), `left|right/joint_states_single` JointState at every 200 Hz physics step,
+    `sim/object_poses` PoseArray at each control step (the scene's objects in the order the bag metadata's `objects`
+    lists; what the study's low-dimensional policy sees instead of images), and a `fan/episode` UInt32 at each
+    episode start. Episode i uses seed SEED + i.
+
+    examples:
+      fan_ros sim demos --task press_button -n 40 -o build/demos      # ~11 s
+      fan_ros sim demos --task press_button -n 20 -o build/demos_cam --cameras cam_head --image-size 32
+      fan_ros sim demos --task place_cola -n 10 -o build/demos --hand 0 -v   # the ideal expert, a line per episode
+    """
     from sim_bridge.tasks import get_task
 
     from ..demos.record import record_demonstrations

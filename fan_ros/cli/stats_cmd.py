@@ -15,6 +15,7 @@ from ..core.interop import from_lerobot, from_openpi, to_lerobot, to_openpi
 from ..core.jsonio import read_json, write_text_atomic
 from ..core.normalizer import DEGENERATE_WIDTH
 from ..core.stats_file import NormStats
+from .commands import add_command
 
 FORMATS = {"openpi": "norm_stats.json", "lerobot": "stats.json"}
 #: Written beside an export: the full frozen file, so the fingerprint travels with the training assets.
@@ -25,26 +26,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     stats = sub.add_parser("stats", help="compute, inspect, verify and convert frozen normalization statistics",
                            description="Frozen FAN statistics: one JSON file (format fan_ros/norm_stats@1) per coordinate system.")
     ssub = stats.add_subparsers(dest="stats_command", metavar="ACTION", required=True)
-    R = argparse.RawDescriptionHelpFormatter
 
-    p = ssub.add_parser(
-        "compute", formatter_class=R, help="exact statistics of the actions and states in bags or a LeRobot dataset",
-        description="Exact per-dimension q01/q99 (numpy's linear percentiles), mean/std, min/max, count of the actions "
-        "and states in BAGs (.mcap files, rosbag2 folders, or folders of them) or in one LeRobot dataset folder "
-        "(v3.0 or v2.x parquet; only its action and observation.state columns are read), written as a new frozen "
-        "stats file.",
-        epilog="""\
-actions: fan_ros_msgs/HybridAction (mapped by name), std_msgs/Float32MultiArray or Float64MultiArray (14
-values, embodiment order), or derived from the real driver's left|right/joint_ctrl_single commands paired with
-left|right/joint_states_single (delta = command - latest state of that arm; see fan_ros/bagio/samples.py).
-states: sensor_msgs/JointState with the 14 names in any order, or the per-arm driver topics.
-LeRobot: a folder with meta/info.json; dims mapped by the names info.json gives (see fan_ros/bagio/lerobot.py).
-
-examples:
-  fan_ros stats compute bags/calibration/sample -o config/stats/cal.json
-  fan_ros stats compute foreign.mcap --action-topic /action --state-topic /joint_states -o d.json --protocol dataset
-  fan_ros stats compute ~/lerobot/my_dataset --task "stack the bowls" --episodes 0-49 -o stack_bowls.json
-""")
+    p = add_command(ssub, "compute", cmd_compute)
     p.add_argument("bags", nargs="+", metavar="BAG_OR_DIR")
     p.add_argument("-o", "--output", required=True, help="new stats file (an existing file is never overwritten)")
     p.add_argument("--action-topic", help="action topic (default: the bag's only action topic, else per-arm commands)")
@@ -59,26 +42,12 @@ examples:
                    help="LeRobot dataset: only the frames of this task (from meta/tasks; repeat for several)")
     p.add_argument("--max-memory-mb", type=float, default=400.0,
                    help="buffer for exact quantiles per key; beyond it two more passes select exactly (default 400)")
-    p.set_defaults(func=cmd_compute)
 
-    p = ssub.add_parser("show", help="print a stats file as a per-dimension table", formatter_class=R,
-                        epilog="examples:\n  fan_ros stats show config/stats/sample_calibration.json\n"
-                        "  fan_ros stats show build/demo/<time>/stats/demo_calibration.json --json")
+    p = add_command(ssub, "show", cmd_show)
     p.add_argument("stats", metavar="STATS.json")
     p.add_argument("--json", action="store_true", help="print the file's provenance as JSON too")
-    p.set_defaults(func=cmd_show)
 
-    p = ssub.add_parser("verify", formatter_class=R, help="check a stats file's fingerprint (refuses edited files); exit 0 when intact",
-                        epilog="""\
---against DIR: a training asset folder (openpi: DIR/norm_stats.json, LeRobot: DIR/stats.json or DIR/meta/stats.json)
-must hold exactly these statistics (every number, bit for bit, as `stats export` writes them); otherwise exit 1
-naming each differing key, field and dimension. Give the --layout the export used (default fan), and for a
-layout other than fan the same --calibration and --action-horizon.
-
-examples:
-  fan_ros stats verify config/stats/sample_calibration.json --against assets/pi05_piper/piper
-  fan_ros stats verify config/stats/sample_calibration.json --against assets/pi05_piper/piper --layout aloha \
-      --calibration bags/calibration/sample --action-horizon 50""")
+    p = add_command(ssub, "verify", cmd_verify)
     p.add_argument("stats", metavar="STATS.json")
     p.add_argument("--fingerprint", help="also require this fingerprint (e.g. from a checkpoint)")
     p.add_argument("--against", metavar="DIR", help="a training asset folder that must hold exactly these statistics")
@@ -86,57 +55,28 @@ examples:
     _model_view_arguments(p)
     p.add_argument("--embodiment", default=DEFAULT_EMBODIMENT,
                    help="the robot whose dimensions the file must name, in its order (default piper_x_bimanual)")
-    p.set_defaults(func=cmd_verify)
 
-    p = ssub.add_parser("export", formatter_class=R, help="write openpi's norm_stats.json or LeRobot's stats.json",
-                        epilog="""\
-openpi: put DIR/norm_stats.json at <assets_dir>/<asset_id>/norm_stats.json.
-LeRobot: copy DIR/stats.json to the dataset's meta/stats.json (observation.state and action); a policy set to
-NormalizationMode.QUANTILES for STATE and ACTION then normalizes exactly as FAN does (its q99 is written so that
-LeRobot's q99 - q01 is FAN's q99 - q01 + 1e-6; FAN's q99 travels beside it as fan_ros_q99). LeRobot's dataset
-writer rewrites meta/stats.json on every save_episode: copy it again after recording.
-Both get DIR/fan_ros_norm_stats.json beside them, the frozen file with its fingerprint.""")
+    p = add_command(ssub, "export", cmd_export)
     p.add_argument("stats", metavar="STATS.json")
     p.add_argument("--format", choices=sorted(FORMATS), required=True)
     p.add_argument("-o", "--output", required=True, metavar="DIR")
     p.add_argument("--layout", default="fan", help="openpi: the layout the model is trained in (config/openpi/<name>_layout.yaml:"
                    " fan, aloha, aloha_delta); default fan, FAN's own numbers (the frozen file as it is)")
     _model_view_arguments(p)
-    p.set_defaults(func=cmd_export)
 
-    p = ssub.add_parser("import", help="turn an openpi norm_stats.json or LeRobot stats.json into a stats file",
-                        formatter_class=R,
-                        epilog="FILE_OR_DIR: the file, an export folder, openpi's asset folder or a LeRobot dataset "
-                        "(its meta/stats.json).\nA fan_ros export comes back with the same fingerprint; a stats.json "
-                        "LeRobot wrote is taken as written, with a note on how FAN's values then differ from LeRobot's.\n\n"
-                        "examples:\n  fan_ros stats import build/openpi/norm_stats.json -o build/from_openpi.json\n"
-                        "  fan_ros stats import build/lerobot -o build/from_lerobot.json --format lerobot\n"
-                        "  fan_ros stats import ~/lerobot/my_dataset -o build/from_dataset.json")
+    p = add_command(ssub, "import", cmd_import)
     p.add_argument("source", metavar="FILE_OR_DIR")
     p.add_argument("--format", choices=sorted(FORMATS), help="default: from the file name")
     p.add_argument("-o", "--output", required=True, help="new stats file")
     p.add_argument("--protocol", default="FAN", help="label of the imported statistics (default FAN)")
     p.add_argument("--embodiment", default=DEFAULT_EMBODIMENT, help="names the dimensions (the formats carry none)")
-    p.set_defaults(func=cmd_import)
 
-    p = ssub.add_parser(
-        "protocols", formatter_class=R, help="every protocol's statistics per stage of a task stream, with a coverage report",
-        description="For a task stream, the statistics each protocol (ANS-I..IV, FAN, FAN-exp) uses at each stage for "
-        "current-task training, replay and evaluation, plus a coverage report (JSON + Markdown + PNG).",
-        epilog="""\
-each TASK_BAG is one task, in stream order: a bag whose episodes are split at fan/episode markers, or a
-folder with one bag per episode. --calibration is the calibration set (bags) or a frozen stats file.
-
-example:
-  fan_ros stats protocols --calibration bags/calibration/sample \\
-      --stream bags/tasks/press_button.mcap bags/tasks/stack_bowls.mcap bags/tasks/push_box.mcap -o out/protocols
-""")
+    p = add_command(ssub, "protocols", cmd_protocols)
     p.add_argument("--calibration", required=True, metavar="BAG_OR_STATS")
     p.add_argument("--stream", nargs="+", required=True, metavar="TASK_BAG")
     p.add_argument("-o", "--output", required=True, metavar="OUT_DIR")
     p.add_argument("--seed", type=int, default=0, help="seed of the replay-buffer episode choice (ANS-IV)")
     p.add_argument("--embodiment", default=DEFAULT_EMBODIMENT)
-    p.set_defaults(func=cmd_protocols)
 
 
 def _model_view_arguments(p: argparse.ArgumentParser) -> None:
@@ -189,6 +129,24 @@ def _table(stats: NormStats) -> str:
 
 
 def cmd_compute(args: argparse.Namespace) -> int:
+    """exact statistics of the actions and states in bags or a LeRobot dataset
+
+    Exact per-dimension q01/q99 (numpy's linear percentiles), mean/std, min/max, count of the actions and states in
+    BAGs (.mcap files, rosbag2 folders, or folders of them) or in one LeRobot dataset folder (v3.0 or v2.x parquet;
+    only its action and observation.state columns are read), written as a new frozen stats file.
+
+    after the options:
+    actions: fan_ros_msgs/HybridAction (mapped by name), std_msgs/Float32MultiArray or Float64MultiArray (14
+    values, embodiment order), or derived from the real driver's left|right/joint_ctrl_single commands paired with
+    left|right/joint_states_single (delta = command - latest state of that arm; see fan_ros/bagio/samples.py).
+    states: sensor_msgs/JointState with the 14 names in any order, or the per-arm driver topics.
+    LeRobot: a folder with meta/info.json; dims mapped by the names info.json gives (see fan_ros/bagio/lerobot.py).
+
+    examples:
+      fan_ros stats compute bags/calibration/sample -o config/stats/cal.json
+      fan_ros stats compute foreign.mcap --action-topic /action --state-topic /joint_states -o d.json --protocol dataset
+      fan_ros stats compute ~/lerobot/my_dataset --task "stack the bowls" --episodes 0-49 -o stack_bowls.json
+    """
     from ..bagio.dataset import compute_bag_stats
     from ..bagio.lerobot import is_lerobot_dataset
     from .progress import progress_bar
@@ -239,6 +197,12 @@ def cmd_compute(args: argparse.Namespace) -> int:
 
 
 def cmd_show(args: argparse.Namespace) -> int:
+    """print a stats file as a per-dimension table
+
+    examples:
+      fan_ros stats show config/stats/sample_calibration.json
+      fan_ros stats show build/demo/<time>/stats/demo_calibration.json --json
+    """
     stats = NormStats.load(args.stats)
     print(_table(stats))
     if args.json:
@@ -247,6 +211,19 @@ def cmd_show(args: argparse.Namespace) -> int:
 
 
 def cmd_verify(args: argparse.Namespace) -> int:
+    """check a stats file's fingerprint (refuses edited files); exit 0 when intact
+
+    after the options:
+    --against DIR: a training asset folder (openpi: DIR/norm_stats.json, LeRobot: DIR/stats.json or DIR/meta/stats.json)
+    must hold exactly these statistics (every number, bit for bit, as `stats export` writes them); otherwise exit 1
+    naming each differing key, field and dimension. Give the --layout the export used (default fan), and for a
+    layout other than fan the same --calibration and --action-horizon.
+
+    examples:
+      fan_ros stats verify config/stats/sample_calibration.json --against assets/pi05_piper/piper
+      fan_ros stats verify config/stats/sample_calibration.json --against assets/pi05_piper/piper --layout aloha \\
+          --calibration bags/calibration/sample --action-horizon 50
+    """
     stats = NormStats.load(args.stats)  # refuses a file whose numbers do not match its fingerprint
     names = load_embodiment(args.embodiment).names
     for key in ("action", "state"):
@@ -301,6 +278,16 @@ def _asset_file(folder: Path, fmt: str | None = None) -> tuple[Path, str]:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
+    """write openpi's norm_stats.json or LeRobot's stats.json
+
+    after the options:
+    openpi: put DIR/norm_stats.json at <assets_dir>/<asset_id>/norm_stats.json.
+    LeRobot: copy DIR/stats.json to the dataset's meta/stats.json (observation.state and action); a policy set to
+    NormalizationMode.QUANTILES for STATE and ACTION then normalizes exactly as FAN does (its q99 is written so that
+    LeRobot's q99 - q01 is FAN's q99 - q01 + 1e-6; FAN's q99 travels beside it as fan_ros_q99). LeRobot's dataset
+    writer rewrites meta/stats.json on every save_episode: copy it again after recording.
+    Both get DIR/fan_ros_norm_stats.json beside them, the frozen file with its fingerprint.
+    """
     from ..config import load_layout
 
     stats = NormStats.load(args.stats)
@@ -340,6 +327,18 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 
 def cmd_import(args: argparse.Namespace) -> int:
+    """turn an openpi norm_stats.json or LeRobot stats.json into a stats file
+
+    after the options:
+    FILE_OR_DIR: the file, an export folder, openpi's asset folder or a LeRobot dataset (its meta/stats.json).
+    A fan_ros export comes back with the same fingerprint; a stats.json LeRobot wrote is taken as written, with a
+    note on how FAN's values then differ from LeRobot's.
+
+    examples:
+      fan_ros stats import build/openpi/norm_stats.json -o build/from_openpi.json
+      fan_ros stats import build/lerobot -o build/from_lerobot.json --format lerobot
+      fan_ros stats import ~/lerobot/my_dataset -o build/from_dataset.json
+    """
     source = Path(args.source)
     fmt = args.format
     if source.is_dir():  # an export folder, openpi's asset folder or a LeRobot dataset (its meta/stats.json)
@@ -359,6 +358,19 @@ def cmd_import(args: argparse.Namespace) -> int:
 
 
 def cmd_protocols(args: argparse.Namespace) -> int:
+    """every protocol's statistics per stage of a task stream, with a coverage report
+
+    For a task stream, the statistics each protocol (ANS-I..IV, FAN, FAN-exp) uses at each stage for current-task
+    training, replay and evaluation, plus a coverage report (JSON + Markdown + PNG).
+
+    after the options:
+    each TASK_BAG is one task, in stream order: a bag whose episodes are split at fan/episode markers, or a
+    folder with one bag per episode. --calibration is the calibration set (bags) or a frozen stats file.
+
+    example:
+      fan_ros stats protocols --calibration bags/calibration/sample \\
+          --stream bags/tasks/press_button.mcap bags/tasks/stack_bowls.mcap bags/tasks/push_box.mcap -o out/protocols
+    """
     from ..calibration.report import protocols_report
 
     with warnings.catch_warnings():

@@ -1,10 +1,4 @@
-"""`fan_ros study`: the continual-learning study in simulation, and `fan_ros train`: one task's policy.
-
-The study runs task streams x normalization protocols x seeds (fan_ros.study.runner) and writes, into --out,
-results.json (every run's score matrix c, single-task references, AS/BWT/FWT), results.md (the paper's
-tables, task-order sensitivity, the coverage ablation) and PNG plots. `--report results.json` re-derives the
-tables and plots from a results file alone.
-"""
+"""`fan_ros study`: the continual-learning study in simulation, and `fan_ros train`: one task's policy."""
 
 from __future__ import annotations
 
@@ -16,29 +10,12 @@ from dataclasses import replace
 from pathlib import Path
 
 from ..core.jsonio import read_json
+from .commands import add_command
 from .errors import UsageError
-
-EPILOG = """\
-examples:
-  fan_ros study --quick --out build/study/quick               # two 2-task streams, 6 protocols, a few minutes
-  fan_ros study --out bench/results/study --seeds 0,1 --jobs 2  # the paper's four streams
-  fan_ros study --streams "A=press_button,push_box" "B=push_box,press_button" --protocols FAN ANS-I
-  fan_ros study --resume build/study/full                      # continue an interrupted study
-  fan_ros study --report bench/results/study-first-regime/results.json  # tables and plots from a results file
-"""
-TRAIN_EPILOG = """\
-examples:
-  fan_ros sim demos --task press_button -n 20 -o build/demos
-  fan_ros train build/demos/press_button.mcap --stats config/stats/sample_calibration.json -o build/policies/pb
-  fan_ros train build/demos/press_button.mcap --stats <frozen q(C).json> -o build/policies/pb_long --steps 10000 \\
-      --chunk 16 --device cuda                  # on a GPU machine
-Ctrl-C stops it at once (exit 130) and writes no checkpoint.
-"""
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("study", help="continual-learning study in simulation: streams x protocols x seeds -> AS/BWT/FWT",
-                       description=__doc__, epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = add_command(sub, "study", cmd_study)
     p.add_argument("--quick", action="store_true", help="a small configuration (a small pretrained base, two 2-task "
                    "streams, 1 seed, short training, 3 rollouts) that runs in a few minutes; other options override it")
     p.add_argument("--streams", nargs="+", metavar="NAME=T1,T2,..", help="streams to run (default: the paper's "
@@ -71,14 +48,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--report", metavar="RESULTS_JSON", nargs="+",
                    help="only re-derive results.md and plots from this file (written beside it); several files of "
                    "one study (e.g. one seed each) are merged into --out/results.json first")
-    p.set_defaults(func=cmd_study)
 
-    p = sub.add_parser("train", help="train one task's policy from a demonstrations bag under a stats file",
-                       epilog=TRAIN_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter,
-                       description="Behaviour cloning under frozen statistics; the checkpoint (safetensors + JSON "
-                       "metadata) carries the statistics' fingerprint, the protocol and the observation spec. Bags "
-                       "from `fan_ros sim demos` give the policy the simulator's context (tcp and object poses, "
-                       "phase); other bags train on the joint state alone.")
+    p = add_command(sub, "train", cmd_train)
     p.add_argument("bag", help="demonstrations bag (.mcap or rosbag2 folder)")
     p.add_argument("--stats", required=True, help="statistics file to normalize with (e.g. the frozen q(C))")
     p.add_argument("-o", "--output", required=True, help="new checkpoint folder (never overwritten)")
@@ -98,7 +69,6 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "context); the bag must hold their frames (`fan_ros sim demos --cameras`)")
     p.add_argument("--image-size", type=int, default=64, metavar="PX",
                    help="with --cameras: frames are resized to PX x PX for the encoder (default 64)")
-    p.set_defaults(func=cmd_train)
 
 
 def _config(args: argparse.Namespace):
@@ -160,6 +130,20 @@ def _write_report(results: dict, out: Path, command: str) -> None:
 
 
 def cmd_study(args: argparse.Namespace) -> int:
+    """continual-learning study in simulation: streams x protocols x seeds -> AS/BWT/FWT
+
+    The study runs task streams x normalization protocols x seeds (fan_ros.study.runner) and writes, into --out,
+    results.json (every run's score matrix c, single-task references, AS/BWT/FWT), results.md (the paper's
+    tables, task-order sensitivity, the coverage ablation) and PNG plots. `--report results.json` re-derives the
+    tables and plots from a results file alone.
+
+    examples:
+      fan_ros study --quick --out build/study/quick               # two 2-task streams, 6 protocols, a few minutes
+      fan_ros study --out bench/results/study --seeds 0,1 --jobs 2  # the paper's four streams
+      fan_ros study --streams "A=press_button,push_box" "B=push_box,press_button" --protocols FAN ANS-I
+      fan_ros study --resume build/study/full                      # continue an interrupted study
+      fan_ros study --report bench/results/study-first-regime/results.json  # tables and plots from a results file
+    """
     from ..study.report import recompute
     from ..study.runner import write_results
 
@@ -218,6 +202,19 @@ def _interrupt_on_sigterm() -> None:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
+    """train one task's policy from a demonstrations bag under a stats file
+
+    Behaviour cloning under frozen statistics; the checkpoint (safetensors + JSON metadata) carries the statistics'
+    fingerprint, the protocol and the observation spec. Bags from `fan_ros sim demos` give the policy the
+    simulator's context (tcp and object poses, phase); other bags train on the joint state alone.
+
+    examples:
+      fan_ros sim demos --task press_button -n 20 -o build/demos
+      fan_ros train build/demos/press_button.mcap --stats config/stats/sample_calibration.json -o build/policies/pb
+      fan_ros train build/demos/press_button.mcap --stats <frozen q(C).json> -o build/policies/pb_long --steps 10000 \\
+          --chunk 16 --device cuda                  # on a GPU machine
+    Ctrl-C stops it at once (exit 130) and writes no checkpoint.
+    """
     if args.threads < 1:
         raise UsageError(f"--threads must be at least 1, got {args.threads}")
     from ..bagio.dataset import load_episodes, task_name

@@ -38,3 +38,57 @@ def test_a_command_without_a_docstring_is_refused():
     sub = argparse.ArgumentParser().add_subparsers()
     with pytest.raises(CommandDefinitionError, match="fan_ros bare: <lambda> has no docstring"):
         add_command(sub, "bare", lambda args: 0)
+
+
+def run_with_notes(args):
+    """say hello, with notes
+
+    The description, shown before the options.
+
+    after the options:
+    NAME: who is greeted; shown after the options,
+    before the examples.
+
+    example:
+      fan_ros hello --name you
+    """
+    return 0
+
+
+def test_notes_after_the_options_go_to_the_epilog_without_their_marker_line():
+    sub = argparse.ArgumentParser(prog="fan_ros").add_subparsers(dest="command")
+    hello = add_command(sub, "hello", run_with_notes)
+    assert hello.description == "The description, shown before the options."
+    assert hello.epilog == ("NAME: who is greeted; shown after the options,\nbefore the examples.\n\n"
+                            "example:\n  fan_ros hello --name you")
+    text = hello.format_help()
+    assert "after the options:" not in text
+    assert text.index("The description") < text.index("options:") < text.index("NAME: who") < text.index("example:")
+
+
+#: The CLI modules whose subcommands are all declared with add_command.
+DECLARED_BY_ADD_COMMAND = {"bag_cmd", "run_cmd", "serve_cmd", "sim_cmd", "stats_cmd", "study_cmd"}
+
+
+def test_the_cli_commands_are_documented_by_their_run_functions():
+    from fan_ros.cli.main import build_parser
+
+    def commands(parser):
+        """(help line, parser) of every subcommand below `parser`."""
+        for action in parser._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                helps = {choice.dest: choice.help for choice in action._choices_actions}
+                for name, child in action.choices.items():
+                    yield helps[name], child
+                    yield from commands(child)
+
+    documented = set()
+    for help_line, parser in commands(build_parser()):
+        run = parser.get_default("func")
+        if run is None or run.__module__.rpartition(".")[2] not in DECLARED_BY_ADD_COMMAND:  # a group, or another way
+            continue
+        expected = add_command(argparse.ArgumentParser().add_subparsers(), "x", run)
+        assert (help_line, parser.description, parser.epilog) == (run.__doc__.strip().split("\n")[0], expected.description,
+                                                                  expected.epilog), parser.prog
+        documented.add(parser.prog.removeprefix("fan_ros "))
+    assert {"stats compute", "stats protocols", "sim demos", "serve", "run", "study", "train", "bag info"} <= documented
