@@ -23,7 +23,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from fan_ros.bagio.samples import EPISODE_TOPIC  # noqa: E402
+from fan_ros.core.interfaces import EPISODE_TOPIC  # noqa: E402
 from fan_ros.bagio.typestore import fan_typestore  # noqa: E402
 from fan_ros.bagio.writer import BagWriter  # noqa: E402
 from fan_ros.config import load_embodiment  # noqa: E402

@@ -30,6 +30,7 @@ import numpy as np
 
 from ..core.embodiment import Embodiment, by_name
 from ..core.errors import DimensionError, NonFiniteError
+from ..core.interfaces import EPISODE_TOPIC, joint_command_topic, joint_states_topic
 from .errors import MessageTypeError, TopicError
 from .chunks import ChunkMessages, ChunkPlan, chunk_plan, iter_chunks
 from .fastdecode import BatchDecoder, DecodedGroup
@@ -39,7 +40,6 @@ from .typestore import fan_typestore, register_schema
 __all__ = [
     "ACTION_TYPES",
     "STATE_TYPE",
-    "EPISODE_TOPIC",
     "BagSamples",
     "TopicChoice",
     "choose_topics",
@@ -53,11 +53,9 @@ HYBRID_ACTION = "fan_ros_msgs/msg/HybridAction"
 MULTI_ARRAYS = ("std_msgs/msg/Float32MultiArray", "std_msgs/msg/Float64MultiArray")
 ACTION_TYPES = (HYBRID_ACTION, *MULTI_ARRAYS)
 STATE_TYPE = "sensor_msgs/msg/JointState"
-#: Marks the start of an episode inside a multi-episode bag (std_msgs/msg/UInt32, the episode index).
-EPISODE_TOPIC = "fan/episode"
-#: Topics a bag of the real driver carries, per arm.
-DRIVER_COMMAND = "joint_ctrl_single"
-DRIVER_STATE = "joint_states_single"
+#: Topics a bag of the real driver carries, per arm (their leaf names, core.interfaces).
+DRIVER_COMMAND = joint_command_topic.leaf
+DRIVER_STATE = joint_states_topic.leaf
 
 
 @dataclass(frozen=True)
