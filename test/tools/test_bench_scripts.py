@@ -9,11 +9,14 @@ import pytest
 
 from conftest import ROOT
 
-#: script -> (tiny arguments, a figure its output must show); {tmp} is a fresh folder.
+#: script -> (tiny arguments, a figure its output must show); {tmp} is a fresh folder, {root} the repository.
 TINY = {
     "fastdecode_vs_rosbags.py": (["--messages", "2000", "--shuffled", "200", "--repeats", "1", "--workdir", "{tmp}"],
                                  "faster than rosbags"),
     "expert_noise.py": (["--tasks", "press_button", "--scales", "0.01", "--seeds", "2", "--jobs", "1"], "press_button"),
+    "pretrain_ablation.py": (["--base", "{root}/bench/results/study/results.json", "--scratch",
+                              "{root}/bench/results/study-from-scratch/results.json", "-o", "{tmp}/ablation.md"],
+                             "| SA-1 | FAN | 0 | AS | 87.2 | 80.5 | -6.6 |"),
     "policy_loop.py": (["--ticks", "30"], "loop without it"),
     "serve_latency.py": (["-n", "5"], "ms"),
     "serve_load.py": (["--seconds", "1", "--clients", "1", "--oversized", "1", "--just-over", "1", "--malformed", "1",
@@ -34,7 +37,7 @@ def test_every_bench_script_has_a_tiny_mode():
 @pytest.mark.parametrize("script", sorted(TINY))
 def test_bench_script_runs_in_a_tiny_mode(script, tmp_path):
     args, expected = TINY[script]
-    proc = subprocess.run([sys.executable, str(ROOT / "bench" / script), *(a.format(tmp=tmp_path) for a in args)],
+    proc = subprocess.run([sys.executable, str(ROOT / "bench" / script), *(a.format(tmp=tmp_path, root=ROOT) for a in args)],
                           cwd=tmp_path, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-3000:]
     assert expected in proc.stdout, proc.stdout[-2000:]
