@@ -167,7 +167,7 @@ class PeerLayout:
             raise LayoutError(f"{source}: 'cameras' maps two cameras to one peer key: {peer_keys}")
         size = data.get("image_size")
         if size is not None:
-            if not (isinstance(size, Sequence) and len(size) == 2 and all(isinstance(v, int) and v > 0 for v in size)):
+            if not (isinstance(size, Sequence) and len(size) == 2 and all(isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in size)):
                 raise LayoutError(f"{source}: 'image_size' must be [height, width] (positive integers) or null, not {size!r}")
             size = (int(size[0]), int(size[1]))
         if data["action_space"] not in ACTION_SPACES:
@@ -180,9 +180,9 @@ class PeerLayout:
         bad = [k for k in switches if not isinstance(openpi[k], bool)]
         if bad:
             raise LayoutError(f"{source}: openpi.{bad[0]} must be true or false, not {openpi[bad[0]]!r}")
+        gripper = GripperMap.from_mapping(data["gripper"], source)  # its errors name the source already
         try:
-            return cls(str(data["name"]), names, np.asarray(signs, dtype=np.float64), mask,
-                       GripperMap.from_mapping(data["gripper"], source),
+            return cls(str(data["name"]), names, np.asarray(signs, dtype=np.float64), mask, gripper,
                        tuple((str(k), str(v)) for k, v in cameras.items()), size, str(data["action_space"]),
                        OpenpiAloha(**{k: openpi[k] for k in switches}))
         except LayoutError as exc:
@@ -240,7 +240,11 @@ class PeerLayout:
         (absolute targets `state + delta` on the joints when the action space is 'absolute')."""
         actions = self._check(actions, f"layout {self.name} actions")
         if self.action_space == "absolute":
-            actions = np.where(self.gripper_mask, actions, self._check(states, f"layout {self.name} states") + actions)
+            states = self._check(states, f"layout {self.name} states")
+            if states.shape != actions.shape:
+                raise DimensionError(f"layout {self.name}: {len(actions)} actions but {len(states)} states (one state per "
+                                     "action: an absolute target is state + delta)")
+            actions = np.where(self.gripper_mask, actions, states + actions)
         return self.to_peer(actions)
 
     def model_samples(self, states: Any, episodes: Sequence[tuple[Any, Any]], horizon: int) -> tuple[np.ndarray, np.ndarray]:
@@ -260,9 +264,11 @@ class PeerLayout:
         chunks = []
         for frame_states, actions in episodes:
             frame_states = self._check(frame_states, f"layout {self.name} episode states")
+            actions = self._check(actions, f"layout {self.name} actions")
+            # before wire_actions: an absolute layout adds the states to the actions, which numpy would broadcast
+            if len(actions) != len(frame_states):
+                raise DimensionError(f"layout {self.name}: an episode has {len(actions)} actions but {len(frame_states)} states")
             wire = self.wire_actions(actions, frame_states)
-            if len(wire) != len(frame_states):
-                raise DimensionError(f"layout {self.name}: an episode has {len(wire)} actions but {len(frame_states)} states")
             steps = horizon if self.openpi.use_delta_joint_actions else 1
             chunk = wire[chunk_indices(len(wire), steps)]  # (n, steps, 14)
             chunks.append(self.openpi.actions_in(chunk, self.to_peer(frame_states)).reshape(-1, len(self.names)))
