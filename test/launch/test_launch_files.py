@@ -11,6 +11,8 @@ from conftest import ROOT
 ENTRY = re.compile(r"'([a-z_]+) = ([a-z_.]+):main'")
 #: a node's parameter table lives beside the code it configures (fan_ros.<package>.parameters)
 TABLE_IMPORT = re.compile(r"^from \.\.([a-z_]+)\.parameters import", re.M)
+#: a node whose parameters are declared in a module beside it (sim_bridge/bridge_parameters.py)
+SIBLING_IMPORT = re.compile(r"^from \.([a-z_]*parameters) import", re.M)
 #: other packages' nodes the launch files start, with the parameters their published interfaces declare
 #: (Piper_ros's piper_single_ctrl node; realsense-ros 4.x's camera node)
 FOREIGN = {
@@ -48,10 +50,12 @@ def test_launch_files_use_real_executables_and_parameters(path):
         source = module.read_text()
         for package_name in TABLE_IMPORT.findall(source):
             source += (ROOT / "fan_ros" / package_name / "parameters.py").read_text()
+        for sibling in SIBLING_IMPORT.findall(source):
+            source += (module.parent / f"{sibling}.py").read_text()
         for name in params:
             if name == "use_sim_time":
                 continue  # every node has it
-            declared = f'declare(self, "{name}"' in source or f'Parameter("{name}"' in source or f'number("{name}"' in source
+            declared = f'declare(self, "{name}"' in source or f'declare(node, "{name}"' in source or f'Parameter("{name}"' in source or f'number("{name}"' in source
             assert declared, f"{path.name}: {executable} declares no parameter {name!r}"
 
 
