@@ -243,11 +243,12 @@ def compute_bag_stats(
 
 
 def task_name(path: str | os.PathLike[str]) -> str:
-    """A task's name: the `task` of its bag metadata, else the file or folder name."""
+    """A task's name: the `task` of its bag metadata, else the file's name without its extension, or the
+    folder's name as it is (a rosbag2 folder `press_button.v2/` is the task "press_button.v2")."""
     path = Path(path)
     files = bag_files([path])
     info = bag_info(files[0])
-    return str(info.metadata.get("fan_ros", {}).get("task") or path.stem)
+    return str(info.metadata.get("fan_ros", {}).get("task") or (path.name if path.is_dir() else path.stem))
 
 
 def load_episodes(path: str | os.PathLike[str], embodiment: Embodiment, task: str | None = None,

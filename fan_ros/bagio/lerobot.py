@@ -133,7 +133,7 @@ def open_lerobot(path: str | os.PathLike[str]) -> LeRobotDataset:
     info = read_json(info_path, DatasetLayoutError)
     if not isinstance(info, dict) or not isinstance(info.get("features"), dict):
         raise DatasetLayoutError(f"{info_path}: no 'features' mapping; not a LeRobot meta/info.json")
-    version = str(info.get("codebase_version", "")) or "unknown"
+    version = str(info.get("codebase_version") or "") or "unknown"  # absent, null or "" alike
     template = info.get("data_path")
     if isinstance(template, str) and template.endswith(".parquet"):
         pattern = re.sub(r"\{[^}]*\}", "*", template)
@@ -443,8 +443,8 @@ def compute_lerobot_stats(
             raise DatasetError(f"{dataset.root}: episodes {_ranges(missing)} asked for are not in the dataset")
         if count == 0:
             raise DatasetError(f"{dataset.root}: the selection ({_describe(selection, tasks)}) holds no frames")
-        action, state, passes = _accumulate(files, columns, selection, count, embodiment.names, max_buffer_values,
-                                            progress)
+        action, state, passes = _accumulate(dataset.root, files, columns, selection, count, embodiment.names,
+                                            max_buffer_values, progress)
         how = "in memory, one pass" if passes == 1 else f"bounded memory, {passes} passes"
     except BaseException:
         content.cancel()
@@ -485,8 +485,8 @@ def _describe(selection: _Selection, tasks: Sequence[str] | None) -> str:
     return ", ".join(parts) or "every frame"
 
 
-def _accumulate(files, columns: list[_Column], selection: _Selection, count: int, names, max_buffer_values: int,
-                progress) -> tuple[KeyStats, KeyStats, int]:
+def _accumulate(root: Path, files, columns: list[_Column], selection: _Selection, count: int, names,
+                max_buffer_values: int, progress) -> tuple[KeyStats, KeyStats, int]:
     """Both keys' statistics in one pass over the two columns (more, one column each, past the buffer)."""
     accumulators = [ExactAccumulator(names, count, max_buffer_values=max_buffer_values, what=c.key, dtype=c.dtype)
                     for c in columns]
@@ -499,8 +499,9 @@ def _accumulate(files, columns: list[_Column], selection: _Selection, count: int
             values = _values(batch.column(c.key), path, c, row, names)
             acc.add(values if mask is None else values[mask])
     if accumulators[0].count != count:  # the files changed under us
-        raise DatasetError(f"{files[0]}: {accumulators[0].count} frames read where {count} were counted; was the "
-                           "dataset being written?")
+        # the count is over all the files, so the dataset is named, not one of its files
+        raise DatasetError(f"{root}: {accumulators[0].count} frames read where {count} were counted in its "
+                           f"{len(files)} data file(s); was the dataset being written?")
 
     def source(column: _Column) -> Callable[[], Iterator[np.ndarray]]:
         def again() -> Iterator[np.ndarray]:
