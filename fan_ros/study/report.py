@@ -68,7 +68,8 @@ def merge_results(parts: Sequence[Mapping[str, Any]], sources: Sequence[str]) ->
                 raise StudyError(f"merge: single-task reference {key} is in both {seen_single[key]} and {source}")
             seen_single[key] = source
             single.append(entry)
-    rates = [st["samples_per_second"] for r in runs for st in r.get("stages", [])]
+    # as the runner counts them: a stage adopted from a single-task reference trained nothing itself
+    rates = [st["samples_per_second"] for r in runs for st in r.get("stages", []) if not st.get("shared_with_reference")]
     merged = dict(first)
     merged["config"] = {**first["config"],
                         "seeds": sorted({s for p in parts for s in p["config"]["seeds"]}),
