@@ -289,8 +289,8 @@ class SimBridgeNode(Node):
         self._window_wall, self._window_steps = now, self.world.steps
         statuses = []
         for arm in ARMS:
-            level, text = self._counters[arm].status()
             c = self._counters[arm]
+            level, text = c.status()  # the window's verdict; starts the next window
             targets = self.world.joint_targets(arm)
             statuses.append(diagnostic_status(
                 f"sim_bridge: {arm} arm", f"sim_piper_x_{arm}", _LEVELS[level], text, {
