@@ -455,7 +455,7 @@ class SimBridgeNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     # the final sim/score goes out from close(), after a signal too
-    return run_node(SimBridgeNode, args, publish_on_stop=True)
+    return run_node(SimBridgeNode, args)
 
 
 if __name__ == "__main__":

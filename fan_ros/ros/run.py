@@ -44,41 +44,57 @@ def shut_down_cleanly(*steps: Callable[[], object]) -> None:
                 continue
 
 
-def _interrupt(signum, frame) -> None:
-    raise KeyboardInterrupt(f"signal {signum}")
+class _StopRequest:
+    """Set by SIGINT/SIGTERM; the spin loop below polls it. The handler must not call into rclpy: Python runs it
+    in the main thread between two bytecodes, which may be inside `Context.ok()` (the executor asks it on every
+    turn) while that holds the context's lock, a non-reentrant threading.Lock that `try_shutdown` takes again:
+    the node then hung for good on Ctrl-C (seen under load as a policy node killed -9 after 10 s of SIGINT)."""
+
+    def __init__(self) -> None:
+        self.signal: int | None = None
+
+    def __call__(self, signum, frame) -> None:
+        self.signal = signum
 
 
-def run_node(make: Callable[[], Node], args: Sequence[str] | None = None, *, publish_on_stop: bool = False) -> int:
+#: How often the spin loop looks at the stop request when nothing else wakes it (a node's timers usually do).
+STOP_POLL_S = 0.1
+
+
+def run_node(make: Callable[[], Node], args: Sequence[str] | None = None) -> int:
     """Create the node with `make`, spin until shutdown; a startup error is logged and exits with status 1.
 
-    A node that finishes a job by itself (e.g. teleop's scripted run) sets `exit_code` and shuts the context
-    down (`rclpy.try_shutdown()`); that code is the process's exit status. The node's `close()` (if it has one)
-    runs before it is destroyed. With `publish_on_stop` a signal leaves the context valid until then, so
-    close() can still publish (the sim bridge's final score).
+    Ctrl-C or SIGTERM (a test, launch) ends the spin after the callback in progress, with the context still
+    valid, so the node's `close()` (if it has one) can publish (the sim bridge's final score) and every
+    recording gets its footer; then the node is destroyed and rclpy shut down. A node that finishes a job by
+    itself (e.g. teleop's scripted run) sets `exit_code` and shuts the context down (`rclpy.try_shutdown()`);
+    that code is the process's exit status.
     """
     use_default_dds_profile()
     rclpy.init(args=args)
-    # Ctrl-C and SIGTERM (a test, launch) shut the context down from Python, so spin returns and the recordings
-    # get their footers. (rclpy's own SIGINT handler, installed by init, chains to the previous handler after
-    # shutting down; under load that ended a node by SIGINT itself now and then: exit -2, no footer.) With
-    # publish_on_stop they raise KeyboardInterrupt out of spin instead, with the context still valid.
+    # replaces rclpy's own handlers (installed by init), which shut the context down and then chain to Python's
+    # default one: under load that ended a node by SIGINT itself now and then (exit -2, no footer)
+    stop = _StopRequest()
     for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, _interrupt if publish_on_stop else (lambda *_: rclpy.try_shutdown()))
+        signal.signal(sig, stop)
     node = None
     code = 0
+    executor = rclpy.get_global_executor()
     try:
         try:
             node = make()
-            rclpy.spin(node)
+            executor.add_node(node)
+            while stop.signal is None and rclpy.ok():
+                executor.spin_once(timeout_sec=STOP_POLL_S)
         except (StartupError, FanError, ValueError) as exc:
             print(f"[FATAL] {exc}", file=sys.stderr, flush=True)
             code = 1
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
         except Exception:  # noqa: BLE001 - rclpy raises RCLError, InvalidHandle, ... from a spin it was shut under
-            if rclpy.ok():  # a real error; after the shutdown above it only ends the spin
+            if rclpy.ok():  # a real error; after a node's own shutdown it only ends the spin
                 raise
-    except KeyboardInterrupt:  # the interrupt arrived while the first one was being handled
+    except KeyboardInterrupt:  # a KeyboardInterrupt raised while the first one was being handled
         pass
     finally:
         steps: list[Callable[[], object]] = []
@@ -87,6 +103,7 @@ def run_node(make: Callable[[], Node], args: Sequence[str] | None = None, *, pub
             close = getattr(node, "close", None)
             if close is not None:
                 steps.append(close)
+            steps.append(lambda: executor.remove_node(node))
             steps.append(node.destroy_node)
         steps.append(rclpy.try_shutdown)
         shut_down_cleanly(*steps)
