@@ -1,0 +1,195 @@
+"""Samples of whole bags against a reference written out as plain loops over the messages (the pairing rules of
+fan_ros/bagio/samples.py's docstring), for both reading paths and for batch sizes that cut the bag anywhere:
+what a batch carries into the next (each arm's latest state, its latest derived action, the latest combined
+state), the skip counts by reason, episode markers under either spelling of their topic, and topics whose
+messages come on several channels of different types."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fan_ros.bagio.errors import MessageTypeError
+from fan_ros.bagio.samples import TopicChoice, choose_topics, extract_samples, iter_sample_chunks
+from fan_ros.bagio.typestore import fan_typestore
+from fan_ros.bagio.writer import BagWriter
+from test_derived_actions import MS, T0, _js
+
+STATE = "{}/joint_states_single"
+COMMAND = "{}/joint_ctrl_single"
+BATCH_SIZES = (1, 3, 17, 10**6)
+
+
+def driver_events(seed: int, n: int = 240):
+    """(ms, topic, 7 values) with distinct times, in time order. The right arm's first command comes before its
+    first state and the left arm's before its own, and right states come before the first left state, so every
+    skip rule fires; episode markers come under both spellings of the topic."""
+    rng = np.random.default_rng(seed)
+    events = [(0, COMMAND.format("right"), rng.normal(size=7)), (1, STATE.format("right"), rng.normal(size=7)),
+              (2, COMMAND.format("left"), rng.normal(size=7)), (3, STATE.format("right"), rng.normal(size=7)),
+              (4, "/fan/episode", None), (5, COMMAND.format("right"), rng.normal(size=7))]
+    topics = [STATE.format("left"), STATE.format("right"), COMMAND.format("left"), COMMAND.format("right"),
+              "fan/episode", "/fan/episode"]
+    for ms in range(6, 6 + n):
+        k = rng.choice(len(topics), p=[0.25, 0.3, 0.15, 0.25, 0.025, 0.025])
+        events.append((ms, topics[k], None if "episode" in topics[k] else rng.normal(size=7)))
+    return events
+
+
+def write_driver_bag(path, events, chunk_size=512):
+    T = fan_typestore().types
+    with BagWriter(path, flush_interval_s=3600.0, fsync=False, chunk_size=chunk_size) as w:
+        for k, (ms, topic, values) in enumerate(events):
+            if values is None:
+                w.write(topic, T["std_msgs/msg/UInt32"](data=k), T0 + ms * MS)
+            else:
+                w.write(topic, _js(values, [6, 3, 0, 5, 1, 4, 2] if k % 3 else None), T0 + ms * MS)
+    return path
+
+
+def latest(history, t):
+    """The last (time, row) of `history` (time-ordered) at or before t, or None."""
+    found = None
+    for when, row in history:
+        if when > t:
+            break
+        found = row
+    return found
+
+
+def reference(events, embodiment, at_actions):
+    """The pairing rules, message by message (times are distinct, so "at or before" needs no tie rule)."""
+    grip = embodiment.gripper_mask[:7]
+    states = {arm: [(T0 + ms * MS, np.asarray(v)) for ms, topic, v in events if topic == STATE.format(arm)]
+              for arm in embodiment.arms}
+    skipped = {}
+
+    def skip(reason):
+        skipped[reason] = skipped.get(reason, 0) + 1
+
+    state_rows, state_times = [], []
+    for t, row in states["right"]:  # the single-arm active arm paces the combined state
+        parts = {arm: latest(states[arm], t) for arm in embodiment.arms}
+        if any(p is None for p in parts.values()):
+            skip("states before every arm reported")
+            continue
+        state_rows.append(np.concatenate([parts[arm] for arm in embodiment.arms]))
+        state_times.append(t)
+
+    derived = {}
+    for arm in embodiment.arms:
+        derived[arm] = []
+        for ms, topic, command in events:
+            if topic != COMMAND.format(arm):
+                continue
+            t = T0 + ms * MS
+            measured = latest(states[arm], t)
+            if measured is None:
+                skip(f"{arm} commands before its first state")
+                continue
+            derived[arm].append((t, np.where(grip, command, command - measured)))
+    action_rows, action_times = [], []
+    for t, _ in derived["right"]:
+        action_rows.append(np.concatenate([
+            row if (row := latest(derived[arm], t)) is not None else np.zeros(7) for arm in embodiment.arms]))
+        action_times.append(t)
+    if at_actions:
+        paired = [(t, a, latest(list(zip(state_times, state_rows)), t)) for t, a in zip(action_times, action_rows)]
+        for _ in (p for p in paired if p[2] is None):
+            skip("actions before the first state")
+        paired = [p for p in paired if p[2] is not None]
+        action_times, action_rows = [p[0] for p in paired], [p[1] for p in paired]
+        state_times, state_rows = list(action_times), [p[2] for p in paired]
+    markers = sorted(T0 + ms * MS for ms, topic, _ in events if "episode" in topic)
+    return (np.array(action_rows).reshape(-1, 14), np.array(action_times, dtype=np.int64),
+            np.array(state_rows).reshape(-1, 14), np.array(state_times, dtype=np.int64), skipped, markers)
+
+
+@pytest.mark.parametrize("at_actions", [False, True])
+def test_driver_bags_match_the_reference_whatever_the_batch_size(tmp_path, embodiment, at_actions):
+    events = driver_events(seed=5)
+    bag = write_driver_bag(tmp_path / "driver.mcap", events)
+    choice = choose_topics(bag, embodiment)
+    assert choice.derived and len(choice.state_topics) == 2
+    actions, action_times, states, state_times, skipped, markers = reference(events, embodiment, at_actions)
+    assert set(skipped) >= {"states before every arm reported", "right commands before its first state",
+                            "left commands before its first state"}
+    assert len(actions) > 30 and np.any(actions[:, :6] != 0)  # both arms commanded, so both carry actions
+    for chunked in (True, False):
+        for size in BATCH_SIZES:
+            batches = list(iter_sample_chunks(bag, embodiment, choice, at_actions=at_actions, chunk_messages=size,
+                                              chunked=chunked))
+            where = f"chunked={chunked}, chunk_messages={size}"
+            assert all(b.source == str(bag) and b.choice == choice for b in batches), where
+            if size < 10**6:
+                assert len(batches) == len(events) // size + 1, where  # full batches, then the rest (maybe empty)
+            got = {f: np.concatenate([getattr(b, f) for b in batches])
+                   for f in ("actions", "action_times", "states", "state_times", "episode_starts")}
+            np.testing.assert_allclose(got["actions"], actions, rtol=0, atol=1e-12, err_msg=where)
+            assert np.array_equal(got["action_times"], action_times), where
+            np.testing.assert_allclose(got["states"], states, rtol=0, atol=0, err_msg=where)
+            assert np.array_equal(got["state_times"], state_times), where
+            assert sorted(got["episode_starts"].tolist()) == markers, where
+            total = {}
+            for b in batches:
+                for reason, count in b.skipped.items():
+                    total[reason] = total.get(reason, 0) + count
+            assert total == skipped, where
+    whole = extract_samples(bag, embodiment, at_actions=at_actions)
+    assert whole.skipped == skipped
+    assert whole.episode_starts.tolist() == sorted(set(np.searchsorted(action_times, markers).tolist()))
+
+
+def test_a_topic_on_channels_of_two_action_types_is_read_by_type(tmp_path, embodiment):
+    """Float32 and Float64 arrays and HybridActions (names reversed) on one action topic: each message is
+    decoded by its own channel's type, in log-time order, on both paths."""
+    T = fan_typestore().types
+    rng = np.random.default_rng(2)
+    names = list(embodiment.names)
+    want, kinds = [], ["std_msgs/msg/Float32MultiArray", "std_msgs/msg/Float64MultiArray", "fan_ros_msgs/msg/HybridAction"]
+    with BagWriter(tmp_path / "mixed.mcap", flush_interval_s=3600.0, fsync=False, chunk_size=700) as w:
+        for i in range(90):
+            t = T0 + i * MS
+            w.write("joint_states", T["sensor_msgs/msg/JointState"](
+                header=T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=0, nanosec=0), frame_id=""),
+                name=names, position=rng.normal(size=14), velocity=np.zeros(0), effort=np.zeros(0)), t)
+            values = rng.normal(size=14)
+            kind = kinds[int(rng.integers(0, 3))] if i > 2 else kinds[i]
+            if kind == kinds[2]:
+                msg = T[kind](header=T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=0, nanosec=0),
+                                                              frame_id=""),
+                              names=names[::-1], values=values[::-1].copy(), normalized=False, stats_fingerprint="")
+            else:
+                dtype = np.float32 if "32" in kind else np.float64
+                values = values.astype(dtype).astype(np.float64)
+                msg = T[kind](layout=T["std_msgs/msg/MultiArrayLayout"](dim=[], data_offset=0), data=values.astype(dtype))
+            w.write("teleop/action", msg, t + 1)
+            want.append(values)
+    bag = tmp_path / "mixed.mcap"
+    for chunked in (True, False):
+        for size in (5, 10**6):
+            batches = list(iter_sample_chunks(bag, embodiment, choose_topics(bag, embodiment, action_topic="teleop/action"),
+                                              chunk_messages=size, chunked=chunked))
+            got = np.concatenate([b.actions for b in batches])
+            assert np.array_equal(got, np.array(want)), f"chunked={chunked}, chunk_messages={size}"
+
+
+def test_a_second_channel_of_another_type_on_the_state_topic_is_refused(tmp_path, embodiment):
+    T = fan_typestore().types
+    names = list(embodiment.names)
+    with BagWriter(tmp_path / "two_types.mcap", flush_interval_s=3600.0, fsync=False) as w:
+        for i in range(6):
+            w.write("teleop/action", T["std_msgs/msg/Float64MultiArray"](
+                layout=T["std_msgs/msg/MultiArrayLayout"](dim=[], data_offset=0), data=np.zeros(14)), T0 + i * MS)
+            w.write("joint_states", T["sensor_msgs/msg/JointState"](
+                header=T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=0, nanosec=0), frame_id=""),
+                name=names, position=np.zeros(14), velocity=np.zeros(0), effort=np.zeros(0)), T0 + i * MS + 1)
+        # the same topic name, a second channel: arrays published on it by mistake
+        w.write("joint_states", T["std_msgs/msg/Float64MultiArray"](
+            layout=T["std_msgs/msg/MultiArrayLayout"](dim=[], data_offset=0), data=np.zeros(14)), T0 + 9 * MS)
+    bag = tmp_path / "two_types.mcap"
+    choice = TopicChoice(("teleop/action",), ("joint_states",), False)
+    for chunked in (True, False):
+        with pytest.raises(MessageTypeError, match=r"joint_states: std_msgs/msg/Float64MultiArray messages cannot "
+                                                   r"be used as states"):
+            extract_samples(bag, embodiment, choice=choice, chunked=chunked)
