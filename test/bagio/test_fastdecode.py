@@ -92,3 +92,46 @@ def test_big_endian_messages_decode_correctly():
     got = flatten(decoder.decode(datas), len(datas))
     for m, (_, position) in zip(msgs, got):
         np.testing.assert_array_equal(position, m.position)
+
+
+def test_every_message_is_decoded_once_by_one_of_the_two_paths():
+    """Past MAX_LAYOUTS_PER_LENGTH layouts of one length, the rest go to rosbags one by one: the counters say
+    exactly how many went each way."""
+    store = fan_typestore()
+    rng = np.random.default_rng(4)
+    names = [f"j{i}" for i in range(7)]
+    datas = [joint_state(store, names, rng.normal(size=7), sec=i) for i in range(20)]  # one layout: all fast
+    datas += [joint_state(store, list(rng.permutation(names)), rng.normal(size=7), sec=i) for i in range(30)]
+    decoder = BatchDecoder(store, STATE, ("position",))
+    got = flatten(decoder.decode(datas), len(datas))
+    assert decoder.fast + decoder.slow == len(datas) and decoder.fast >= 20 and decoder.slow >= 20
+    for msg, (names_got, position) in zip(reference(store, datas), got):
+        assert names_got == list(msg.name)
+        np.testing.assert_array_equal(position, msg.position)
+
+
+def test_decode_buffer_reads_messages_wherever_they_lie_in_the_buffer():
+    """Messages of one length back to back (stride == length), at a constant stride with gaps (the strided view),
+    and at irregular offsets (the gathered copy), mixed with messages of another length: the same rows as
+    rosbags gives for each message on its own, as float64."""
+    store = fan_typestore()
+    rng = np.random.default_rng(9)
+    names = [f"j{i}" for i in range(7)]
+    for placement in ("back to back", "constant gaps", "irregular"):
+        datas = [joint_state(store, names, rng.normal(size=7), sec=i) for i in range(12)]
+        datas += [joint_state(store, names, rng.normal(size=7), rng.normal(size=7), sec=i) for i in range(5)]
+        order = rng.permutation(len(datas)) if placement == "irregular" else np.arange(len(datas))
+        buffer, starts, lengths = bytearray(), np.zeros(len(datas), np.int64), np.zeros(len(datas), np.int64)
+        for k in order:
+            gap = {"back to back": 0, "constant gaps": 13, "irregular": int(rng.integers(0, 40))}[placement]
+            buffer += bytes(rng.integers(0, 256, gap).astype(np.uint8))
+            starts[k], lengths[k] = len(buffer), len(datas[k])
+            buffer += datas[k]
+        array = np.frombuffer(bytes(buffer), np.uint8)
+        groups = BatchDecoder(store, STATE, ("position", "velocity")).decode_buffer(array, starts, lengths)
+        got = flatten(groups, len(datas))
+        velocities = flatten(groups, len(datas), "velocity")
+        for i, msg in enumerate(reference(store, datas)):
+            np.testing.assert_array_equal(got[i][1], msg.position, err_msg=f"{placement}: message {i}")
+            np.testing.assert_array_equal(velocities[i][1], msg.velocity, err_msg=f"{placement}: message {i}")
+        assert all(a.dtype == np.float64 for g in groups for a in g.arrays.values())
