@@ -137,3 +137,44 @@ def test_a_file_gone_after_planning_is_a_bag_error(tmp_path):
     bag.unlink()
     with pytest.raises(BagError, match=re.escape(f"{bag}: cannot read ([Errno 2] No such file or directory")):
         list(iter_chunks(plan))
+
+
+def _records(sizes, seed=1) -> bytes:
+    rng = np.random.default_rng(seed)
+    return b"".join(bytes([5]) + struct.pack("<Q", int(n)) + rng.integers(0, 256, int(n)).astype(np.uint8).tobytes()
+                    for n in sizes)
+
+
+def walk(raw: bytes):
+    from fan_ros.bagio.chunks import walk_records
+
+    return walk_records(np.frombuffer(raw, np.uint8), raw)
+
+
+def test_the_record_walk_names_where_a_damaged_chunk_breaks():
+    from fan_ros.bagio.errors import DamagedChunkError
+
+    # the few records walked one by one (fewer than a pattern needs), then 5 bytes: not even a record header
+    raw = _records([30, 31, 32]) + b"\x05\x01\x02\x03\x04"
+    with pytest.raises(DamagedChunkError, match=re.escape(f"record header at byte {3 * 9 + 93} of {len(raw)} runs past "
+                                                          "the chunk")):
+        walk(raw)
+    # a record walked one by one whose length runs past the end
+    raw = _records([30, 31]) + bytes([5]) + struct.pack("<Q", 500) + bytes(20)
+    with pytest.raises(DamagedChunkError, match=re.escape(f"record at byte {2 * 9 + 61} (length 500) runs past the chunk "
+                                                          f"of {len(raw)} bytes")):
+        walk(raw)
+    # a long regular run (extrapolated, not walked) whose last record is cut: found by the chained-lengths check
+    raw = _records([40] * 100)[:-7]
+    with pytest.raises(DamagedChunkError, match=re.escape(f"record at byte {99 * 49} runs past the chunk of {len(raw)} "
+                                                          "bytes")):
+        walk(raw)
+
+
+@pytest.mark.parametrize("sizes", [[0] * 40, [7, 8] * 40 + [3], [40] * 16, [40] * 17, [12] * 32 + [5] * 33, [1, 2, 3] * 3])
+def test_the_record_walk_finds_every_record_of_regular_and_edge_layouts(sizes):
+    raw = _records(sizes)
+    offsets, lengths = walk(raw)
+    assert lengths.tolist() == sizes
+    assert offsets.tolist() == np.concatenate([[0], np.cumsum(np.array(sizes) + 9)[:-1]]).tolist()
+    assert offsets.dtype == np.int64 and lengths.dtype == np.int64
