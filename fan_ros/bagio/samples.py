@@ -35,7 +35,7 @@ from .errors import MessageTypeError, TopicError
 from .chunks import ChunkMessages, ChunkPlan, chunk_plan, iter_chunks
 from .fastdecode import BatchDecoder, DecodedGroup
 from .reader import RawMessage, bag_info, read_messages
-from .typestore import fan_typestore, register_schema
+from .typestore import DECODE_ERRORS, fan_typestore, register_schema
 
 __all__ = [
     "ACTION_TYPES",
@@ -392,7 +392,7 @@ class _Extractor:
             try:
                 datas = [m.data for m in messages] if len(members) == len(messages) else [messages[i].data for i in members]
                 groups = decoder.decode(datas)
-            except (ValueError, IndexError, TypeError) as exc:
+            except DECODE_ERRORS as exc:
                 raise MessageTypeError(f"{what}: cannot decode {typename} messages ({exc})") from exc
             self._fill(rows, np.asarray(members), groups, typename, field, times, order, what)
         _check_finite(rows, times, order, what)
@@ -424,7 +424,7 @@ class _Extractor:
                 sel = mine[members]
                 try:
                     groups = decoder.decode_buffer(chunk.buffer, chunk.data_start[sel], chunk.data_length[sel])
-                except (ValueError, IndexError, TypeError) as exc:
+                except DECODE_ERRORS as exc:
                     raise MessageTypeError(f"{what}: cannot decode {typename} messages ({exc})") from exc
                 block = self._fill(block, members, groups, typename, field, times, order, what)
             rows[t] = block

@@ -18,7 +18,7 @@ from rosbags.typesys.store import Typestore
 from .errors import MessageTypeError
 
 __all__ = ["msg_specs_dir", "fan_typestore", "schema_text", "register_schema", "deserialize_cdr", "exact_cdr",
-           "INTERFACE_PACKAGE"]
+           "DECODE_ERRORS", "INTERFACE_PACKAGE"]
 
 INTERFACE_PACKAGE = "fan_ros_msgs"
 
@@ -71,6 +71,10 @@ def register_schema(store: Typestore, typename: str, text: str, source: str) -> 
 #: (rmw_fastrtps, Fast CDR 2) leaves up to 8 after a message that ends in an empty float64 sequence, e.g. a
 #: JointState without velocity and effort, so every bag a live node records has them.
 MAX_TRAILING_BYTES = 8
+
+#: What decoding a message that is not what its channel says can raise: rosbags' SerdeError (a payload cut
+#: short or too long; not a ValueError) and the errors of numpy views over the wrong bytes.
+DECODE_ERRORS = (SerdeError, ValueError, IndexError, TypeError)
 
 
 def deserialize_cdr(store: Typestore, data: bytes | memoryview, typename: str) -> object:

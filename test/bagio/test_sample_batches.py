@@ -6,6 +6,8 @@ messages come on several channels of different types."""
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
@@ -136,7 +138,7 @@ def test_driver_bags_match_the_reference_whatever_the_batch_size(tmp_path, embod
                     total[reason] = total.get(reason, 0) + count
             assert total == skipped, where
     whole = extract_samples(bag, embodiment, at_actions=at_actions)
-    assert whole.skipped == skipped
+    assert whole.skipped == skipped and whole.source == str(bag) and whole.choice == choice
     assert whole.episode_starts.tolist() == sorted(set(np.searchsorted(action_times, markers).tolist()))
 
 
@@ -193,3 +195,65 @@ def test_a_second_channel_of_another_type_on_the_state_topic_is_refused(tmp_path
         with pytest.raises(MessageTypeError, match=r"joint_states: std_msgs/msg/Float64MultiArray messages cannot "
                                                    r"be used as states"):
             extract_samples(bag, embodiment, choice=choice, chunked=chunked)
+
+
+def jittered_bag(path, embodiment, n=150):
+    """HybridActions and 14-name JointStates written out of log-time order (up to 40 ms late over 5 ms steps)."""
+    T = fan_typestore().types
+    rng = np.random.default_rng(8)
+    names = list(embodiment.names)
+    header = T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=0, nanosec=0), frame_id="")
+    with BagWriter(path, flush_interval_s=3600.0, fsync=False, chunk_size=900) as w:
+        for i in range(n):
+            t = T0 + i * 5 * MS + int(rng.integers(0, 40)) * MS
+            w.write("joint_states", T["sensor_msgs/msg/JointState"](header=header, name=names, position=rng.normal(size=14),
+                                                                 velocity=np.zeros(0), effort=np.zeros(0)), t)
+            w.write("teleop/action", T["fan_ros_msgs/msg/HybridAction"](
+                header=header, names=names, values=rng.normal(size=14), normalized=False, stats_fingerprint=""), t + 1)
+    return path
+
+
+def test_samples_come_in_log_time_order_unless_order_is_waived(tmp_path, embodiment):
+    bag = jittered_bag(tmp_path / "jitter.mcap", embodiment)
+    choice = choose_topics(bag, embodiment)
+    for chunked in (True, False):
+        ordered = extract_samples(bag, embodiment, chunked=chunked)
+        assert np.any(np.diff(np.argsort(ordered.action_times, kind="stable")) != 1) is np.False_
+        assert np.all(np.diff(ordered.action_times) >= 0) and np.all(np.diff(ordered.state_times) >= 0)
+        assert len(ordered.states) == len(ordered.actions) == 150  # every state message is a sample by default
+        # statistics need only the set of samples: file order, the same rows
+        free = list(iter_sample_chunks(bag, embodiment, choice, need_order=False, chunked=chunked))
+        times = np.concatenate([b.action_times for b in free])
+        assert np.any(np.diff(times) < 0)  # file order, which is not log-time order here
+        rows = np.concatenate([b.actions for b in free])
+        assert np.array_equal(rows[np.argsort(times, kind="stable")], ordered.actions)
+        default = list(iter_sample_chunks(bag, embodiment, choice, chunked=chunked))  # need_order, all states
+        assert np.array_equal(np.concatenate([b.state_times for b in default]), ordered.state_times)
+
+
+def test_messages_on_the_action_topic_that_are_no_actions_or_do_not_decode_are_refused(tmp_path, embodiment):
+    T = fan_typestore().types
+    names = list(embodiment.names)
+    header = T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=0, nanosec=0), frame_id="")
+
+    def write(path, extra):
+        with BagWriter(path, flush_interval_s=3600.0, fsync=False) as w:
+            for i in range(4):
+                w.write("joint_states", T["sensor_msgs/msg/JointState"](header=header, name=names, position=np.zeros(14),
+                                                                     velocity=np.zeros(0), effort=np.zeros(0)), T0 + i * MS)
+                w.write("teleop/action", T["std_msgs/msg/Float64MultiArray"](
+                    layout=T["std_msgs/msg/MultiArrayLayout"](dim=[], data_offset=0), data=np.zeros(14)), T0 + i * MS + 1)
+            extra(w)
+        return path
+
+    text = write(tmp_path / "text.mcap", lambda w: w.write("teleop/action", T["std_msgs/msg/String"](data="go"), T0 + 9 * MS))
+    cut = write(tmp_path / "cut.mcap", lambda w: w.write_cdr("joint_states", "sensor_msgs/msg/JointState",
+                                                             b"\x00\x01\x00\x00\x07", T0 + 9 * MS))
+    choice = TopicChoice(("teleop/action",), ("joint_states",), False)
+    for chunked in (True, False):
+        with pytest.raises(MessageTypeError, match=re.escape(
+                f"{text}: teleop/action: std_msgs/msg/String messages cannot be used as actions")):
+            extract_samples(text, embodiment, choice=choice, chunked=chunked)
+        with pytest.raises(MessageTypeError, match=re.escape(
+                f"{cut}: joint_states: cannot decode sensor_msgs/msg/JointState messages (")):
+            extract_samples(cut, embodiment, choice=choice, chunked=chunked)
