@@ -218,7 +218,6 @@ def test_samples_come_in_log_time_order_unless_order_is_waived(tmp_path, embodim
     choice = choose_topics(bag, embodiment)
     for chunked in (True, False):
         ordered = extract_samples(bag, embodiment, chunked=chunked)
-        assert np.any(np.diff(np.argsort(ordered.action_times, kind="stable")) != 1) is np.False_
         assert np.all(np.diff(ordered.action_times) >= 0) and np.all(np.diff(ordered.state_times) >= 0)
         assert len(ordered.states) == len(ordered.actions) == 150  # every state message is a sample by default
         # statistics need only the set of samples: file order, the same rows
