@@ -11,6 +11,8 @@ import re
 import numpy as np
 import pytest
 
+from mcap.reader import make_reader
+
 from fan_ros.bagio.errors import MessageTypeError
 from fan_ros.bagio.samples import TopicChoice, choose_topics, extract_samples, iter_sample_chunks
 from fan_ros.bagio.typestore import fan_typestore
@@ -256,3 +258,106 @@ def test_messages_on_the_action_topic_that_are_no_actions_or_do_not_decode_are_r
         with pytest.raises(MessageTypeError, match=re.escape(
                 f"{cut}: joint_states: cannot decode sensor_msgs/msg/JointState messages (")):
             extract_samples(cut, embodiment, choice=choice, chunked=chunked)
+
+
+def test_a_topic_of_the_choice_that_the_bag_lacks_gives_no_rows(tmp_path, embodiment):
+    """A TopicChoice made for other bags (the left arm's commands) over a bag without that topic: that arm was
+    never commanded, so it contributes zeros, on both paths."""
+    events = [(ms, topic, v) for ms, topic, v in driver_events(seed=6) if topic != COMMAND.format("left")]
+    bag = write_driver_bag(tmp_path / "right_only.mcap", events)
+    choice = TopicChoice((COMMAND.format("left"), COMMAND.format("right")),
+                         (STATE.format("left"), STATE.format("right")), True)
+    actions, action_times, states, *_ = reference(events, embodiment, at_actions=False)
+    for chunked in (True, False):
+        for size in (5, 10**6):
+            got = list(iter_sample_chunks(bag, embodiment, choice, chunk_messages=size, chunked=chunked))
+            np.testing.assert_allclose(np.concatenate([b.actions for b in got]), actions, rtol=0, atol=1e-12)
+            assert np.array_equal(np.concatenate([b.states for b in got]), states)
+    assert np.all(actions[:, :7] == 0) and len(actions) > 20
+
+
+def test_chosen_topics_without_messages_give_empty_samples(tmp_path, embodiment):
+    """Channels that were advertised but never published on (a recording stopped before teleop started)."""
+    from mcap.writer import Writer
+
+    from fan_ros.bagio.typestore import schema_text
+
+    bag = tmp_path / "silent.mcap"
+    with open(bag, "wb") as f:
+        w = Writer(f)
+        w.start(profile="ros2", library="test")
+        for topic, typename in (("teleop/action", "fan_ros_msgs/msg/HybridAction"),
+                                ("joint_states", "sensor_msgs/msg/JointState")):
+            w.register_channel(topic, "cdr", w.register_schema(typename, "ros2msg", schema_text(typename).encode()))
+        score = w.register_channel("sim/score", "cdr", w.register_schema(
+            "std_msgs/msg/Float64", "ros2msg", schema_text("std_msgs/msg/Float64").encode()))
+        for i in range(5):
+            w.add_message(score, log_time=T0 + i * MS, publish_time=T0 + i * MS,
+                          data=bytes(fan_typestore().serialize_cdr(fan_typestore().types["std_msgs/msg/Float64"](
+                              data=float(i)), "std_msgs/msg/Float64")))
+        w.finish()
+    choice = choose_topics(bag, embodiment)
+    assert choice == TopicChoice(("teleop/action",), ("joint_states",), False)
+    for chunked in (True, False):
+        batches = list(iter_sample_chunks(bag, embodiment, choice, chunked=chunked))
+        assert len(batches) == 1
+        b = batches[0]
+        assert b.actions.shape == b.states.shape == (0, 14) and b.action_times.shape == b.state_times.shape == (0,)
+        assert b.skipped == {}
+
+
+def test_equal_log_times_across_overlapping_chunks_keep_the_per_message_order(tmp_path, embodiment):
+    """Coarse log times (many equal) logged up to 20 ms late in small chunks: chunks overlap and a later
+    chunk in the file can start earlier, so equal times meet across chunks; both paths agree batch by batch."""
+    T = fan_typestore().types
+    rng = np.random.default_rng(11)
+    names = list(embodiment.names)
+    header = T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=0, nanosec=0), frame_id="")
+    with BagWriter(tmp_path / "ties.mcap", flush_interval_s=3600.0, fsync=False, chunk_size=2000) as w:
+        for i in range(300):
+            t = T0 + (i // 3 + int(rng.integers(0, 5))) * 5 * MS
+            w.write("joint_states", T["sensor_msgs/msg/JointState"](header=header, name=names, position=rng.normal(size=14),
+                                                                 velocity=np.zeros(0), effort=np.zeros(0)), t)
+            w.write("teleop/action", T["fan_ros_msgs/msg/HybridAction"](
+                header=header, names=names, values=rng.normal(size=14), normalized=False, stats_fingerprint=""), t)
+    bag = tmp_path / "ties.mcap"
+    chunks = sorted(make_reader(open(bag, "rb")).get_summary().chunk_indexes, key=lambda c: c.chunk_start_offset)
+    assert any(b.message_start_time < a.message_start_time for a, b in zip(chunks, chunks[1:]))
+    choice = choose_topics(bag, embodiment)
+    for at_actions in (False, True):
+        for size in (7, 64, 10**6):
+            fast = list(iter_sample_chunks(bag, embodiment, choice, at_actions=at_actions, chunk_messages=size))
+            slow = list(iter_sample_chunks(bag, embodiment, choice, at_actions=at_actions, chunk_messages=size,
+                                           chunked=False))
+            assert len(fast) == len(slow)
+            for a, b in zip(fast, slow):
+                for f in ("actions", "action_times", "states", "state_times"):
+                    assert np.array_equal(getattr(a, f), getattr(b, f)), (at_actions, size, f)
+
+
+@pytest.mark.parametrize("chunked", [True, False])
+def test_a_normalized_action_or_a_short_array_is_named_with_its_bag_topic_and_time(tmp_path, embodiment, chunked):
+    T = fan_typestore().types
+    names = list(embodiment.names)
+    header = T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=0, nanosec=0), frame_id="")
+    state = T["sensor_msgs/msg/JointState"](header=header, name=names, position=np.zeros(14), velocity=np.zeros(0),
+                                            effort=np.zeros(0))
+    with BagWriter(tmp_path / "normalized.mcap", flush_interval_s=3600.0, fsync=False) as w:
+        w.write("joint_states", state, T0)
+        w.write("teleop/action", T["fan_ros_msgs/msg/HybridAction"](
+            header=header, names=names, values=np.zeros(14), normalized=True, stats_fingerprint="sha256:x"), T0 + 5)
+    with BagWriter(tmp_path / "short.mcap", flush_interval_s=3600.0, fsync=False) as w:
+        w.write("joint_states", state, T0)
+        w.write("teleop/action", T["std_msgs/msg/Float64MultiArray"](
+            layout=T["std_msgs/msg/MultiArrayLayout"](dim=[], data_offset=0), data=np.zeros(13)), T0 + 7)
+    bag = tmp_path / "normalized.mcap"
+    with pytest.raises(MessageTypeError, match=re.escape(f"{bag}: teleop/action message at t={T0 + 5} ns: action is "
+                                                         "normalized; statistics must be computed from physical actions")):
+        extract_samples(bag, embodiment, chunked=chunked)
+    bag = tmp_path / "short.mcap"
+    from fan_ros.core.errors import DimensionError
+
+    with pytest.raises(DimensionError, match=re.escape(f"{bag}: teleop/action message at t={T0 + 7} ns: "
+                                                       "std_msgs/msg/Float64MultiArray with 13 values; expected 14 "
+                                                       f"({', '.join(names)})")):
+        extract_samples(bag, embodiment, chunked=chunked)
