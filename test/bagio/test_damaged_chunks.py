@@ -159,9 +159,9 @@ def test_the_record_walk_names_where_a_damaged_chunk_breaks():
     with pytest.raises(DamagedChunkError, match=re.escape(f"record header at byte {3 * 9 + 93} of {len(raw)} runs past "
                                                           "the chunk")):
         walk(raw)
-    # a record walked one by one whose length runs past the end
-    raw = _records([30, 31]) + bytes([5]) + struct.pack("<Q", 500) + bytes(20)
-    with pytest.raises(DamagedChunkError, match=re.escape(f"record at byte {2 * 9 + 61} (length 500) runs past the chunk "
+    # a record walked one by one whose length runs past the end (by 10 bytes: less than a record header)
+    raw = _records([30, 31]) + bytes([5]) + struct.pack("<Q", 30) + bytes(20)
+    with pytest.raises(DamagedChunkError, match=re.escape(f"record at byte {2 * 9 + 61} (length 30) runs past the chunk "
                                                           f"of {len(raw)} bytes")):
         walk(raw)
     # a long regular run (extrapolated, not walked) whose last record is cut: found by the chained-lengths check
@@ -171,7 +171,7 @@ def test_the_record_walk_names_where_a_damaged_chunk_breaks():
         walk(raw)
 
 
-@pytest.mark.parametrize("sizes", [[0] * 40, [7, 8] * 40 + [3], [40] * 16, [40] * 17, [12] * 32 + [5] * 33, [1, 2, 3] * 3])
+@pytest.mark.parametrize("sizes", [[0] * 40, [5, 0], [0], [7, 8] * 40 + [3], [40] * 16, [40] * 17, [12] * 32 + [5] * 33, [1, 2, 3] * 3])
 def test_the_record_walk_finds_every_record_of_regular_and_edge_layouts(sizes):
     raw = _records(sizes)
     offsets, lengths = walk(raw)
