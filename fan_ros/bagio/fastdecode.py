@@ -63,7 +63,10 @@ class BatchDecoder:
     def _learn(self, data: bytes) -> _Layout | None:
         store, typename = self.store, self.typename
         msg = deserialize_cdr(store, data, typename)
-        canonical = bytes(store.serialize_cdr(msg, typename))
+        little = data[1] == 1  # CDR encapsulation: 0x0001 little endian, 0x0000 big endian
+        # re-encoded in the message's own byte order (rosbags writes little endian by default, against which a
+        # big-endian message differs everywhere and would never get a layout)
+        canonical = bytes(store.serialize_cdr(msg, typename, little_endian=little))
         if len(canonical) > len(data):
             return None
         # Bytes that do not survive a decode/encode round trip carry no field value: alignment padding (rosbags
@@ -78,7 +81,6 @@ class BatchDecoder:
             return None
         variable[differs] = True
         variable[len(canonical):] = True
-        little = data[1] == 1  # CDR encapsulation: 0x0001 little endian, 0x0000 big endian
         rng = np.random.default_rng(len(data))
         probe = msg
         sentinels: dict[str, bytes] = {}
@@ -97,7 +99,7 @@ class BatchDecoder:
             probe = dataclasses.replace(probe, header=dataclasses.replace(msg.header, stamp=stamp))
             sentinels["header.stamp"] = (np.array([0x5A3B2C1D], "<i4" if little else ">i4").tobytes()
                                          + np.array([0x1F2E3D4C], "<u4" if little else ">u4").tobytes())
-        probed = bytes(store.serialize_cdr(probe, typename))
+        probed = bytes(store.serialize_cdr(probe, typename, little_endian=little))
         if len(probed) != len(canonical):
             return None
         for name, pattern in sentinels.items():

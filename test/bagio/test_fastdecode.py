@@ -63,13 +63,14 @@ def test_junk_in_alignment_padding_is_ignored_and_other_differences_are_not():
     header_end = 4 + 8 + 4 + 2  # encapsulation, stamp, frame_id length, 'f\\0'
     assert good[header_end] == 0
     padded = []
-    for i in range(3):  # rmw_fastrtps leaves whatever was in its buffer in the padding
+    for i in range(8):  # rmw_fastrtps leaves whatever was in its buffer in the padding
         raw = bytearray(joint_state(store, ["a", "b"], [1.0 + i, 2.0], frame="f"))
         raw[header_end] = 0xAB + i
-        padded.append(bytes(raw) + b"\x07" * 4)  # and trailing bytes after the last field
+        padded.append(bytes(raw) + bytes([i + 1]) * 4)  # and trailing bytes after the last field
     decoder = BatchDecoder(store, STATE, ("position",))
-    got = flatten(decoder.decode(padded), 3)
-    assert decoder.fast == 3 and decoder.slow == 0
+    got = flatten(decoder.decode(padded), 8)
+    # one layout for all 8 (more than MAX_LAYOUTS_PER_LENGTH): the junk is "don't care", not part of a layout
+    assert decoder.fast == 8 and decoder.slow == 0
     for i, (names, position) in enumerate(got):
         assert names == ["a", "b"]
         np.testing.assert_array_equal(position, [1.0 + i, 2.0])
@@ -92,6 +93,7 @@ def test_big_endian_messages_decode_correctly():
     got = flatten(decoder.decode(datas), len(datas))
     for m, (_, position) in zip(msgs, got):
         np.testing.assert_array_equal(position, m.position)
+    assert decoder.fast == len(datas) and decoder.slow == 0  # a big-endian layout is learned, not left to rosbags
 
 
 def test_every_message_is_decoded_once_by_one_of_the_two_paths():
