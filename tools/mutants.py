@@ -18,7 +18,7 @@ with its diff). Kill rate = (killed + timed out) / (all mutants - skipped): a mu
 runs ("no tests") counts as not killed; mutants not checked yet (a run stopped part-way) are left out.
 
 Usage: tools/mutants.py [--modules GLOB ...] [--tests PATH ...] [--rev REV] [--max-children N] [--fresh]
-                        [--retest-survivors [--names GLOB ...]] [--report-only]
+                        [--retest-survivors [--with-unchecked] [--names GLOB ...]] [--report-only]
 """
 
 from __future__ import annotations
@@ -281,6 +281,9 @@ def main() -> int:
                     help="after adding tests (and changing no existing test or product code): re-test only the "
                          "mutants not caught last time and keep the earlier kills, instead of everything that "
                          "mutmut's change detection resets")
+    ap.add_argument("--with-unchecked", action="store_true",
+                    help="with --retest-survivors: also test the mutants not checked yet (new mutants of functions "
+                         "changed since the last run, whose earlier verdicts mutmut dropped)")
     ap.add_argument("--names", nargs="+", metavar="GLOB",
                     help="with --retest-survivors: only the survivors whose mutmut name matches one of these")
     args = ap.parse_args()
@@ -308,7 +311,9 @@ def main() -> int:
         if args.retest_survivors:
             before = verdicts()
             names = sorted(n for n, (code, _, meta) in before.items()
-                           if code is not None and code not in CAUGHT  # not checked yet: a normal run's job
+                           # not checked yet: a normal run's job, or with --with-unchecked this one's (a normal run
+                           # would also re-test every mutant that edited tests cover)
+                           if (code is None and args.with_unchecked or code is not None and code not in CAUGHT)
                            and any(fnmatch.fnmatch(_module_of(meta), g) for g in args.modules)
                            and (not args.names or any(fnmatch.fnmatch(n, g) for g in args.names)))
             if not names:
