@@ -152,9 +152,11 @@ def fan_ros_cli():
 
 
 # -- ROS integration harness: real executables as separate processes, each test in its own ROS domain -----
+import fcntl
 import itertools
 import math
 import random
+import tempfile
 import time
 
 import numpy as np
@@ -179,12 +181,42 @@ def _base_domain() -> int:
 _WORKER = int(os.environ.get("PYTEST_XDIST_WORKER", "gw0")[2:] or 0)
 _WORKERS = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
 
+#: Domains 1..100 in ten blocks of ten. Each test process (a pytest-xdist worker, plain pytest, a mutation run)
+#: holds one block for as long as it lives, by an exclusive flock on a file here (the kernel drops it when the
+#: process ends, however it ends), and its tests take that block's domains in turn: test runs side by side on one
+#: machine (make test beside a mutation run or another developer's run) then never share a domain, where a
+#: sequence through all 100 made them meet now and then (seen: a calibrate node answering another run's probe).
+_DOMAIN_LOCKS = Path(tempfile.gettempdir()) / "fan_ros_test_domains"
+_held_block: list = []  # [block, its open lock file], or [None] when all ten are held by other processes
+
+
+def _domain_block() -> int | None:
+    if not _held_block:
+        _DOMAIN_LOCKS.mkdir(exist_ok=True)
+        first = (_base_domain() - 1) % 100 // 10  # where this run starts looking (make test draws it at random)
+        for k in range(10):
+            block = (first + k + _WORKER) % 10
+            lock = open(_DOMAIN_LOCKS / f"block_{block}.lock", "a")
+            try:
+                fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                lock.close()
+                continue
+            _held_block[:] = [block, lock]
+            break
+        else:
+            _held_block[:] = [None]
+    return _held_block[0]
+
 
 @pytest.fixture
 def ros_domain() -> int:
-    """A ROS_DOMAIN_ID of this test alone (1..100), derived from the run's own so parallel runs differ too: the
-    k-th test of worker w gets the (k * workers + w)-th of the run's sequence, so two workers never share one
-    while fewer than 100 tests run at once."""
+    """A ROS_DOMAIN_ID of this test alone (1..100): the next of the ten in this process's block (see
+    _DOMAIN_LOCKS), so no test running at the same time on this machine has it, in this run or another."""
+    block = _domain_block()
+    if block is not None:
+        return 10 * block + next(_domains) % 10 + 1
+    # all ten blocks held by other test processes on this machine: the run's own sequence through all 100
     return (_base_domain() + 7 * (next(_domains) * _WORKERS + _WORKER)) % 100 + 1
 
 
