@@ -18,6 +18,7 @@ from fan_ros.bagio.samples import TopicChoice, choose_topics, extract_samples, i
 from fan_ros.bagio.typestore import fan_typestore
 from fan_ros.bagio.writer import BagWriter
 from test_derived_actions import MS, T0, _js
+from test_topic_choice import message
 
 STATE = "{}/joint_states_single"
 COMMAND = "{}/joint_ctrl_single"
@@ -147,26 +148,20 @@ def test_driver_bags_match_the_reference_whatever_the_batch_size(tmp_path, embod
 def test_a_topic_on_channels_of_two_action_types_is_read_by_type(tmp_path, embodiment):
     """Float32 and Float64 arrays and HybridActions (names reversed) on one action topic: each message is
     decoded by its own channel's type, in log-time order, on both paths."""
-    T = fan_typestore().types
     rng = np.random.default_rng(2)
     names = list(embodiment.names)
-    want, kinds = [], ["std_msgs/msg/Float32MultiArray", "std_msgs/msg/Float64MultiArray", "fan_ros_msgs/msg/HybridAction"]
+    want, kinds = [], ["array32", "array", "hybrid"]
     with BagWriter(tmp_path / "mixed.mcap", flush_interval_s=3600.0, fsync=False, chunk_size=700) as w:
         for i in range(90):
             t = T0 + i * MS
-            w.write("joint_states", T["sensor_msgs/msg/JointState"](
-                header=T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=0, nanosec=0), frame_id=""),
-                name=names, position=rng.normal(size=14), velocity=np.zeros(0), effort=np.zeros(0)), t)
+            w.write("joint_states", message("state", names, rng.normal(size=14)), t)
             values = rng.normal(size=14)
             kind = kinds[int(rng.integers(0, 3))] if i > 2 else kinds[i]
-            if kind == kinds[2]:
-                msg = T[kind](header=T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=0, nanosec=0),
-                                                              frame_id=""),
-                              names=names[::-1], values=values[::-1].copy(), normalized=False, stats_fingerprint="")
+            if kind == "hybrid":
+                msg = message(kind, names[::-1], values[::-1])
             else:
-                dtype = np.float32 if "32" in kind else np.float64
-                values = values.astype(dtype).astype(np.float64)
-                msg = T[kind](layout=T["std_msgs/msg/MultiArrayLayout"](dim=[], data_offset=0), data=values.astype(dtype))
+                values = values.astype(np.float32 if kind == "array32" else np.float64).astype(np.float64)
+                msg = message(kind, values=values)
             w.write("teleop/action", msg, t + 1)
             want.append(values)
     bag = tmp_path / "mixed.mcap"
@@ -179,18 +174,13 @@ def test_a_topic_on_channels_of_two_action_types_is_read_by_type(tmp_path, embod
 
 
 def test_a_second_channel_of_another_type_on_the_state_topic_is_refused(tmp_path, embodiment):
-    T = fan_typestore().types
     names = list(embodiment.names)
     with BagWriter(tmp_path / "two_types.mcap", flush_interval_s=3600.0, fsync=False) as w:
         for i in range(6):
-            w.write("teleop/action", T["std_msgs/msg/Float64MultiArray"](
-                layout=T["std_msgs/msg/MultiArrayLayout"](dim=[], data_offset=0), data=np.zeros(14)), T0 + i * MS)
-            w.write("joint_states", T["sensor_msgs/msg/JointState"](
-                header=T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=0, nanosec=0), frame_id=""),
-                name=names, position=np.zeros(14), velocity=np.zeros(0), effort=np.zeros(0)), T0 + i * MS + 1)
+            w.write("teleop/action", message("array", values=np.zeros(14)), T0 + i * MS)
+            w.write("joint_states", message("state", names, np.zeros(14)), T0 + i * MS + 1)
         # the same topic name, a second channel: arrays published on it by mistake
-        w.write("joint_states", T["std_msgs/msg/Float64MultiArray"](
-            layout=T["std_msgs/msg/MultiArrayLayout"](dim=[], data_offset=0), data=np.zeros(14)), T0 + 9 * MS)
+        w.write("joint_states", message("array", values=np.zeros(14)), T0 + 9 * MS)
     bag = tmp_path / "two_types.mcap"
     choice = TopicChoice(("teleop/action",), ("joint_states",), False)
     for chunked in (True, False):
@@ -201,17 +191,13 @@ def test_a_second_channel_of_another_type_on_the_state_topic_is_refused(tmp_path
 
 def jittered_bag(path, embodiment, n=150):
     """HybridActions and 14-name JointStates written out of log-time order (up to 40 ms late over 5 ms steps)."""
-    T = fan_typestore().types
     rng = np.random.default_rng(8)
     names = list(embodiment.names)
-    header = T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=0, nanosec=0), frame_id="")
     with BagWriter(path, flush_interval_s=3600.0, fsync=False, chunk_size=900) as w:
         for i in range(n):
             t = T0 + i * 5 * MS + int(rng.integers(0, 40)) * MS
-            w.write("joint_states", T["sensor_msgs/msg/JointState"](header=header, name=names, position=rng.normal(size=14),
-                                                                 velocity=np.zeros(0), effort=np.zeros(0)), t)
-            w.write("teleop/action", T["fan_ros_msgs/msg/HybridAction"](
-                header=header, names=names, values=rng.normal(size=14), normalized=False, stats_fingerprint=""), t + 1)
+            w.write("joint_states", message("state", names, rng.normal(size=14)), t)
+            w.write("teleop/action", message("hybrid", names, rng.normal(size=14)), t + 1)
     return path
 
 
@@ -233,21 +219,17 @@ def test_samples_come_in_log_time_order_unless_order_is_waived(tmp_path, embodim
 
 
 def test_messages_on_the_action_topic_that_are_no_actions_or_do_not_decode_are_refused(tmp_path, embodiment):
-    T = fan_typestore().types
     names = list(embodiment.names)
-    header = T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=0, nanosec=0), frame_id="")
 
     def write(path, extra):
         with BagWriter(path, flush_interval_s=3600.0, fsync=False) as w:
             for i in range(4):
-                w.write("joint_states", T["sensor_msgs/msg/JointState"](header=header, name=names, position=np.zeros(14),
-                                                                     velocity=np.zeros(0), effort=np.zeros(0)), T0 + i * MS)
-                w.write("teleop/action", T["std_msgs/msg/Float64MultiArray"](
-                    layout=T["std_msgs/msg/MultiArrayLayout"](dim=[], data_offset=0), data=np.zeros(14)), T0 + i * MS + 1)
+                w.write("joint_states", message("state", names, np.zeros(14)), T0 + i * MS)
+                w.write("teleop/action", message("array", values=np.zeros(14)), T0 + i * MS + 1)
             extra(w)
         return path
 
-    text = write(tmp_path / "text.mcap", lambda w: w.write("teleop/action", T["std_msgs/msg/String"](data="go"), T0 + 9 * MS))
+    text = write(tmp_path / "text.mcap", lambda w: w.write("teleop/action", message("text"), T0 + 9 * MS))
     cut = write(tmp_path / "cut.mcap", lambda w: w.write_cdr("joint_states", "sensor_msgs/msg/JointState",
                                                              b"\x00\x01\x00\x00\x07", T0 + 9 * MS))
     choice = TopicChoice(("teleop/action",), ("joint_states",), False)
@@ -309,17 +291,13 @@ def test_chosen_topics_without_messages_give_empty_samples(tmp_path, embodiment)
 def test_equal_log_times_across_overlapping_chunks_keep_the_per_message_order(tmp_path, embodiment):
     """Coarse log times (many equal) logged up to 20 ms late in small chunks: chunks overlap and a later
     chunk in the file can start earlier, so equal times meet across chunks; both paths agree batch by batch."""
-    T = fan_typestore().types
     rng = np.random.default_rng(11)
     names = list(embodiment.names)
-    header = T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=0, nanosec=0), frame_id="")
     with BagWriter(tmp_path / "ties.mcap", flush_interval_s=3600.0, fsync=False, chunk_size=2000) as w:
         for i in range(300):
             t = T0 + (i // 3 + int(rng.integers(0, 5))) * 5 * MS
-            w.write("joint_states", T["sensor_msgs/msg/JointState"](header=header, name=names, position=rng.normal(size=14),
-                                                                 velocity=np.zeros(0), effort=np.zeros(0)), t)
-            w.write("teleop/action", T["fan_ros_msgs/msg/HybridAction"](
-                header=header, names=names, values=rng.normal(size=14), normalized=False, stats_fingerprint=""), t)
+            w.write("joint_states", message("state", names, rng.normal(size=14)), t)
+            w.write("teleop/action", message("hybrid", names, rng.normal(size=14)), t)
     bag = tmp_path / "ties.mcap"
     chunks = sorted(make_reader(open(bag, "rb")).get_summary().chunk_indexes, key=lambda c: c.chunk_start_offset)
     assert any(b.message_start_time < a.message_start_time for a, b in zip(chunks, chunks[1:]))
@@ -337,19 +315,14 @@ def test_equal_log_times_across_overlapping_chunks_keep_the_per_message_order(tm
 
 @pytest.mark.parametrize("chunked", [True, False])
 def test_a_normalized_action_or_a_short_array_is_named_with_its_bag_topic_and_time(tmp_path, embodiment, chunked):
-    T = fan_typestore().types
     names = list(embodiment.names)
-    header = T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=0, nanosec=0), frame_id="")
-    state = T["sensor_msgs/msg/JointState"](header=header, name=names, position=np.zeros(14), velocity=np.zeros(0),
-                                            effort=np.zeros(0))
+    state = message("state", names, np.zeros(14))
     with BagWriter(tmp_path / "normalized.mcap", flush_interval_s=3600.0, fsync=False) as w:
         w.write("joint_states", state, T0)
-        w.write("teleop/action", T["fan_ros_msgs/msg/HybridAction"](
-            header=header, names=names, values=np.zeros(14), normalized=True, stats_fingerprint="sha256:x"), T0 + 5)
+        w.write("teleop/action", message("hybrid", names, np.zeros(14), normalized=True), T0 + 5)
     with BagWriter(tmp_path / "short.mcap", flush_interval_s=3600.0, fsync=False) as w:
         w.write("joint_states", state, T0)
-        w.write("teleop/action", T["std_msgs/msg/Float64MultiArray"](
-            layout=T["std_msgs/msg/MultiArrayLayout"](dim=[], data_offset=0), data=np.zeros(13)), T0 + 7)
+        w.write("teleop/action", message("array", values=np.zeros(13)), T0 + 7)
     bag = tmp_path / "normalized.mcap"
     with pytest.raises(MessageTypeError, match=re.escape(f"{bag}: teleop/action message at t={T0 + 5} ns: action is "
                                                          "normalized; statistics must be computed from physical actions")):

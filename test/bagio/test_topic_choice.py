@@ -19,21 +19,21 @@ T0 = 1_700_000_000 * 10**9
 MS = 10**6
 
 
-def _header(T):
-    return T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=0, nanosec=0), frame_id="")
-
-
-def message(kind: str, names, values):
+def message(kind: str, names=(), values=(), *, normalized: bool = False):
+    """A rosbags message: a JointState of `names` (kind state), a HybridAction (hybrid), a Float64 or Float32
+    MultiArray (array, array32) of `values`, or a String (text)."""
     T = fan_typestore().types
+    header = T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=0, nanosec=0), frame_id="")
     if kind == "state":
-        return T["sensor_msgs/msg/JointState"](header=_header(T), name=list(names), position=np.asarray(values, float),
+        return T["sensor_msgs/msg/JointState"](header=header, name=list(names), position=np.array(values, float),
                                                velocity=np.zeros(0), effort=np.zeros(0))
     if kind == "hybrid":
-        return T["fan_ros_msgs/msg/HybridAction"](header=_header(T), names=list(names), values=np.asarray(values, float),
-                                                  normalized=False, stats_fingerprint="")
-    if kind == "array":
-        return T["std_msgs/msg/Float64MultiArray"](layout=T["std_msgs/msg/MultiArrayLayout"](dim=[], data_offset=0),
-                                                   data=np.asarray(values, float))
+        return T["fan_ros_msgs/msg/HybridAction"](header=header, names=list(names), values=np.array(values, float),
+                                                  normalized=normalized, stats_fingerprint="sha256:x" if normalized else "")
+    if kind in ("array", "array32"):
+        typename = "std_msgs/msg/Float64MultiArray" if kind == "array" else "std_msgs/msg/Float32MultiArray"
+        return T[typename](layout=T["std_msgs/msg/MultiArrayLayout"](dim=[], data_offset=0),
+                           data=np.array(values, np.float64 if kind == "array" else np.float32))
     return T["std_msgs/msg/String"](data="x")
 
 
