@@ -60,7 +60,7 @@ def declare_bridge_parameters(node: Node) -> dict:
         if not 0 <= d[name] <= PHYSICS_HZ:
             raise ParameterError(f"{name} must be in [0, {PHYSICS_HZ}], got {d[name]}")
     known = [camera_namespace(c) for c in CAMERAS]
-    d["cameras"] = [c for c in d["cameras"] if c]
+    d["cameras"] = [c for c in d["cameras"] or () if c]  # `cameras:=[]` arrives as None (an untyped empty array)
     if unknown_cameras := [c for c in d["cameras"] if c not in known]:
         raise ParameterError(f"cameras: unknown namespace(s) {unknown_cameras}; the simulator has {known}")
     for name in ("state_rate_hz", "control_rate_hz"):

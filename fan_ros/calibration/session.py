@@ -27,6 +27,7 @@ from ..core.embodiment import Embodiment
 from ..core.interfaces import CHECKLIST_TOPIC
 from .checklist import Checklist
 from .coverage import LiveCoverage
+from .quality import MAX_LAGGED_SHARE, TrackingQuality, bag_quality, session_problems
 from .errors import SessionError
 
 __all__ = ["CalibrationSession", "Trajectory", "Outcome", "plain_name", "stats_name_problem"]
@@ -87,6 +88,7 @@ class CalibrationSession:
         self.embodiment = embodiment
         self.progress = checklist.progress()
         self.coverage = LiveCoverage(embodiment)
+        self.quality = TrackingQuality(embodiment)  # the open trajectory's
         self.open: Trajectory | None = None
         self.next_index = 0
         self.recorded: list[str] = []  # the session's complete trajectories
@@ -136,6 +138,7 @@ class CalibrationSession:
         self.open = trajectory
         self.next_index = trajectory.index + 1
         self._latest.clear()
+        self.quality = TrackingQuality(self.embodiment)
 
     def close(self, now_ns: int) -> tuple[dict, str]:
         """Close the open trajectory: (its final metadata, a one-line summary). Its bag is the caller's to close."""
@@ -144,7 +147,8 @@ class CalibrationSession:
             raise SessionError("no trajectory is open")
         duration = self.elapsed_s(now_ns)
         final = {**traj.metadata, "checklist": list(traj.items), "complete": True, "stopped": now_iso(),
-                 "duration_s": duration, "actions": traj.actions, "states": traj.states}
+                 "duration_s": duration, "actions": traj.actions, "states": traj.states,
+                 "recording_quality": self.quality.report().summary()}
         self.open = None
         self.recorded.append(str(traj.path))
         summary = (f"trajectory {traj.index}: {duration:.1f} s, {traj.actions} actions, {traj.states} joint states, "
@@ -155,14 +159,21 @@ class CalibrationSession:
         return (now_ns - self.open.start_ns) / 1e9 if self.open is not None else 0.0
 
     # -- what the open trajectory records -------------------------------------------------------------------
-    def add_action(self, values: np.ndarray) -> None:
+    def add_action(self, values: np.ndarray, received_s: float | None = None, stamp_s: float | None = None) -> None:
+        """One action of the open trajectory; with its receive time and stamp (s) it counts for the recording's
+        quality too (fan_ros.calibration.quality)."""
         self.open.actions += 1
         self.coverage.add_actions(values)
+        if received_s is not None and stamp_s is not None:
+            self.quality.add_action(received_s, stamp_s, values)
 
-    def add_state(self, arm: str, position: np.ndarray) -> None:
+    def add_state(self, arm: str, position: np.ndarray, received_s: float | None = None,
+                  stamp_s: float | None = None) -> None:
         """One arm's joint state; a 14-D state counts for coverage at each state of the single-arm active arm
-        once every arm was heard from, as the statistics combine them."""
+        once every arm was heard from, as the statistics combine them. Receive time and stamp as for actions."""
         self.open.states += 1
+        if received_s is not None and stamp_s is not None:
+            self.quality.add_state(arm, received_s, stamp_s)
         self._latest[arm] = np.asarray(position, dtype=np.float64)
         if arm == self.embodiment.single_arm_active and len(self._latest) == len(self.embodiment.arms):
             self.coverage.add_states(np.concatenate([self._latest[a] for a in self.embodiment.arms]))
@@ -199,15 +210,21 @@ class CalibrationSession:
         if target.exists():
             return Outcome(False, f"{target}: exists already; frozen statistics are never overwritten (choose a new name)")
         missing = self.progress.missing_required
-        if missing and not force:
-            return Outcome(False, f"checklist {self.checklist.name} is incomplete: missing required item(s) "
-                                  f"{', '.join(missing)}; record trajectories that cover them, or freeze with force=true")
         try:
             bags = bag_files([self.folder]) if self.folder.is_dir() else []
         except BagError:
             bags = []
         if not bags:
             return Outcome(False, f"no calibration trajectories in {self.folder}: nothing to freeze")
+        try:  # judged on the bags themselves, as they will be frozen (restored and recovered ones too)
+            quality = {bag.name: bag_quality(bag, self.embodiment) for bag in bags}
+        except Exception as exc:  # noqa: BLE001 - a bad bag must not take the node down; the caller hears why
+            return Outcome(False, f"freeze failed: {exc}")
+        lag = [f"{self.folder}: {problem}" for problem in session_problems(quality)]
+        incomplete = ([f"checklist {self.checklist.name} is incomplete: missing required item(s) {', '.join(missing)}; "
+                       "record trajectories that cover them, or freeze with force=true"] if missing else [])
+        if (incomplete or lag) and not force:
+            return Outcome(False, "; and ".join(incomplete + lag))
         try:
             stats = compute_bag_stats([self.folder], self.embodiment, protocol="FAN")
             provenance: dict[str, Any] = {
@@ -216,7 +233,9 @@ class CalibrationSession:
                 "calibration": {
                     "session": self.name, "session_dir": str(self.folder.resolve()),
                     "checklist_file": str(Path(self.checklist_path).resolve()),
-                    "forced": bool(missing), "checklist": self.progress.summary(), "coverage": self.coverage.summary(),
+                    "forced": bool(missing or lag), "checklist": self.progress.summary(), "coverage": self.coverage.summary(),
+                    "recording_quality": {name: r.summary() for name, r in quality.items()},
+                    **({"forced_despite": incomplete + lag} if incomplete or lag else {}),
                 },
             }
             stats = dataclasses.replace(stats, provenance=provenance)
@@ -224,7 +243,8 @@ class CalibrationSession:
         except Exception as exc:  # noqa: BLE001 - a bad bag must not take the node down; the caller hears why
             return Outcome(False, f"freeze failed: {exc}")
         return Outcome(True, f"froze {len(bags)} trajectories ({stats.action.count} actions, {stats.state.count} states) "
-                             f"into {path}: {stats.fingerprint}" + (f" (forced; missing {', '.join(missing)})" if missing else ""),
+                             f"into {path}: {stats.fingerprint}" + (f" (forced; missing {', '.join(missing)})" if missing else "")
+                             + (" (forced despite lagged actions)" if lag else ""),
                        str(path), stats.fingerprint)
 
     # -- reports --------------------------------------------------------------------------------------------
@@ -262,10 +282,14 @@ class CalibrationSession:
         if self.open is None:
             return True, f"idle; {len(self.recorded)} trajectories recorded in {self.folder}", {"trajectories": str(len(self.recorded))}
         stale = state_age_s > 1.0
-        message = f"recording trajectory {self.open.index}" + (" (no joint states for over 1 s)" if stale else "")
-        return not stale, message, {
+        quality = self.quality.report()
+        lagged = quality.lagged_share > MAX_LAGGED_SHARE
+        message = (f"recording trajectory {self.open.index}" + (" (no joint states for over 1 s)" if stale else "")
+                   + (f"; the robot lags behind the commands: {quality.line()}" if lagged else ""))
+        return not (stale or lagged), message, {
             "path": str(self.open.path), "elapsed_s": f"{self.elapsed_s(now_ns):.1f}", "actions": str(self.open.actions),
-            "joint_states": str(self.open.states), "items": ", ".join(self.open.items)}
+            "joint_states": str(self.open.states), "items": ", ".join(self.open.items), "quality": quality.line(),
+            **{f"quality {key}": str(value) for key, value in quality.summary().items()}}
 
 
 def _interval(lo: float, hi: float) -> str:

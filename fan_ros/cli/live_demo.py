@@ -39,6 +39,8 @@ POLICY_IMAGE_SIZE = 32
 VIDEO_CAMERA = "cam_front"
 VIDEO_SIZE = (320, 240)
 VIDEO_RATE_HZ = 10.0
+#: A lockstep bridge waits this long (wall s) for a command before it advances anyway (a lost message, a hung peer).
+LOCKSTEP_TIMEOUT_S = 5.0
 
 
 class Processes:
@@ -108,13 +110,18 @@ def calibration(procs: Processes, watcher: Watcher, out: Path, duration_scale: f
 
     routine = calibration_routine(load_embodiment(), 0, duration_scale=duration_scale)
     expected_s = sum(t.duration_s for t in routine)
-    bridge = procs.start("sim_bridge_calibration", "sim_bridge.node", scene="tabletop", seed=0,
-                         record_dir=out / "bags" / "sim_calibration", cameras=[VIDEO_CAMERA], camera_width=96,
-                         camera_height=96, camera_rate_hz=10.0)
+    # lockstep on sim time: the world waits for teleop's command every control period, and teleop answers the
+    # state at each period's start, so a busy machine only stretches the wall time. Free running, the simulation
+    # fell behind teleop's wall-clock commands under load and the actions (command minus measured) came out 3-10x
+    # too wide: a q(C) that squeezed the task's motion into a sliver of [-1, 1].
+    bridge = procs.start("sim_bridge_calibration", "sim_bridge.node", scene="tabletop", seed=0, lockstep=True,
+                         lockstep_timeout_s=LOCKSTEP_TIMEOUT_S, record_dir=out / "bags" / "sim_calibration",
+                         cameras=[VIDEO_CAMERA], camera_width=96, camera_height=96, camera_rate_hz=10.0)
     calibrate = procs.start("calibrate", "fan_ros.nodes.calibrate", session="demo", bag_root=out / "bags" / "calibration",
-                            stats_dir=out / "stats")
+                            stats_dir=out / "stats", use_sim_time=True)
     teleop = procs.start("teleop", "fan_ros.nodes.teleop", source="scripted", drive_calibration=True,
-                         freeze_name="demo_calibration", exit_when_done=True, duration_scale=duration_scale)
+                         freeze_name="demo_calibration", exit_when_done=True, duration_scale=duration_scale,
+                         use_sim_time=True)
     deadline = time.monotonic() + 480
     with Progress("calibration routine", round(expected_s), "s of sim time") as progress:
         while teleop.returncode is None:

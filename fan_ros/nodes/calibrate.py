@@ -4,7 +4,8 @@ q(C) into a stats file.
 Subscribes `teleop/action` (fan_ros_msgs/HybridAction, physical units) and `left|right/joint_states_single`
 (sensor_msgs/JointState). Publishes `calibrate/checklist` (std_msgs/String, one JSON event per start, mark and
 stop) and `diagnostics` once a second (checklist items covered / required, per-joint share of the range covered,
-per-dim intervals so far). Services:
+per-dim intervals so far, and the open trajectory's recording quality: actions lagged behind the commands, the
+robot/command time progress, each arm's joint-state rate and longest gap; WARN while it lags). Services:
 
 - `calibrate/start_trajectory` (std_srvs/Trigger): open `<bag_root>/<session>/trajectory_NN.mcap` and record
   the action, the joint states and the checklist events into it (flushed every 0.5 s, so a kill -9 loses at
@@ -12,7 +13,8 @@ per-dim intervals so far). Services:
 - `calibrate/stop_trajectory` (std_srvs/Trigger): close it (its metadata then lists the items marked during it);
 - `calibrate/mark_item` (fan_ros_msgs/MarkChecklistItem): the open trajectory covers this checklist item;
 - `calibrate/freeze` (fan_ros_msgs/FreezeStats): close any open trajectory, refuse while required items are
-  missing (unless `force`), compute q(C) over the session folder exactly as `fan_ros stats compute` does, and
+  missing or while more than 0.5% of the session's actions were recorded with the robot lagging behind the
+  commands (fan_ros.calibration.quality; both unless `force`, which the provenance records), compute q(C) over the session folder exactly as `fan_ros stats compute` does, and
   write `<stats_dir>/<name>.json` with the checklist coverage in its provenance. An existing file is never
   touched: that name is refused.
 
@@ -44,7 +46,7 @@ from ..core.errors import FanError
 from ..core.interfaces import (BAG_METADATA_NAME, CALIBRATE_FREEZE_SERVICE, CALIBRATE_MARK_SERVICE, CALIBRATE_START_SERVICE,
                                CALIBRATE_STOP_SERVICE, CHECKLIST_TOPIC, TELEOP_ACTION_TOPIC, joint_states_topic)
 from ..ros import qos
-from ..ros.conversions import diagnostic_status, hybrid_action_values
+from ..ros.conversions import diagnostic_status, hybrid_action_values, stamp_ns
 from ..ros.endpoints import Diagnostics, subscribe_joint_states
 from ..ros.errors import StartupError
 from ..ros.params import declare_table
@@ -93,15 +95,15 @@ class Calibrate(Node):
         except FanError as exc:
             self.get_logger().error(f"{TELEOP_ACTION_TOPIC}: {exc}; not recorded", throttle_duration_sec=5.0)
             return
-        self.recorder.record(TELEOP_ACTION_TOPIC, msg)
-        self.session.add_action(values)
+        self.recorder.record(TELEOP_ACTION_TOPIC, msg)  # received on the recorder's clock, as the bag's log time
+        self.session.add_action(values, self._now_ns() / 1e9, stamp_ns(msg.header.stamp) / 1e9)
 
     def _on_state(self, arm: str, position, msg: JointState) -> None:
         if self.recorder is None:
             return
         self.recorder.record(joint_states_topic(arm), msg)
         self.last_state = time.monotonic()
-        self.session.add_state(arm, position)
+        self.session.add_state(arm, position, self._now_ns() / 1e9, stamp_ns(msg.header.stamp) / 1e9)
 
     def _event(self, event: str, **fields) -> None:
         msg = String(data=json.dumps({"event": event, "session": self.session.name, **fields, "wall_time": now_iso()}))

@@ -23,6 +23,13 @@ Sources (parameter `source`):
               ?     this help                                     q   quit
             The command moves towards the target by at most the embodiment's max_joint_delta_per_step per tick.
 
+Clock: on a robot (use_sim_time false) it ticks on a wall-clock timer at the command rate. With
+`use_sim_time:=true` it ticks on the joint states instead: once every arm has reported the state stamped at a
+command period's boundary, it answers with commands stamped like that state, and judges staleness on the stamps.
+Against a lockstep simulator (sim_bridge `lockstep:=true`) a busy machine then only changes the wall time: every
+command is computed from the state at its period's start, the same in every run. While the scripted source waits
+for calibrate's answer it sends nothing, so simulated time stands still (a wall-clock poll picks up the answer).
+
     teleop --ros-args -p source:=scripted -p drive_calibration:=true -p freeze_name:=my_cal
     teleop --ros-args -p source:=replay -p bag:=bags/calibration/sample/trajectory_00.mcap
     teleop --ros-args -p source:=keyboard
@@ -37,6 +44,7 @@ from dataclasses import asdict
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus
+from rclpy.clock import Clock, ClockType
 from fan_ros_msgs.srv import FreezeStats, MarkChecklistItem
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -45,7 +53,8 @@ from std_srvs.srv import Trigger
 from ..config import load_embodiment
 from ..core.errors import FanError
 from ..core.interfaces import TELEOP_ACTION_TOPIC, joint_states_topic
-from ..ros.conversions import diagnostic_status
+from ..core.pacing import TickPacer
+from ..ros.conversions import diagnostic_status, stamp_ns, stamp_of
 from ..ros.endpoints import ActionPublisher, ArmCommands, Diagnostics, subscribe_joint_states
 from ..ros.errors import StartupError
 from ..ros.params import declare_table
@@ -94,19 +103,35 @@ class Teleop(Node):
         self.actions = ActionPublisher(self, TELEOP_ACTION_TOPIC, self.emb.names, self.recorder)
         self.diagnostics = Diagnostics(self, self.recorder)
         subscribe_joint_states(self, self.emb, self._on_state, log_every_s=5.0)
-        # replay republishes at its recorded times: tick fast enough not to bunch a 200 Hz driver's commands
         rate = command_rate_hz(a, self.emb)
-        self.create_timer(1.0 / (max(rate, 100.0) if self.kind == "replay" else rate), self._tick)
-        self.create_timer(1.0, self._diagnose)
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        # ticking on the joint states (sim time): their stamps, per arm, and the one the current tick answers
+        self.pacer = TickPacer(rate) if self.get_parameter("use_sim_time").value else None
+        self.stamps: dict[str, int] = {}
+        self.tick_ns = 0
+        if self.pacer is None:  # replay republishes at its recorded times: tick fast enough for a 200 Hz driver's
+            self.create_timer(1.0 / (max(rate, 100.0) if self.kind == "replay" else rate), self._tick)
+        else:  # while the source waits for an answer, nothing is sent and sim time stands still: poll for it
+            self.create_timer(1.0 / rate, lambda: self.loop.source.waiting and self._tick(), clock=steady)
+        self.create_timer(1.0, self._diagnose, clock=steady)
         self.get_logger().info(f"source {self.kind}; waiting for joint states on "
                                + ", ".join(joint_states_topic(a) for a in self.emb.arms))
 
     def _on_state(self, arm: str, position, msg: JointState) -> None:
-        self.loop.joint_state(arm, position, time.monotonic())
         self.recorder.record(joint_states_topic(arm), msg)
+        if self.pacer is None:
+            self.loop.joint_state(arm, position, time.monotonic())
+            return
+        self.stamps[arm] = stamp_ns(msg.header.stamp)
+        self.loop.joint_state(arm, position, self.stamps[arm] / 1e9)
+        # a tick once every arm has reported the boundary's state (their order of arrival is not fixed)
+        if len(self.stamps) == len(self.emb.arms) and self.pacer.due(min(self.stamps.values()) / 1e9):
+            self.tick_ns = min(self.stamps.values())
+            self._tick()
 
     def _tick(self) -> None:
-        step = self.loop.tick(time.monotonic())
+        paced = self.pacer is not None
+        step = self.loop.tick(time.monotonic(), self.tick_ns / 1e9 if paced else None)
         if step.waiting:
             self.get_logger().info(f"waiting for joint states of {', '.join(step.waiting)} (commanding nothing yet)",
                                    throttle_duration_sec=5.0)
@@ -115,8 +140,9 @@ class Teleop(Node):
                                       f"{self.loop.stale_s} s: holding the measured position")
         if step.resumed:
             self.get_logger().info("joint states are back: resuming")
-        stamp = self.get_clock().now().to_msg()  # a tick's commands and action share it
-        for command in step.commands:
+        # a tick's commands and action share one stamp: on the joint states, the state's they answer
+        stamp = stamp_of(self.tick_ns) if paced else self.get_clock().now().to_msg()
+        for command in () if paced and self.loop.source.waiting else step.commands:
             self.commands.publish(command.positions, command.arms, stamp)
             if command.action is not None:
                 self.actions.publish(command.action, stamp=stamp)
@@ -141,7 +167,7 @@ class Teleop(Node):
             rclpy.try_shutdown(context=self.context)
 
     def _diagnose(self) -> None:
-        ok, message, values = self.loop.report(time.monotonic())
+        ok, message, values = self.loop.report(time.monotonic() if self.pacer is None else max(self.stamps.values(), default=0) / 1e9)
         level = DiagnosticStatus.OK if ok else DiagnosticStatus.WARN
         self.diagnostics.publish(diagnostic_status("teleop", self.kind, level, message, {"source": self.kind, **values}))
 

@@ -2,7 +2,9 @@
 
 It commands nothing before every arm has reported a joint state; while one is older than `stale_s` it holds
 (re-commands the measured position, no action) and does not tick its source; once the source has finished it
-keeps re-commanding the last command. The node (fan_ros.nodes.teleop) feeds it joint states, publishes each
+keeps re-commanding the last command. Ages are judged on the clock the joint states are timed with: their
+arrival on a steady clock (ticks from a wall-clock timer), or their stamps when teleop ticks on the joint states
+themselves (a lockstep simulator's sim time, which stands still while teleop waits). The node (fan_ros.nodes.teleop) feeds it joint states, publishes each
 step's commands and logs its events, so these rules are tested without processes."""
 
 from __future__ import annotations
@@ -39,16 +41,20 @@ class TeleopLoop:
         self.holding = False
 
     def joint_state(self, arm: str, position: np.ndarray, now: float) -> None:
-        """`arm`'s measured joint positions (joint1..6, gripper), received at monotonic time `now` (s)."""
+        """`arm`'s measured joint positions (joint1..6, gripper), timed `now` (s): its arrival on a monotonic
+        clock, or its stamp (see the module docstring)."""
         self.measured[arm] = np.asarray(position, dtype=np.float64)
         self.received[arm] = now
 
-    def tick(self, now: float) -> Step:
+    def tick(self, now: float, state_now: float | None = None) -> Step:
+        """One tick at monotonic time `now` (what the source sees: its timeouts, a replay's pace). Joint states
+        are stale when older than `stale_s` on `state_now`, the clock they were timed with (default `now`)."""
         missing = tuple(a for a in self.emb.arms if a not in self.measured)
         if missing:
             return Step(waiting=missing)
         measured = np.concatenate([self.measured[a] for a in self.emb.arms])
-        stale = tuple(a for a in self.emb.arms if now - self.received[a] > self.stale_s)
+        state_now = now if state_now is None else state_now
+        stale = tuple(a for a in self.emb.arms if state_now - self.received[a] > self.stale_s)
         if stale:
             started = not self.holding
             self.holding = True
@@ -68,9 +74,9 @@ class TeleopLoop:
             self.last_command = commands[-1].positions
         return Step(commands=commands, **outcome)
 
-    def report(self, now: float) -> tuple[bool, str, dict[str, str]]:
-        """(ok, message, values) for the node's diagnostics: waiting and holding are not ok."""
-        ages = {f"{a} joint state age_s": (f"{now - self.received[a]:.3f}" if a in self.received else "never")
+    def report(self, state_now: float) -> tuple[bool, str, dict[str, str]]:
+        """(ok, message, values) for the node's diagnostics (ages on `state_now`): waiting and holding are not ok."""
+        ages = {f"{a} joint state age_s": (f"{state_now - self.received[a]:.3f}" if a in self.received else "never")
                 for a in self.emb.arms}
         if len(self.measured) < len(self.emb.arms):
             return False, "waiting for joint states (commanding nothing)", ages

@@ -154,6 +154,7 @@ class ScriptedSource(Source):
 
     def tick(self, measured: np.ndarray, now: float, commanded: np.ndarray | None) -> list[Command]:
         traj = self.routine[min(self.k, len(self.routine) - 1)]
+        self.waiting = False  # set by a phase that only holds until calibrate answers
         match self.phase:
             case "approach":
                 command = self._approach(traj, measured, now)
@@ -189,6 +190,8 @@ class ScriptedSource(Source):
         if result is not None:
             self.log.info(f"trajectory {traj.index} ({traj.name}): {result.message}")
             self._enter("play", now)
+        else:
+            self.waiting = self.finished is None
         return command
 
     def _play(self, traj: CalibrationTrajectory, measured: np.ndarray, now: float) -> Command:
@@ -216,11 +219,14 @@ class ScriptedSource(Source):
         if self.marks:  # the marks belong to this trajectory: answered before it is stopped
             if now - self.wait_since > self.drive.service_timeout_s:
                 self._finish(1, f"no answer from {MarkItem.service}")
+            self.waiting = self.finished is None
             return command
         result = self._ask(StopTrajectory(), now, f"calibrate could not stop trajectory {traj.index}")
         if result is not None:
             self.log.info(result.message)
             self._next(now)
+        else:
+            self.waiting = self.finished is None
         return command
 
     def _next(self, now: float) -> None:
@@ -239,6 +245,8 @@ class ScriptedSource(Source):
         result = self._ask(self.drive.freeze, now, "calibrate refused to freeze", self.drive.freeze_timeout_s)
         if result is not None:
             self._finish(0, f"calibration done: {result.stats_file} ({result.fingerprint})")
+        else:
+            self.waiting = self.finished is None
         return command
 
     def _ask(self, request: Request, now: float, refused: str, timeout_s: float | None = None) -> Any:

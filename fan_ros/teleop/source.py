@@ -41,12 +41,16 @@ class Finished:
 class Source(ABC):
     """A command source. Teleop ticks it at its command rate while both arms report fresh joint states (not
     before, and not while it holds on stale ones), publishes what each tick returns, and stops ticking it once
-    `finished` is set. `status` is the line teleop's diagnostics show."""
+    `finished` is set. `status` is the line teleop's diagnostics show. `waiting` says that the last tick's
+    commands only hold the arms while the source waits for something off the robot (a service's answer): teleop
+    ticking on the joint states does not send those, so a lockstep simulator's time stands still meanwhile and
+    how long the answer took leaves no trace in what is recorded."""
 
     def __init__(self, embodiment: Embodiment) -> None:
         self.emb = embodiment
         self.status = "waiting for joint states"
         self.finished: Finished | None = None
+        self.waiting = False
 
     @abstractmethod
     def tick(self, measured: np.ndarray, now: float, commanded: np.ndarray | None) -> list[Command]:
