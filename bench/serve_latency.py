@@ -80,12 +80,16 @@ def main(argv=None) -> int:
                     return 1
                 time.sleep(0.2)
         client = WebsocketClientPolicy(host=f"ws://127.0.0.1:{port}")
+        # a perception policy (`fan_ros train`'s default) takes its context row in every request; zeros time the
+        # same forward as real poses would
+        needs = client.get_server_metadata().get("fan_context")
+        context = {needs["key"]: np.zeros(needs["dim"])} if needs else {}
         rng = np.random.default_rng(0)
         images = {c: rng.integers(0, 256, size=(3, 224, 224), dtype=np.uint8)
                   for c in ("cam_high", "cam_low", "cam_left_wrist", "cam_right_wrist")}
         round_trips, server_forward = [], []
         for i in range(20 + args.n):
-            obs = {"state": rng.uniform(-1, 1, 14), "images": images, "prompt": "press_button"}
+            obs = {"state": rng.uniform(-1, 1, 14), "images": images, "prompt": "press_button", **context}
             started = time.perf_counter()
             reply = client.infer(obs)
             elapsed = time.perf_counter() - started
@@ -97,7 +101,7 @@ def main(argv=None) -> int:
         for i in range(20 + args.n):
             state = rng.uniform(-1, 1, 14)
             started = time.perf_counter()
-            backend.infer({"state": state})
+            backend.infer({"state": state, **context})
             if i >= 20:
                 local.append(time.perf_counter() - started)
         payload = sum(v.nbytes for v in images.values())

@@ -39,6 +39,11 @@ def cmd_serve(args: argparse.Namespace) -> int:
     'aloha_delta' (ALOHA's 0 = closed .. 1 = open gripper, FAN's delta joints). A non-identity layout needs --stats in
     node mode too. 'aloha' (absolute joint targets, openpi's own ALOHA servers) is refused: a fan_ros model predicts
     deltas. The metadata says fan_action_space 'delta'; the robot refuses a server whose action space differs.
+    context: a checkpoint whose observation has context features (a perception policy, what `fan_ros train`
+    makes by default: tool-centre-point and object poses, the episode phase) needs them in every request under
+    'context', the (context_dim,) row fan_ros.policy.context.context_row builds, as is in both normalization
+    modes; the metadata's 'fan_context' gives its width, layout, objects and horizon (None: the policy needs
+    none), and a request without it is answered with an error naming the key.
 
     examples:
       fan_ros serve build/policies/press_button --port 8000
@@ -68,6 +73,12 @@ def cmd_serve(args: argparse.Namespace) -> int:
         print(f"fan_ros serve: {args.checkpoint} on ws://{args.host}:{port} (statistics {meta['fan_stats_fingerprint']}, "
               f"normalization {args.normalization}, layout {meta['fan_layout']}, horizon {meta['action_horizon']}); "
               f"GET /healthz", flush=True)
+        if context := meta["fan_context"]:
+            objects = ", ".join(context["objects"]) or "named by the deployment"
+            print(f"fan_ros serve: the policy sees {context['dim']} context features: every request carries "
+                  f"'{context['key']}' ({context['dim']},), the row fan_ros.policy.context.context_row builds from "
+                  f"the tcp poses, the objects ({objects}) and the phase over {context['horizon_s']:g} s; "
+                  f"metadata 'fan_context' describes it", flush=True)
 
     try:
         serve(policy, args.host, args.port, ready, api_key=args.api_key, timeout_s=args.timeout)

@@ -1,7 +1,10 @@
 """What crosses the wire between the robot (policy node) and a policy server speaking openpi's protocol.
 
-The observation is openpi's ALOHA dict: `state` (14,), `images` {peer camera key: uint8 (3, H, W)}, `prompt`;
-the reply holds `actions` (H, 14). Both sides agree on three things, checked through the server's metadata:
+The observation is openpi's ALOHA dict: `state` (14,), `images` {peer camera key: uint8 (3, H, W)}, `prompt`,
+and `context` (context_dim,) float for a policy that sees context features (object and tool-centre-point poses,
+the episode phase: fan_ros.policy.context), which the server's metadata `fan_context` then describes (key, width,
+layout, objects, horizon); the context is the policy's own feature row, sent as is in both normalization modes.
+The reply holds `actions` (H, 14). Both sides agree on three things, checked through the server's metadata:
 - the layout (core.layout.PeerLayout): the wire is always in the peer's conventions;
 - the action space (`fan_action_space`, the layout's `action_space`): 'delta' replies are FAN's hybrid actions
   (joint deltas to the state measured when each step runs); 'absolute' replies are joint position targets, as an
@@ -31,7 +34,7 @@ from .layout import PeerLayout
 from .normalizer import check_finite
 from .stats_file import NormStats
 
-__all__ = ["OpenpiCodec", "NORMALIZATION_MODES", "METADATA_KEYS", "check_server_metadata"]
+__all__ = ["OpenpiCodec", "NORMALIZATION_MODES", "METADATA_KEYS", "CONTEXT_KEY", "check_server_metadata"]
 
 NORMALIZATION_MODES = ("node", "server")
 
@@ -43,7 +46,12 @@ METADATA_KEYS = {
     "layout": "fan_layout",
     "layout_fingerprint": "fan_layout_fingerprint",
     "action_space": "fan_action_space",
+    # what the policy's context features need ({"key", "dim", "layout", ...}), or None: it sees none
+    "context": "fan_context",
 }
+
+#: The observation key of a policy's context features, a (context_dim,) row of real numbers.
+CONTEXT_KEY = "context"
 
 
 def check_server_metadata(metadata: Any, *, stats_fingerprint: str, normalization: str, layout: PeerLayout) -> str:
@@ -83,9 +91,10 @@ def check_server_metadata(metadata: Any, *, stats_fingerprint: str, normalizatio
 class OpenpiCodec:
     """Observation/action conversion for one (statistics, layout, normalization) agreement.
 
-    `stats` may be None only for normalization 'node' with an identity layout (nothing to convert)."""
+    `stats` may be None only for normalization 'node' with an identity layout (nothing to convert).
+    `context_dim` is the width of the context row the served policy needs (0: none), for the server's side."""
 
-    def __init__(self, stats: NormStats | None, layout: PeerLayout, normalization: str) -> None:
+    def __init__(self, stats: NormStats | None, layout: PeerLayout, normalization: str, context_dim: int = 0) -> None:
         if normalization not in NORMALIZATION_MODES:
             raise ConfigurationError(f"normalization must be one of {NORMALIZATION_MODES}, not {normalization!r}")
         self.layout = layout
@@ -95,6 +104,7 @@ class OpenpiCodec:
         if stats is None and not self.passthrough:
             raise ConfigurationError(f"statistics are needed for normalization '{normalization}' with layout '{layout.name}'")
         self.dim = len(layout.names)
+        self.context_dim = int(context_dim)
         self.absolute = layout.action_space == "absolute"
         if self.absolute and normalization != "server":
             raise ConfigurationError(f"layout '{layout.name}' replies absolute joint targets: it needs normalization "
@@ -112,8 +122,10 @@ class OpenpiCodec:
         return None if self.stats is None else self.stats.fingerprint
 
     # -- robot side -----------------------------------------------------------------------------------------
-    def encode_observation(self, state: np.ndarray, images: Mapping[str, np.ndarray], prompt: str) -> dict[str, Any]:
-        """Physical state (14,) in FAN's layout and HWC uint8 images by our camera name -> the wire dict."""
+    def encode_observation(self, state: np.ndarray, images: Mapping[str, np.ndarray], prompt: str,
+                           context: np.ndarray | None = None) -> dict[str, Any]:
+        """Physical state (14,) in FAN's layout, HWC uint8 images by our camera name and, for a server whose
+        policy sees context features, its context row -> the wire dict."""
         if self.stats is None:
             raise ConfigurationError("the robot side needs the statistics to encode observations")
         state = self._vector(state, "state")
@@ -131,7 +143,10 @@ class OpenpiCodec:
             if image.dtype != np.uint8 or image.ndim != 3 or image.shape[2] != 3:
                 raise DimensionError(f"camera '{ours}': expected an (H, W, 3) uint8 image, got {image.shape} {image.dtype}")
             out_images[peer] = np.ascontiguousarray(image.transpose(2, 0, 1))
-        return {"state": np.asarray(wire, dtype=np.float64), "images": out_images, "prompt": str(prompt)}
+        out = {"state": np.asarray(wire, dtype=np.float64), "images": out_images, "prompt": str(prompt)}
+        if context is not None:
+            out[CONTEXT_KEY] = self._context(context, len(np.ravel(context)), "context")
+        return out
 
     def decode_actions(self, reply: Any) -> np.ndarray:
         """The server's reply -> (H, 14) actions in FAN's layout: FAN-normalized (what the deploy pipeline takes),
@@ -158,7 +173,8 @@ class OpenpiCodec:
     # -- server side ----------------------------------------------------------------------------------------
     def decode_observation(self, observation: Any) -> dict[str, Any]:
         """The wire dict -> what a fan_ros backend takes: 'state' FAN-normalized (14,), 'images' by our camera
-        name (as sent, CHW uint8), 'prompt', and any other keys passed through unchanged."""
+        name (as sent, CHW uint8), 'prompt', 'context' (checked: `context_dim` finite real numbers, required when
+        the policy sees context), and any other keys passed through unchanged."""
         if not isinstance(observation, Mapping):
             raise DimensionError(f"observation must be a mapping, got {type(observation).__name__}")
         if "state" not in observation:
@@ -174,6 +190,13 @@ class OpenpiCodec:
         if not isinstance(images, Mapping):
             raise DimensionError("observation 'images' must be a mapping of camera key -> image")
         out = {k: v for k, v in observation.items() if k not in ("state", "images")}
+        if self.context_dim:
+            if CONTEXT_KEY not in observation:
+                raise MissingKeyError(
+                    f"observation has no '{CONTEXT_KEY}' (keys: {sorted(observation)}): this policy needs "
+                    f"{self.context_dim} context features (object and tool-centre-point poses, the episode phase), "
+                    f"as the server's metadata '{METADATA_KEYS['context']}' describes")
+            out[CONTEXT_KEY] = self._context(observation[CONTEXT_KEY], self.context_dim, f"observation '{CONTEXT_KEY}'")
         out["state"] = state
         out["images"] = {by_peer.get(str(k), str(k)): v for k, v in images.items()}
         return out
@@ -192,6 +215,21 @@ class OpenpiCodec:
             return {"actions": chunk}
         peer = self.layout.to_peer(self.fan_action.denormalize(chunk))
         return {"actions": peer if self.normalization == "server" else self.peer_action.normalize(peer)}
+
+    @staticmethod
+    def _context(values: Any, dim: int, what: str) -> np.ndarray:
+        """A context row: `dim` finite real numbers, (dim,) or (1, dim), as (dim,) float64."""
+        try:
+            raw = np.asarray(values)
+        except (ValueError, TypeError) as exc:  # a ragged list
+            raise DimensionError(f"{what}: expected {dim} context features, got {type(values).__name__} ({exc})") from None
+        if raw.dtype.kind not in "iuf":
+            raise DimensionError(f"{what}: expected {dim} real numbers, got dtype {raw.dtype}")
+        if raw.size != dim or (raw.ndim > 1 and raw.shape[0] != 1) or raw.ndim > 2:
+            raise DimensionError(f"{what}: expected {dim} context features, got shape {raw.shape}")
+        row = raw.astype(np.float64).reshape(-1)
+        check_finite(row, [f"{CONTEXT_KEY}[{i}]" for i in range(dim)], what)
+        return row
 
     def _vector(self, values: Any, what: str) -> np.ndarray:
         try:

@@ -4,7 +4,8 @@ same interface (`LocalPolicy`).
 
 The node's side of the interface, called from its control loop only:
     refusal()                      '' when the policy may act, else why it must not (the node holds)
-    request(state, images, tick)   ask for a chunk for the observation of this tick; never blocks on the network
+    request(state, images, tick, context)   ask for a chunk for the observation of this tick (with its context row
+                                   when the server's policy sees context features); never blocks on the network
     take()                         a chunk that arrived since ((H, 14), tick of its observation): FAN-normalized,
                                    or physical joint targets when `absolute_targets` (the layout's action_space)
     pending                        a request is in flight
@@ -29,7 +30,8 @@ import numpy as np
 
 from ..core.layout import PeerLayout
 from ..core.stats_file import NormStats
-from ..core.wire import NORMALIZATION_MODES, OpenpiCodec, check_server_metadata
+from ..core.wire import CONTEXT_KEY, METADATA_KEYS, NORMALIZATION_MODES, OpenpiCodec, check_server_metadata
+from .context import CONTEXT_DIM, CONTEXT_LAYOUT
 from .errors import PolicyError
 from .frames import unpack_frame
 
@@ -250,12 +252,17 @@ class OpenpiConnection:
 
 
 class RemotePolicy:
-    """A model behind openpi's protocol, under the frozen statistics and an explicit layout and normalization."""
+    """A model behind openpi's protocol, under the frozen statistics and an explicit layout and normalization.
+
+    A server whose policy sees context features says so in its metadata (`fan_context`: width, layout, objects,
+    horizon); this node then sends the row it builds from perception (`perceived`, a
+    fan_ros.policy.context.PerceivedContext) with each request under `context`, and refuses to act when it has
+    no perception or builds another row (other layout, objects in another slot order, another horizon)."""
 
     kind = "openpi"
 
     def __init__(self, url: str, layout: PeerLayout, normalization: str, *, prompt: str = "",
-                 log: Callable[[str], None] | None = None, **connection: Any) -> None:
+                 log: Callable[[str], None] | None = None, perceived: Any = None, **connection: Any) -> None:
         self.layout = layout
         self.absolute_targets = layout.action_space == "absolute"
         if self.absolute_targets and normalization != "server":
@@ -263,6 +270,8 @@ class RemotePolicy:
                               "targets): it needs normalization 'server'")
         self.normalization = normalization
         self.prompt = prompt
+        self.perceived = perceived
+        self.context_dim = 0  # the width of the context row the connected server's policy needs (0: none)
         self.codec: OpenpiCodec | None = None
         if normalization not in NORMALIZATION_MODES:
             raise PolicyError(f"normalization must be one of {NORMALIZATION_MODES}, not {normalization!r}")
@@ -306,20 +315,53 @@ class RemotePolicy:
                     f"{self.connection.failed_attempts} failed attempts{error})")
         problem = check_server_metadata(metadata, stats_fingerprint=self.codec.fingerprint or "",
                                         normalization=self.normalization, layout=self.layout)
+        problem = problem or self._context_problem(metadata.get(METADATA_KEYS["context"]))
         self.refused = problem
         if problem:
             self.connection.drop(problem)
             return f"refusing to act: policy server {self.connection.url}: {problem}"
         return ""
 
+    def _context_problem(self, needs: Any) -> str:
+        """'' when this node can send the context the server's metadata `fan_context` asks for (or it asks for
+        none), else why not; remembers the row's width for `request`."""
+        key = METADATA_KEYS["context"]
+        self.context_dim = 0
+        if not needs:
+            return ""
+        if not isinstance(needs, Mapping) or not isinstance(needs.get("dim"), int) or needs["dim"] <= 0:
+            shown = " ".join(repr(needs).split())[:120]
+            return f"server metadata '{key}' is not a mapping with a positive integer 'dim': {shown}"
+        dim, layout = needs["dim"], needs.get("layout", "")
+        objects, horizon_s = list(needs.get("objects") or []), float(needs.get("horizon_s") or 0.0)
+        if self.perceived is None:
+            return (f"the server's policy needs {dim} context features under '{needs.get('key', CONTEXT_KEY)}' (tcp and "
+                    f"object poses {objects}, the phase over {horizon_s:g} s: metadata '{key}') but this node sends "
+                    "none: set parameters perception_objects and horizon_s so it subscribes to perception")
+        if needs.get("key", CONTEXT_KEY) != CONTEXT_KEY:
+            return f"server metadata '{key}' asks for the context under {needs.get('key')!r}; this node sends '{CONTEXT_KEY}'"
+        if dim != CONTEXT_DIM or layout != CONTEXT_LAYOUT:
+            return (f"the server's policy sees {dim} context features laid out as {layout!r}; this node builds "
+                    f"{CONTEXT_DIM} laid out as {CONTEXT_LAYOUT!r}")
+        if objects and objects != list(self.perceived.objects):
+            return (f"the server's policy sees the objects {objects} in this slot order, but parameter "
+                    f"perception_objects is {list(self.perceived.objects)}")
+        if horizon_s and abs(horizon_s - self.perceived.horizon_s) > 1e-6:
+            return (f"the server's policy counts the episode phase over {horizon_s:g} s, but parameter horizon_s is "
+                    f"{self.perceived.horizon_s:g} s")
+        self.context_dim = dim
+        return ""
+
     def request(self, state: np.ndarray, images: Mapping[str, np.ndarray], tick: int,
                 context: np.ndarray | None = None) -> bool:
-        if context is not None:
-            raise PolicyError("an openpi policy server takes no context features (object poses); only a checkpoint "
-                           "run in this process does")
+        """Queue this tick's observation; `context` (its context row) goes with it when the server's policy sees
+        context features (refusal() has checked this node builds the row it expects), else it stays here."""
         codec, prompt, size = self.codec, self.prompt, self.layout.image_size
         if codec is None:
             return False
+        if self.context_dim and context is None:
+            return False  # (refusal() holds the node before: it has no perception)
+        sent_context = context if self.context_dim else None
 
         def build() -> dict:
             frames = images
@@ -327,7 +369,7 @@ class RemotePolicy:
                 from openpi_client.image_tools import resize_with_pad
 
                 frames = {k: resize_with_pad(v, size[0], size[1]) for k, v in images.items()}
-            return codec.encode_observation(state, frames, prompt)
+            return codec.encode_observation(state, frames, prompt, context=sent_context)
 
         return self.connection.submit(build, tick)
 
@@ -354,7 +396,7 @@ class RemotePolicy:
             "server_connections": self.connection.connections, "server_failed_attempts": self.connection.failed_attempts,
             "server_fingerprint": self.server_fingerprint, "server_last_error": self.connection.last_error,
             "request_errors": self.errors, "normalization": self.normalization, "layout": self.layout.name,
-            "action_space": self.layout.action_space,
+            "action_space": self.layout.action_space, "server_context_dim": self.context_dim,
             "round_trip_ms_median": f"{np.median(rtt):.3f}", "round_trip_ms_p99": f"{np.percentile(rtt, 99):.3f}",
         }
 

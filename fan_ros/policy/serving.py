@@ -2,14 +2,19 @@
 
 The protocol is openpi's (`openpi.serving.websocket_policy_server`, spoken by `openpi-client`):
 - on connect the server sends its metadata, msgpack-packed with openpi_client.msgpack_numpy;
-- each request is a packed observation dict, each reply the packed dict with an `actions` array (H, 14) and
+- each request is a packed observation dict (core.wire: `state`, `images`, `prompt`, and `context` for a
+  policy that sees context features), each reply the packed dict with an `actions` array (H, 14) and
   `server_timing` {`infer_ms`: the model's own time};
 - an error is answered with the traceback as a text frame, then the connection is closed (1011);
 - `GET /healthz` answers 200 OK (a plain HTTP request, no websocket).
 The metadata carries what the robot checks before acting: `fan_stats_fingerprint` (the checkpoint's),
 `fan_action_space` ('delta': a fan_ros model predicts FAN's hybrid actions), `fan_normalization`, `fan_layout`
-and `fan_layout_fingerprint`, plus the action horizon and dims. A layout of absolute joint targets (aloha) is
-refused: a chunk's later steps are deltas to states measured later, which the server cannot know.
+and `fan_layout_fingerprint`, plus the action horizon and dims, and `fan_context`: for a checkpoint whose
+observation has context features (a perception policy: object and tool-centre-point poses, the episode phase),
+what each request must carry under `context` (its width, layout, objects in slot order, horizon, frame and the
+constants of fan_ros.policy.context.context_row, which builds the row); None when it sees none. A layout of
+absolute joint targets (aloha) is refused: a chunk's later steps are deltas to states measured later, which the
+server cannot know.
 
 The model runs through `make_backend("torch", checkpoint=...)`, unchanged: `ServedPolicy` converts the wire
 (peer layout; normalized or physical) to what the backend takes (FAN-normalized, FAN layout) and back with
@@ -28,14 +33,31 @@ from typing import Any, Callable
 import numpy as np
 
 from ..config import DEFAULT_EMBODIMENT
+from ..core.interfaces import PERCEPTION_FRAME
 from ..core.layout import PeerLayout
 from ..core.stats_file import NormStats
-from ..core.wire import METADATA_KEYS, NORMALIZATION_MODES, OpenpiCodec
+from ..core.wire import CONTEXT_KEY, METADATA_KEYS, NORMALIZATION_MODES, OpenpiCodec
 from .backends import make_backend
+from .context import CONTEXT_LAYOUT, POSITION_SCALE, WORKSPACE_ORIGIN
 from .errors import CheckpointError, PolicyError
+from .features import ObservationSpec
 from .frames import one_line, unpack_frame
 
-__all__ = ["ServedPolicy", "serve", "is_loopback"]
+__all__ = ["ServedPolicy", "serve", "is_loopback", "context_metadata"]
+
+
+def context_metadata(spec: ObservationSpec) -> dict[str, Any] | None:
+    """What a client must send under `context` for a policy with this observation spec (None: nothing). The
+    row is the one fan_ros.policy.context.context_row builds from perception, as the policy node does; the
+    constants let a client without fan_ros build it too."""
+    if not spec.context_dim:
+        return None
+    needs = {"key": CONTEXT_KEY, "dim": spec.context_dim, "layout": spec.context_layout,
+             "objects": list(spec.objects), "horizon_s": spec.horizon_s}
+    if spec.context_layout == CONTEXT_LAYOUT:  # (an older checkpoint's layout is only named: its constants may differ)
+        needs.update({"frame": PERCEPTION_FRAME, "workspace_origin": WORKSPACE_ORIGIN.tolist(),
+                      "position_scale": POSITION_SCALE, "builder": "fan_ros.policy.context.context_row"})
+    return needs
 
 
 class ServedPolicy:
@@ -65,7 +87,7 @@ class ServedPolicy:
         if stats is None and not (normalization == "node" and layout.is_identity):
             need = "--normalization server" if normalization == "server" else f"layout '{layout.name}' (not the identity)"
             raise CheckpointError(f"{need} needs --stats FILE: the frozen statistics {meta.fingerprint} the model was trained under")
-        self.codec = OpenpiCodec(stats, layout, normalization)
+        self.codec = OpenpiCodec(stats, layout, normalization, context_dim=self.backend.spec.context_dim)
         self.checkpoint = str(checkpoint)
         self._lock = threading.Lock()
         self.metadata: dict[str, Any] = {
@@ -84,6 +106,7 @@ class ServedPolicy:
             "names": list(layout.names),
             "cameras": [peer for _, peer in layout.cameras],
             "model": dict(meta.model),
+            METADATA_KEYS["context"]: context_metadata(self.backend.spec),
         }
 
     def infer(self, observation: Any) -> dict[str, Any]:
