@@ -114,9 +114,11 @@ def calibration(procs: Processes, watcher: Watcher, out: Path, duration_scale: f
     # state at each period's start, so a busy machine only stretches the wall time. Free running, the simulation
     # fell behind teleop's wall-clock commands under load and the actions (command minus measured) came out 3-10x
     # too wide: a q(C) that squeezed the task's motion into a sliver of [-1, 1].
+    # (no cameras and no perception: calibration records joint states and actions only, and every message the
+    # bridge publishes costs each lockstep period time)
     bridge = procs.start("sim_bridge_calibration", "sim_bridge.node", scene="tabletop", seed=0, lockstep=True,
                          lockstep_timeout_s=LOCKSTEP_TIMEOUT_S, record_dir=out / "bags" / "sim_calibration",
-                         cameras=[VIDEO_CAMERA], camera_width=96, camera_height=96, camera_rate_hz=10.0)
+                         cameras=[], perception_rate_hz=0.0)
     calibrate = procs.start("calibrate", "fan_ros.nodes.calibrate", session="demo", bag_root=out / "bags" / "calibration",
                             stats_dir=out / "stats", use_sim_time=True)
     teleop = procs.start("teleop", "fan_ros.nodes.teleop", source="scripted", drive_calibration=True,
@@ -149,7 +151,11 @@ def train_policy(out: Path, stats_file: Path, kind: str, demos: int, steps: int)
     from ..policy.train import train_bc
     from ..demos.load import load_demos
 
+    from ..policy.threads import torch_threads
+
     stats = NormStats.load(stats_file)
+    threads = torch_threads("training")  # 1: with torch's default (a thread per core) another busy process made
+    # the demo's training wait on its own threads, 0.5 steps/s instead of 90
     cameras = POLICY_CAMERAS if kind == "camera" else ()
     argv = ["sim", "demos", "--task", TASK, "-n", str(demos), "-o", str(out / "demos")]
     if cameras:
@@ -163,7 +169,7 @@ def train_policy(out: Path, stats_file: Path, kind: str, demos: int, steps: int)
     with Progress(f"training the {kind} policy", steps, "steps") as progress:
         _, loss = train_bc(episodes, stats, config, stats.protocol, str(checkpoint), tasks=(TASK,), single_arm=True,
                            spec=spec, on_step=lambda done, loss: progress.update(1, loss=loss))
-    print(f"trained {checkpoint} (loss {loss:.4f}, {steps} steps) under {stats.fingerprint}")
+    print(f"trained {checkpoint} (loss {loss:.4f}, {steps} steps, {threads} torch thread(s)) under {stats.fingerprint}")
     return checkpoint
 
 
@@ -249,6 +255,23 @@ def rollout(procs: Processes, watcher: Watcher, out: Path, stats_file: Path, che
     return watcher.score, record, acted.count
 
 
+def offline_scores(checkpoint: Path, stats, kind: str, rollouts: int) -> list[float]:
+    """The live rollouts' seeds scored offline in this process through the same deployed runtime (`fan_ros sim
+    eval`): a live score far below these points at the live loop, not at the policy."""
+    from sim_bridge.tasks import get_task
+
+    from ..config import load_embodiment
+    from ..study.evaluate import evaluate_checkpoint
+    from ..study.runner import StudyConfig
+
+    seeds = [1000 + index for index in range(rollouts)]
+    with Progress("offline evaluation (same seeds)", rollouts, "rollouts") as progress:
+        evaluation = evaluate_checkpoint(str(checkpoint), stats, load_embodiment(), get_task(TASK), seeds,
+                                         execute=StudyConfig().execute if kind == "perception" else 1,
+                                         on_rollout=lambda seed, score: progress.update(1, score=score))
+    return evaluation.scores
+
+
 def pictures(record: Path, index: int) -> tuple[Path, Path]:
     """The rollout's GIF (front camera, time, score, holds) and PNG (joints, normalized actions)."""
     from ..viz import plot_rollout, write_video
@@ -267,7 +290,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration-scale", type=float, default=1.0, help="speed of the calibration routine (<1 faster; "
                         "faster motions widen q(C): at 0.6 the action intervals were twice as wide and the policy "
                         "trained under them scored 0)")
-    parser.add_argument("--rollouts", type=int, default=5, help="policy rollouts to score (default 5)")
+    parser.add_argument("--rollouts", type=int, default=10, help="policy rollouts to score live (default 10), seeds "
+                        "1000..; the same seeds are also scored offline (`fan_ros sim eval`)")
     parser.add_argument("--demos", type=int, default=80, help="expert demonstrations to train on (default 80)")
     parser.add_argument("--steps", type=int, help="optimizer steps of the policy's training (default 6000; "
                         "camera 3000)")
@@ -305,7 +329,9 @@ def run(args: argparse.Namespace) -> int:
                   f"{gif.name}, {png.name}")
         from ..core.stats_file import NormStats
 
-        fingerprint = NormStats.load(stats_file).fingerprint
+        stats = NormStats.load(stats_file)
+        fingerprint = stats.fingerprint
+        offline = offline_scores(checkpoint, stats, args.policy, len(scores))
         print(f"""
 === done in {time.monotonic() - started:.0f} s
 calibration bags : {out / 'bags' / 'calibration' / 'demo'}
@@ -314,7 +340,8 @@ fingerprint      : {fingerprint}
 policy           : {checkpoint} ({args.policy}; trained under that fingerprint)
 deployment bags  : {out / 'bags'}/deployment_*
 pictures         : {out / 'pictures'}/rollout_*.gif, rollout_*.png
-{TASK} score    : {sum(scores) / len(scores):.1f} / 100 mean over {len(scores)} rollouts ({', '.join(f'{s:.0f}' for s in scores)})""")
+{TASK} score    : {sum(scores) / len(scores):.1f} / 100 mean over {len(scores)} live rollouts ({', '.join(f'{s:.0f}' for s in scores)})
+offline, same seeds: {sum(offline) / len(offline):.1f} / 100 (`fan_ros sim eval`: {', '.join(f'{s:.0f}' for s in offline)})""")
         return 0
     finally:
         procs.stop_all()

@@ -21,11 +21,12 @@ examples:
   fan_ros sim demos --task press_button -n 20 -o build/demos         # -> build/demos/press_button.mcap
   fan_ros sim demos --task press_button -n 20 -o build/demos_ideal --hand 0    # the ideal scripted expert
   fan_ros stats compute build/demos/press_button.mcap --protocol dataset -o build/q_press.json
+  fan_ros sim eval build/policies/press_small --stats build/tour/my_calibration.json --seeds 1000-1019
 """
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    sim = sub.add_parser("sim", help="the simulated task suite: list tasks, record expert demonstrations",
+    sim = sub.add_parser("sim", help="the simulated task suite: list tasks, record expert demonstrations, evaluate a checkpoint",
                          description=__doc__, epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     ssub = sim.add_subparsers(dest="sim_command", metavar="ACTION", required=True)
     add_command(ssub, "tasks", cmd_tasks).add_argument("--json", action="store_true", help="print the list as JSON")
@@ -50,6 +51,20 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="side of the square camera frames recorded with --cameras (default 64)")
     p.add_argument("--embodiment", default=DEFAULT_EMBODIMENT, help="embodiment name or YAML path")
     p.add_argument("-v", "--verbose", action="store_true", help="a line per episode (score, stages reached)")
+    p = add_command(ssub, "eval", cmd_eval)
+    p.add_argument("checkpoint", help="a fan_ros policy checkpoint folder (metadata.json + model.safetensors)")
+    p.add_argument("--stats", required=True, metavar="FILE",
+                   help="the frozen statistics it was trained under (refused when the fingerprint differs)")
+    p.add_argument("--task", default="", help="the task to score (default: the checkpoint's first task)")
+    p.add_argument("--seeds", default="1000-1019", metavar="A-B",
+                   help="evaluation seeds, a range A-B or a list A,B,C (default 1000-1019; keep them apart from the "
+                   "demonstrations' seeds, which start at 0)")
+    p.add_argument("--execute", type=int, default=0, metavar="N",
+                   help="actions executed per chunk before replanning (default: the study's, 8, capped at the chunk)")
+    p.add_argument("--noise-seed", type=int, default=0, help="seed of the flow head's sampling noise (default 0)")
+    p.add_argument("--gifs", metavar="DIR", help="also write each rollout's front camera as DIR/seed_<seed>.gif")
+    p.add_argument("--json", action="store_true", help="print the scores as JSON")
+    p.add_argument("--embodiment", default=DEFAULT_EMBODIMENT, help="embodiment name or YAML path")
 
 
 def cmd_tasks(args: argparse.Namespace) -> int:
@@ -113,4 +128,67 @@ def cmd_demos(args: argparse.Namespace) -> int:
                               overwrite=args.force, log=log, noise=args.noise,
                               cameras=[c for c in args.cameras.split(",") if c], image_size=args.image_size,
                               hand=args.hand, on_episode=lambda i, score: progress.update(1, score=score))
+    return 0
+
+
+def parse_seeds(text: str) -> list[int]:
+    """'1000-1019' or '3,5,9' (or a mix, '1-3,7'): the seeds (whole numbers >= 0), in order; refuses anything else."""
+    seeds: list[int] = []
+    for part in (p.strip() for p in text.split(",")):
+        bounds = part.split("-")
+        if not part or len(bounds) > 2 or not all(b.strip().isdigit() for b in bounds):
+            raise UsageError(f"--seeds {text!r}: use a range A-B or a list A,B,C of whole numbers >= 0")
+        first, last = int(bounds[0]), int(bounds[-1])
+        if last < first:
+            raise UsageError(f"--seeds {text!r}: the range {part} runs backwards")
+        seeds.extend(range(first, last + 1))
+    return seeds
+
+
+def cmd_eval(args: argparse.Namespace) -> int:
+    """score a checkpoint on a simulated task offline, through the deployed runtime
+
+    What the policy node does on the robot, in one process and without ROS: per seed a fresh simulated world (as the
+    sim bridge makes it), the statistics checked against the checkpoint's fingerprint, the state normalized, a chunk
+    inferred every --execute steps, each action denormalized and clamped, the task's rubric scoring it. Prints one
+    line per seed and the mean; a rollout ends at the task's horizon or when its score reaches 100 (with --gifs it
+    plays to the horizon, so the video shows what follows). The lerobot-eval of fan_ros.
+
+    examples:
+      fan_ros sim eval build/policies/press_small --stats build/tour/my_calibration.json
+      fan_ros sim eval build/demo/<time>/policy/press_button --stats build/demo/<time>/stats/demo_calibration.json \
+          --seeds 1000-1009 --gifs build/eval_gifs
+    """
+    from sim_bridge.tasks import get_task
+
+    from ..core.stats_file import NormStats
+    from ..policy.checkpoint import load_metadata
+    from ..policy.threads import torch_threads
+    from ..study.evaluate import evaluate_checkpoint
+    from ..study.runner import StudyConfig
+
+    seeds = parse_seeds(args.seeds)
+    metadata = load_metadata(args.checkpoint)
+    task_name = args.task or (metadata.tasks[0] if metadata.tasks else "")
+    if not task_name:
+        raise UsageError(f"{args.checkpoint}: the checkpoint names no task; pass --task (see `fan_ros sim tasks`)")
+    task = get_task(task_name)
+    stats = NormStats.load(args.stats)
+    if stats.fingerprint != metadata.fingerprint:
+        raise UsageError(f"{args.stats}: statistics {stats.fingerprint} are not the ones {args.checkpoint} was trained "
+                         f"under ({metadata.fingerprint}); the policy node would refuse to act under them")
+    torch_threads("inference")
+    execute = args.execute or StudyConfig().execute
+    evaluation = evaluate_checkpoint(args.checkpoint, stats, load_embodiment(args.embodiment), task, seeds,
+                                     execute=execute, noise_seed=args.noise_seed, gif_dir=args.gifs,
+                                     on_rollout=None if args.json else
+                                     lambda seed, score: print(f"seed {seed}: {score:.1f} / 100", flush=True))
+    if args.json:
+        print(json.dumps({"checkpoint": str(args.checkpoint), "task": task.name, "seeds": seeds,
+                          "scores": evaluation.scores, "mean": evaluation.mean,
+                          "saturation": evaluation.saturation, "nonfinite": evaluation.nonfinite}, indent=2))
+    else:
+        print(f"{task.name}: {evaluation.mean:.1f} / 100 mean over {len(seeds)} seeds "
+              f"({', '.join(f'{s:.0f}' for s in evaluation.scores)}); normalized actions outside [-1, 1]: "
+              f"{evaluation.saturation:.1%}" + (f"; GIFs in {args.gifs}" if args.gifs else ""))
     return 0

@@ -60,9 +60,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--layers", type=int, default=3)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="cpu", help="cpu (default) or cuda (a GPU torch sees)")
-    p.add_argument("--threads", type=int, default=1, metavar="N",
-                   help="CPU threads torch may use (default 1: these policies are small, and with the other cores "
-                   "busy a second thread made training 10x slower on a 2-core machine)")
+    p.add_argument("--threads", type=int, default=None, metavar="N",
+                   help="CPU threads torch may use (default: $FAN_ROS_TORCH_THREADS, else 1: these policies are small, "
+                   "and with another process busy a second thread made training far slower on a 2-core machine; "
+                   "bench/results/thread_policy.md)")
     p.add_argument("--state-only", action="store_true", help="ignore the simulator's context even if the bag has it")
     p.add_argument("--cameras", default="", metavar="CAM[,CAM..]",
                    help="the deployable policy: joint state + these cameras through an image encoder (no simulator "
@@ -215,7 +216,7 @@ def cmd_train(args: argparse.Namespace) -> int:
           --chunk 16 --device cuda                  # on a GPU machine
     Ctrl-C stops it at once (exit 130) and writes no checkpoint.
     """
-    if args.threads < 1:
+    if args.threads is not None and args.threads < 1:
         raise UsageError(f"--threads must be at least 1, got {args.threads}")
     from ..bagio.dataset import load_episodes, task_name
     from ..bagio.reader import bag_files, bag_info
@@ -253,9 +254,9 @@ def cmd_train(args: argparse.Namespace) -> int:
         spec = ObservationSpec(len(embodiment.names))
     config = TrainConfig(head=args.head, chunk=args.chunk, hidden=args.hidden, layers=args.layers, steps=args.steps,
                          seed=args.seed, device=args.device)
-    import torch
+    from ..policy.threads import torch_threads
 
-    torch.set_num_threads(args.threads)
+    torch_threads("training", args.threads)
     _interrupt_on_sigterm()  # Ctrl-C or SIGTERM: stop at once, exit 130, write no checkpoint
     from .progress import Progress
 

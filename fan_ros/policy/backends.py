@@ -10,6 +10,7 @@ import numpy as np
 from .checkpoint import CheckpointMetadata, load_metadata, load_tensors
 from .errors import CheckpointError, PolicyError
 from .features import ObservationSpec, encode_observations, prepare_images
+from .threads import torch_threads
 
 __all__ = ["Backend", "TorchBackend", "make_backend", "BACKENDS"]
 
@@ -39,7 +40,7 @@ class TorchBackend:
         self.model.eval()
         self.spec = ObservationSpec.from_json(self.metadata.model.get("observation"), int(self.metadata.model["state_dim"]))
         self.task = self.metadata.tasks[0] if self.metadata.tasks else ""
-        torch.set_num_threads(1)  # one control loop, small model: threads only add jitter
+        torch_threads("inference")  # one control loop, small model: a second thread only waits (threads.py)
         self._torch = torch
 
     @property
