@@ -137,7 +137,7 @@ class SimBridgeNode(Node):
             for key, topic, pubs in ([(n, object_pose_topic(n), self._object_pubs) for n in observed_objects(d["scene"])]
                                      + [(arm, tcp_pose_topic(arm), self._tcp_pubs) for arm in ARMS]):
                 pubs[key] = (topic, self.create_publisher(PoseStamped, topic, qos.STATE))
-        self._state_pubs = {arm: self.create_publisher(JointState, joint_states_topic(arm), qos.STATE)
+        self._state_pubs = {arm: self.create_publisher(JointState, joint_states_topic(arm), qos.RECORDED_STATE)
                             for arm in ARMS}
         self._clock_pub = self.create_publisher(Clock, CLOCK_TOPIC, qos.CLOCK)
         self.rubric = self.task.rubric() if self.task is not None else None

@@ -73,7 +73,7 @@ class Calibrate(Node):
         self.events = self.create_publisher(String, CHECKLIST_TOPIC, qos.EVENTS)
         self.diagnostics = Diagnostics(self)  # (its bag is a trajectory's: the calibration data only)
         self.create_subscription(HybridAction, TELEOP_ACTION_TOPIC, self._on_action, qos.ACTION)
-        subscribe_joint_states(self, self.embodiment, self._on_state, log_every_s=5.0)
+        subscribe_joint_states(self, self.embodiment, self._on_state, log_every_s=5.0, profile=qos.RECORDED_STATE)
         self.create_service(Trigger, CALIBRATE_START_SERVICE, self._start)
         self.create_service(Trigger, CALIBRATE_STOP_SERVICE, self._stop)
         self.create_service(MarkChecklistItem, CALIBRATE_MARK_SERVICE, self._mark)

@@ -47,10 +47,11 @@ POLICY_PARAMETERS = (
     Parameter("cameras", [""], "Camera namespaces whose color/image_raw must be fresh to act (e.g. "
               "['cam_head', 'cam_left_wrist']); [''] = none. A stale camera holds like a stale joint topic"),
     Parameter("task", "", "The task to perform, from the checkpoint's task vocabulary ('' = its first task)"),
-    Parameter("perception_objects", [""], "A checkpoint with context: the perceived objects in its slot order "
-              "([''] = the ones its observation spec names)"),
-    Parameter("horizon_s", 0.0, "A checkpoint with context: the task's horizon [s], the phase's denominator "
-              "(0 = its observation spec's)", at_least=0.0),
+    Parameter("perception_objects", [""], "A checkpoint or policy server with context: the perceived objects in its "
+              "slot order ([''] = the ones the checkpoint's observation spec names; a server's metadata fan_context "
+              "names them, and backend openpi needs them set)"),
+    Parameter("horizon_s", 0.0, "A checkpoint or policy server with context: the task's horizon [s], the phase's "
+              "denominator (0 = the checkpoint's observation spec's; backend openpi needs it set)", at_least=0.0),
 )
 
 

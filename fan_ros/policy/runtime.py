@@ -312,15 +312,25 @@ def setup_from_parameters(a: Mapping[str, Any], embodiment: Embodiment, log: Cal
         return PolicySetup(runner, expected, runner.backend.metadata.single_arm if auto else forced, False, perceived,
                            f"checkpoint {a['checkpoint']} trained under {expected}")
     from ..config import load_layout
+    from .context import PerceivedContext
     from .remote import RemotePolicy
 
+    # a policy server whose policy sees context features (its metadata's fan_context) gets the row this node builds
+    # from perception: the objects in the server's slot order and its horizon, given as parameters
+    objects = [o for o in a["perception_objects"] if o]
+    perceived = None
+    if objects or a["horizon_s"]:
+        if not objects or a["horizon_s"] <= 0:
+            raise PolicyError("backend openpi: a policy server with context features needs both parameters "
+                              "perception_objects and horizon_s (its metadata's fan_context names them)")
+        perceived = PerceivedContext(objects, a["horizon_s"], a["stale_after_s"])
     try:
         runner = RemotePolicy(a["server_url"], load_layout(a["layout"], embodiment), a["normalization"],
                               prompt=a["prompt"], log=log, api_key=a["server_api_key"] or None,
                               backoff_min_s=a["reconnect_min_s"], backoff_max_s=a["reconnect_max_s"],
-                              request_timeout_s=a["request_timeout_s"])
+                              request_timeout_s=a["request_timeout_s"], perceived=perceived)
     except (FanError, FileNotFoundError) as exc:
         raise PolicyError(f"backend openpi: {exc}") from exc
-    return PolicySetup(runner, None, forced, auto, None,
+    return PolicySetup(runner, None, forced, auto, perceived,
                        f"policy server {a['server_url']} (normalization {a['normalization']}, layout {a['layout']})")
 

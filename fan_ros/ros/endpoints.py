@@ -81,7 +81,7 @@ class ActionPublisher:
 
 
 def subscribe_joint_states(node: Node, embodiment: Embodiment, on_position: Callable[[str, np.ndarray, JointState], None],
-                           *, log_every_s: float = 1.0) -> None:
+                           *, log_every_s: float = 1.0, profile=qos.STATE) -> None:
     """Subscribe `<arm>/joint_states_single` for each arm; `on_position(arm, positions, msg)` gets each valid one
     (the arm's joints by name). An invalid message (a missing joint, a length mismatch, a non-finite value) is
     logged, naming the topic and the cause, at most every `log_every_s`, and dropped."""
@@ -95,4 +95,4 @@ def subscribe_joint_states(node: Node, embodiment: Embodiment, on_position: Call
         on_position(arm, position, msg)
 
     for arm in embodiment.arms:
-        node.create_subscription(JointState, joint_states_topic(arm), lambda msg, arm=arm: received(arm, msg), qos.STATE)
+        node.create_subscription(JointState, joint_states_topic(arm), lambda msg, arm=arm: received(arm, msg), profile)
