@@ -42,6 +42,8 @@ class TorchBackend:
         self.task = self.metadata.tasks[0] if self.metadata.tasks else ""
         torch_threads("inference")  # one control loop, small model: a second thread only waits (threads.py)
         self._torch = torch
+        # the weights are loaded for good: a flow head integrates with its time conditioning computed once
+        self._act = self.model.frozen_act() if hasattr(self.model, "frozen_act") else self.model.act
 
     @property
     def cameras(self) -> list[str]:
@@ -61,7 +63,7 @@ class TorchBackend:
                 images = prepare_images(self.spec, observation.get("images") or {})
                 out = self.model.act(self._torch.from_numpy(obs), None, self._torch.from_numpy(images))
             else:
-                out = self.model.act(self._torch.from_numpy(obs))
+                out = self._act(self._torch.from_numpy(obs))
         return out[0].numpy().astype(np.float64)
 
 

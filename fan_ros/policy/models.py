@@ -27,7 +27,7 @@ deployable policy's option (cameras instead of the simulator's object poses); th
 from __future__ import annotations
 
 import math
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping
 
 import torch
 from torch import nn
@@ -155,6 +155,43 @@ class FlowMatchingPolicy(nn.Module):
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         return self.act(obs)
+
+    def frozen_act(self) -> Callable[[torch.Tensor, torch.Generator | None], torch.Tensor]:
+        """`act` for weights that no longer change (a deployed checkpoint), about twice as fast: the time
+        conditioning of every Euler step (its embedding, each block's FiLM scale and shift) depends on the step
+        alone and the observation's share of the input layer on the call alone, so they are computed once, and
+        the loop calls torch's functions directly (at this size a policy tick is mostly Python overhead; beside a
+        busy process its p99 went over 10 ms). The same arithmetic as `act` up to float rounding and summation
+        order (tested). Weights changed later are not seen: build it again."""
+        functional = torch.nn.functional
+        with torch.no_grad():
+            dt = 1.0 / self.integration_steps
+            steps = []
+            for i in range(self.integration_steps):
+                t = 1.0 - i * dt
+                time = self._time(torch.full((1,), t, dtype=self.frequencies.dtype, device=self.frequencies.device))
+                steps.append((t, [tuple(block.film(time).chunk(2, dim=1)) for block in self.blocks]))
+            weight = self.inp.weight
+            w_obs, w_x, bias = weight[:, :self.state_dim], weight[:, self.state_dim:], self.inp.bias
+            blocks = [(b.norm.eps, b.mlp[0].weight, b.mlp[0].bias, b.mlp[2].weight, b.mlp[2].bias) for b in self.blocks]
+            out_norm, out_linear = self.out[0], self.out[1]
+        shape, sample = (self.hidden,), self.prediction == "sample"
+
+        def act(obs: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
+            x = torch.randn((len(obs), self.chunk * self.action_dim), generator=generator, dtype=obs.dtype).to(obs.device)
+            with torch.no_grad():
+                base = functional.linear(obs, w_obs, bias)
+                for t, films in steps:
+                    h = base + functional.linear(x, w_x)
+                    for (scale, shift), (eps, w1, b1, w2, b2) in zip(films, blocks):
+                        inner = functional.layer_norm(h, shape, eps=eps) * (1 + scale) + shift
+                        h = h + functional.linear(functional.gelu(functional.linear(inner, w1, b1)), w2, b2)
+                    out = functional.linear(functional.layer_norm(h, shape, out_norm.weight, out_norm.bias, out_norm.eps),
+                                            out_linear.weight, out_linear.bias)
+                    x = x - dt * ((x - out) / t if sample else x + out)
+            return x.view(-1, self.chunk, self.action_dim)
+
+        return act
 
     def config(self) -> dict[str, Any]:
         return {"kind": self.kind, "state_dim": self.state_dim, "action_dim": self.action_dim, "chunk": self.chunk,
