@@ -9,8 +9,10 @@ and the joint states' stamps (the robot's). While the robot keeps up, its time a
 
 For every action, the latest joint state of each arm received before it (in the order the recorder received
 them) gives the robot's time. Over windows of WINDOW_S of command time, `progress` = robot time advanced / command
-time advanced; an action in a window with progress below MIN_PROGRESS, or one whose latest joint state arrived more
-than STALE_PERIODS command periods before it, is *lagged*. q01/q99 rest on the outer 1% of the samples on each
+time advanced; an action in a window with progress below MIN_PROGRESS, or one received while the robot stopped
+reporting (the states received just before and just after it lie more than STALE_PERIODS command periods apart on
+the robot's clock), is *lagged*. Both judge the robot on its own stamps: a recorder that falls behind for a
+moment and then catches up (a starved calibrate node) is not mistaken for a robot that lags. q01/q99 rest on the outer 1% of the samples on each
 side, so a session where more than MAX_LAGGED_SHARE (half of that) of the actions are lagged may have its frozen
 interval set by lag: the freeze refuses it unless forced. What is only reported: the share of each joint's actions
 beyond the embodiment's per-step limit, each arm's joint-state rate and its longest gap.
@@ -83,47 +85,55 @@ class TrackingQuality:
     """Accumulates a recording's actions and joint states, in the order they were received, with their stamps."""
 
     embodiment: Embodiment
-    # (receive time, stamp) per action; per arm, the same per joint state
-    _actions: list[tuple[float, float]] = field(default_factory=list)
+    # the order of arrival over both streams, then per action (order, receive time, stamp) and its values, per arm
+    # per joint state (order, stamp)
+    _order: int = 0
+    _actions: list[tuple[int, float, float]] = field(default_factory=list)
     _action_values: list[np.ndarray] = field(default_factory=list)
-    _states: dict[str, list[tuple[float, float]]] = field(default_factory=dict)
-    # per action, the stamp and receive time of each arm's latest state when it came (nan before the first)
-    _latest_at_action: list[tuple[float, ...]] = field(default_factory=list)
-    _latest: dict[str, tuple[float, float]] = field(default_factory=dict)
+    _states: dict[str, list[tuple[int, float]]] = field(default_factory=dict)
 
     def add_action(self, received_s: float, stamp_s: float, values: np.ndarray) -> None:
-        self._actions.append((float(received_s), float(stamp_s)))
+        self._order += 1
+        self._actions.append((self._order, float(received_s), float(stamp_s)))
         self._action_values.append(np.asarray(values, dtype=np.float64))
-        row = []
-        for arm in self.embodiment.arms:
-            got = self._latest.get(arm, (np.nan, np.nan))
-            row += [got[0], got[1]]
-        self._latest_at_action.append(tuple(row))
 
     def add_state(self, arm: str, received_s: float, stamp_s: float) -> None:
-        self._states.setdefault(arm, []).append((float(received_s), float(stamp_s)))
-        self._latest[arm] = (float(received_s), float(stamp_s))
+        """One joint state of `arm` (its receive time is not needed: the robot's own stamps say when it was)."""
+        self._order += 1
+        self._states.setdefault(arm, []).append((self._order, float(stamp_s)))
 
     def report(self) -> QualityReport:
         emb = self.embodiment
         n = len(self._actions)
         rates, gaps = self._state_timing()
         beyond = self._beyond_step()
-        if n < 2:
-            return QualityReport(n, 0, float("nan"), beyond, rates, gaps)
+        if n == 0:
+            return QualityReport(0, 0, float("nan"), beyond, rates, gaps)
         actions = np.asarray(self._actions)
-        received, stamps = actions[:, 0], actions[:, 1]
-        if not np.all(np.diff(stamps) >= 0) or stamps[-1] - stamps[0] <= 0:
-            return QualityReport(n, 0, float("nan"), beyond, rates, gaps,
-                                 "the actions' stamps do not advance (zero or out of order)")
-        latest = np.asarray(self._latest_at_action).reshape(n, len(emb.arms), 2)
+        order, stamps = actions[:, 0], actions[:, 2]
         period = 1.0 / emb.action_rate_hz
         lagged = np.zeros(n, dtype=bool)
-        # a state that stopped coming: its latest arrival long before the action's
-        stale = received[:, None] - latest[:, :, 0] > STALE_PERIODS * period
-        lagged |= np.any(stale & ~np.isnan(latest[:, :, 0]), axis=1)
+        robot = np.full(n, np.inf)  # per action, the staler arm's latest state stamp (nan before every arm reported)
+        for arm in emb.arms:
+            states = np.asarray(self._states.get(arm, np.zeros((0, 2))))
+            if len(states) == 0:
+                robot[:] = np.nan
+                continue
+            after = np.searchsorted(states[:, 0], order)  # the first state received after each action
+            before = after - 1
+            known = before >= 0
+            robot[~known] = np.nan
+            robot[known] = np.fmin(robot[known], states[before[known], 1])
+            # the robot stopped reporting: the states received around the action are far apart on its own clock
+            # (judged on stamps, so a recorder that falls behind and catches up is not mistaken for the robot)
+            between = known & (after < len(states))
+            gap = np.zeros(n)
+            gap[between] = states[after[between], 1] - states[before[between], 1]
+            lagged |= gap > STALE_PERIODS * period
+        if n < 2 or not np.all(np.diff(stamps) >= 0) or stamps[-1] - stamps[0] <= 0:
+            why = "" if n < 2 else "the actions' stamps do not advance (zero or out of order)"
+            return QualityReport(n, int(lagged.sum()), float("nan"), beyond, rates, gaps, why)
         # the robot's time against the commands', window by window, on the staler arm
-        robot = latest[:, :, 1].min(axis=1)  # nan until every arm has reported
         lowest = float("nan")
         window = np.floor((stamps - stamps[0]) / WINDOW_S).astype(np.int64)
         for w in np.unique(window):
@@ -151,7 +161,7 @@ class TrackingQuality:
     def _state_timing(self) -> tuple[dict[str, float], dict[str, float]]:
         rates, gaps = {}, {}
         for arm, rows in self._states.items():
-            stamps = np.sort(np.asarray(rows)[:, 1])
+            stamps = np.sort(np.asarray(rows, dtype=np.float64)[:, 1])
             span = stamps[-1] - stamps[0]
             rates[arm] = (len(stamps) - 1) / span if span > 0 else float("nan")
             gaps[arm] = float(np.max(np.diff(stamps))) if len(stamps) > 1 else float("nan")
@@ -180,6 +190,8 @@ def bag_quality(path: str | Path, embodiment: Embodiment) -> QualityReport:
     from ..core.interfaces import joint_states_topic
 
     choice = choose_topics(path, embodiment)
+    if choice.derived:  # actions made of driver commands afterwards: no action stream whose stamps could be judged
+        return QualityReport(0, 0, float("nan"), {}, {}, {}, "no HybridAction actions (derived from joint commands)")
     arm_of = {f"/{joint_states_topic(arm)}": arm for arm in embodiment.arms}
     arm_of.update({joint_states_topic(arm): arm for arm in embodiment.arms})
     quality = TrackingQuality(embodiment)
