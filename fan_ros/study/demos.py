@@ -5,6 +5,7 @@ change to a task's expert or scene makes new bags instead of reusing stale ones.
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 from pathlib import Path
 from typing import Callable
@@ -15,7 +16,7 @@ from ..core.embodiment import Embodiment
 from ..core.errors import DimensionError
 from ..demos.record import hand_metadata, record_demonstrations, write_demonstrations
 
-__all__ = ["simulator_key", "demo_bag", "calibration_file"]
+__all__ = ["simulator_key", "routine_key", "demo_bag", "calibration_file"]
 
 
 #: Bumped when what a demonstrations bag records changes (2: object poses include moving parts; 3: the expert is
@@ -99,13 +100,52 @@ def _calibration_task(trajectory, approach_s: float = 1.5):
     return CalibrationReplay()
 
 
+#: Bumped when what the study records of the calibration routine changes (1: positions hashed as computed,
+#: which named the recording differently on CPUs with other float paths; 2: routine_key, the routine's inputs).
+ROUTINE_KEY_FORMAT = 2
+
+
+def routine_key(embodiment: Embodiment, seed: int = 0) -> str:
+    """A short hash of what defines the scripted calibration routine of `seed`, the same on every machine: the
+    routine's code (fan_ros/calibration/routine.py), its robot numbers (config/calibration/<name>_routine.yaml as
+    read), the embodiment numbers it reads (joint names, limits, action rate, the single-arm side), the seed, and
+    each trajectory's length. Not the positions themselves: they come out of numpy's elementwise math (the
+    min-jerk powers), whose last bits differ between CPUs (AVX-512 or not), and their hash named one routine
+    differently on two machines; rounding them could still flip at a boundary. The lengths are integers from
+    exact IEEE arithmetic (the random jitter, the speeds), the same everywhere, and they change if numpy's random
+    streams ever did."""
+    from ..calibration import routine as routine_module
+    from ..calibration.routine import RoutinePoses, calibration_routine
+
+    poses = RoutinePoses.of(embodiment)
+    inputs = {
+        "format": ROUTINE_KEY_FORMAT,
+        "code": hashlib.sha256(Path(routine_module.__file__).read_bytes()).hexdigest(),
+        # repr(float) round-trips exactly: these are the numbers as parsed, not as printed in the YAML
+        "poses": {"home": [repr(float(v)) for v in poses.home], "mirror": [repr(float(v)) for v in poses.mirror],
+                  "reach": {k: [repr(float(v)) for v in poses.reach[k]] for k in sorted(poses.reach)},
+                  "yaw": {k: repr(float(poses.yaw[k])) for k in sorted(poses.yaw)},
+                  "speeds": [repr(poses.joint_speed), repr(poses.wrist_speed), repr(poses.gripper_speed)]},
+        "embodiment": {"names": list(embodiment.names), "arms": list(embodiment.arms),
+                       "gripper_joint": embodiment.gripper_joint, "single_arm_active": embodiment.single_arm_active,
+                       "lower": [repr(float(v)) for v in embodiment.lower_limits],
+                       "upper": [repr(float(v)) for v in embodiment.upper_limits],
+                       "action_rate_hz": repr(float(embodiment.action_rate_hz))},
+        "seed": int(seed),
+        "lengths": [len(t.positions) for t in calibration_routine(embodiment, seed)],
+    }
+    return hashlib.sha256(json.dumps(inputs, sort_keys=True).encode()).hexdigest()[:12]
+
+
 def calibration_file(cache: Path, embodiment: Embodiment, seed: int = 0, log: Callable[[str], None] = print,
                      hand: float = 1.0) -> Path:
     """q(C): the scripted calibration routine (fan_ros.calibration.routine, 8 trajectories) played on the simulated
     robot by the same teleoperator as the demonstrations (its hand at `hand` x the default variation), recorded
-    as a calibration bag (DIR/demos-<key>/calibration-s<seed>-<routine hash>[-hand<scale>].mcap) and frozen with
+    as a calibration bag (DIR/demos-<key>/calibration-s<seed>-<routine_key>[-hand<scale>].mcap) and frozen with
     the same code as `fan_ros stats compute` into the .json beside it (both made on first use);
-    returns the stats file's path."""
+    returns the stats file's path. The bag sits beside it with the same name, .mcap. A study keeps copies of
+    both in its own folder (fan_ros.study.runner): the q(C) of a study is the one it started with, on any
+    machine, not whatever this cache or this CPU's floats give."""
     from sim_bridge.tasks import rollout
     from sim_bridge.teleoperator import TeleoperatedExpert
     from sim_bridge.world import BimanualWorld
@@ -114,10 +154,9 @@ def calibration_file(cache: Path, embodiment: Embodiment, seed: int = 0, log: Ca
     from ..calibration.routine import calibration_routine
 
     routine = calibration_routine(embodiment, seed)
-    # the routine lives in fan_ros.core, outside the simulator key: its own numbers name the recording
-    routine_key = hashlib.sha256(b"".join(t.positions.tobytes() for t in routine)).hexdigest()[:8]
+    # the routine lives in fan_ros.calibration, outside the simulator key: its defining inputs name the recording
     folder = Path(cache) / f"demos-{simulator_key()}"
-    stem = f"calibration-s{seed}-{routine_key}" + (f"-hand{hand:g}" if hand != 1.0 else "")
+    stem = f"calibration-s{seed}-{routine_key(embodiment, seed)}" + (f"-hand{hand:g}" if hand != 1.0 else "")
     bag, frozen = folder / f"{stem}.mcap", folder / f"{stem}.json"
     if frozen.exists():
         return frozen

@@ -31,7 +31,7 @@ from ..policy.train import TrainConfig
 from .pretrain import PretrainConfig
 
 __all__ = ["PAPER_STREAMS", "QUICK_STREAMS", "TASK_VOCABULARY", "StudyConfig", "run_study", "EVAL_SEED_BASE",
-           "study_observation_spec"]
+           "study_observation_spec", "study_calibration"]
 
 #: The paper's four streams (Benchmark Design).
 PAPER_STREAMS: dict[str, tuple[str, ...]] = {
@@ -296,7 +296,9 @@ def training_groups(protocols: Sequence[str]) -> list[list[str]]:
 
 
 # -- the study ----------------------------------------------------------------------------------------------
-def _check(config: StudyConfig) -> None:
+def _check(config: StudyConfig, kept_calibration: bool = False) -> None:
+    """Refuse a configuration that cannot run (`kept_calibration`: the study's folder holds its q(C) already, so
+    the file the configuration names need not exist here)."""
     from sim_bridge.tasks import TASKS
 
     missing = sorted({t for s in config.streams.values() for t in s} - set(TASKS))
@@ -308,7 +310,7 @@ def _check(config: StudyConfig) -> None:
         raise StudyError(f"tasks {unknown} are not in the policy's task vocabulary {list(TASK_VOCABULARY)}")
     for p in config.protocols:
         Protocol.parse(p)
-    if config.calibration != "sim" and not Path(config.calibration).is_file():
+    if config.calibration != "sim" and not Path(config.calibration).is_file() and not kept_calibration:
         raise StudyError(f"{config.calibration}: calibration statistics q(C) not found (FAN and FAN-exp need them)")
     from ..policy.train import check_device
 
@@ -341,12 +343,18 @@ def study_key(config: StudyConfig) -> dict[str, Any]:
 
 #: The file in OUT/runs/ that says which study the runs belong to.
 PROGRESS_MARKER = "study.json"
+#: The q(C) statistics file the study uses, copied into OUT/runs/calibration/ on first use (and the calibration
+#: bag it was frozen from, when the study recorded one): a resume, on this machine or any other, reads q(C) there.
+CALIBRATION_COPY = "calibration/stats.json"
+CALIBRATION_BAG_COPY = "calibration/calibration.mcap"
 
 
 class StudyProgress:
     """OUT/runs/: every finished job of a study as its own JSON file, written atomically (temporary file,
     fsync, rename), so an interrupted study loses at most the jobs that were running; OUT/runs/study.json says
-    which study they belong to, and a folder holding another study's runs is refused."""
+    which study they belong to, and a folder holding another study's runs is refused. OUT/runs/calibration/ keeps
+    the q(C) the study uses (stats.json, and calibration.mcap, the bag it was frozen from) from its first use on:
+    the calibration set recomputed on another CPU differs in its last bits, and so would its fingerprint."""
 
     def __init__(self, out: Path, config: StudyConfig) -> None:
         self.folder = Path(out) / "runs"
@@ -372,6 +380,57 @@ class StudyProgress:
     def save(self, kind: str, key: tuple, result: Any) -> None:
         write_json_atomic(self.folder / _job_name(kind, key), result)
 
+    @property
+    def calibration(self) -> Path | None:
+        """The study's own q(C) (OUT/runs/calibration/stats.json), once it has one."""
+        path = self.folder / CALIBRATION_COPY
+        return path if path.exists() else None
+
+    def keep_calibration(self, stats: str | os.PathLike[str]) -> Path:
+        """Copy the q(C) file `stats` (and the calibration bag beside it of the same name, if any) into the folder
+        and return the copy. In a folder made before studies kept their q(C), the finished runs that trained
+        under q(C) must have used these very statistics: the study refuses to go on under others."""
+        import shutil
+
+        from ..core.stats_file import NormStats
+
+        stats = Path(stats)
+        fingerprint = NormStats.load(stats).fingerprint
+        used = self._calibration_of_finished_runs()
+        if used is not None and used != fingerprint:
+            raise StudyError(
+                f"{self.folder}: its finished runs trained under q(C) {used}, but this study would now use "
+                f"{fingerprint} ({stats}; the calibration set recomputed on another machine or with other code gives "
+                f"other numbers): put the statistics the study began with at {self.folder / CALIBRATION_COPY}, or "
+                "start over in another --out")
+        for source, name in ((stats.with_suffix(".mcap"), CALIBRATION_BAG_COPY), (stats, CALIBRATION_COPY)):
+            if source.is_file():  # the statistics last: their copy is what marks the folder's q(C) as kept
+                target = self.folder / name
+                target.parent.mkdir(parents=True, exist_ok=True)
+                partial = target.with_name(f".{target.name}.{os.getpid()}.partial")
+                shutil.copyfile(source, partial)
+                os.replace(partial, target)
+        return self.folder / CALIBRATION_COPY
+
+    def _calibration_of_finished_runs(self) -> str | None:
+        """The q(C) fingerprint the finished FAN runs in the folder trained under; None when no finished run
+        depends on q(C). Refuses a folder whose q(C)-dependent runs cannot tell it (FAN-exp runs only: they train
+        under q(C) expanded, not q(C) itself)."""
+        used, unverifiable = set(), []
+        for path in sorted(self.folder.glob("stream-*.json")):
+            for run in _read_json(path):
+                if run.get("protocol") == Protocol.FAN.value:
+                    used.update(stage["train_fingerprint"] for stage in run.get("stages", []))
+                elif Protocol.parse(run.get("protocol", "")).needs_calibration:
+                    unverifiable.append(path.name)
+        if len(used) > 1:
+            raise StudyError(f"{self.folder}: its FAN runs trained under several q(C): {sorted(used)}")
+        if unverifiable and not used:
+            raise StudyError(f"{self.folder}: runs {unverifiable} trained under a q(C) this folder does not hold; put "
+                             f"the statistics the study began with at {self.folder / CALIBRATION_COPY}, or start "
+                             "over in another --out")
+        return next(iter(used), None)
+
 
 def _read_json(path: Path) -> Any:
     return read_json(path, missing="missing study progress file")
@@ -388,11 +447,13 @@ def run_study(config: StudyConfig, log: Callable[[str], None] = print, out: Path
     """Run every job and return the results (see fan_ros.study.report for what is derived from them). With
     `out`, each finished job is saved under out/runs/ as it finishes and jobs already saved there are not run
     again: the same call after an interruption resumes the study."""
-    _check(config)
     started = time.monotonic()
     from .demos import simulator_key
 
+    # checked before the folder is marked as this study's: a configuration that cannot run leaves no trace
+    _check(config, kept_calibration=out is not None and (Path(out) / "runs" / CALIBRATION_COPY).is_file())
     progress = StudyProgress(out, config) if out is not None else None
+    kept = progress.calibration if progress is not None else None
     tasks = sorted({t for s in config.streams.values() for t in s})
     log(f"study: {len(config.streams)} streams x {len(config.protocols)} protocols x {len(config.seeds)} seeds, "
         f"{len(tasks)} tasks, {config.demos} demos each, {config.rollouts} rollouts per score, {config.jobs} jobs")
@@ -420,13 +481,19 @@ def run_study(config: StudyConfig, log: Callable[[str], None] = print, out: Path
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=_context())
     try:
         # demonstrations first (recorded in parallel, once: they are cached bags), then the training jobs
-        calibration = pool.submit(_calibration_job, config.cache) if config.calibration == "sim" else None
-        bags = dict(zip(tasks, pool.map(_demo_job, [(config.cache, t, config.demos) for t in tasks])))
-        for task in tasks:
-            log(f"  demos {task}: {bags[task]}")
+        # q(C): the study's own copy once it has one (a resume on any machine never recomputes it), else the
+        # scripted routine in the simulator (or the given file), copied into the study's folder on first use
+        # (settled before waiting for the demonstrations: a folder whose runs used another q(C) is refused at once)
+        calibration = (pool.submit(_calibration_job, config.cache) if config.calibration == "sim" and kept is None
+                       else None)
+        demos = pool.map(_demo_job, [(config.cache, t, config.demos) for t in tasks])  # recorded beside it
         if calibration is not None:
             config = replace(config, calibration=calibration.result())
             log(f"  calibration set C (the scripted routine in the simulator): {config.calibration}")
+        config = replace(config, calibration=str(study_calibration(progress, config.calibration, kept, log)))
+        bags = dict(zip(tasks, demos))
+        for task in tasks:
+            log(f"  demos {task}: {bags[task]}")
         demo_seconds = time.monotonic() - started
         bases: dict[int, str | None] = {s: None for s in config.seeds}
         if config.pretrain is not None:  # one base per seed, before anything fine-tunes it
@@ -569,6 +636,27 @@ def _coverage(config: StudyConfig, bags: Mapping[str, str]) -> dict[str, Any]:
                                   "narrowest_active_width": out["tasks"][narrow]["narrowest_active_width"],
                                   "narrowest_active": f"{narrow} {out['tasks'][narrow]['narrowest_active_dim']}"}
     return out
+
+
+def study_calibration(progress: "StudyProgress | None", calibration: str, kept: Path | None,
+                       log: Callable[[str], None]) -> Path:
+    """The q(C) file the study's jobs read: the folder's copy when it has one (checked against the file the
+    configuration names, if that exists here), else `calibration` copied into the folder (without a folder:
+    `calibration` itself)."""
+    from ..core.stats_file import NormStats
+
+    if progress is None:
+        return Path(calibration)
+    if kept is None:
+        kept = progress.keep_calibration(calibration)
+        log(f"  q(C) {NormStats.load(kept).fingerprint}: kept in {kept} (a resume reads it from there)")
+        return kept
+    fingerprint = NormStats.load(kept).fingerprint
+    if calibration != "sim" and Path(calibration).is_file() and NormStats.load(calibration).fingerprint != fingerprint:
+        raise StudyError(f"{calibration}: holds q(C) {NormStats.load(calibration).fingerprint}, but the study in "
+                         f"{progress.folder} began with {fingerprint} (kept in {kept}): refusing to mix them")
+    log(f"  q(C) {fingerprint}: the study's own, from {kept} (not recomputed)")
+    return kept
 
 
 def _fingerprint(path: str) -> str:

@@ -173,15 +173,60 @@ def test_duration_scale_shortens_every_trajectory(embodiment, routine):
         calibration_routine(embodiment, duration_scale=0.0)
 
 
+#: How far the routine computed here may lie from the one recorded (rad, m). Its numbers come out of numpy's
+#: elementwise math (the min-jerk powers), whose last bits differ between CPUs (AVX-512 or not): measured at most
+#: 1.1e-14 between the recording (an AVX-512 machine) and an AVX2 AMD EPYC. 1e-9 is 5 orders of magnitude above
+#: that and far below any change of the routine (its YAML numbers are given to 0.01 rad, the seed's jitter is
+#: +-0.05 rad, one 30 Hz step of a move ~1e-2 rad).
+ROUTINE_TOLERANCE = 1e-9
+
+
+def recorded_routine(embodiment):
+    """The routine's positions as tools/make_sample_bags.py recorded them in bags/calibration/sample/ (where the
+    study's calibration was recorded): per trajectory, row k is the joint state the bag stamps k action periods
+    after its start (both arms). The bag holds states up to the last action's time, so the final row, the rest
+    pose, is not in it: it is the last move's end, q0 + (q1 - q0) x 1 (IEEE basic arithmetic, the same on every
+    CPU), taken from the routine computed here."""
+    from fan_ros.bagio.reader import bag_info, decode, read_messages
+
+    routine = calibration_routine(embodiment, 0)
+    out = []
+    for trajectory in routine:
+        path = ROOT / "bags" / "calibration" / "sample" / f"trajectory_{trajectory.index:02d}.mcap"
+        assert bag_info(path).metadata["fan_ros"]["name"] == trajectory.name
+        start, period = None, int(1e9 / trajectory.rate_hz)
+        states: dict[int, dict[str, np.ndarray]] = {}
+        for message in read_messages(path, [f"{arm}/joint_states_single" for arm in embodiment.arms]):
+            start = message.log_time_ns if start is None else start
+            states.setdefault(message.log_time_ns, {})[message.topic.split("/")[0]] = np.asarray(decode(message).position)
+        rows = {}
+        for stamp, arms in states.items():
+            row = np.concatenate([arms[arm] for arm in embodiment.arms])
+            k = round((stamp - start) / period)
+            assert k not in rows or np.array_equal(rows[k], row)
+            rows[k] = row
+        assert sorted(rows) == list(range(len(rows)))
+        out.append(np.array([rows[k] for k in range(len(rows))] + [trajectory.positions[-1]]))
+    return out
+
+
 def test_the_routine_poses_are_data_and_give_the_routine_the_study_recorded(embodiment):
     """The PiPER-X numbers come from config/calibration/piper_x_bimanual_routine.yaml; seed 0 gives the very
-    trajectories whose hash names the study's recorded calibration set (calibration-s0-7860e914)."""
+    trajectories the study recorded as its calibration set (calibration-s0-7860e914: the hash of those positions,
+    as recorded in bags/calibration/sample), within ROUTINE_TOLERANCE, with the same lengths."""
     import hashlib
 
     poses = RoutinePoses.of(embodiment)
     assert poses.home.tolist() == [0.0, 1.2, -1.2, 0.0, 0.3, 0.0] and poses.reach["low"] == (1.71, -0.94)
+    recorded = recorded_routine(embodiment)
+    # the committed numbers are the study's routine: their hash is the one that named its recording (a hash of
+    # committed numbers, recomputed from the same numbers, is the same on any CPU)
+    assert hashlib.sha256(b"".join(r.tobytes() for r in recorded)).hexdigest()[:8] == "7860e914"
     routine = calibration_routine(embodiment, 0)
-    assert hashlib.sha256(b"".join(t.positions.tobytes() for t in routine)).hexdigest()[:8] == "7860e914"
+    assert [len(t.positions) for t in routine] == [len(r) for r in recorded]
+    for trajectory, positions in zip(routine, recorded):
+        gap = np.abs(trajectory.positions - positions).max()
+        assert gap <= ROUTINE_TOLERANCE, f"{trajectory.name}: {gap:.3g} from the recorded routine"
 
 
 @pytest.mark.parametrize("edit, reason", [

@@ -3,7 +3,6 @@ score matrix, the metrics recompute from those matrices, protocols that share tr
 and the report is re-derived from the JSON alone."""
 
 import json
-import re
 
 import pytest
 
@@ -63,7 +62,15 @@ def test_quick_study_writes_every_runs_score_matrix_and_the_metrics_recompute(qu
 
     calibration = NormStats.load(results["calibration_file"])
     assert calibration.protocol == "FAN" and calibration.fingerprint == results["calibration_fingerprint"]
-    assert re.search(r"calibration-s0-[0-9a-f]{8}\.json$", results["calibration_file"])
+    # kept in the study's folder (a resume reads it there), a copy of the recording in the cache named by the
+    # routine's defining inputs (fan_ros.study.demos.routine_key), with the bag it was frozen from
+    assert results["calibration_file"] == str(out / "runs" / "calibration" / "stats.json")
+    from fan_ros.config import load_embodiment
+    from fan_ros.study.demos import routine_key
+
+    [cached] = (out / "cache").glob(f"demos-*/calibration-s0-{routine_key(load_embodiment(), 0)}.json")
+    assert cached.read_bytes() == (out / "runs" / "calibration" / "stats.json").read_bytes()
+    assert cached.with_suffix(".mcap").read_bytes() == (out / "runs" / "calibration" / "calibration.mcap").read_bytes()
     assert results["timing"]["training_samples_per_second_median"] > 0
     coverage = results["coverage"]
     assert set(coverage["streams"]) == {"Q-1", "Q-2"} and set(coverage["tasks"]) == {"press_button", "push_box"}

@@ -94,3 +94,35 @@ def test_ctrl_c_stops_a_study_within_seconds_keeping_what_finished(uninterrupted
     assert seconds < 5
     assert code == 130, stderr
     assert "--resume" in stderr and "Traceback" not in stderr, stderr
+
+
+def test_a_resume_elsewhere_uses_the_q_c_the_study_kept_and_never_recomputes_it(uninterrupted, tmp_path):
+    """The study keeps its q(C) in OUT/runs/calibration/; resumed from another cache (another machine, where the scripted
+    calibration recomputed gives other last bits: here, other statistics planted where the cache keeps q(C)), it
+    reads the kept one and gives the same results. A folder without the kept q(C) (made before studies kept it)
+    whose finished FAN runs used another q(C) is refused, never silently resumed under the new one."""
+    import shutil
+
+    from fan_ros.core.stats_file import NormStats
+
+    root, cache, whole = uninterrupted
+    kept = root / "whole" / "runs" / "calibration" / "stats.json"
+    assert NormStats.load(kept).fingerprint == whole["calibration_fingerprint"]
+    assert (root / "whole" / "runs" / "calibration" / "calibration.mcap").is_file()
+    elsewhere = tmp_path / "cache"
+    shutil.copytree(cache, elsewhere)
+    [recorded] = elsewhere.glob("demos-*/calibration-s0-*.json")
+    recorded.unlink()
+    shutil.copyfile(ROOT / "config" / "stats" / "sample_calibration.json", recorded)  # "this machine's" q(C)
+    assert NormStats.load(recorded).fingerprint != whole["calibration_fingerprint"]
+    out = tmp_path / "moved"
+    shutil.copytree(root / "whole", out)
+    code, stdout, stderr = run_fan_ros("study", "--resume", out, "--cache", elsewhere, timeout=600)
+    assert code == 0, stdout[-2000:] + stderr[-2000:]
+    assert "[1/" not in stdout and "not recomputed" in stdout
+    assert _outcome(json.loads((out / "results.json").read_text())) == _outcome(whole)
+    # the same folder as a study made before q(C) was kept: the finished FAN run names its q(C)
+    (out / "runs" / "calibration" / "stats.json").unlink()
+    code, _, stderr = run_fan_ros("study", "--resume", out, "--cache", elsewhere, timeout=600)
+    assert code == 2 and "trained under q(C) " + whole["calibration_fingerprint"] in stderr, stderr
+    assert not (out / "runs" / "calibration" / "stats.json").exists()

@@ -36,15 +36,22 @@ def test_the_checkpoint_names_the_perception_it_needs(perception_checkpoint):
 
 def test_the_bridge_publishes_perception_in_the_world_frame_on_sim_time(launch, probe, world):
     from geometry_msgs.msg import PoseStamped
+    from rclpy.qos import QoSProfile
     from sensor_msgs.msg import JointState
 
     from fan_ros.ros import qos
 
-    poses = {topic: probe.collect(PoseStamped, topic, qos.STATE) for topic in PERCEPTION}
-    states = probe.collect(JointState, "right/joint_states_single", qos.STATE)
+    # the probe keeps everything it is sent (qos.STATE's 10 deep, a loaded machine dropped joint states before the
+    # test's spin took them); its own queue only: the bridge publishes with qos.STATE as always
+    keep_all = QoSProfile(history=qos.STATE.history, depth=5000, reliability=qos.STATE.reliability)
+    poses = {topic: probe.collect(PoseStamped, topic, keep_all) for topic in PERCEPTION}
+    states = probe.collect(JointState, "right/joint_states_single", keep_all)
     launch("sim_bridge.node", "-p", "task:=press_button", "-p", "seed:=4", "-p", "camera_rate_hz:=0.0")
     probe.spin_until(lambda: all(len(p) >= 20 for p in poses.values()) and len(states) >= 100, 60,
                      "20 poses on each perception topic")
+    # nothing else drives this bridge (a process started by hand in this ROS domain would move its arms)
+    foreign = probe.node.count_publishers("right/joint_ctrl_single") + probe.node.count_publishers("left/joint_ctrl_single")
+    assert foreign == 0, f"{foreign} publishers of joint commands in this test's ROS domain: another ROS graph shares it"
     for topic, received in poses.items():
         assert {m.header.frame_id for m in received} == {"world"}, topic
         stamps = np.array([m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in received])
@@ -60,12 +67,16 @@ def test_the_bridge_publishes_perception_in_the_world_frame_on_sim_time(launch, 
     expected = world.object_poses()["button"][0]
     got = poses["perception/button/pose"][-1].pose.position
     assert np.allclose([got.x, got.y, got.z], expected, atol=1e-3)
-    # the tcp pose is the arm's forward kinematics of its joint state at that instant (encoder resolution aside)
-    tcp = poses["right/tcp_pose"][-1]
-    at = [s for s in states if s.header.stamp == tcp.header.stamp]
-    assert at, "a joint state with the tcp pose's stamp"
-    fk = world.forward_kinematics("right", np.array(at[-1].position))[0]
-    assert np.allclose([tcp.pose.position.x, tcp.pose.position.y, tcp.pose.position.z], fk, atol=1e-3)
+    # the tcp pose is the arm's forward kinematics of its joint state at that instant (encoder resolution aside):
+    # every tcp pose whose joint state of the same stamp the probe has, and that is most of them (the bridge sends
+    # both at every 200 Hz state; one the probe missed under load is skipped, not a failure, unless most are)
+    tcps = poses["right/tcp_pose"]
+    state_at = {(s.header.stamp.sec, s.header.stamp.nanosec): s for s in states}
+    pairs = [(tcp, state_at[key]) for tcp in tcps if (key := (tcp.header.stamp.sec, tcp.header.stamp.nanosec)) in state_at]
+    assert len(pairs) >= max(20, len(tcps) // 2), f"{len(pairs)} of {len(tcps)} tcp poses have a joint state of their stamp"
+    measured = np.array([[t.pose.position.x, t.pose.position.y, t.pose.position.z] for t, _ in pairs])
+    fk = world.forward_kinematics("right", np.array([s.position for _, s in pairs]))
+    assert np.allclose(measured, fk, atol=1e-3), np.abs(measured - fk).max()
 
 
 def test_the_policy_acts_on_perception_and_holds_without_it(launch, probe, perception_checkpoint, tmp_path):
