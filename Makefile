@@ -36,7 +36,7 @@ bags: venv
 
 # The benchmarks that finish in minutes; the policy-training ones (hours at their defaults) run with
 # `make bench-training` or one at a time (their commands and results are in bench/results/).
-BENCH_TRAINING := bench/single_task.py bench/vision_policy.py
+BENCH_TRAINING := bench/single_task.py bench/vision_policy.py bench/demo_policy.py
 bench: venv
 	@shopt -s nullglob; files=(bench/*.py); \
 	if [ $${#files[@]} -eq 0 ]; then echo "make bench: no bench/*.py"; exit 0; fi; \

@@ -13,6 +13,9 @@ from conftest import ROOT
 TINY = {
     "fastdecode_vs_rosbags.py": (["--messages", "2000", "--shuffled", "200", "--repeats", "1", "--workdir", "{tmp}"],
                                  "faster than rosbags"),
+    "demo_policy.py": (["--stats", "{root}/config/stats/sample_calibration.json", "--train-seeds", "0", "--eval-seeds",
+                        "2000", "--demos", "2", "--steps", "5", "--out", "{tmp}/out", "--work", "{tmp}/work"],
+                       "Mean over training seeds"),
     "expert_noise.py": (["--tasks", "press_button", "--scales", "0.01", "--seeds", "2", "--jobs", "1"], "press_button"),
     "pretrain_ablation.py": (["--base", "{root}/bench/results/study/results.json", "--scratch",
                               "{root}/bench/results/study-from-scratch/results.json", "-o", "{tmp}/ablation.md"],
@@ -26,6 +29,7 @@ TINY = {
                         "--pretrain-steps", "5", "--pretrain-episodes", "1", "--cache", "{tmp}/cache", "--out",
                         "{tmp}/out"], "q(D_j)"),
     "stats_throughput.py": (["--messages", "2000", "--frames", "5000", "--repeats", "1", "--workdir", "{tmp}"], "stats compute"),
+    "thread_policy.py": (["--steps", "3", "--ticks", "20", "--repeats", "1", "--threads", "1"], "| training | 1 | alone |"),
     "vision_policy.py": (["--demos", "2", "--steps", "5", "--rollouts", "1", "--out", "{tmp}/vision"], "vision"),
 }
 
