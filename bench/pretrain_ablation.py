@@ -87,8 +87,12 @@ def compare(base: dict, scratch: dict) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--base", required=True, help="results.json of the study fine-tuned from the base")
-    parser.add_argument("--scratch", required=True, nargs="+", help="results.json file(s) of the from-scratch study")
+    results = Path(__file__).resolve().parents[1] / "bench" / "results"
+    parser.add_argument("--base", default=str(results / "study" / "results.json"),
+                        help="results.json of the study fine-tuned from the base (default: the committed study's)")
+    parser.add_argument("--scratch", nargs="+", default=[str(results / "study-from-scratch" / "results.json"),
+                                                         str(results / "study-from-scratch" / "seeds-1-2" / "results.json")],
+                        help="results.json file(s) of the from-scratch study (default: the committed ablation's)")
     parser.add_argument("-o", "--output", help="also write the table to this Markdown file")
     args = parser.parse_args(argv)
     try:
