@@ -42,6 +42,11 @@ TASKS = {
 }
 
 
+#: chunks closed by size alone: a live recorder closes them by wall time too (crash safety), which here made the
+#: bytes of two runs on one machine differ when it was busy (place_cola.mcap, beside a CPU-bound process)
+BY_SIZE_ONLY = float("inf")
+
+
 def arm_path(rng, lo: np.ndarray, hi: np.ndarray, waypoints: int, speed: float, start: np.ndarray) -> np.ndarray:
     """Joint positions (T, 6) at ACTION_HZ through random waypoints in [lo, hi]."""
     q = [start[None, :]]
@@ -138,7 +143,7 @@ def main(argv=None) -> int:
         i = traj.index
         path = out / "calibration" / "sample" / f"trajectory_{i:02d}.mcap"
         meta = {"kind": "calibration", "session": "sample", **traj.metadata(), "generator": "tools/make_sample_bags.py"}
-        with BagWriter(path, metadata=meta) as writer:
+        with BagWriter(path, metadata=meta, flush_interval_s=BY_SIZE_ONLY) as writer:
             write_episode(writer, embodiment, traj.positions, T0_NS + i * 10**11, 0, not traj.single_arm, store)
         print(f"wrote {path} ({len(traj.positions)} steps, {traj.name}: {', '.join(traj.items)})")
 
@@ -146,7 +151,7 @@ def main(argv=None) -> int:
         center, half = np.array(spec["center"]), np.array(spec["half"])
         path = out / "tasks" / f"{task}.mcap"
         meta = {"kind": "demonstrations", "task": task, "episodes": args.episodes, "generator": "tools/make_sample_bags.py"}
-        with BagWriter(path, metadata=meta) as writer:
+        with BagWriter(path, metadata=meta, flush_interval_s=BY_SIZE_ONLY) as writer:
             t_ns = T0_NS + 10**13 * (t_index + 1)
             for ep in range(args.episodes):
                 rng = np.random.default_rng([args.seed, t_index, ep])
