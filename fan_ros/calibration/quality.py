@@ -7,12 +7,15 @@ squeezed into a sliver of [-1, 1]. A busy 2-core machine did exactly that to the
 those of an idle run) and nothing warned. Two clocks in the recording tell: the commands' stamps (teleop's clock)
 and the joint states' stamps (the robot's). While the robot keeps up, its time advances with the commands'.
 
-For every action, the latest joint state of each arm received before it (in the order the recorder received
-them) gives the robot's time. Over windows of WINDOW_S of command time, `progress` = robot time advanced / command
-time advanced; an action in a window with progress below MIN_PROGRESS, or one received while the robot stopped
-reporting (the states received just before and just after it lie more than STALE_PERIODS command periods apart on
-the robot's clock), is *lagged*. Both judge the robot on its own stamps: a recorder that falls behind for a
-moment and then catches up (a starved calibrate node) is not mistaken for a robot that lags. q01/q99 rest on the outer 1% of the samples on each
+A HybridAction's stamp is when the position it is a delta against was measured (teleop stamps it so), and
+actions come one per control period (the embodiment's action rate): over windows of WINDOW_S of actions,
+`progress` = robot time advanced (the stamps) / command time advanced (actions x period). An action in a window
+with progress below MIN_PROGRESS, or one received while the robot stopped reporting (the joint states received
+just before and just after it lie more than STALE_PERIODS command periods apart on the robot's clock), is
+*lagged*. Both judge the robot on its own stamps, never on when the recorder happened to receive a message: a
+recorder that falls behind and catches up (a starved calibrate node, a lockstep simulation running faster than
+real time) is not mistaken for a robot that lags. A recorder whose actions are stamped on another clock (its
+own wall time) keeps progress near 1 and so is judged on stalls alone. q01/q99 rest on the outer 1% of the samples on each
 side, so a session where more than MAX_LAGGED_SHARE (half of that) of the actions are lagged may have its frozen
 interval set by lag: the freeze refuses it unless forced. What is only reported: the share of each joint's actions
 beyond the embodiment's per-step limit, each arm's joint-state rate and its longest gap.
@@ -113,17 +116,13 @@ class TrackingQuality:
         order, stamps = actions[:, 0], actions[:, 2]
         period = 1.0 / emb.action_rate_hz
         lagged = np.zeros(n, dtype=bool)
-        robot = np.full(n, np.inf)  # per action, the staler arm's latest state stamp (nan before every arm reported)
         for arm in emb.arms:
             states = np.asarray(self._states.get(arm, np.zeros((0, 2))))
             if len(states) == 0:
-                robot[:] = np.nan
                 continue
             after = np.searchsorted(states[:, 0], order)  # the first state received after each action
             before = after - 1
             known = before >= 0
-            robot[~known] = np.nan
-            robot[known] = np.fmin(robot[known], states[before[known], 1])
             # the robot stopped reporting: the states received around the action are far apart on its own clock
             # (judged on stamps, so a recorder that falls behind and catches up is not mistaken for the robot)
             between = known & (after < len(states))
@@ -133,21 +132,18 @@ class TrackingQuality:
         if n < 2 or not np.all(np.diff(stamps) >= 0) or stamps[-1] - stamps[0] <= 0:
             why = "" if n < 2 else "the actions' stamps do not advance (zero or out of order)"
             return QualityReport(n, int(lagged.sum()), float("nan"), beyond, rates, gaps, why)
-        # the robot's time against the commands', window by window, on the staler arm
+        # the robot's time (each action's stamp: when the position it is a delta against was measured) against the
+        # commands' (one control period per action), window by window
+        per_window = max(2, int(round(WINDOW_S / period)))
         lowest = float("nan")
-        window = np.floor((stamps - stamps[0]) / WINDOW_S).astype(np.int64)
-        for w in np.unique(window):
-            idx = np.flatnonzero(window == w)
-            first, last = idx[0], idx[-1]
-            if first > 0:  # the window starts at the last action before it, so windows tile the recording
-                first -= 1
-            commanded = stamps[last] - stamps[first]
-            if commanded < 0.5 * WINDOW_S or np.isnan(robot[first]) or np.isnan(robot[last]):
-                continue  # a short tail, or before the first state: too little to judge
-            progress = (robot[last] - robot[first]) / commanded
+        for first in range(0, n - 1, per_window):
+            last = min(first + per_window, n - 1)
+            if last - first < per_window // 2 and first > 0:
+                continue  # a short tail: too little to judge
+            progress = (stamps[last] - stamps[first]) / ((last - first) * period)
             lowest = progress if np.isnan(lowest) else min(lowest, progress)
-            if progress < MIN_PROGRESS:
-                lagged[idx] = True
+            if progress < MIN_PROGRESS:  # the window's own actions (its last one opens the next window)
+                lagged[first:last if last < n - 1 else n] = True
         return QualityReport(n, int(lagged.sum()), lowest, beyond, rates, gaps)
 
     def _beyond_step(self) -> dict[str, float]:

@@ -111,13 +111,15 @@ def calibration(procs: Processes, watcher: Watcher, out: Path, duration_scale: f
     routine = calibration_routine(load_embodiment(), 0, duration_scale=duration_scale)
     expected_s = sum(t.duration_s for t in routine)
     # lockstep on sim time: the world waits for teleop's command every control period, and teleop answers the
-    # state at each period's start, so a busy machine only stretches the wall time. Free running, the simulation
+    # state at each period's start, so a busy machine only stretches the wall time (and an idle one runs it faster
+    # than real time: real_time_factor 0). Free running, the simulation
     # fell behind teleop's wall-clock commands under load and the actions (command minus measured) came out 3-10x
     # too wide: a q(C) that squeezed the task's motion into a sliver of [-1, 1].
     # (no cameras and no perception: calibration records joint states and actions only, and every message the
     # bridge publishes costs each lockstep period time)
     bridge = procs.start("sim_bridge_calibration", "sim_bridge.node", scene="tabletop", seed=0, lockstep=True,
-                         lockstep_timeout_s=LOCKSTEP_TIMEOUT_S, record_dir=out / "bags" / "sim_calibration",
+                         real_time_factor=0.0, lockstep_timeout_s=LOCKSTEP_TIMEOUT_S,
+                         record_dir=out / "bags" / "sim_calibration",
                          cameras=[], perception_rate_hz=0.0)
     calibrate = procs.start("calibrate", "fan_ros.nodes.calibrate", session="demo", bag_root=out / "bags" / "calibration",
                             stats_dir=out / "stats", use_sim_time=True)
@@ -230,7 +232,7 @@ def rollout(procs: Processes, watcher: Watcher, out: Path, stats_file: Path, che
     # control period, so neither discovery nor a busy machine takes time from the task (free running, the
     # first joint state reached the policy up to 2 s late, and late ticks cost it steps)
     bridge = procs.start(f"sim_bridge_rollout{index}", "sim_bridge.node", task=TASK, seed=seed, record_dir=record,
-                         lockstep=True, **cameras)
+                         lockstep=True, real_time_factor=0.0, **cameras)  # as fast as the policy answers
     watcher.first_action = None
     deadline = time.monotonic() + 120
     with Progress(f"rollout {index} (seed {seed})", round(horizon, 1), "s of sim time") as progress:

@@ -2,7 +2,8 @@
 
 Publishes per-arm joint-position commands `left|right/joint_ctrl_single` (sensor_msgs/JointState: joint1..joint6,
 gripper [m]) and `teleop/action` (fan_ros_msgs/HybridAction, physical units: delta joint = command - latest
-measured joint position from `left|right/joint_states_single`, gripper = the commanded opening). It commands
+measured joint position from `left|right/joint_states_single`, gripper = the commanded opening; stamped with
+that measurement's stamp, the older arm's). It commands
 nothing before both arms have reported a joint state, and while a joint state is older than `stale_s` it holds:
 it re-sends the measured position (no action) and pauses its source.
 
@@ -119,10 +120,10 @@ class Teleop(Node):
 
     def _on_state(self, arm: str, position, msg: JointState) -> None:
         self.recorder.record(joint_states_topic(arm), msg)
+        self.stamps[arm] = stamp_ns(msg.header.stamp)
         if self.pacer is None:
             self.loop.joint_state(arm, position, time.monotonic())
             return
-        self.stamps[arm] = stamp_ns(msg.header.stamp)
         self.loop.joint_state(arm, position, self.stamps[arm] / 1e9)
         # a tick once every arm has reported the boundary's state (their order of arrival is not fixed)
         if len(self.stamps) == len(self.emb.arms) and self.pacer.due(min(self.stamps.values()) / 1e9):
@@ -140,12 +141,15 @@ class Teleop(Node):
                                       f"{self.loop.stale_s} s: holding the measured position")
         if step.resumed:
             self.get_logger().info("joint states are back: resuming")
-        # a tick's commands and action share one stamp: on the joint states, the state's they answer
+        # on the joint states, a tick's commands carry the stamp of the state they answer; the action always does
+        # (HybridAction: deltas against the position measured at its stamp; the oldest arm's), which is how
+        # calibrate tells a robot that lags behind the commands (fan_ros.calibration.quality)
         stamp = stamp_of(self.tick_ns) if paced else self.get_clock().now().to_msg()
+        measured = stamp_of(self.tick_ns if paced else min(self.stamps.values(), default=0))
         for command in () if paced and self.loop.source.waiting else step.commands:
             self.commands.publish(command.positions, command.arms, stamp)
             if command.action is not None:
-                self.actions.publish(command.action, stamp=stamp)
+                self.actions.publish(command.action, stamp=measured)
         if step.finished:
             self._finish(step.finished)
 

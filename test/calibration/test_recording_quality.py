@@ -37,7 +37,7 @@ def checklist():
 def stream(embodiment, duration_s: float = 10.0, *, robot_rate: float = 1.0, stall: tuple[float, float] | None = None,
            clock_stops: bool = False, zero_action_stamps: bool = False, action_values=None):
     """Events (received_ns, kind, arm, stamp_ns, values) sorted by arrival: both arms' joint states every 1/200 s
-    of robot time, actions every 1/30 s of command (wall) time stamped with it. The robot's clock runs at
+    of robot time, actions every 1/30 s of command (wall) time stamped with the latest measurement's stamp. The robot's clock runs at
     `robot_rate` x wall time. `stall` (wall s, from the start): no states in [a, b); with `clock_stops` the
     robot's clock stood still meanwhile (a paused simulator), else it ran on (a driver whose messages stopped)."""
     events = []
@@ -56,9 +56,17 @@ def stream(embodiment, duration_s: float = 10.0, *, robot_rate: float = 1.0, sta
     n = 0
     while (received := n * round(1e9 / ACTION_HZ) + ACTION_OFFSET_NS) < duration_s * 1e9:
         values = np.zeros(embodiment.dim) if action_values is None else action_values(n)
-        events.append((T0_NS + received, "action", None, 0 if zero_action_stamps else T0_NS + received, values))
+        events.append((T0_NS + received, "action", None, 0, values))
         n += 1
     events.sort(key=lambda e: e[0])
+    # as teleop stamps an action: with the stamp of the measurement it is a delta against (the older arm's latest)
+    latest: dict[str, int] = {}
+    for i, (received, kind, arm, stamp, values) in enumerate(events):
+        if kind == "state":
+            latest[arm] = stamp
+        elif not zero_action_stamps:
+            events[i] = (received, kind, arm, min(latest.values()) if len(latest) == len(embodiment.arms) else T0_NS,
+                         values)
     return events
 
 
