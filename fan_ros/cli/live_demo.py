@@ -21,13 +21,14 @@ import argparse
 import datetime as _dt
 import os
 import random
+import signal
 import time
 from dataclasses import replace
 from pathlib import Path
 
 from .errors import UsageError
 from .progress import Progress
-from ..core.interfaces import CLOCK_TOPIC, POLICY_ACTION_TOPIC, SCORE_TOPIC, joint_states_topic
+from ..core.interfaces import CLOCK_TOPIC, POLICY_ACTION_TOPIC, SCORE_TOPIC
 from ..ros.processes import NodeProcess, SideNode, ros_env, ros_params
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -58,6 +59,13 @@ class Processes:
         if process in self.running:
             self.running.remove(process)
         return process.stop(timeout=timeout)
+
+    def stop_together(self, *processes: NodeProcess) -> None:
+        """Signal them all, then wait for each: their shutdowns (recordings closed) overlap."""
+        for process in processes:
+            process.send_signal(signal.SIGINT)
+        for process in processes:
+            self.stop(process)
 
     def stop_all(self) -> None:
         for process in reversed(list(self.running)):
@@ -208,21 +216,14 @@ def rollout(procs: Processes, watcher: Watcher, out: Path, stats_file: Path, che
     seed = 1000 + index
     watcher.score = None
     record = out / "bags" / f"deployment_{index}"
-    # the policy and its statistics first: the simulated task starts the moment the bridge is up
+    watcher.sim_time = 0.0  # (the last bridge's /clock was drained when it stopped)
+    watcher.first_action = None
+    # all three at once: the lockstep bridge holds the world at t = 0 until the policy has connected, and the
+    # task's horizon counts from the policy's first action (it holds until the latched statistics reach it)
     server = procs.start(f"stats_server_rollout{index}", "fan_ros.nodes.stats_server", stats_file=stats_file,
                          record_dir=record)
     policy = procs.start(f"policy_rollout{index}", "fan_ros.nodes.policy", checkpoint=checkpoint, use_sim_time=True,
                          record_dir=record, replan_every=StudyConfig().execute if kind == "perception" else 1)
-    deadline = time.monotonic() + 60
-    # up = its checkpoint is loaded and it listens for joint states (its timers wait for /clock, so it cannot
-    # say so on diagnostics yet); the latched statistics reach it within moments
-    while watcher.node.count_subscribers(joint_states_topic("right")) < 1:
-        procs.check_alive(server, policy)
-        if time.monotonic() > deadline:
-            raise SystemExit("demo: the policy did not come up within 60 s")
-        watcher.spin_for(0.2)
-    watcher.spin_for(1.5)
-    watcher.sim_time = 0.0  # after the spins above drained any /clock left over from an earlier bridge
     if kind == "camera":  # the policy's cameras at their size, often enough that they never go stale
         cameras = dict(cameras=[*POLICY_CAMERAS, VIDEO_CAMERA], camera_width=96, camera_height=96, camera_rate_hz=15.0)
     else:
@@ -233,7 +234,6 @@ def rollout(procs: Processes, watcher: Watcher, out: Path, stats_file: Path, che
     # first joint state reached the policy up to 2 s late, and late ticks cost it steps)
     bridge = procs.start(f"sim_bridge_rollout{index}", "sim_bridge.node", task=TASK, seed=seed, record_dir=record,
                          lockstep=True, real_time_factor=0.0, **cameras)  # as fast as the policy answers
-    watcher.first_action = None
     deadline = time.monotonic() + 120
     with Progress(f"rollout {index} (seed {seed})", round(horizon, 1), "s of sim time") as progress:
         # the policy's episode is the task's horizon from its first action
@@ -244,11 +244,12 @@ def rollout(procs: Processes, watcher: Watcher, out: Path, stats_file: Path, che
             watcher.spin_for(0.2)
             progress.set(round(min(watcher.sim_time - (watcher.first_action or 0.0), horizon), 1),
                          **({"score": watcher.score} if watcher.score is not None else {}))
-    procs.stop(policy)
-    procs.stop(server)
+    procs.stop_together(policy, server)
     watcher.score = None
     procs.stop(bridge)  # publishes the final score as it shuts down
-    watcher.spin_for(1.0)
+    until = time.monotonic() + 2.0
+    while watcher.score is None and time.monotonic() < until:
+        watcher.spin_for(0.05)
     if watcher.score is None:
         raise SystemExit(f"demo: no final score from the bridge (see {procs.logs})")
     acted = bag_info(record / "policy.mcap").topics.get("/" + POLICY_ACTION_TOPIC)

@@ -66,6 +66,14 @@ class ManagedProcess:
     def wait(self, timeout: float) -> int:
         return self.proc.wait(timeout=timeout)
 
+    def send_signal(self, sig: int = signal.SIGINT) -> None:
+        """Send `sig` to the whole process group without waiting (several nodes then shut down side by side)."""
+        if self.proc.poll() is None:
+            try:
+                os.killpg(self.proc.pid, sig)
+            except ProcessLookupError:
+                pass
+
     def stop(self, sig: int = signal.SIGINT, timeout: float = 10.0) -> int | None:
         """Signal the whole process group, then SIGKILL it if it has not exited in `timeout`."""
         if self.proc.poll() is None:
