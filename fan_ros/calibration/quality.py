@@ -88,20 +88,21 @@ class TrackingQuality:
     """Accumulates a recording's actions and joint states, in the order they were received, with their stamps."""
 
     embodiment: Embodiment
-    # the order of arrival over both streams, then per action (order, receive time, stamp) and its values, per arm
-    # per joint state (order, stamp)
+    # the order of arrival over both streams (all that is used of when a message came), then per action (order,
+    # stamp) and its values, per arm per joint state (order, stamp)
     _order: int = 0
-    _actions: list[tuple[int, float, float]] = field(default_factory=list)
+    _actions: list[tuple[int, float]] = field(default_factory=list)
     _action_values: list[np.ndarray] = field(default_factory=list)
     _states: dict[str, list[tuple[int, float]]] = field(default_factory=dict)
 
-    def add_action(self, received_s: float, stamp_s: float, values: np.ndarray) -> None:
+    def add_action(self, stamp_s: float, values: np.ndarray) -> None:
+        """The next action received, with its stamp (s)."""
         self._order += 1
-        self._actions.append((self._order, float(received_s), float(stamp_s)))
+        self._actions.append((self._order, float(stamp_s)))
         self._action_values.append(np.asarray(values, dtype=np.float64))
 
-    def add_state(self, arm: str, received_s: float, stamp_s: float) -> None:
-        """One joint state of `arm` (its receive time is not needed: the robot's own stamps say when it was)."""
+    def add_state(self, arm: str, stamp_s: float) -> None:
+        """The next joint state of `arm` received, with its stamp (s)."""
         self._order += 1
         self._states.setdefault(arm, []).append((self._order, float(stamp_s)))
 
@@ -113,7 +114,7 @@ class TrackingQuality:
         if n == 0:
             return QualityReport(0, 0, float("nan"), beyond, rates, gaps)
         actions = np.asarray(self._actions)
-        order, stamps = actions[:, 0], actions[:, 2]
+        order, stamps = actions[:, 0], actions[:, 1]
         period = 1.0 / emb.action_rate_hz
         lagged = np.zeros(n, dtype=bool)
         for arm in emb.arms:
@@ -195,13 +196,12 @@ def bag_quality(path: str | Path, embodiment: Embodiment) -> QualityReport:
     for raw in read_messages(path, list(choice.action_topics) + list(arm_of)):
         msg = decode(raw)
         stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-        received = raw.log_time_ns / 1e9
         if raw.topic in arm_of:
-            quality.add_state(arm_of[raw.topic], received, stamp)
+            quality.add_state(arm_of[raw.topic], stamp)
         elif hasattr(msg, "names") and hasattr(msg, "values"):
             values = np.zeros(len(embodiment.names))
             for name, value in zip(msg.names, msg.values):
                 if name in index:
                     values[index[name]] = value
-            quality.add_action(received, stamp, values)
+            quality.add_action(stamp, values)
     return quality.report()

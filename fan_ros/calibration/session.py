@@ -159,21 +159,20 @@ class CalibrationSession:
         return (now_ns - self.open.start_ns) / 1e9 if self.open is not None else 0.0
 
     # -- what the open trajectory records -------------------------------------------------------------------
-    def add_action(self, values: np.ndarray, received_s: float | None = None, stamp_s: float | None = None) -> None:
-        """One action of the open trajectory; with its receive time and stamp (s) it counts for the recording's
-        quality too (fan_ros.calibration.quality)."""
+    def add_action(self, values: np.ndarray, stamp_s: float | None = None) -> None:
+        """One action of the open trajectory; with its stamp (s) it counts for the recording's quality too
+        (fan_ros.calibration.quality)."""
         self.open.actions += 1
         self.coverage.add_actions(values)
-        if received_s is not None and stamp_s is not None:
-            self.quality.add_action(received_s, stamp_s, values)
+        if stamp_s is not None:
+            self.quality.add_action(stamp_s, values)
 
-    def add_state(self, arm: str, position: np.ndarray, received_s: float | None = None,
-                  stamp_s: float | None = None) -> None:
+    def add_state(self, arm: str, position: np.ndarray, stamp_s: float | None = None) -> None:
         """One arm's joint state; a 14-D state counts for coverage at each state of the single-arm active arm
-        once every arm was heard from, as the statistics combine them. Receive time and stamp as for actions."""
+        once every arm was heard from, as the statistics combine them. Its stamp as for actions."""
         self.open.states += 1
-        if received_s is not None and stamp_s is not None:
-            self.quality.add_state(arm, received_s, stamp_s)
+        if stamp_s is not None:
+            self.quality.add_state(arm, stamp_s)
         self._latest[arm] = np.asarray(position, dtype=np.float64)
         if arm == self.embodiment.single_arm_active and len(self._latest) == len(self.embodiment.arms):
             self.coverage.add_states(np.concatenate([self._latest[a] for a in self.embodiment.arms]))

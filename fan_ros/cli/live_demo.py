@@ -204,13 +204,20 @@ def policy_spec(kind: str, stats):
     return spec, StudyConfig().train  # the study's learner, trained from scratch (the demo sets the steps)
 
 
+def replan_every(kind: str) -> int:
+    """Actions executed per chunk before the policy plans again, live and offline: the study's for the perception
+    policy, every step for the camera policy."""
+    from ..study.runner import StudyConfig
+
+    return StudyConfig().execute if kind == "perception" else 1
+
+
 def rollout(procs: Processes, watcher: Watcher, out: Path, stats_file: Path, checkpoint: Path, kind: str,
             index: int) -> tuple[float, Path, int]:
     """Phase 3, one rollout: the nodes up, the task played to its horizon; (score, bags folder, actions)."""
     from sim_bridge.tasks import get_task
 
     from ..bagio.reader import bag_info
-    from ..study.runner import StudyConfig
 
     horizon = get_task(TASK).horizon_s
     seed = 1000 + index
@@ -223,7 +230,7 @@ def rollout(procs: Processes, watcher: Watcher, out: Path, stats_file: Path, che
     server = procs.start(f"stats_server_rollout{index}", "fan_ros.nodes.stats_server", stats_file=stats_file,
                          record_dir=record)
     policy = procs.start(f"policy_rollout{index}", "fan_ros.nodes.policy", checkpoint=checkpoint, use_sim_time=True,
-                         record_dir=record, replan_every=StudyConfig().execute if kind == "perception" else 1)
+                         record_dir=record, replan_every=replan_every(kind))
     if kind == "camera":  # the policy's cameras at their size, often enough that they never go stale
         cameras = dict(cameras=[*POLICY_CAMERAS, VIDEO_CAMERA], camera_width=96, camera_height=96, camera_rate_hz=15.0)
     else:
@@ -265,12 +272,11 @@ def offline_scores(checkpoint: Path, stats, kind: str, rollouts: int) -> list[fl
 
     from ..config import load_embodiment
     from ..study.evaluate import evaluate_checkpoint
-    from ..study.runner import StudyConfig
 
     seeds = [1000 + index for index in range(rollouts)]
     with Progress("offline evaluation (same seeds)", rollouts, "rollouts") as progress:
         evaluation = evaluate_checkpoint(str(checkpoint), stats, load_embodiment(), get_task(TASK), seeds,
-                                         execute=StudyConfig().execute if kind == "perception" else 1,
+                                         execute=replan_every(kind),
                                          on_rollout=lambda seed, score: progress.update(1, score=score))
     return evaluation.scores
 

@@ -95,15 +95,15 @@ class Calibrate(Node):
         except FanError as exc:
             self.get_logger().error(f"{TELEOP_ACTION_TOPIC}: {exc}; not recorded", throttle_duration_sec=5.0)
             return
-        self.recorder.record(TELEOP_ACTION_TOPIC, msg)  # received on the recorder's clock, as the bag's log time
-        self.session.add_action(values, self._now_ns() / 1e9, stamp_ns(msg.header.stamp) / 1e9)
+        self.recorder.record(TELEOP_ACTION_TOPIC, msg)
+        self.session.add_action(values, stamp_ns(msg.header.stamp) / 1e9)
 
     def _on_state(self, arm: str, position, msg: JointState) -> None:
         if self.recorder is None:
             return
         self.recorder.record(joint_states_topic(arm), msg)
         self.last_state = time.monotonic()
-        self.session.add_state(arm, position, self._now_ns() / 1e9, stamp_ns(msg.header.stamp) / 1e9)
+        self.session.add_state(arm, position, stamp_ns(msg.header.stamp) / 1e9)
 
     def _event(self, event: str, **fields) -> None:
         msg = String(data=json.dumps({"event": event, "session": self.session.name, **fields, "wall_time": now_iso()}))

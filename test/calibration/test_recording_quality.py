@@ -75,9 +75,9 @@ def feed(embodiment, events) -> TrackingQuality:
     quality = TrackingQuality(embodiment)
     for received, kind, arm, stamp, values in events:
         if kind == "state":
-            quality.add_state(arm, received / 1e9, stamp / 1e9)
+            quality.add_state(arm, stamp / 1e9)
         else:
-            quality.add_action(received / 1e9, stamp / 1e9, values)
+            quality.add_action(stamp / 1e9, values)
     return quality
 
 
@@ -325,9 +325,9 @@ def test_the_recording_report_warns_while_the_robot_lags(tmp_path, checklist, em
     s.opened(s.next_trajectory(now_ns=T0_NS))
     for received, kind, arm, stamp, values in stream(embodiment, 3.0, robot_rate=robot_rate):
         if kind == "state":
-            s.add_state(arm, np.zeros(7), received / 1e9, stamp / 1e9)
+            s.add_state(arm, np.zeros(7), stamp / 1e9)
         else:
-            s.add_action(values, received / 1e9, stamp / 1e9)
+            s.add_action(values, stamp / 1e9)
     ok, message, values = s.recording_report(now_ns=T0_NS + 3 * 10**9, state_age_s=0.01)
     assert ok is not lags
     assert message.startswith("recording trajectory 0")
