@@ -44,13 +44,16 @@ class BagWriter:
             raise BagError(f"{self.path}: exists already; refusing to overwrite a recording")
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._file = open(self.path, "wb")
+            # never through a link planted at the path; a new file only (unless asked to overwrite)
+            flags = os.O_WRONLY | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0) | (os.O_TRUNC if overwrite else os.O_EXCL)
+            self._file = os.fdopen(os.open(self.path, flags, 0o644), "wb")
         except OSError as exc:  # a file where a folder should be, a folder in the way, no permission
             raise BagError(f"{self.path}: cannot create ({exc})") from exc
         kinds = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
         if compression not in kinds:
             raise BagError(f"{self.path}: unknown compression {compression!r}; use one of {sorted(kinds)}")
-        self._writer = Writer(self._file, chunk_size=chunk_size, compression=kinds[compression])
+        # the data section's CRC too, so a reader can check the whole file (mcap writes 0 without it)
+        self._writer = Writer(self._file, chunk_size=chunk_size, compression=kinds[compression], enable_data_crcs=True)
         self._writer.start(profile="ros2", library="fan_ros")
         self._schemas: dict[str, int] = {}
         self._channels: dict[tuple[str, str], int] = {}
@@ -117,6 +120,17 @@ class BagWriter:
             os.fsync(self._file.fileno())
         self._file.close()
         self.closed = True
+
+    def abandon(self) -> None:
+        """Stop without a footer (after a write failed: a full disk would fail the footer too): the chunks
+        flushed so far stay on disk for `fan_ros bag recover`."""
+        if self.closed:
+            return
+        self.closed = True
+        try:
+            self._file.close()
+        except OSError:  # the buffered tail could not be written either
+            pass
 
     def __enter__(self) -> "BagWriter":
         return self

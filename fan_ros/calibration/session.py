@@ -92,6 +92,7 @@ class CalibrationSession:
         self.open: Trajectory | None = None
         self.next_index = 0
         self.recorded: list[str] = []  # the session's complete trajectories
+        self.aborted: list[tuple[str, str]] = []  # (bag, why) of trajectories whose recording failed
         self._latest: dict[str, np.ndarray] = {}
         self._restore(warn)
 
@@ -154,6 +155,18 @@ class CalibrationSession:
         summary = (f"trajectory {traj.index}: {duration:.1f} s, {traj.actions} actions, {traj.states} joint states, "
                    f"items {', '.join(traj.items) or 'none'} -> {traj.path}")
         return final, summary
+
+    def abort(self, why: str) -> str:
+        """Give up the open trajectory (its recording failed: a full disk): it is not one of the session's
+        recorded trajectories, and its torn bag, left for `fan_ros bag recover`, makes freeze refuse until it
+        is moved out of the session folder. Returns the line to log."""
+        traj = self.open
+        if traj is None:
+            raise SessionError("no trajectory is open")
+        self.open = None
+        self.aborted.append((str(traj.path), why))
+        return (f"trajectory {traj.index} aborted after {traj.actions} actions: {why}; recover it with "
+                f"`fan_ros bag recover {traj.path} -o OUT.mcap` and move it out of {self.folder} before freezing")
 
     def elapsed_s(self, now_ns: int) -> float:
         return (now_ns - self.open.start_ns) / 1e9 if self.open is not None else 0.0
@@ -279,7 +292,11 @@ class CalibrationSession:
         """(ok, message, values) about the open trajectory for diagnostics: not ok when its joint states stopped
         (`state_age_s`, the time since the last one, over 1 s)."""
         if self.open is None:
-            return True, f"idle; {len(self.recorded)} trajectories recorded in {self.folder}", {"trajectories": str(len(self.recorded))}
+            values = {"trajectories": str(len(self.recorded)), "aborted": str(len(self.aborted))}
+            if self.aborted:
+                path, why = self.aborted[-1]
+                return False, f"idle; the last aborted trajectory: {why}", {**values, "aborted_path": path}
+            return True, f"idle; {len(self.recorded)} trajectories recorded in {self.folder}", values
         stale = state_age_s > 1.0
         quality = self.quality.report()
         lagged = quality.lagged_share > MAX_LAGGED_SHARE

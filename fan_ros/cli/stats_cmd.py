@@ -14,6 +14,7 @@ from ..core.errors import ConfigurationError, DegenerateDimensionWarning, Protoc
 from ..core.interop import from_lerobot, from_openpi, to_lerobot, to_openpi
 from ..core.jsonio import read_json, write_text_atomic
 from ..core.normalizer import DEGENERATE_WIDTH
+from ..core.plausibility import stats_problems
 from ..core.stats_file import NormStats
 from .commands import add_command
 
@@ -187,6 +188,8 @@ def cmd_compute(args: argparse.Namespace) -> int:
             )
     stats.save(output)
     print(_table(stats))
+    for line in implausible.flagged:
+        print(f"  note: {line}")
     for key in ("action", "state"):
         degenerate = stats.normalizer(key, warn=False).degenerate_names
         if degenerate:
@@ -231,6 +234,9 @@ def cmd_verify(args: argparse.Namespace) -> int:
         if tuple(got) != tuple(names):
             raise StatsFileError(f"{args.stats}: {key} names {list(got)} are not the {args.embodiment} dimensions "
                                  f"{list(names)} in order (a recomputed fingerprint does not make a file fit a robot)")
+    implausible = stats_problems(stats, load_embodiment(args.embodiment))
+    if implausible.refused:  # intact hashes prove the file is the one frozen, not that a robot made its numbers
+        raise StatsFileError(f"{args.stats}: intact but implausible: {implausible.summary()}")
     if args.fingerprint:
         stats.require_fingerprint(args.fingerprint, "--fingerprint")
     print(f"{args.stats}: OK {stats.fingerprint} ({stats.protocol}, {stats.action.count} action samples)")
@@ -239,6 +245,8 @@ def cmd_verify(args: argparse.Namespace) -> int:
     else:
         print("  no content hash (written before content hashes): only the coordinate fingerprint (names, q01, q99, "
               "eps) is checked; mean, std, min, max, count and provenance are not covered")
+    for line in implausible.flagged:
+        print(f"  note: {line}")
     for key in ("action", "state"):
         degenerate = stats.normalizer(key, warn=False).degenerate_names
         if degenerate:

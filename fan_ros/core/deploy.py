@@ -3,7 +3,8 @@
 One definition, used by the policy node and by offline evaluation alike:
     state -> normalize(state)                      (policy input)
     normalized action -> denormalize -> clamp      (policy output -> command)
-Safety: the output must be finite (else the caller holds position); delta joints are clamped to the
+Safety: the statistics must be plausible (core.plausibility), the output and the targets finite (else the
+caller holds position); delta joints are clamped to the
 embodiment's per-step maximum, targets to the joint limits, grippers to their opening range; single-arm tasks
 keep the inactive arm still. Every clamp is counted per dimension, and so is every normalized output outside
 [-1, 1] (saturation).
@@ -16,7 +17,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .embodiment import Embodiment
-from .errors import DimensionError, NonFiniteError
+from .errors import DimensionError, NonFiniteError, StatsFileError
+from .plausibility import stats_problems
 from .stats_file import NormStats
 
 __all__ = ["ActionPipeline", "Command", "SafetyCounters"]
@@ -61,6 +63,9 @@ class ActionPipeline:
     def __init__(self, stats: NormStats, embodiment: Embodiment, *, single_arm: bool = False) -> None:
         embodiment.check_names(stats.action.names, "action statistics")
         embodiment.check_names(stats.state.names, "state statistics")
+        implausible = stats_problems(stats, embodiment)
+        if implausible.refused:
+            raise StatsFileError(f"statistics {stats.fingerprint} cannot be acted under: {implausible.summary()}")
         self.stats = stats
         self.embodiment = embodiment
         self.single_arm = single_arm
@@ -104,6 +109,9 @@ class ActionPipeline:
         if self.single_arm:  # the inactive arm stays exactly where it is, gripper included
             inactive = ~self.embodiment.single_arm_mask
             targets[inactive] = np.clip(measured[inactive], self.lower[inactive], self.upper[inactive])
+        if not np.all(np.isfinite(targets)):  # never a NaN joint command, whatever the statistics did
+            bad = [self.embodiment.names[i] for i in np.flatnonzero(~np.isfinite(targets))]
+            raise NonFiniteError(f"joint targets not finite for {bad}")
         applied = self.embodiment.hybrid_action(targets, measured)
         clamped = ~np.isclose(applied, requested, rtol=0.0, atol=1e-12)
         if self.single_arm:

@@ -19,13 +19,17 @@ __all__ = ["Embodiment", "by_name"]
 def by_name(names: Sequence[str], values: np.ndarray, order: Sequence[str], what: str) -> np.ndarray:
     """`values` (..., len(names)) with its last axis reordered to `order`, matched by name, never by position.
 
-    A length mismatch or a name of `order` that `names` lacks is an error naming `what`.
+    A length mismatch, a name given twice (which of two `joint1` values is the joint?) or a name of `order` that
+    `names` lacks is an error naming `what`.
     """
     names = list(names)
     values = np.asarray(values, dtype=np.float64)
     if values.ndim == 0 or len(names) != values.shape[-1]:
         raise DimensionError(f"{what}: {len(names)} names but {values.shape[-1] if values.ndim else 0} values")
     index = {n: i for i, n in enumerate(names)}
+    if len(index) != len(names):
+        twice = sorted({n for n in names if names.count(n) > 1})
+        raise DimensionError(f"{what}: dimension name(s) {twice} given more than once (message has {names})")
     missing = [n for n in order if n not in index]
     if missing:
         raise MissingKeyError(f"{what}: dimension(s) {missing} missing (message has {names})")

@@ -88,6 +88,23 @@ def check_server_metadata(metadata: Any, *, stats_fingerprint: str, normalizatio
     return ""
 
 
+def real_array(values: Any, what: str, count: int | None = None, unit: str = "values") -> np.ndarray:
+    """`values` (a peer's list or array) as float64, refused with a DimensionError naming `what` (and the `count`
+    `unit` expected, where there is one) unless it is a rectangular array of real numbers: a ragged list makes
+    numpy raise ValueError, and bools, complex numbers, strings and objects would otherwise be cast silently (an
+    object array's bytes read as pointers)."""
+    expected = f"expected {count} {unit}" if count is not None else "expected a rectangular array of real numbers"
+    try:
+        raw = np.asarray(values)
+    except (ValueError, TypeError) as exc:  # a ragged list: "inhomogeneous shape"
+        raise DimensionError(f"{what}: {expected}, got {type(values).__name__} ({exc})") from None
+    if raw.dtype.kind not in "iuf":
+        if count is None:
+            raise DimensionError(f"{what} has dtype {raw.dtype}; expected real numbers")
+        raise DimensionError(f"{what}: expected {count} real numbers, got dtype {raw.dtype}")
+    return raw.astype(np.float64)
+
+
 class OpenpiCodec:
     """Observation/action conversion for one (statistics, layout, normalization) agreement.
 
@@ -153,10 +170,7 @@ class OpenpiCodec:
         or with `absolute` the physical joint targets and gripper openings (made deltas tick by tick)."""
         if not isinstance(reply, Mapping) or "actions" not in reply:
             raise MissingKeyError(f"server reply has no 'actions' (keys: {sorted(reply) if isinstance(reply, Mapping) else type(reply).__name__})")
-        actions = np.asarray(reply["actions"])
-        if actions.dtype.kind not in "iuf":  # converting an object array would read the server's bytes as pointers
-            raise DimensionError(f"server reply 'actions' has dtype {actions.dtype}; expected real numbers")
-        actions = actions.astype(np.float64)
+        actions = real_array(reply["actions"], "server reply 'actions'")
         if actions.ndim == 1:
             actions = actions[None, :]
         if actions.ndim != 2 or actions.shape[1] != self.dim or actions.shape[0] < 1:
@@ -219,12 +233,7 @@ class OpenpiCodec:
     @staticmethod
     def _context(values: Any, dim: int, what: str) -> np.ndarray:
         """A context row: `dim` finite real numbers, (dim,) or (1, dim), as (dim,) float64."""
-        try:
-            raw = np.asarray(values)
-        except (ValueError, TypeError) as exc:  # a ragged list
-            raise DimensionError(f"{what}: expected {dim} context features, got {type(values).__name__} ({exc})") from None
-        if raw.dtype.kind not in "iuf":
-            raise DimensionError(f"{what}: expected {dim} real numbers, got dtype {raw.dtype}")
+        raw = real_array(values, what, dim, "context features")
         if raw.size != dim or (raw.ndim > 1 and raw.shape[0] != 1) or raw.ndim > 2:
             raise DimensionError(f"{what}: expected {dim} context features, got shape {raw.shape}")
         row = raw.astype(np.float64).reshape(-1)
@@ -232,14 +241,9 @@ class OpenpiCodec:
         return row
 
     def _vector(self, values: Any, what: str) -> np.ndarray:
-        try:
-            raw = np.asarray(values)
-        except (ValueError, TypeError) as exc:  # a ragged list
-            raise DimensionError(f"{what}: expected {self.dim} values, got {type(values).__name__} ({exc})") from None
+        raw = real_array(values, what, self.dim)
         if raw.ndim > 1 or raw.size != self.dim:
             raise DimensionError(f"{what}: expected {self.dim} values, got shape {raw.shape}")
-        if raw.dtype.kind not in "iuf":  # bools, complex numbers, strings, objects: no silent cast to a number
-            raise DimensionError(f"{what}: expected {self.dim} real numbers, got dtype {raw.dtype}")
-        arr = raw.astype(np.float64).reshape(-1)
+        arr = raw.reshape(-1)
         check_finite(arr, self.layout.names, what)
         return arr

@@ -96,14 +96,29 @@ class Calibrate(Node):
             self.get_logger().error(f"{TELEOP_ACTION_TOPIC}: {exc}; not recorded", throttle_duration_sec=5.0)
             return
         self.recorder.record(TELEOP_ACTION_TOPIC, msg)
-        self.session.add_action(values, stamp_ns(msg.header.stamp) / 1e9)
+        if not self._recording_failed():
+            self.session.add_action(values, stamp_ns(msg.header.stamp) / 1e9)
 
     def _on_state(self, arm: str, position, msg: JointState) -> None:
         if self.recorder is None:
             return
         self.recorder.record(joint_states_topic(arm), msg)
-        self.last_state = time.monotonic()
-        self.session.add_state(arm, position, stamp_ns(msg.header.stamp) / 1e9)
+        if not self._recording_failed():
+            self.last_state = time.monotonic()
+            self.session.add_state(arm, position, stamp_ns(msg.header.stamp) / 1e9)
+
+    def _recording_failed(self) -> bool:
+        """A trajectory whose bag cannot be written (a full disk) is aborted, the node goes on: the operator
+        sees why on the log, the `calibrate: recording` diagnostics and the checklist events."""
+        if not self.recorder.problem:
+            return False
+        traj, problem = self.session.open, self.recorder.problem
+        self.recorder.close()
+        self.recorder = None
+        line = self.session.abort(problem)
+        self._event("abort", trajectory=traj.index, why=problem)
+        self.get_logger().error(line)
+        return True
 
     def _event(self, event: str, **fields) -> None:
         msg = String(data=json.dumps({"event": event, "session": self.session.name, **fields, "wall_time": now_iso()}))
@@ -134,8 +149,12 @@ class Calibrate(Node):
         self._event("stop", trajectory=traj.index, items=list(traj.items), duration_s=self.session.elapsed_s(now), why=why)
         final, summary = self.session.close(now)
         # a second `fan_ros` record: readers take the last one; a crashed bag keeps the first (kind, session, index)
-        self.recorder.writer.add_metadata(BAG_METADATA_NAME, final)
+        self.recorder.add_metadata(BAG_METADATA_NAME, final)
         self.recorder.close()
+        if self.recorder.problem:  # the footer could not be written: the trajectory is not a complete one
+            self.session.recorded.remove(str(traj.path))
+            self.session.aborted.append((str(traj.path), self.recorder.problem))
+            summary = f"{summary}, but {self.recorder.problem}"
         self.recorder = None
         self.get_logger().info(f"closed {summary} ({why})")
         return summary

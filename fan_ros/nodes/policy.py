@@ -74,7 +74,7 @@ class PolicyNode(Node):
             for topic in perceived.topics:
                 self.create_subscription(PoseStamped, topic, lambda m, t=topic: self._on_pose(t, m), qos.STATE)
             self.create_service(Trigger, RESET_EPISODE_SERVICE, self._reset_episode)
-        subscribe_joint_states(self, self.embodiment, self._on_state)
+        subscribe_joint_states(self, self.embodiment, self._on_state, on_invalid=self.observed.refuse)
         self.commands = ArmCommands(self, self.embodiment, self.recorder, speed_percent=a["speed_percent"],
                                     gripper_effort=a["gripper_effort"])
         self.actions = ActionPublisher(self, POLICY_ACTION_TOPIC, self.embodiment.names, self.recorder)
@@ -91,15 +91,17 @@ class PolicyNode(Node):
                                      expected=expected or "", record=self.recorder.record)
         # A steady-clock watchdog ticks (and holds) when the joint states stop, so silence is noticed and held on
         # (rclpy timers on a ROS clock that is not running yet at startup may never fire; nothing depends on them).
-        steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(self.pacer.period, self._watchdog, clock=steady)
-        self.create_timer(1.0, self._diagnose, clock=steady)
+        self.steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.watchdog = self.create_timer(self.pacer.period, self._watchdog, clock=self.steady)
+        self.create_timer(1.0, self._diagnose, clock=self.steady)
         apply_live_changes(self, POLICY_PARAMETERS, {"control_rate_hz": self._set_control_rate,
                                                      "stale_after_s": self._set_stale_after, "replan_every": self._set_replan_every})
         self.get_logger().info(f"policy up: {setup.description}; stats from {a['stats_source']}")
 
     def _set_control_rate(self, hz: float) -> None:
         self.pacer = TickPacer(float(hz))
+        self.destroy_timer(self.watchdog)  # (a timer keeps the period it was made with)
+        self.watchdog = self.create_timer(self.pacer.period, self._watchdog, clock=self.steady)
 
     def _set_stale_after(self, seconds: float) -> None:
         self.observed.stale_after = float(seconds)  # (checked as at startup)
@@ -108,7 +110,10 @@ class PolicyNode(Node):
         self.runtime.replan_every = int(steps)
 
     def _accept(self, stats: NormStats, where: str) -> None:
-        line = self.runtime.accept(stats, where)
+        try:
+            line = self.runtime.accept(stats, where)
+        except Exception as exc:  # noqa: BLE001 - statistics that break the pipeline are refused, never fatal
+            line = self.runtime.refuse(f"{where}: {type(exc).__name__}: {exc}")
         if line and self.runtime.has_stats:
             self.get_logger().info(line)
         elif line:  # (rclpy ties a severity to each logging call site)
@@ -116,19 +121,23 @@ class PolicyNode(Node):
 
     # -- observations and the control loop ------------------------------------------------------------------
     def _on_state(self, arm: str, position, msg: JointState) -> None:
+        """(Checked by name and value before it gets here: ros.endpoints.subscribe_joint_states.)"""
         self.observed.joint_state(arm, position, time.monotonic())
         self.recorder.record(joint_states_topic(arm), msg)
         if arm == self.pacing_arm:
             stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-            self.state_time = stamp if stamp > 0 else self.get_clock().now().nanoseconds / 1e9
-            if self.pacer.due(self.state_time):
+            clock = self.get_clock().now().nanoseconds / 1e9
+            self.state_time = stamp if stamp > 0 else clock
+            if self.pacer.due(self.state_time, clock):  # (stamps cannot drive the rate past the node's clock)
                 self._tick()
 
     def _on_image(self, camera: str, msg: Image) -> None:
         try:
             self.observed.image(camera, msg, time.monotonic())
-        except FanError as exc:
-            self.get_logger().error(str(exc), throttle_duration_sec=1.0)
+        except Exception as exc:  # noqa: BLE001 - a frame that cannot be read is dropped; the camera goes stale
+            if not isinstance(exc, FanError):
+                self.observed.refuse(camera, f"{type(exc).__name__}: {exc}")
+            self.get_logger().error(f"{camera_image_topic(camera)}: {exc}; dropped", throttle_duration_sec=1.0)
 
     def _on_pose(self, topic: str, msg: PoseStamped) -> None:
         self.recorder.record(topic, msg)
@@ -136,8 +145,9 @@ class PolicyNode(Node):
         try:
             self.observed.perceived.update(topic, msg.header.frame_id, (position.x, position.y, position.z),
                                            (o.x, o.y, o.z, o.w), time.monotonic())
-        except FanError as exc:
-            self.get_logger().error(f"refused: {exc}", throttle_duration_sec=1.0)
+        except Exception as exc:  # noqa: BLE001 - a pose that cannot be used is dropped; perception goes stale
+            self.observed.refuse(topic, str(exc))
+            self.get_logger().error(f"{topic}: refused: {exc}", throttle_duration_sec=1.0)
 
     def _reset_episode(self, request, response):
         self.observed.perceived.episode_start = None

@@ -6,16 +6,18 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from diagnostic_msgs.msg import DiagnosticStatus
 from fan_ros_msgs.msg import NormStats as NormStatsMsg
 from fan_ros_msgs.srv import GetNormStats
 from rclpy.node import Node
 
 from ..core.errors import StatsFileError
-from ..core.interfaces import DIAGNOSTICS_TOPIC, NORM_STATS_SERVICE, NORM_STATS_TOPIC
+from ..core.interfaces import NORM_STATS_SERVICE, NORM_STATS_TOPIC
+from ..core.plausibility import stats_problems
 from ..core.stats_file import NormStats
 from ..ros import qos
 from ..ros.conversions import diagnostic_status, norm_stats_msg
+from ..ros.endpoints import Diagnostics
 from ..ros.params import declare
 from ..ros.recorder import node_recorder
 from ..ros.errors import StartupError
@@ -33,13 +35,16 @@ class StatsServer(Node):
             self.stats = NormStats.load(path)
         except StatsFileError as exc:
             raise StartupError(f"stats_server: refusing to serve: {exc}") from exc
+        implausible = stats_problems(self.stats)  # (the policy node checks them against its embodiment too)
+        if implausible.refused:
+            raise StartupError(f"stats_server: refusing to serve {path}: intact but implausible: {implausible.summary()}")
         self.path = str(Path(path).resolve())
         self.msg = norm_stats_msg(self.stats, self.get_clock().now().to_msg(), self.path)
         self.publisher = self.create_publisher(NormStatsMsg, NORM_STATS_TOPIC, qos.LATCHED)
         self.service = self.create_service(GetNormStats, NORM_STATS_SERVICE, self._serve)
-        self.diagnostics = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, qos.DIAGNOSTICS)
         self.recorder = node_recorder(self, record_dir, "stats_server.mcap",
                                       {"kind": "stats_server", "fingerprint": self.stats.fingerprint, "stats_file": self.path})
+        self.diagnostics = Diagnostics(self, self.recorder)
         self.recorder.publish(self.publisher, NORM_STATS_TOPIC, self.msg)
         self.create_timer(1.0, self._diagnose)
         self.get_logger().info(f"serving {self.stats.fingerprint} ({self.stats.protocol}) from {self.path}")
@@ -55,13 +60,9 @@ class StatsServer(Node):
         return response
 
     def _diagnose(self) -> None:
-        array = DiagnosticArray()
-        array.header.stamp = self.get_clock().now().to_msg()
-        array.status = [diagnostic_status(
+        self.diagnostics.publish(diagnostic_status(
             "stats_server", self.stats.fingerprint, DiagnosticStatus.OK,
-            f"serving {self.stats.protocol}", {"fingerprint": self.stats.fingerprint, "stats_file": self.path},
-        )]
-        self.diagnostics.publish(array)
+            f"serving {self.stats.protocol}", {"fingerprint": self.stats.fingerprint, "stats_file": self.path}))
 
     def close(self) -> None:
         self.recorder.close()

@@ -126,7 +126,8 @@ class Teleop(Node):
             return
         self.loop.joint_state(arm, position, self.stamps[arm] / 1e9)
         # a tick once every arm has reported the boundary's state (their order of arrival is not fixed)
-        if len(self.stamps) == len(self.emb.arms) and self.pacer.due(min(self.stamps.values()) / 1e9):
+        clock = self.get_clock().now().nanoseconds / 1e9
+        if len(self.stamps) == len(self.emb.arms) and self.pacer.due(min(self.stamps.values()) / 1e9, clock):
             self.tick_ns = min(self.stamps.values())
             self._tick()
 

@@ -14,7 +14,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from ..core.errors import ConfigurationError, DimensionError
-from ..core.images import rgb_frame
+from ..core.images import frame_problem, rgb_frame
 from ..core.pacing import TickPacer
 
 __all__ = ["RobotObservations", "TickPacer"]
@@ -30,6 +30,9 @@ class RobotObservations:
         self.arm_states: dict[str, tuple[np.ndarray, float]] = {}
         self.camera_seen: dict[str, float] = {}
         self.images: dict[str, Any] = {}
+        #: the latest refused message of each arm or camera and why: a stale input's hold says it
+        self.refused: dict[str, str] = {}
+        self.refused_count = 0
 
     @property
     def stale_after(self) -> float:
@@ -49,11 +52,22 @@ class RobotObservations:
 
     def image(self, camera: str, frame: Any, now: float) -> None:
         """Keep `camera`'s latest frame (anything with sensor_msgs/Image's width, height, step, encoding and data:
-        it is decoded only when the policy asks for it); a frame whose size and bytes disagree is refused."""
-        if frame.width == 0 or frame.height == 0 or len(frame.data) != frame.step * frame.height:
-            raise DimensionError(f"{camera}: malformed image ({frame.width}x{frame.height}, {len(frame.data)} bytes)")
+        it is decoded only when the policy asks for it); a frame that cannot be read as colour (core.images:
+        another encoding, sizes and bytes that disagree) is refused, and the camera's previous frame stays."""
+        problem = frame_problem(frame.height, frame.width, frame.step, frame.encoding, len(frame.data))
+        if problem:
+            self.refuse(camera, f"malformed image ({problem})")
+            raise DimensionError(f"{camera}: malformed image ({problem})")
         self.camera_seen[camera] = now
         self.images[camera] = frame
+
+    def refuse(self, source: str, why: str) -> None:
+        """A message of `source` (an arm or camera) was dropped: if its input goes stale, the hold says why."""
+        self.refused[source] = why
+        self.refused_count += 1
+
+    def _why(self, source: str) -> str:
+        return f"; its last message was refused: {self.refused[source]}" if source in self.refused else ""
 
     def frames(self) -> dict[str, np.ndarray]:
         """Every camera's latest frame as (height, width, 3) uint8 RGB."""
@@ -71,15 +85,15 @@ class RobotObservations:
         never heard from; the reason then starts "no joint"."""
         silent = self.silent_arm(now)
         if silent is not None and silent not in self.arm_states:
-            return None, f"no joint states from {silent} yet"
+            return None, f"no joint states from {silent} yet{self._why(silent)}"
         measured = np.concatenate([self.arm_states[a][0] for a in self.arms])
         if silent is not None:
-            return measured, f"{silent} joint states stale ({now - self.arm_states[silent][1]:.2f} s)"
+            return measured, f"{silent} joint states stale ({now - self.arm_states[silent][1]:.2f} s{self._why(silent)})"
         for camera in self.cameras:
             if camera not in self.camera_seen:
-                return measured, f"no images from {camera} yet"
+                return measured, f"no images from {camera} yet{self._why(camera)}"
             if now - self.camera_seen[camera] > self.stale_after:
-                return measured, f"{camera} images stale ({now - self.camera_seen[camera]:.2f} s)"
+                return measured, f"{camera} images stale ({now - self.camera_seen[camera]:.2f} s{self._why(camera)})"
         if self.perceived is not None and (problem := self.perceived.problem(now)):
             return measured, problem
         return measured, ""

@@ -32,6 +32,11 @@ OK, WARN, ERROR = 0, 1, 2
 SATURATION_WARNING = 0.05
 
 
+def hold_kind(reason: str) -> str:
+    """A hold reason without its details in parentheses (ages, counts, the exception): what diagnostics count."""
+    return reason.split(" (")[0]
+
+
 @dataclass(frozen=True)
 class Decision:
     """What one tick decided: joint `targets` to command (None: nothing safe to command, the driver holds),
@@ -41,7 +46,7 @@ class Decision:
     hold: str = ""
     command: Command | None = None
     normalized: np.ndarray | None = None
-    #: the hold reason differs from the previous tick's (worth a log line)
+    #: the kind of hold differs from the previous tick's (worth a log line)
     new_hold: bool = False
     #: the first acting tick, or the first after a hold (worth a log line too)
     started_acting: bool = False
@@ -76,6 +81,7 @@ class PolicyRuntime:
         self.holds: dict[str, int] = {}
         self.hold_reason = ""
         self.nonfinite = 0
+        self.failures = 0  # ticks that raised (a malformed frame, a runner's bug): each one held
         self.ticks_total = 0
         self.chunk: np.ndarray | None = None
         self.chunk_step = 0
@@ -135,6 +141,10 @@ class PolicyRuntime:
         started = time.perf_counter()
         try:
             return self._decide(measured, stale, images, context)
+        except Exception as exc:  # noqa: BLE001 - no input may end the control loop: any failure is a hold
+            self.failures += 1
+            return self._hold(measured if not stale.startswith("no joint") else None,
+                              f"tick failed ({type(exc).__name__}: {exc})")
         finally:
             self.tick_ms.append((time.perf_counter() - started) * 1e3)
             if len(self.tick_ms) > 600:
@@ -171,9 +181,11 @@ class PolicyRuntime:
                         started_acting=started)
 
     def _hold(self, measured: np.ndarray | None, reason: str) -> Decision:
-        kind = reason.split(" (")[0]
+        kind = hold_kind(reason)
         self.holds[kind] = self.holds.get(kind, 0) + 1
-        new = reason != self.hold_reason
+        # worth a log line only when the kind of hold changes: a reason carries ages and counts that change
+        # every tick (a held node logged ~11 lines a second); the repeats are counted in `holds`
+        new = kind != hold_kind(self.hold_reason)
         self.hold_reason = reason
         self.chunk = None
         # without any measurement there is nothing safe to command; the driver holds

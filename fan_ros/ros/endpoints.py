@@ -17,7 +17,7 @@ from ..core.embodiment import Embodiment
 from ..core.errors import FanError
 from ..core.interfaces import DIAGNOSTICS_TOPIC, joint_command_topic, joint_states_topic
 from . import qos
-from .conversions import hybrid_action_msg, joint_positions, joint_state
+from .conversions import diagnostic_status, hybrid_action_msg, joint_positions, joint_state
 from .recorder import NotRecording
 
 __all__ = ["ActionPublisher", "ArmCommands", "Diagnostics", "subscribe_joint_states"]
@@ -36,6 +36,9 @@ class Diagnostics:
         array = DiagnosticArray()
         array.header.stamp = stamp if stamp is not None else self.node.get_clock().now().to_msg()
         array.status = list(statuses)
+        if self.recorder.problem:  # the node's own recording stopped (a full disk): said beside its statuses
+            array.status.append(diagnostic_status(f"{self.node.get_name()}: recording", str(self.recorder.path),
+                                                  DiagnosticStatus.ERROR, self.recorder.problem, {}))
         self.recorder.publish(self.publisher, DIAGNOSTICS_TOPIC, array, log_time_ns)
 
 
@@ -81,16 +84,20 @@ class ActionPublisher:
 
 
 def subscribe_joint_states(node: Node, embodiment: Embodiment, on_position: Callable[[str, np.ndarray, JointState], None],
-                           *, log_every_s: float = 1.0, profile=qos.STATE) -> None:
+                           *, log_every_s: float = 1.0, profile=qos.STATE,
+                           on_invalid: Callable[[str, str], None] | None = None) -> None:
     """Subscribe `<arm>/joint_states_single` for each arm; `on_position(arm, positions, msg)` gets each valid one
-    (the arm's joints by name). An invalid message (a missing joint, a length mismatch, a non-finite value) is
-    logged, naming the topic and the cause, at most every `log_every_s`, and dropped."""
+    (the arm's joints by name). An invalid message (a missing or twice-named joint, a length mismatch, a
+    non-finite value) is logged, naming the topic and the cause, at most every `log_every_s`, handed to
+    `on_invalid(arm, why)` and dropped."""
     def received(arm: str, msg: JointState) -> None:
         topic = joint_states_topic(arm)
         try:
             position = joint_positions(msg, embodiment.arm_joint_names, topic)
         except FanError as exc:
             node.get_logger().error(f"{exc}; dropped", throttle_duration_sec=log_every_s)
+            if on_invalid is not None:
+                on_invalid(arm, str(exc))
             return
         on_position(arm, position, msg)
 

@@ -18,7 +18,7 @@ import numpy as np
 
 from ..bagio.errors import BagError
 from ..bagio.reader import bag_info, decode, read_messages
-from ..core.images import rgb_frame
+from ..core.images import frame_problem, rgb_frame
 from ..core.interfaces import DIAGNOSTICS_TOPIC, SCORE_TOPIC, camera_image_topic
 from .plot import find_topic, first_topic
 
@@ -41,9 +41,9 @@ def camera_frames(bags: Sequence[Path], camera: str) -> tuple[list[np.ndarray], 
         frames, times = [], []
         for raw in read_messages(bag, [topic]):
             msg = decode(raw)
-            if msg.encoding not in ("rgb8", "bgr8") or msg.step < msg.width * 3 or len(msg.data) != msg.step * msg.height:
-                raise BagError(f"{bag}: {topic}: frame at t={raw.log_time_ns} ns is {msg.encoding} {msg.width}x"
-                               f"{msg.height} with {len(msg.data)} bytes; only rgb8/bgr8 frames are supported")
+            problem = frame_problem(msg.height, msg.width, msg.step, msg.encoding, len(msg.data))
+            if problem:
+                raise BagError(f"{bag}: {topic}: frame at t={raw.log_time_ns} ns cannot be shown: {problem}")
             frames.append(rgb_frame(msg.data, msg.height, msg.width, msg.step, msg.encoding))
             times.append(raw.log_time_ns)
         return frames, np.asarray(times, dtype=np.int64)

@@ -124,7 +124,7 @@ def test_reports_name_missing_items_and_coverage(tmp_path, checklist, embodiment
 def test_the_recording_report_says_idle_recording_or_silent(tmp_path, checklist, embodiment):
     s = session(tmp_path, checklist, embodiment)
     ok, message, values = s.recording_report(now_ns=10**9, state_age_s=5.0)
-    assert ok and message.startswith("idle; 0 trajectories recorded") and values == {"trajectories": "0"}
+    assert ok and message.startswith("idle; 0 trajectories recorded") and values == {"trajectories": "0", "aborted": "0"}
     s.opened(s.next_trajectory(now_ns=10**9))
     s.add_action(np.zeros(embodiment.dim))
     ok, message, values = s.recording_report(now_ns=3 * 10**9, state_age_s=0.2)
@@ -132,6 +132,21 @@ def test_the_recording_report_says_idle_recording_or_silent(tmp_path, checklist,
     assert values["elapsed_s"] == "2.0" and values["actions"] == "1" and values["path"].endswith("trajectory_00.mcap")
     ok, message, _ = s.recording_report(now_ns=3 * 10**9, state_age_s=1.5)  # the joint states stopped
     assert not ok and message == "recording trajectory 0 (no joint states for over 1 s)"
+
+
+def test_an_aborted_trajectory_is_not_recorded_and_the_report_says_why(tmp_path, checklist, embodiment):
+    s = session(tmp_path, checklist, embodiment)
+    s.opened(s.next_trajectory(now_ns=10**9))
+    s.add_action(np.zeros(embodiment.dim))
+    line = s.abort("recording to x.mcap stopped: No space left on device")
+    assert s.open is None and s.recorded == [] and s.next_index == 1
+    assert line.startswith("trajectory 0 aborted after 1 actions: recording to x.mcap stopped: No space left on device")
+    assert "fan_ros bag recover" in line and str(s.folder) in line
+    ok, message, values = s.recording_report(now_ns=2 * 10**9, state_age_s=0.0)
+    assert not ok and message == "idle; the last aborted trajectory: recording to x.mcap stopped: No space left on device"
+    assert values["aborted"] == "1" and values["aborted_path"].endswith("trajectory_00.mcap")
+    with pytest.raises(Exception, match="no trajectory is open"):
+        s.abort("again")
 
 
 @pytest.mark.parametrize("name", ["../qc", "a/b", "", " ", "qc json", ".json"])

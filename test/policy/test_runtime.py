@@ -1,5 +1,5 @@
 """PolicyRuntime (fan_ros.policy.runtime) without a process: statistics acceptance and refusal, holds and their
-reasons, chunk scheduling, the safety pipeline, diagnostics; RobotObservations' staleness and TickPacer's grid."""
+reasons, chunk scheduling, the safety pipeline, diagnostics; RobotObservations' staleness (TickPacer: test/core/test_pacing.py)."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ from fan_ros.core.deploy import ActionPipeline
 from fan_ros.core.errors import ConfigurationError, DimensionError
 from fan_ros.core.stats_file import NormStats
 from fan_ros.policy.errors import PolicyError
-from fan_ros.policy.observations import RobotObservations, TickPacer
+from fan_ros.policy.observations import RobotObservations
 from fan_ros.policy.remote import LocalPolicy
 from fan_ros.policy.runtime import ERROR, OK, WARN, PolicyRuntime
 
@@ -193,15 +193,21 @@ def test_observations_say_which_arm_or_camera_is_stale(emb):
     assert seen.measured(10.2)[1] == ""
     # decoded on request: the row padding dropped, bgr8 reordered to RGB
     assert seen.frames()["cam_head"].tolist() == [[[3, 2, 1], [6, 5, 4]]]
-    for bad in (SimpleNamespace(width=2, height=1, step=8, encoding="rgb8", data=bytes(7)),
-                SimpleNamespace(width=0, height=1, step=8, encoding="rgb8", data=bytes(8))):
-        with pytest.raises(DimensionError, match=r"cam_head: malformed image \((2|0)x1, (7|8) bytes\)"):
+    for bad, why in ((SimpleNamespace(width=2, height=1, step=8, encoding="rgb8", data=bytes(7)), "7 bytes for 1 rows of 8"),
+                     (SimpleNamespace(width=0, height=1, step=8, encoding="rgb8", data=bytes(8)), r"no pixels \(0x1\)"),
+                     (SimpleNamespace(width=32, height=32, step=32, encoding="mono8", data=bytes(1024)),
+                      "encoding 'mono8' is not one of rgb8, bgr8"),
+                     (SimpleNamespace(width=4, height=2, step=8, encoding="rgb8", data=bytes(16)),
+                      "row step 8 is shorter than 4 pixels x 3 bytes")):
+        with pytest.raises(DimensionError, match=rf"^cam_head: malformed image \({why}\)$"):
             seen.image("cam_head", bad, 10.15)
     assert seen.camera_seen["cam_head"] == 10.1  # a refused frame is not a fresh one
     assert seen.measured(10.35)[1] == "left joint states stale (0.35 s)" and seen.silent_arm(10.35) == "left"
     seen.joint_state("left", np.zeros(7), 10.35)
     seen.joint_state("right", np.zeros(7), 10.35)
-    assert seen.measured(10.4)[1] == "cam_head images stale (0.30 s)"
+    # the hold of a stale input says why its last message was dropped
+    assert seen.measured(10.4)[1] == ("cam_head images stale (0.30 s; its last message was refused: malformed image "
+                                      "(row step 8 is shorter than 4 pixels x 3 bytes))")
     with pytest.raises(ConfigurationError):
         RobotObservations(["left"], [], 0.0)
     with pytest.raises(ConfigurationError):
@@ -216,13 +222,3 @@ def test_a_changed_staleness_limit_applies_to_perception_too():
     seen = RobotObservations(["left", "right"], [], 0.2, perceived)
     seen.stale_after = 0.5  # what the node's live stale_after_s parameter sets
     assert perceived.stale_after_s == 0.5
-
-
-def test_ticks_stay_on_the_rate_grid_and_restart_after_a_clock_reset():
-    pacer = TickPacer(10.0)
-    stamps = np.round(np.arange(0.0, 1.0, 0.025), 6)  # 40 Hz measurements
-    ticks = [t for t in stamps if pacer.due(float(t))]
-    assert ticks == pytest.approx([0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9])
-    assert pacer.due(0.2) and not pacer.due(0.25)  # time jumped back more than two periods: a new schedule
-    with pytest.raises(ConfigurationError):
-        TickPacer(0.0)
