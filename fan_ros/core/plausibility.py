@@ -44,7 +44,8 @@ def _dims(names: tuple[str, ...], mask: np.ndarray) -> list[str]:
     return [names[i] for i in np.flatnonzero(mask)]
 
 
-def _key_problems(key: str, s: KeyStats, expansion: float, out: Plausibility) -> None:
+def _key_problems(key: str, s: KeyStats, expansion: float, out: Plausibility) -> bool:
+    """Adds what contradicts itself in one key's numbers to `out`; False when they are past all judging."""
     tol = 1e-9 * np.maximum(1.0, np.maximum(np.abs(s.min), np.abs(s.max)))
     if s.count <= 0:
         out.refused.append(f"{key}: count {s.count}: no samples behind these numbers")
@@ -53,7 +54,7 @@ def _key_problems(key: str, s: KeyStats, expansion: float, out: Plausibility) ->
         absurd |= np.abs(getattr(s, name)) > ABSURD
     if absurd.any():
         out.refused.append(f"{key}: values beyond +/-{ABSURD:g} for {_dims(s.names, absurd)} (no joint moves so far)")
-        return  # (the checks below would only repeat it)
+        return False  # (the checks below would only repeat it, or overflow)
     outside = (s.mean < s.min - tol) | (s.mean > s.max + tol)
     if outside.any():
         out.refused.append(f"{key}: mean outside [min, max] for {_dims(s.names, outside)}")
@@ -62,6 +63,7 @@ def _key_problems(key: str, s: KeyStats, expansion: float, out: Plausibility) ->
     if outside.any():
         what = "quantiles" if expansion == 1.0 else f"quantiles before the {expansion:g}x expansion"
         out.refused.append(f"{key}: {what} outside [min, max] for {_dims(s.names, outside)}")
+    return True
 
 
 def _embodiment_problems(key: str, s: KeyStats, embodiment: Embodiment, out: Plausibility) -> None:
@@ -95,7 +97,6 @@ def stats_problems(stats: Any, embodiment: Embodiment | None = None) -> Plausibi
         expansion = 1.0
     for key in ("action", "state"):
         s = stats.key(key)
-        _key_problems(key, s, expansion, out)
-        if embodiment is not None:
+        if _key_problems(key, s, expansion, out) and embodiment is not None:
             _embodiment_problems(key, s, embodiment, out)
     return out

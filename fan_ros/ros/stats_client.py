@@ -10,7 +10,6 @@ from fan_ros_msgs.srv import GetNormStats
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
-from ..core.errors import FanError
 from ..core.interfaces import NORM_STATS_SERVICE, NORM_STATS_TOPIC
 from ..core.stats_file import NormStats
 from . import qos
@@ -39,7 +38,7 @@ class StatsClient:
             self.record(NORM_STATS_TOPIC, msg)
         try:
             self.accept(norm_stats_from_msg(msg), NORM_STATS_TOPIC)
-        except FanError as exc:  # malformed, tampered, or not for this embodiment/server: refuse and hold, never die
+        except Exception as exc:  # noqa: BLE001 - malformed, tampered, not for this robot: refuse and hold, never die
             self.refuse(str(exc))
 
     def _ask(self) -> None:
@@ -58,5 +57,5 @@ class StatsClient:
             return
         try:
             self.accept(norm_stats_from_msg(response.stats, NORM_STATS_SERVICE), "the stats server")
-        except FanError as exc:
+        except Exception as exc:  # noqa: BLE001 - as for the topic
             self.refuse(str(exc))

@@ -112,6 +112,60 @@ def test_a_non_finite_output_holds_and_the_next_tick_asks_the_policy_again(emb, 
     assert resumed.acting and resumed.started_acting and len(backend.observations) == 2
 
 
+class FailingBackend(ChunkBackend):
+    """Raises `error` on its first `failures` requests (a bug, a frame the model cannot take), then answers."""
+
+    def __init__(self, chunks, error, failures=1):
+        super().__init__(chunks)
+        self.error, self.failures = error, failures
+
+    def infer(self, observation):
+        if self.failures:
+            self.failures -= 1
+            raise self.error
+        return super().infer(observation)
+
+
+@pytest.mark.parametrize("error", [ValueError("cannot reshape array of size 1024 into shape (32,96)"),
+                                   KeyError("cam_head"), IndexError("index 3 is out of bounds"),
+                                   TypeError("unsupported operand"), RuntimeError("mat1 and mat2 shapes cannot be multiplied"),
+                                   ZeroDivisionError("division by zero")])
+def test_any_exception_in_a_tick_is_a_hold_with_its_reason_and_the_next_tick_acts(emb, stats, error):
+    """issue 27: a ValueError out of a tick (a ragged server reply, a mono8 frame) ended the node."""
+    rt = PolicyRuntime(LocalPolicy(FailingBackend([np.zeros((4, emb.dim))], error)), emb, expected=None, single_arm=False)
+    rt.accept(stats, "test")
+    measured = home(emb)
+    held = rt.tick(measured)
+    assert held.hold == f"tick failed ({type(error).__name__}: {error})" and held.new_hold and rt.failures == 1
+    np.testing.assert_array_equal(held.targets, emb.within_limits(measured))  # holds where it is
+    assert rt.report()[0] == ERROR and rt.report()[2]["hold:tick failed"] == 1
+    assert rt.tick(measured).acting
+
+
+def test_a_frame_that_cannot_be_decoded_holds_and_never_raises(emb, stats):
+    rt, _ = runtime(emb, [np.zeros((4, emb.dim))], cameras=["cam_head"])
+    rt.accept(stats, "test")
+
+    def frames():
+        raise ValueError("cannot reshape array of size 1024 into shape (32,32,3)")
+
+    held = rt.tick(home(emb), images=frames)
+    assert held.hold.startswith("tick failed (ValueError: cannot reshape") and held.targets is not None
+
+
+def test_a_hold_is_new_only_when_its_kind_changes_not_its_age(emb, stats):
+    """A held node logged ~11 lines a second: the reason carries an age that changes every tick."""
+    rt, _ = runtime(emb, [np.zeros((4, emb.dim))])
+    rt.accept(stats, "test")
+    measured = home(emb)
+    first = rt.tick(measured, "left joint states stale (0.21 s)")
+    again = rt.tick(measured, "left joint states stale (0.25 s)")
+    other = rt.tick(measured, "cam_head images stale (0.30 s)")
+    assert first.new_hold and not again.new_hold and other.new_hold
+    assert again.hold == "left joint states stale (0.25 s)"  # the reason itself stays exact
+    assert rt.holds == {"left joint states stale": 2, "cam_head images stale": 1}
+
+
 def test_stale_or_missing_observations_hold_and_nothing_is_commanded_without_a_measurement(emb, stats):
     rt, backend = runtime(emb, [np.zeros((4, emb.dim))])
     rt.accept(stats, "test")
