@@ -37,6 +37,7 @@ from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.records import Channel, ChunkIndex, Schema
 
+from .budget import check_chunk_bounds, decompress_chunk
 from .errors import BagError, DamagedChunkError
 from .reader import check_complete
 
@@ -106,6 +107,9 @@ def chunk_plan(path: str | Path, topics: Sequence[str], *, ordered: bool) -> Chu
         if channel.message_encoding != "cdr" or channel.schema_id not in summary.schemas:
             return None
     chunks = []
+    file_size = path.stat().st_size
+    for index in summary.chunk_indexes:  # within the file and the budget before anything is read
+        check_chunk_bounds(path, index.chunk_start_offset, index.chunk_length, index.uncompressed_size, file_size)
     for index in summary.chunk_indexes:  # the mcap library's choice of chunks for these topics
         if not index.message_index_offsets or any(cid in channels for cid in index.message_index_offsets):
             chunks.append(index)
@@ -175,30 +179,6 @@ def walk_records(buf: np.ndarray, raw: bytes) -> tuple[np.ndarray, np.ndarray]:
     return np.concatenate(parts_off), np.concatenate(parts_len)
 
 
-_local = threading.local()
-
-
-def _decompress(path: Path, compression: str, data: bytes, size: int) -> bytes:
-    try:
-        if compression == "zstd":
-            # one decompressor per thread (they are not thread-safe); unlike zstandard.decompress(), which makes
-            # one per call, a kept one lets the loader thread decompress while the caller decodes
-            if not hasattr(_local, "zstd"):
-                import zstandard
-
-                _local.zstd = zstandard.ZstdDecompressor()
-            return _local.zstd.decompress(data, max_output_size=size)
-        if compression == "lz4":
-            import lz4.frame
-
-            return lz4.frame.decompress(data)
-        if compression == "":
-            return data
-    except Exception as exc:  # zstandard.ZstdError, lz4's RuntimeError: a corrupted chunk
-        raise _damaged(path, f"cannot decompress a {compression} chunk: {exc}") from exc
-    raise BagError(f"{path}: chunk compression {compression!r} is not supported (zstd, lz4 or none)")
-
-
 def _load(f, path: Path, index: ChunkIndex) -> bytes:
     """A chunk's decompressed records, CRC checked (file reading, decompression and the CRC release the GIL)."""
     f.seek(index.chunk_start_offset)
@@ -220,7 +200,7 @@ def _load(f, path: Path, index: ChunkIndex) -> bytes:
     p += 8
     if p + data_length > len(record):
         raise _damaged(path, f"{at}: records of {data_length} bytes run past the chunk")
-    raw = _decompress(path, compression, memoryview(record)[p : p + data_length], size)
+    raw = decompress_chunk(path, compression, memoryview(record)[p : p + data_length], size, at)
     if crc != 0:
         found = zlib.crc32(raw)
         if found != crc:

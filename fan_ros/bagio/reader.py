@@ -7,20 +7,23 @@ with the rosbags typestore of `typestore.py`, learning unknown types from the sc
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import struct
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Iterator, NamedTuple, Sequence
 
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
-from mcap.records import Channel, Message, Metadata, Schema
-from mcap.stream_reader import CRCValidationError, StreamReader
+from mcap.records import Channel, Chunk, Message, Metadata, Schema
+from mcap.stream_reader import CRCValidationError, StreamReader, breakup_chunk
 from mcap.writer import CompressionType, Writer
 from zstandard import ZstdError
 
+from .budget import check_chunk_indexes, decompress_chunk
 from .errors import BagError, MessageTypeError, TruncatedBagError
 from .typestore import deserialize_cdr, fan_typestore, register_schema
 from .writer import METADATA_NAME
@@ -138,6 +141,7 @@ def _mcap_messages(path: Path, topics: Sequence[str] | None, ordered: bool) -> I
         try:
             # chunk CRCs checked: flipped bits in a chunk (bit rot, a bad copy) are an error, not numbers
             reader = make_reader(f, validate_crcs=True)
+            check_chunk_indexes(path, f, reader.get_summary())  # (the library inflates a chunk to what it claims)
             for schema, channel, message in reader.iter_messages(topics=topics, log_time_order=ordered):
                 if channel.id not in checked:
                     if channel.message_encoding != "cdr":
@@ -298,8 +302,21 @@ def recover(source: str | os.PathLike[str], output: str | os.PathLike[str]) -> R
     with open(source, "rb") as f, out:
         writer = Writer(out, compression=CompressionType.ZSTD)
         writer.start(profile="ros2", library="fan_ros bag recover")
+        def records():
+            """The file's records in order, each chunk's decompressed within the budget (bagio.budget) and
+            CRC-checked here rather than by the mcap library, which would inflate it to whatever it claims."""
+            for record in StreamReader(f, validate_crcs=True, emit_chunks=True).records:
+                if not isinstance(record, Chunk):
+                    yield record
+                    continue
+                data = decompress_chunk(source, record.compression, record.data, record.uncompressed_size)
+                if record.uncompressed_crc != 0 and zlib.crc32(data) != record.uncompressed_crc:
+                    raise McapError(f"a chunk's CRC {zlib.crc32(data):#010x} is not the {record.uncompressed_crc:#010x} it states")
+                # the library splits the records of the chunk, decompressed already
+                yield from breakup_chunk(dataclasses.replace(record, compression="", data=data))
+
         try:
-            for record in StreamReader(f, validate_crcs=True).records:
+            for record in records():
                 if isinstance(record, Schema):
                     if record.id not in schemas:
                         schemas[record.id] = writer.register_schema(record.name, record.encoding, record.data)

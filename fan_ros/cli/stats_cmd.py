@@ -188,8 +188,8 @@ def cmd_compute(args: argparse.Namespace) -> int:
             )
     stats.save(output)
     print(_table(stats))
-    for line in implausible.flagged:
-        print(f"  note: {line}")
+    for line in stats_problems(stats, embodiment).flagged:  # (what recorded data makes is never refused)
+        print(f"\nnote: {line}")
     for key in ("action", "state"):
         degenerate = stats.normalizer(key, warn=False).degenerate_names
         if degenerate:

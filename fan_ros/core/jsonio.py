@@ -86,14 +86,23 @@ def read_json(path: str | os.PathLike[str], error: type[FanError] = FanError, *,
 
 def write_text_atomic(path: str | os.PathLike[str], text: str) -> Path:
     """Replace `path` with `text` so a crash leaves either the old file or the new one, never half of it:
-    write a temporary file beside it, fsync, rename."""
+    write a temporary file beside it, fsync, rename. The temporary file is new (O_EXCL, never through a link
+    planted at its name: a symlink there had its target overwritten) and removed when anything fails (a full
+    disk left `.partial` files behind)."""
     path = Path(path)
     partial = path.with_name(path.name + ".partial")
-    with open(partial, "w", encoding="utf-8") as f:
-        f.write(text)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(partial, path)
+    if partial.is_symlink() or partial.is_file():  # an earlier crash's leftover (or a planted link): not followed
+        partial.unlink()
+    fd = os.open(partial, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0), 0o644)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(partial, path)
+    except BaseException:
+        partial.unlink(missing_ok=True)
+        raise
     return path
 
 

@@ -24,9 +24,10 @@ __all__ = ["Plausibility", "stats_problems", "ABSURD", "WIDTH_FLAGGED", "WIDTH_R
 #: No joint position, delta or gripper opening is near this (radians, metres); a number past it is a forgery.
 ABSURD = 1e4
 #: A unit interval this many times a joint's range (FAN-exp's 2.5 x a calibration is the widest any protocol
-#: makes) compresses every motion into a sliver: flagged, and refused past WIDTH_REFUSED.
+#: makes) compresses every motion into a sliver: flagged (data in other units, degrees for radians at 57x,
+#: are flagged too), and refused past WIDTH_REFUSED, where no units explain it.
 WIDTH_FLAGGED = 3.0
-WIDTH_REFUSED = 10.0
+WIDTH_REFUSED = 100.0
 
 
 @dataclass

@@ -46,6 +46,9 @@ class Reply:
     round_trip_s: float = 0.0
 
 
+#: How long connecting (the handshake, then the server's metadata) may take before the server counts as away.
+CONNECT_TIMEOUT_S = 5.0
+
 #: The largest frame a policy server may send (metadata or an action chunk: kilobytes); anything larger drops the
 #: connection instead of being read into memory.
 MAX_REPLY_BYTES = 16 * 2**20
@@ -64,8 +67,13 @@ def _checked_client_class():
             def _wait_for_server(self):
                 headers = {"Authorization": f"Api-Key {self._api_key}"} if self._api_key else None
                 conn = websockets.sync.client.connect(self._uri, compression=None, max_size=MAX_REPLY_BYTES,
-                                                      additional_headers=headers)
-                return conn, unpack_frame(conn.recv(), "the server's metadata", "msgpack-numpy metadata")
+                                                      additional_headers=headers, open_timeout=CONNECT_TIMEOUT_S)
+                try:  # a server that accepts and never sends its metadata is away, not waited on for ever
+                    first = conn.recv(timeout=CONNECT_TIMEOUT_S)
+                except TimeoutError:
+                    conn.close()
+                    raise PolicyError(f"no metadata within {CONNECT_TIMEOUT_S:g} s of connecting") from None
+                return conn, unpack_frame(first, "the server's metadata", "msgpack-numpy metadata")
 
             def infer(self, obs):
                 self._ws.send(self._packer.pack(obs))

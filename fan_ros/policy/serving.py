@@ -24,6 +24,7 @@ core.wire.OpenpiCodec. Inference runs in a worker thread, one request at a time,
 from __future__ import annotations
 
 import asyncio
+import hmac
 import http
 import threading
 import time
@@ -149,22 +150,41 @@ def is_loopback(address: Any) -> bool:
         return False
 
 
+#: Open policy connections one server takes (a robot holds one; a few more for tools): each may hold a frame of
+#: up to max_request_bytes in memory, so the cap bounds the server's memory (300 idle clients each holding an
+#: unfinished 4.6 MB frame added 1.38 GB).
+MAX_CONNECTIONS = 8
+
+
 async def _serve(policy: ServedPolicy, host: str, port: int, ready: Callable[[int], None], stop: asyncio.Event,
-                 api_key: str | None = None, timeout_s: float = 10.0) -> None:
+                 api_key: str | None = None, timeout_s: float = 10.0, max_connections: int = MAX_CONNECTIONS) -> None:
     import websockets
     import websockets.asyncio.server as ws_server
     from openpi_client import msgpack_numpy
 
+    open_connections = [0]
+
     def health(connection: Any, request: Any) -> Any:
         if request.path == "/healthz":
             return connection.respond(http.HTTPStatus.OK, "OK\n")
+        if open_connections[0] >= max_connections:
+            return connection.respond(http.HTTPStatus.SERVICE_UNAVAILABLE,
+                                      f"this server takes {max_connections} connections at a time; all are open\n")
         # a shared key (openpi-client's api_key: "Authorization: Api-Key KEY") is required from other machines
         if api_key and not is_loopback(connection.remote_address):
-            if request.headers.get("Authorization", "") != f"Api-Key {api_key}":
+            given = request.headers.get("Authorization", "").encode("utf-8", "surrogateescape")
+            if not hmac.compare_digest(given, f"Api-Key {api_key}".encode()):  # (no timing to learn it from)
                 return connection.respond(http.HTTPStatus.UNAUTHORIZED, "missing or wrong Api-Key\n")
         return None
 
     async def handler(websocket: Any) -> None:
+        open_connections[0] += 1
+        try:
+            await answer(websocket)
+        finally:
+            open_connections[0] -= 1
+
+    async def answer(websocket: Any) -> None:
         packer = msgpack_numpy.Packer()
         await websocket.send(packer.pack(policy.metadata))
         while True:
@@ -190,8 +210,10 @@ async def _serve(policy: ServedPolicy, host: str, port: int, ready: Callable[[in
                     pass
                 return
 
+    # max_queue: frames read ahead per connection (16 by default, each up to max_size): one is all a client
+    # that waits for each reply needs
     async with ws_server.serve(handler, host, port, compression=None, max_size=max_request_bytes(policy),
-                               process_request=health) as server:
+                               max_queue=2, process_request=health) as server:
         bound = next(iter(server.sockets)).getsockname()[1]
         ready(bound)
         await stop.wait()

@@ -76,8 +76,8 @@ def test_widths_are_judged_against_the_joint_range(sample, emb):
     problems = stats_problems(wide, emb)  # 4x the range: flagged, not refused
     assert problems.refused == [] and any(f"over {WIDTH_FLAGGED:g}x the joint range" in f for f in problems.flagged)
     assert any("beyond the joint limits" in f for f in problems.flagged)
-    wider = edited(sample, "state", q01=lambda v: v * 0 - 6 * span, q99=lambda v: v * 0 + 6 * span,
-                   min=lambda v: v * 0 - 6 * span, max=lambda v: v * 0 + 6 * span, mean=lambda v: v * 0)
+    wider = edited(sample, "state", q01=lambda v: v * 0 - 60 * span, q99=lambda v: v * 0 + 60 * span,
+                   min=lambda v: v * 0 - 60 * span, max=lambda v: v * 0 + 60 * span, mean=lambda v: v * 0)
     assert any(f"over {WIDTH_REFUSED:g}x" in r for r in stats_problems(wider, emb).refused)
     assert stats_problems(wider).refused == []  # without an embodiment there is no range to judge by
 
@@ -97,7 +97,7 @@ def test_no_target_is_ever_non_finite(sample, emb):
     """q01/q99 = -/+1.7e308 gave NaN joint targets; plausible statistics and any output give finite targets or a
     NonFiniteError (the runtime holds on it)."""
     measured = np.clip(np.zeros(emb.dim), emb.lower_limits, emb.upper_limits)
-    big = 4.9 * (emb.upper_limits - emb.lower_limits)  # the widest intervals acted under (9.8x the range)
+    big = 49.0 * (emb.upper_limits - emb.lower_limits)  # the widest intervals acted under (98x the range)
     widest = edited(sample, "action", q01=lambda v: -big, q99=lambda v: big, min=lambda v: -big, max=lambda v: big,
                     mean=lambda v: v * 0)
     assert stats_problems(widest, emb).refused == [] and stats_problems(widest, emb).flagged
