@@ -128,6 +128,11 @@ def check_chunk_indexes(path: Path, f: IO[bytes], summary: Any) -> None:
             raise _damaged(path, f"{at}: a compression name of {name_length} bytes")
         rest = f.read(name_length + 8 + _FRAME_HEAD_BYTES)
         compression = rest[:name_length].decode(errors="replace")
+        (data_length,) = struct.unpack_from("<Q", rest.ljust(name_length + 8, b"\0"), name_length)
+        if data_length > index.chunk_length:
+            raise _damaged(path, f"{at}: records of {data_length} bytes run past the chunk")
+        if compression == "" and data_length != size:
+            raise _damaged(path, f"{at} declares {size} decompressed bytes, holds {data_length}")
         frame = rest[name_length + 8:]
         stated = _frame_content_size(compression, frame)
         if stated is not None and stated != size:

@@ -141,7 +141,13 @@ def _mcap_messages(path: Path, topics: Sequence[str] | None, ordered: bool) -> I
         try:
             # chunk CRCs checked: flipped bits in a chunk (bit rot, a bad copy) are an error, not numbers
             reader = make_reader(f, validate_crcs=True)
-            check_chunk_indexes(path, f, reader.get_summary())  # (the library inflates a chunk to what it claims)
+            summary = reader.get_summary()
+            unindexed = summary is None or (not summary.chunk_indexes and summary.statistics is not None
+                                            and summary.statistics.chunk_count > 0)
+            if unindexed:  # the library would stream and inflate every chunk to whatever it claims, unvetted
+                raise BagError(f"{path}: MCAP file has no chunk index (no summary section), so its chunks cannot be "
+                               f"vetted before reading; rewrite it with: fan_ros bag recover {path} -o OUT.mcap")
+            check_chunk_indexes(path, f, summary)  # (the library inflates a chunk to what it claims)
             for schema, channel, message in reader.iter_messages(topics=topics, log_time_order=ordered):
                 if channel.id not in checked:
                     if channel.message_encoding != "cdr":
