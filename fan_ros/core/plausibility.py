@@ -4,7 +4,7 @@ numbers contradict each other or the embodiment is refused wherever it would be 
 deploy pipeline, the stats server); one that is merely unusual is flagged.
 
 Refused: no samples behind the numbers (count 0), a mean outside [min, max], quantiles outside [min, max]
-(for FAN-exp, whose provenance names its expansion, the quantiles before expansion), numbers no joint could
+(for FAN-exp the quantiles before its expansion: the factor its provenance names, or the ablation's 2.5), numbers no joint could
 produce (beyond +/- ABSURD), and, with the embodiment, a width over WIDTH_REFUSED times the joint's range.
 Flagged: with the embodiment, a width over WIDTH_FLAGGED times the range, or state quantiles beyond the joint
 limits by more than a tenth of the range."""
@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from .embodiment import Embodiment
+from .protocols import EXPANSION_FACTOR
 from .statistics import KeyStats
 
 __all__ = ["Plausibility", "stats_problems", "ABSURD", "WIDTH_FLAGGED", "WIDTH_REFUSED"]
@@ -89,8 +90,8 @@ def _embodiment_problems(key: str, s: KeyStats, embodiment: Embodiment, out: Pla
 def stats_problems(stats: Any, embodiment: Embodiment | None = None) -> Plausibility:
     """What is implausible about `stats` (a NormStats), for `embodiment` if given."""
     out = Plausibility()
-    try:
-        expansion = float(stats.provenance.get("expansion", 1.0)) if stats.protocol == "FAN-exp" else 1.0
+    try:  # (a FAN-exp file that does not say its factor may be the ablation's own, EXPANSION_FACTOR)
+        expansion = float(stats.provenance.get("expansion", EXPANSION_FACTOR)) if stats.protocol == "FAN-exp" else 1.0
     except (TypeError, ValueError):
         expansion = float("nan")
     if not (np.isfinite(expansion) and 1.0 <= expansion <= 100.0):

@@ -87,8 +87,12 @@ def test_fan_exp_is_judged_before_its_expansion(sample, emb):
     exp = NormStats(cal.action.expanded(2.5), cal.state.expanded(2.5), "FAN-exp",
                     {"derived_from": cal.fingerprint, "expansion": 2.5}, cal.eps)
     assert stats_problems(exp, emb).refused == []
-    unexplained = dataclasses.replace(exp, provenance={"derived_from": cal.fingerprint})
-    assert "quantiles outside [min, max]" in stats_problems(unexplained, emb).summary()
+    unstated = dataclasses.replace(exp, provenance={"derived_from": cal.fingerprint})  # the ablation's 2.5 then
+    assert stats_problems(unstated, emb).refused == []
+    wider = NormStats(cal.action.expanded(4.0), cal.state, "FAN-exp", {}, cal.eps)
+    assert "quantiles before the 2.5x expansion outside [min, max]" in stats_problems(wider, emb).summary()
+    relabelled = dataclasses.replace(exp, protocol="FAN")
+    assert "quantiles outside [min, max]" in stats_problems(relabelled, emb).summary()
     lying = dataclasses.replace(exp, provenance={"expansion": 1e9})
     assert "is not a factor in [1, 100]" in stats_problems(lying, emb).summary()
 
