@@ -185,6 +185,7 @@ class PolicyNode(Node):
 
     def _diagnose(self) -> None:
         level, message, values = self.runtime.report()
+        values["inputs_refused"] = self.observed.refused_count  # (dropped joint states, frames, poses)
         self.diagnostics.publish(diagnostic_status("policy", self.runtime.fingerprint, bytes([level]), message, values))
 
     def close(self) -> None:
