@@ -7,7 +7,7 @@ from typing import Any, Mapping, Protocol
 
 import numpy as np
 
-from .checkpoint import CheckpointMetadata, load_metadata, load_tensors
+from .checkpoint import CheckpointMetadata, check_model_fits_weights, load_metadata, load_tensors
 from .errors import CheckpointError, PolicyError
 from .features import ObservationSpec, encode_observations, prepare_images
 from .threads import torch_threads
@@ -31,6 +31,7 @@ class TorchBackend:
         from .models import build_model
 
         self.metadata = load_metadata(checkpoint)
+        check_model_fits_weights(checkpoint, self.metadata.model)  # before anything of the declared size exists
         self.model = build_model(self.metadata.model)
         try:
             self.model.load_state_dict(load_tensors(checkpoint, self.metadata.fingerprint))

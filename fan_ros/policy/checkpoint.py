@@ -7,7 +7,9 @@ refuses to act under any other coordinate system. Loading never unpickles anythi
 from __future__ import annotations
 
 import json
+import math
 import os
+import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
@@ -32,6 +34,10 @@ MODEL_KINDS = ("mlp", "flow")
 #: model.observation (features.ObservationSpec): integer sizes within bounds, lists of names, a horizon.
 OBSERVATION_BOUNDS = {"state_dim": (1, 4096), "context_dim": (0, 4096), "image_size": (0, 512)}
 OBSERVATION_NAMES = ("tasks", "cameras", "objects")
+
+
+#: The largest safetensors header read (its JSON names each tensor: kilobytes for these models).
+MAX_WEIGHTS_HEADER = 16 * 2**20
 
 
 def _check_model(model: Mapping[str, Any], source: str) -> None:
@@ -139,6 +145,40 @@ def load_metadata(folder: str | os.PathLike[str]) -> CheckpointMetadata:
     path = Path(folder) / METADATA
     data = read_json(path, CheckpointError, missing=f"no such file (is {folder} a checkpoint folder?)")
     return CheckpointMetadata.from_json(data, str(path))
+
+
+def weights_elements(folder: str | os.PathLike[str]) -> int:
+    """How many numbers model.safetensors holds, from its header alone (8 bytes of length, then JSON naming each
+    tensor's shape): nothing of the weights is read."""
+    path = Path(folder) / WEIGHTS
+    if not path.is_file():
+        raise CheckpointError(f"{path}: no such file" if not path.exists() else f"{path}: not a regular file")
+    with open(path, "rb") as f:
+        head = f.read(8)
+        (length,) = struct.unpack("<Q", head) if len(head) == 8 else (0,)
+        if not 2 <= length <= min(MAX_WEIGHTS_HEADER, os.fstat(f.fileno()).st_size - 8):
+            raise CheckpointError(f"{path}: not a safetensors file (a header of {length} bytes)")
+        try:
+            header = json.loads(f.read(length))
+            return sum(math.prod(int(d) for d in t["shape"]) for k, t in header.items() if k != "__metadata__")
+        except (ValueError, TypeError, KeyError, AttributeError) as exc:
+            raise CheckpointError(f"{path}: not a safetensors file (its header: {exc})") from None
+
+
+def check_model_fits_weights(folder: str | os.PathLike[str], model: Mapping[str, Any]) -> None:
+    """Refuse a metadata.json that declares a model larger than its weights before the model is built: sizes
+    within their bounds can still ask for 17 GB (hidden 8192, 64 layers) beside 20 kB of weights. The model is
+    built on torch's meta device to count its parameters, which allocates nothing."""
+    import torch
+
+    from .models import build_model
+
+    held = weights_elements(folder)
+    with torch.device("meta"):
+        declared = sum(t.numel() for t in build_model(dict(model)).state_dict().values())
+    if declared != held:
+        raise CheckpointError(f"{Path(folder) / METADATA}: declares a model of {declared:,} numbers but "
+                              f"{Path(folder) / WEIGHTS} holds {held:,}; the checkpoint was edited or is not whole")
 
 
 def load_tensors(folder: str | os.PathLike[str], expected_fingerprint: str | None = None) -> dict[str, Any]:
