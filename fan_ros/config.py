@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import stat
 import sys
 from pathlib import Path
 from typing import Any
@@ -40,13 +41,36 @@ def dds_profile() -> Path | None:
     return profile if profile.is_file() else None
 
 
+#: The largest YAML file read (embodiments, checklists, layouts, routines: a few kilobytes each).
+MAX_YAML_BYTES = 1 << 20
+
+
+class _NoAliasLoader(yaml.SafeLoader):
+    """safe_load without anchors and aliases: a 1.5 kB file of nested aliases (a billion laughs) expanded to
+    more than 2 GiB; no fan_ros file needs them."""
+
+    def compose_node(self, parent, index):  # noqa: ANN001 - PyYAML's signature
+        if self.check_event(yaml.AliasEvent):
+            mark = self.peek_event().start_mark
+            raise yaml.composer.ComposerError(None, None, "aliases (*name) are not accepted", mark)
+        return super().compose_node(parent, index)
+
+
 def read_yaml(path: str | os.PathLike[str]) -> Any:
+    """The parsed contents of a YAML file: a regular file of at most MAX_YAML_BYTES, without aliases."""
     path = Path(path)
     try:
+        info = path.stat()
+        if not stat.S_ISREG(info.st_mode):
+            raise EmbodimentError(f"{path}: not a regular file (a directory, device or FIFO); refusing to read it")
+        if info.st_size > MAX_YAML_BYTES:
+            raise EmbodimentError(f"{path}: {info.st_size} bytes, more than the {MAX_YAML_BYTES} accepted for a YAML file")
         with open(path, encoding="utf-8") as f:
-            return yaml.safe_load(f)
+            return yaml.load(f, Loader=_NoAliasLoader)  # noqa: S506 - a SafeLoader
     except FileNotFoundError:
         raise FileNotFoundError(f"{path}: no such file") from None
+    except UnicodeDecodeError as exc:
+        raise EmbodimentError(f"{path}: not UTF-8 text ({exc})") from exc
     except yaml.YAMLError as exc:
         raise EmbodimentError(f"{path}: not valid YAML ({exc})") from exc
 

@@ -18,7 +18,7 @@ import numpy as np
 
 from ..core.embodiment import Embodiment
 from ..core.errors import DimensionError, ProtocolError
-from ..core.protocols import Episode
+from ..core.protocols import Episode, statistics_label
 from ..core.statistics import KeyStats, StreamingStats, compute_key_stats
 from ..core.stats_file import NormStats, sha256_file
 from .errors import BagError
@@ -180,14 +180,9 @@ def compute_bag_stats(
     infos = [bag_info(p) for p in files]
     kinds = {i.kind for i in infos}
     all_calibration = kinds == {"calibration"}
-    if protocol is None:
-        protocol = "FAN" if all_calibration else "dataset"
-    if protocol in ("FAN", "FAN-exp") and not all_calibration and not allow_non_calibration:
-        others = [f"{i.path} ({i.kind})" for i in infos if i.kind != "calibration"]
-        raise ProtocolError(
-            f"FAN statistics come only from calibration bags, but these are not marked as calibration: {others}; "
-            "pass --force to label them FAN anyway"
-        )
+    others = [f"{i.path} ({i.kind})" for i in infos if i.kind != "calibration"]
+    protocol = statistics_label(protocol, from_calibration=all_calibration, force=allow_non_calibration,
+                                source=f"these bags are not marked as calibration: {others}")
     choices = [choose_topics(p, embodiment, action_topic, state_topic) for p in files]
     # the provenance's content hashes, computed by a thread while the bags are decoded (hashing releases the GIL)
     hasher = ThreadPoolExecutor(max_workers=1, thread_name_prefix="fan_ros-sha256")

@@ -36,6 +36,7 @@ import numpy as np
 
 from ..core.embodiment import Embodiment
 from ..core.errors import FanError, MissingKeyError, ProtocolError
+from ..core.protocols import statistics_label
 from ..core.jsonio import read_json
 from ..core.statistics import KeyStats
 from ..core.stats_file import NormStats, sha256_file
@@ -409,13 +410,10 @@ def compute_lerobot_stats(
     """
     dataset = open_lerobot(path)
     calibration = dataset.kind == "calibration"
-    if protocol is None:
-        protocol = "FAN" if calibration else "dataset"
-    if protocol in ("FAN", "FAN-exp") and not calibration and not allow_non_calibration:
-        raise ProtocolError(
-            f"FAN statistics come only from calibration data, but the LeRobot dataset {dataset.root} is not marked "
-            f"as calibration (its meta/info.json has no \"fan_ros\": {{\"kind\": \"calibration\"}}); pass --force to "
-            "label it FAN anyway")
+    protocol = statistics_label(
+        protocol, from_calibration=calibration, force=allow_non_calibration,
+        source=f"the LeRobot dataset {dataset.root} is not marked as calibration (its meta/info.json has no "
+               f"\"fan_ros\": {{\"kind\": \"calibration\"}})")
     task_indices = None
     hashed = [dataset.info_path]
     if tasks:

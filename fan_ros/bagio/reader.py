@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import re
 import struct
 import zlib
 from dataclasses import dataclass, field
@@ -162,10 +163,33 @@ def _mcap_messages(path: Path, topics: Sequence[str] | None, ordered: bool) -> I
             raise BagError(f"{path}: damaged MCAP file ({exc}); try: fan_ros bag recover {path} -o RECOVERED.mcap") from exc
 
 
+#: The largest rosbag2 metadata.yaml handed to rosbags (rosbag2 writes a few kilobytes; rosbags reads it whole).
+MAX_ROSBAG2_METADATA_BYTES = 1 << 20
+_YAML_ALIAS = re.compile(r"(^|[\s\[{,:-])[&*][^\s\[\]{},]+", re.MULTILINE)
+
+
+def _check_rosbag2_metadata(path: Path) -> None:
+    """A rosbag2 folder's metadata.yaml before rosbags parses it: a regular file within the size cap and without
+    YAML anchors or aliases (rosbag2 writes none; a few nested aliases expand to gigabytes in any YAML loader).
+    The test for aliases is textual and errs on the side of refusing: `&`/`*` starting a plain word."""
+    meta = path / "metadata.yaml"
+    info = meta.stat()
+    if not meta.is_file():
+        raise BagError(f"{meta}: not a regular file; refusing to read it")
+    if info.st_size > MAX_ROSBAG2_METADATA_BYTES:
+        raise BagError(f"{meta}: {info.st_size} bytes, more than the {MAX_ROSBAG2_METADATA_BYTES} a rosbag2 "
+                       "metadata file is read up to")
+    text = meta.read_text(encoding="utf-8", errors="replace")
+    found = _YAML_ALIAS.search("\n".join(line.split(" #")[0] for line in text.splitlines()))
+    if found:
+        raise BagError(f"{meta}: YAML anchors or aliases ({found.group(0).strip()!r}) are not accepted in rosbag2 metadata")
+
+
 def _rosbag2_messages(path: Path, topics: Sequence[str] | None) -> Iterator[RawMessage]:
     from rosbags.rosbag2 import Reader
     from rosbags.rosbag2.errors import ReaderError
 
+    _check_rosbag2_metadata(path)
     try:
         with Reader(path) as reader:
             connections = [c for c in reader.connections if topics is None or c.topic in topics]
@@ -233,6 +257,7 @@ def bag_info(path: str | os.PathLike[str]) -> BagInfo:
         from rosbags.rosbag2 import Reader
         from rosbags.rosbag2.errors import ReaderError
 
+        _check_rosbag2_metadata(path)
         try:
             with Reader(path) as reader:
                 topics = {c.topic: TopicInfo(c.topic, c.msgtype, c.msgcount) for c in reader.connections}

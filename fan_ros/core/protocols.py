@@ -24,7 +24,8 @@ from .replay import ReplayBuffer
 from .statistics import compute_key_stats
 from .stats_file import NormStats
 
-__all__ = ["Protocol", "Episode", "StagePlan", "ProtocolPlanner", "stats_from_episodes", "EXPANSION_FACTOR"]
+__all__ = ["Protocol", "Episode", "StagePlan", "ProtocolPlanner", "stats_from_episodes", "EXPANSION_FACTOR",
+           "statistics_label", "DATASET_LABEL"]
 
 #: Width factor of the FAN-exp coverage ablation.
 EXPANSION_FACTOR = 2.5
@@ -50,6 +51,29 @@ class Protocol(str, Enum):
     @property
     def needs_calibration(self) -> bool:
         return self in (Protocol.FAN, Protocol.FAN_EXP)
+
+
+#: The label of statistics computed over recorded data that are not a protocol's (q(D) of what was given).
+DATASET_LABEL = "dataset"
+
+
+def statistics_label(requested: str | None, *, from_calibration: bool, force: bool, source: str) -> str:
+    """The label statistics computed over `source` get: `requested` if it is exactly a protocol's label or
+    'dataset'; by default FAN for calibration data and 'dataset' otherwise. FAN and FAN-exp come only from
+    calibration data (Causality), unless `force`. A label that is a protocol's but for case or blanks ("FAN ",
+    "fan") is refused by name rather than let past that rule, as is any other (ProtocolError)."""
+    if requested is None:
+        return Protocol.FAN.value if from_calibration else DATASET_LABEL
+    known = [p.value for p in Protocol] + [DATASET_LABEL]
+    if requested not in known:
+        near = [k for k in known if k.lower() == str(requested).strip().lower()]
+        hint = f"; did you mean {near[0]!r}?" if near else ""
+        raise ProtocolError(f"protocol label {requested!r} is not one of {known}{hint}")
+    if Protocol.parse(requested).needs_calibration if requested != DATASET_LABEL else False:
+        if not from_calibration and not force:
+            raise ProtocolError(f"FAN statistics come only from calibration data, but {source}; "
+                                "pass --force to label them FAN anyway")
+    return requested
 
 
 @dataclass(frozen=True)

@@ -153,11 +153,16 @@ def test_protocol_follows_the_bags_kinds_and_fan_is_refused_for_other_bags(two_k
         with pytest.raises(ProtocolError) as info:
             compute_bag_stats([cal, demo], embodiment, protocol=protocol)
         # only the bag that is not marked as calibration is named, with its kind
-        assert str(info.value) == (f"FAN statistics come only from calibration bags, but these are not marked as "
+        assert str(info.value) == (f"FAN statistics come only from calibration data, but these bags are not marked as "
                                    f"calibration: ['{demo} (demonstrations)']; pass --force to label them FAN anyway")
     forced = compute_bag_stats([cal, demo], embodiment, protocol="FAN-exp", allow_non_calibration=True)
     assert forced.protocol == "FAN-exp"
-    assert compute_bag_stats([cal, demo], embodiment, protocol="custom").protocol == "custom"
+    # a label that only looks like a protocol's would slip past the rule; any other is no label at all
+    for label, hint in (("FAN ", "; did you mean 'FAN'?"), ("fan", "; did you mean 'FAN'?"), ("custom", "")):
+        with pytest.raises(ProtocolError) as info:
+            compute_bag_stats([cal, demo], embodiment, protocol=label)
+        assert str(info.value) == (f"protocol label {label!r} is not one of ['ANS-I', 'ANS-II', 'ANS-III', 'ANS-IV', "
+                                   f"'FAN', 'FAN-exp', 'dataset']{hint}")
 
 
 def test_the_topics_asked_for_are_the_ones_read(tmp_path, embodiment):

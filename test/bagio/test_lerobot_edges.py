@@ -151,7 +151,7 @@ def test_fan_protocols_are_refused_for_an_unmarked_dataset_word_for_word(tmp_pat
         assert str(info.value) == (
             f"FAN statistics come only from calibration data, but the LeRobot dataset {root} is not marked as "
             "calibration (its meta/info.json has no \"fan_ros\": {\"kind\": \"calibration\"}); pass --force to "
-            "label it FAN anyway")
+            "label them FAN anyway")
     assert compute_lerobot_stats(root, embodiment, protocol="FAN-exp", allow_non_calibration=True).protocol == "FAN-exp"
 
 
