@@ -137,10 +137,20 @@ def open_lerobot(path: str | os.PathLike[str]) -> LeRobotDataset:
     version = str(info.get("codebase_version") or "") or "unknown"  # absent, null or "" alike
     template = info.get("data_path")
     if isinstance(template, str) and template.endswith(".parquet"):
+        if Path(template).is_absolute() or ".." in Path(template).parts:
+            # (another folder's frames would be read under this dataset's provenance)
+            raise DatasetLayoutError(f"{info_path}: data_path {template!r} leads outside the dataset; it must be "
+                                     "relative to the dataset folder")
         pattern = re.sub(r"\{[^}]*\}", "*", template)
     else:
         pattern = _DATA_PATTERNS["v2" if version.startswith("v2") else "v3"]
-    files = sorted(p for p in root.glob(pattern) if p.is_file())
+    matched = sorted(root.glob(pattern))
+    resolved_root = root.resolve()
+    for p in matched:
+        if not p.is_file() or p.is_symlink() and resolved_root not in p.resolve().parents:
+            what = "not a regular file" if not p.is_file() else f"a link to {p.resolve()}, outside the dataset"
+            raise DatasetLayoutError(f"{p}: a data file of {root} that is {what}; refusing to skip or follow it")
+    files = matched
     if not files:
         raise DatasetLayoutError(f"{root}: no parquet files matching {pattern} (meta/info.json data_path {template!r})")
     return LeRobotDataset(root, info, version, files, info["features"])

@@ -11,6 +11,7 @@ import dataclasses
 import json
 import os
 import re
+import stat
 import struct
 import zlib
 from dataclasses import dataclass, field
@@ -117,7 +118,10 @@ def check_complete(path: str | os.PathLike[str]) -> None:
     """Raise unless `path` is an MCAP file with both magics (a crashed recorder leaves no footer)."""
     path = Path(path)
     try:
-        size = path.stat().st_size
+        info = path.stat()
+        if not stat.S_ISREG(info.st_mode):  # a FIFO or a device would block the read below, or never end
+            raise BagError(f"{path}: not a regular file (a directory, device or FIFO); refusing to read it")
+        size = info.st_size
         with open(path, "rb") as f:
             head = f.read(len(MCAP_MAGIC))
             if head != MCAP_MAGIC:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import datetime as _dt
+import math
 
 from ..bagio.reader import bag_info, recover
 from .commands import add_command
@@ -111,8 +112,9 @@ def cmd_video(args: argparse.Namespace) -> int:
     """
     from ..viz import write_video
 
-    if args.scale < 0 or args.fps < 0 or not args.output.lower().endswith(".gif"):
-        raise UsageError("bag video: --scale and --fps must be >= 0 and the output a .gif file")
+    if not (args.scale >= 0 and args.fps >= 0) or not math.isfinite(args.scale + args.fps) or not args.output.lower().endswith(".gif"):
+        # (written so that NaN fails: NaN < 0 is False)
+        raise UsageError("bag video: --scale and --fps must be finite numbers >= 0 and the output a .gif file")
     video = write_video(args.bags, args.camera, args.output, scale=args.scale, fps=args.fps)
     print(f"wrote {video.path} ({video.frames} frames, {video.size[0]}x{video.size[1]}, {video.duration_s:.1f} s)")
     return 0

@@ -248,7 +248,8 @@ def cmd_train(args: argparse.Namespace) -> int:
         vocabulary = TASK_VOCABULARY if task in TASK_VOCABULARY else (task,)
         # the objects and the horizon let the policy node build the same context from perception
         spec = ObservationSpec(len(embodiment.names), CONTEXT_DIM, CONTEXT_LAYOUT, vocabulary,
-                               objects=tuple(meta["objects"]), horizon_s=float(meta["horizon"]) / float(meta["control_hz"]))
+                               objects=tuple(meta["objects"]),  # (load_demos checked both numbers)
+                               horizon_s=float(meta["horizon"]) / float(meta.get("control_hz", 30)))
     else:
         episodes = load_episodes(bag, embodiment, at_actions=True)
         spec = ObservationSpec(len(embodiment.names))

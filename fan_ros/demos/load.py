@@ -40,7 +40,15 @@ def load_demos(path: str | os.PathLike[str], embodiment: Embodiment, cameras: Se
 def _load_demos(path: Path, embodiment: Embodiment, kinematics, cameras: tuple[str, ...] = ()) -> list[Episode]:
     path = Path(path)
     meta = bag_info(path).metadata.get(BAG_METADATA_NAME, {})
-    horizon = int(meta.get("horizon", 0))
+    try:  # (a bag is input: its metadata's numbers are checked like any other)
+        horizon = int(meta.get("horizon", 0))
+        control_hz = float(meta.get("control_hz", 30))
+    except (TypeError, ValueError):
+        raise DemoBagError(f"{path}: metadata horizon {meta.get('horizon')!r} / control_hz {meta.get('control_hz')!r} "
+                           "are not numbers") from None
+    if horizon < 0 or not (0 < control_hz <= 1000):
+        raise DemoBagError(f"{path}: metadata horizon {horizon} / control_hz {control_hz:g} out of range "
+                           "(horizon >= 0, 0 < control_hz <= 1000)")
     objects = meta.get("objects")
     if not horizon or objects is None:
         raise DemoBagError(f"{path}: not a `fan_ros sim demos` bag (metadata lacks horizon/objects)")
