@@ -157,12 +157,12 @@ def weights_elements(folder: str | os.PathLike[str]) -> int:
         head = f.read(8)
         (length,) = struct.unpack("<Q", head) if len(head) == 8 else (0,)
         if not 2 <= length <= min(MAX_WEIGHTS_HEADER, os.fstat(f.fileno()).st_size - 8):
-            raise CheckpointError(f"{path}: not a safetensors file (a header of {length} bytes)")
+            raise CheckpointError(f"{path}: cannot read weights (not a safetensors file: a header of {length} bytes)")
         try:
             header = json.loads(f.read(length))
             return sum(math.prod(int(d) for d in t["shape"]) for k, t in header.items() if k != "__metadata__")
         except (ValueError, TypeError, KeyError, AttributeError) as exc:
-            raise CheckpointError(f"{path}: not a safetensors file (its header: {exc})") from None
+            raise CheckpointError(f"{path}: cannot read weights (not a safetensors file: its header: {exc})") from None
 
 
 def check_model_fits_weights(folder: str | os.PathLike[str], model: Mapping[str, Any]) -> None:
@@ -177,8 +177,9 @@ def check_model_fits_weights(folder: str | os.PathLike[str], model: Mapping[str,
     with torch.device("meta"):
         declared = sum(t.numel() for t in build_model(dict(model)).state_dict().values())
     if declared != held:
-        raise CheckpointError(f"{Path(folder) / METADATA}: declares a model of {declared:,} numbers but "
-                              f"{Path(folder) / WEIGHTS} holds {held:,}; the checkpoint was edited or is not whole")
+        raise CheckpointError(f"{Path(folder) / METADATA}: weights do not fit the model in metadata.json: it declares "
+                              f"{declared:,} numbers, {Path(folder) / WEIGHTS} holds {held:,} (the checkpoint was "
+                              "edited or is not whole)")
 
 
 def load_tensors(folder: str | os.PathLike[str], expected_fingerprint: str | None = None) -> dict[str, Any]:

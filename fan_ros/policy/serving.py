@@ -150,10 +150,11 @@ def is_loopback(address: Any) -> bool:
         return False
 
 
-#: Open policy connections one server takes (a robot holds one; a few more for tools): each may hold a frame of
-#: up to max_request_bytes in memory, so the cap bounds the server's memory (300 idle clients each holding an
-#: unfinished 4.6 MB frame added 1.38 GB).
-MAX_CONNECTIONS = 8
+#: Open policy connections one server takes (a robot holds one, tools a few more): each may hold about three
+#: frames of up to max_request_bytes in memory (one arriving, max_queue read ahead), so the cap bounds the
+#: server's memory (300 idle clients each holding an unfinished 4.6 MB frame added 1.38 GB; 32 hold at most
+#: about 450 MB) while a crowd of idle ones does not lock a robot out at once.
+MAX_CONNECTIONS = 32
 
 
 async def _serve(policy: ServedPolicy, host: str, port: int, ready: Callable[[int], None], stop: asyncio.Event,

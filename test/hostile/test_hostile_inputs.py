@@ -25,6 +25,7 @@ import re
 import shutil
 import socket
 import struct
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
@@ -191,6 +192,41 @@ def bag_whose_first_chunk_claims_a_terabyte() -> bytes:
     first = min(make_reader(io.BytesIO(bytes(data))).get_summary().chunk_indexes, key=lambda c: c.chunk_start_offset)
     struct.pack_into("<Q", data, first.chunk_start_offset + 1 + 8 + 8 + 8, 1 << 40)
     return bytes(data)
+
+
+#: Nested aliases: nine levels of nine, 9^9 strings once expanded (a billion laughs).
+BILLION_LAUGHS = "a: &a [lol, lol, lol, lol, lol, lol, lol, lol, lol]\n" + "".join(
+    f"{n}: &{n} [*{p}, *{p}, *{p}, *{p}, *{p}, *{p}, *{p}, *{p}, *{p}]\n" for p, n in zip("abcdefgh", "bcdefghi"))
+
+#: Half of each state dimension's joint range in the PiPER-X embodiment, in its dimension order.
+HALF_RANGES = [0.0] * 14
+
+
+def _half_ranges() -> list[float]:
+    from fan_ros.config import load_embodiment
+
+    e = load_embodiment()
+    return [float(v) for v in (e.upper_limits - e.lower_limits) / 2]
+
+
+HALF_RANGES[:] = _half_ranges()
+
+
+def fifo(c: Ctx, name: str) -> Path:
+    path = c.path(name)
+    os.mkfifo(path)
+    return path
+
+
+def planted_link(c: Ctx) -> Path:
+    """An export folder whose temporary file name is a symlink to a file outside it (victim.txt)."""
+    folder = c.tmp / "export"
+    folder.mkdir()
+    victim = c.file("victim.txt", "precious")
+    c.notes["victim"] = "precious"
+    (folder / "norm_stats.json.partial").symlink_to(victim)
+    c.input = folder
+    return folder
 
 
 def same_statistics_as(reference: Path, output: str = "out.json") -> Callable[[Ctx], None]:
@@ -413,6 +449,42 @@ CLI_ROWS: list[tuple[str, str, Callable[[Ctx], list], Any]] = [
     ("stats-degenerate", "q99 == q01 on every action dim, both hashes recomputed: accepted and flagged",
      lambda c: [*V, c.stats(lambda d: d["action"].update(q99=list(d["action"]["q01"])), reseal=True)],
      Correct(r"note: action dims \['left_joint1', .*\] are near-constant")),
+    ("stats-resealed-count-zero", "count 0, both hashes recomputed (verified)",
+     lambda c: [*V, c.stats(lambda d: d["action"].update(count=0), reseal=True)], Refused("implausible: action: count 0")),
+    ("stats-resealed-mean-outside", "a mean of 50 rad, outside [min, max], both hashes recomputed",
+     lambda c: [*V, c.stats(lambda d: d["state"]["mean"].__setitem__(1, 50.0), reseal=True)],
+     Refused(r"implausible: state: mean outside \[min, max\] for \['left_joint2'\]")),
+    ("stats-resealed-q01-below-min", "q01 below min, both hashes recomputed",
+     lambda c: [*V, c.stats(lambda d: d["action"]["q01"].__setitem__(7, d["action"]["min"][7] - 0.5), reseal=True)],
+     Refused(r"action: quantiles outside \[min, max\] for \['right_joint1'\]")),
+    ("stats-resealed-2e300", "widths of 2e300 on every dim, both hashes recomputed",
+     lambda c: [*V, c.stats(lambda d: d["action"].update(q01=[-1e300] * 14, q99=[1e300] * 14, min=[-1e300] * 14, max=[1e300] * 14),
+                            reseal=True)], Refused(r"action: values beyond \+/-10000")),
+    ("stats-resealed-1.7e308", "q01/q99 of -/+1.7e308 (gave NaN joint targets), both hashes recomputed",
+     lambda c: [*V, c.stats(lambda d: d["action"].update(q01=[-1.7e308] * 14, q99=[1.7e308] * 14, min=[-1.7e308] * 14,
+                                                        max=[1.7e308] * 14), reseal=True)], Refused("values beyond")),
+    ("stats-resealed-200x-range", "state widths of 200 joint ranges, both hashes recomputed",
+     lambda c: [*V, c.stats(lambda d: d["state"].update(q01=[-600.0] * 14, q99=[600.0] * 14, min=[-600.0] * 14,
+                                                       max=[600.0] * 14, mean=[0.0] * 14), reseal=True)],
+     Refused(r"state: q99 - q01 over 100x the joint range")),
+    ("stats-resealed-5x-range", "state widths of 5 joint ranges (degrees? another robot?): verified and flagged",
+     lambda c: [*V, c.stats(lambda d: d["state"].update(q01=[-5.0 * h for h in HALF_RANGES], q99=[5.0 * h for h in HALF_RANGES],
+                                                       min=[-5.0 * h for h in HALF_RANGES], max=[5.0 * h for h in HALF_RANGES],
+                                                       mean=[0.0] * 14), reseal=True)],
+     Correct(r"note: state: q99 - q01 over 3x the joint range")),
+    ("stats-resealed-fan-exp-unexplained", "FAN-exp whose quantiles are 10x wider than its min/max",
+     lambda c: [*V, c.stats(lambda d: (d.update(protocol="FAN-exp"), d["action"].update(
+         q01=[10 * v for v in d["action"]["min"]], q99=[10 * v for v in d["action"]["max"]])), reseal=True)],
+     Refused(r"quantiles before the 2.5x expansion outside")),
+    ("verify-embodiment-billion-laughs", "--embodiment a 1.5 kB YAML of nested aliases (exhausted 2 GiB)",
+     lambda c: [*V, str(SAMPLE), "--embodiment", str(c.file("laughs.yaml", BILLION_LAUGHS))], Refused("aliases .* are not accepted")),
+    ("verify-embodiment-2mib", "--embodiment a 2 MiB YAML",
+     lambda c: [*V, str(SAMPLE), "--embodiment", str(c.file("big.yaml", "# x\n" * (2**19 + 1)))], Refused("more than the 1048576")),
+    ("verify-embodiment-fifo", "--embodiment a FIFO", lambda c: [*V, str(SAMPLE), "--embodiment", fifo(c, "e.yaml")],
+     Refused("not a regular file")),
+    ("export-planted-partial-link", "stats export into a folder where norm_stats.json.partial is a link to another file",
+     lambda c: ["stats", "export", str(SAMPLE), "--format", "openpi", "-o", str(planted_link(c))],
+     Correct("wrote .*norm_stats.json", unchanged("victim.txt", "victim"))),
     ("stats-unicode-names", "a dimension named left_jöint1, both hashes recomputed",
      lambda c: [*V, c.stats(lambda d: d["action"]["names"].__setitem__(0, "left_jöint1"), reseal=True)],
      Refused("not the piper_x_bimanual dimensions")),
@@ -473,9 +545,29 @@ CLI_ROWS: list[tuple[str, str, Callable[[Ctx], list], Any]] = [
     ("bag-cut-in-half", "a recording cut in half (a crashed recorder)",
      lambda c: ["stats", "compute", c.bag(CAL_BAG.read_bytes()[: CAL_BAG.stat().st_size // 2]), "-o", out(c)],
      Refused("truncated MCAP file .*fan_ros bag recover")),
-    ("bag-chunk-claims-1tb", "a chunk header claiming 2^40 uncompressed bytes (zstd frame and CRC intact): read right",
+    ("bag-chunk-claims-1tb", "a chunk header claiming 2^40 uncompressed bytes (zstd frame and CRC intact): the chunk "
+     "contradicts itself (issue 27: sizes are compared, a budget kept)",
      lambda c: ["stats", "compute", c.bag(bag_whose_first_chunk_claims_a_terabyte()), "-o", out(c), "--protocol", "dataset"],
-     Correct("wrote", same_statistics_as(TASK_BAG))),
+     Refused("declares 1099511627776 decompressed bytes, over the 268435456 this reader takes")),
+    ("bag-fifo", "bag info of a FIFO named .mcap (hung)", lambda c: ["bag", "info", fifo(c, "pipe.mcap")],
+     Refused("not a regular file")),
+    ("bag-plot-fifo", "bag plot of a FIFO (hung)", lambda c: ["bag", "plot", fifo(c, "pipe.mcap"), "-o", out(c, "p.png")],
+     Refused("not a regular file")),
+    ("bag-rosbag2-metadata-aliases", "a rosbag2 metadata.yaml of nested aliases (a billion laughs)",
+     lambda c: ["bag", "info", rosbag2_folder(c, BILLION_LAUGHS)], Refused("anchors or aliases", names="metadata.yaml")),
+    ("bag-rosbag2-metadata-2mib", "a rosbag2 metadata.yaml of 2 MiB (was read whole)",
+     lambda c: ["bag", "info", rosbag2_folder(c, "rosbag2_bagfile_information:\n" + "#" * (2 * 2**20))],
+     Refused("more than the 1048576 a rosbag2 metadata file is read up to", names="metadata.yaml")),
+    ("compute-label-trailing-blank", "--protocol 'FAN ' on a task bag (slipped past the FAN-only rule)",
+     lambda c: ["stats", "compute", str(TASK_BAG), "-o", out(c), "--protocol", "FAN "],
+     Refused(r"protocol label 'FAN ' is not one of .*did you mean 'FAN'\?", names="'FAN '")),
+    ("compute-label-lower-case", "--protocol fan on a task bag", lambda c: ["stats", "compute", str(TASK_BAG), "-o", out(c), "--protocol", "fan"],
+     Refused(r"protocol label 'fan' is not one of", names="'fan'")),
+    ("compute-label-fan-exp-task-bag", "--protocol FAN-exp on a task bag", lambda c: ["stats", "compute", str(TASK_BAG), "-o", out(c),
+                                                                               "--protocol", "FAN-exp"],
+     Refused("FAN statistics come only from calibration data", names=str(TASK_BAG))),
+    ("video-fps-nan", "bag video --fps nan (a traceback)", lambda c: ["bag", "video", str(CAL_BAG), "--camera", "cam_front", "--fps", "nan",
+                                                                      "-o", out(c, "v.gif")], Refused("finite numbers", names="--fps")),
     ("bag-unicode-names", "a bag in a folder and file with non-ASCII names",
      lambda c: ["stats", "compute", str(c.file("ünï ✓/träj 0.mcap", CAL_BAG.read_bytes()).parent), "-o", out(c, "ünï ✓/stäts.json")],
      Correct(r"wrote .*stäts\.json")),
@@ -880,7 +972,32 @@ def conn_wrong_key_from_loopback(server) -> Any:
     return WebsocketClientPolicy(host=server.url, api_key="wrong").infer({"state": np.zeros(14)})["actions"].shape
 
 
+def conn_over_the_cap(server) -> Any:
+    """MAX_CONNECTIONS open connections: one more is answered 503 before anything is read from it; once they
+    close, a robot is served."""
+    import websockets.exceptions
+    import websockets.sync.client as ws
+
+    from fan_ros.policy.serving import MAX_CONNECTIONS
+
+    held = [ws.connect(server.url, max_size=None, open_timeout=30) for _ in range(MAX_CONNECTIONS)]
+    try:
+        for conn in held:
+            conn.recv(timeout=30)  # the metadata: each one is being served
+        try:
+            ws.connect(server.url, max_size=None, open_timeout=30).close()
+            refused = 101
+        except websockets.exceptions.InvalidStatus as exc:
+            refused = exc.response.status_code
+    finally:
+        for conn in held:
+            conn.close()
+    time.sleep(0.5)  # (the server counts a connection closed once its handler has returned)
+    return refused, exchange(server.url, obs())[0]
+
+
 CONN_ROWS = [
+    ("conn-over-the-cap", "one connection more than the server takes", conn_over_the_cap, (503, "reply")),
     ("conn-header-claims-2e62", "a frame header announcing 2^62 bytes", conn_header_claims_2e62, 1009),
     ("conn-fragments-past-limit", "fragments adding up past the frame limit", conn_fragments_past_the_limit, 1009),
     ("conn-idle-crowd", "40 silent connections while a robot asks", conn_idle_crowd, "reply"),

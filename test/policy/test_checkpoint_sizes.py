@@ -38,11 +38,12 @@ def test_a_model_far_larger_than_its_weights_is_refused_before_it_is_built(check
             f"make_backend('torch', checkpoint={str(folder)!r})")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert done.returncode != 0 and "MemoryError" not in done.stderr, done.stderr[-2000:]
-    assert f"{folder / METADATA}: declares a model of" in done.stderr and f"{folder / WEIGHTS} holds" in done.stderr
+    assert f"{folder / METADATA}: weights do not fit the model in metadata.json: it declares" in done.stderr
+    assert f"{folder / WEIGHTS} holds" in done.stderr
 
 
 @pytest.mark.parametrize("header", [b"", b"\xff" * 8, (2**40).to_bytes(8, "little"), (10).to_bytes(8, "little") + b"not json!!"])
 def test_a_weights_file_whose_header_lies_is_refused_by_name(tmp_path, header):
     (tmp_path / WEIGHTS).write_bytes(header)
-    with pytest.raises(CheckpointError, match=f"{tmp_path / WEIGHTS}: not a safetensors file"):
+    with pytest.raises(CheckpointError, match=f"{tmp_path / WEIGHTS}: cannot read weights \\(not a safetensors file"):
         weights_elements(tmp_path)
