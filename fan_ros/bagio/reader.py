@@ -163,7 +163,8 @@ def _mcap_messages(path: Path, topics: Sequence[str] | None, ordered: bool) -> I
                     schema_texts[sid] = (schema.name, schema.data.decode()) if schema else ("", "")
                 name, text = schema_texts[sid]
                 yield RawMessage(channel.topic, name, message.log_time, message.data, text, source)
-        except (McapError, CRCValidationError, ZstdError) as exc:  # (a corrupted zstd chunk fails to decompress)
+        except (McapError, CRCValidationError, ZstdError, UnicodeDecodeError) as exc:  # (a corrupted zstd chunk
+            # fails to decompress; a schema or topic name that is not UTF-8 fails to decode)
             raise BagError(f"{path}: damaged MCAP file ({exc}); try: fan_ros bag recover {path} -o RECOVERED.mcap") from exc
 
 
@@ -278,7 +279,7 @@ def bag_info(path: str | os.PathLike[str]) -> BagInfo:
             reader = make_reader(f)
             summary = reader.get_summary()
             metadata = {m.name: _metadata_dict(m) for m in reader.iter_metadata()}
-        except (McapError, OSError, ValueError, KeyError, struct.error) as exc:
+        except (McapError, OSError, ValueError, KeyError, struct.error) as exc:  # (UnicodeDecodeError is a ValueError)
             cause = ("its footer or summary points outside the file" if isinstance(exc, OSError)
                      else str(exc) or type(exc).__name__)
             raise BagError(f"{path}: damaged MCAP file ({cause}); try: fan_ros bag recover {path} -o RECOVERED.mcap") from exc
@@ -304,6 +305,30 @@ class RecoveryReport:
     topics: dict[str, int]
     last_log_time_ns: int | None
     stopped_by: str
+
+
+class _WriteFailed(Exception):
+    """Writing recover's output failed; told apart from a torn source, which only ends the recovery."""
+
+    def __init__(self, cause: OSError) -> None:
+        super().__init__(str(cause))
+        self.cause = cause
+
+
+class _GuardedOutput:
+    """The output file, its write errors raised as _WriteFailed."""
+
+    def __init__(self, f: Any) -> None:
+        self._f = f
+
+    def write(self, data: Any) -> int:
+        try:
+            return self._f.write(data)
+        except OSError as exc:
+            raise _WriteFailed(exc) from exc
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._f, name)
 
 
 def recover(source: str | os.PathLike[str], output: str | os.PathLike[str]) -> RecoveryReport:
@@ -335,7 +360,7 @@ def recover(source: str | os.PathLike[str], output: str | os.PathLike[str]) -> R
     except OSError as exc:
         raise BagError(f"{output}: cannot create it ({exc.strerror or exc})") from exc
     with open(source, "rb") as f, out:
-        writer = Writer(out, compression=CompressionType.ZSTD)
+        writer = Writer(_GuardedOutput(out), compression=CompressionType.ZSTD)
         writer.start(profile="ros2", library="fan_ros bag recover")
         def records():
             """The file's records in order, each chunk's decompressed within the budget (bagio.budget) and
@@ -372,7 +397,18 @@ def recover(source: str | os.PathLike[str], output: str | os.PathLike[str]) -> R
                     writer.add_metadata(record.name, dict(record.metadata))
         except (McapError, EOFError, ValueError, KeyError) as exc:
             stopped_by = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
+        except _WriteFailed as failed:  # the output could not be written (a full disk): no half file is left
+            out.close()
+            output.unlink(missing_ok=True)
+            raise BagError(f"{output}: cannot write it ({failed.cause.strerror or failed.cause}); nothing was kept") from None
         except Exception as exc:  # a torn record can fail in many ways; everything before it is kept
             stopped_by = f"{type(exc).__name__}: {exc}"
-        writer.finish()
+        try:
+            writer.finish()
+            out.flush()
+        except (_WriteFailed, OSError) as exc:
+            cause = exc.cause if isinstance(exc, _WriteFailed) else exc
+            out.close()
+            output.unlink(missing_ok=True)
+            raise BagError(f"{output}: cannot write it ({cause.strerror or cause}); nothing was kept") from None
     return RecoveryReport(str(source), str(output), count, topics, last, stopped_by)

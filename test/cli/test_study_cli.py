@@ -9,7 +9,9 @@ import pytest
 from fan_ros.core import metrics
 from fan_ros.core.protocols import Protocol
 
-pytestmark = pytest.mark.slow  # (make test-fast skips it; make test and CI run it)
+# (make test-fast skips it; make test and CI run it). The quick study runs in the first test's setup: beside a
+# CPU-bound process it took over the default 300 s (its subprocess may take 900)
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]
 
 PROTOCOLS = [p.value for p in Protocol]
 
