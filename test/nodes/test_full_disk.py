@@ -84,3 +84,49 @@ def test_a_policy_node_whose_recording_fills_the_disk_says_so_and_goes_on_acting
         server.stop()
     report = recover(record / "policy.mcap", tmp_path / "back.mcap")  # what was flushed before the disk filled
     assert report.messages > 100 and report.topics.get("/fan/action", 0) > 10, report
+
+
+def test_calibrate_on_a_full_disk_aborts_the_trajectory_by_name_and_lives(ros_domain, probe, embodiment, tmp_path):
+    """The issue's case: calibrate ended with exit 2 mid-trajectory, naming no file."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from std_srvs.srv import Trigger
+    from test_calibrate import ActionSource, call
+
+    from conftest import Follower
+    from fan_ros.ros import qos
+    from fan_ros.ros.processes import ManagedProcess
+
+    Follower(probe, embodiment)
+    source = ActionSource(probe, embodiment)
+    diagnostics = probe.collect(DiagnosticArray, "diagnostics", qos.DIAGNOSTICS)
+    bags = tmp_path / "bags"
+    calibrate = ManagedProcess(limited(120_000, "-m", "fan_ros.nodes.calibrate", "--ros-args", "-p", f"bag_root:={bags}",
+                                       "-p", "session:=full", "-p", f"stats_dir:={tmp_path / 'stats'}"),
+                               ros_env(ros_domain), tmp_path / "calibrate.log", "calibrate")
+    try:
+        start = probe.node.create_client(Trigger, "calibrate/start_trajectory")
+        probe.spin_until(start.service_is_ready, 30, "calibrate's services")
+        source.running = True
+        assert call(probe, start, Trigger.Request()).success
+        bag = bags / "full" / "trajectory_00.mcap"
+
+        def aborted():
+            for array in reversed(diagnostics):
+                for status in array.status:
+                    if status.name == "calibrate: recording" and "aborted" in status.message:
+                        return status
+            return None
+
+        probe.spin_until(lambda: aborted() is not None, 120, "the trajectory aborted by the full disk")
+        status = aborted()
+        assert status.message == f"idle; the last aborted trajectory: recording to {bag} stopped: File too large"
+        assert {kv.key: kv.value for kv in status.values}["aborted_path"] == str(bag)
+        # the operator goes on: (RLIMIT_FSIZE bounds each file, so a new one has room, as a freed disk would)
+        again = call(probe, start, Trigger.Request())
+        assert again.success and again.message.endswith("trajectory_01.mcap"), again.message
+        assert calibrate.proc.poll() is None, calibrate.output()
+        assert calibrate.stop() == 0, calibrate.output()
+        log = calibrate.log.read_text()
+        assert f"trajectory 0 aborted after" in log and f"fan_ros bag recover {bag}" in log and "Traceback" not in log
+    finally:
+        calibrate.stop()
