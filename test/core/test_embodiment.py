@@ -90,6 +90,10 @@ def test_by_name_reorders_the_last_axis_by_name_and_names_what_is_wrong():
         by_name(names, 5.0, order, "msg")
     with pytest.raises(MissingKeyError, match=r"msg: dimension\(s\) \['d'\] missing \(message has \['b', 'c', 'a'\]\)"):
         by_name(names, [2, 3, 1], ["a", "d"], "msg")
+    # a name given twice: which is the joint? (the dict took the last: the node commanded 1.998 rad from 0.0 / 2.0)
+    with pytest.raises(DimensionError, match=r"^msg: dimension name\(s\) \['joint1'\] given more than once "
+                                             r"\(message has \['joint1', 'joint1', 'joint2'\]\)$"):
+        by_name(["joint1", "joint1", "joint2"], [0.0, 2.0, 1.0], ["joint1", "joint2"], "msg")
 
 
 def test_check_names_says_exactly_what_differs():

@@ -4,6 +4,7 @@ text frame. The client refuses each with a reason and stays alive; nothing reach
 
 from __future__ import annotations
 
+import threading
 import time
 
 import msgpack
@@ -83,3 +84,42 @@ def test_a_hostile_reply_drops_the_connection_with_its_reason(hostile_server, re
         assert says in reply.error, reply.error  # (the reason the connection was dropped; it reconnects after)
     finally:
         conn.close()
+
+
+def test_a_server_that_accepts_and_never_sends_its_metadata_is_away_and_closing_does_not_wait(websocket_servers):
+    """issue 27: the client waited for the metadata for ever; its hold reason showed no error."""
+    from fan_ros.policy.remote import CONNECT_TIMEOUT_S
+
+    silent = threading.Event()
+    url = websocket_servers(lambda websocket: silent.wait(60))  # the handshake completes, then nothing
+    conn = connection(url)
+    try:
+        wait_for(lambda: conn.failed_attempts >= 1, CONNECT_TIMEOUT_S + 20, "the connection attempt to time out")
+        assert not conn.connected
+        assert conn.last_error == f"cannot connect: PolicyError: no metadata within {CONNECT_TIMEOUT_S:g} s of connecting"
+    finally:
+        started = time.monotonic()
+        conn.close()
+        silent.set()
+    assert time.monotonic() - started < CONNECT_TIMEOUT_S + 1.0
+
+
+@pytest.mark.parametrize("reply, says", [
+    (msgpack.packb({"actions": [[0.0] * 14, [0.0] * 13]}), "expected a rectangular array of real numbers, got list"),  # (ended the node)
+    (msgpack.packb({"actions": "fourteen"}), "expected real numbers"),
+    (msgpack.packb({"actions": [[True] * 14]}), "dtype bool"),
+])
+def test_a_malformed_action_chunk_is_refused_by_the_codec_not_raised_into_the_node(reply, says):
+    """A ragged or non-numeric 'actions' reaches OpenpiCodec.decode_actions as a DimensionError (a FanError the
+    runtime holds on); numpy's ValueError on a ragged list ended the node."""
+    from fan_ros.config import load_embodiment, load_layout
+    from fan_ros.core.errors import DimensionError
+    from fan_ros.core.stats_file import NormStats
+    from fan_ros.core.wire import OpenpiCodec
+
+    from conftest import ROOT
+
+    codec = OpenpiCodec(NormStats.load(ROOT / "config" / "stats" / "sample_calibration.json"),
+                        load_layout("fan", load_embodiment()), "node")
+    with pytest.raises(DimensionError, match=says):
+        codec.decode_actions(msgpack.unpackb(reply))
