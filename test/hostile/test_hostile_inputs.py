@@ -10,8 +10,8 @@ Outcomes:
   connection closed with 1011; the server keeps serving) or `Closed(code)` (refused by the websocket layer
   before the frame is read). After every frame the server must still answer /healthz.
 
-A traceback (an exception out of the in-process CLI), a hang (pytest's timeout) or a silent acceptance (exit 0
-where a refusal is due) fails the row. Other hostile tests stay beside this table: test/core/test_hostile_json.py
+A traceback (an exception out of the in-process CLI), a hang (pytest's timeout), a silent acceptance (exit 0
+where a refusal is due) or more than 1 GiB allocated (tracemalloc's peak) fails the row. Other hostile tests stay beside this table: test/core/test_hostile_json.py
 (FIFOs, /dev/zero, 100,000-deep JSON, forged-fingerprint files), test/policy/test_serve.py (oversized frames,
 API keys, edited checkpoints), test/bagio/test_truncated_recover.py and test_chunk_decode.py (torn and rotted
 bags), test/bagio/test_lerobot_source.py (malformed datasets).
@@ -26,6 +26,7 @@ import shutil
 import socket
 import struct
 import time
+import tracemalloc
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
@@ -691,7 +692,14 @@ def test_cli_row(name, what, build, expect, tmp_path, capsys, checkpoint, busy_p
     c = Ctx(tmp_path, checkpoint, busy_port)
     argv = [str(a) for a in build(c)]
     capsys.readouterr()  # what building the input printed
-    code = fan_ros_main(argv)  # an exception out of here is a traceback: the row fails
+    tracemalloc.start()
+    try:
+        code = fan_ros_main(argv)  # an exception out of here is a traceback: the row fails
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    # no input makes a command allocate more than 1 GiB (issue 27: 4.1 GB for a 124 kB bag)
+    assert peak < 2**30, f"{what}: {peak / 2**20:.0f} MiB allocated"
     stdout, stderr = capsys.readouterr()
     if isinstance(expect, Refused):
         lines = stderr.strip().splitlines()
