@@ -285,6 +285,31 @@ def write_lerobot(root: Path, names: list[str] | None = None, info: Callable[[di
     return root
 
 
+def lerobot_with_fifo(c: Ctx) -> Path:
+    root = c.dataset()
+    os.mkfifo(root / "data" / "chunk-000" / "file-001.parquet")
+    return root
+
+
+def lerobot_with_link_out(c: Ctx) -> Path:
+    root = c.dataset()
+    outside = write_lerobot(c.tmp / "other")
+    (root / "data" / "chunk-000" / "file-001.parquet").symlink_to(outside / "data" / "chunk-000" / "file-000.parquet")
+    c.input = root
+    return root
+
+
+def bag_with_schema_name_bytes(prefix: bytes) -> bytes:
+    """The task bag with its summary's copy of a schema name starting with `prefix` (same length: every offset
+    holds; the summary's CRC is not checked when the summary is read)."""
+    data = bytearray(TASK_BAG.read_bytes())
+    name = b"sensor_msgs/msg/JointState"
+    at = data.rfind(name)
+    assert at > 0
+    data[at:at + len(prefix)] = prefix
+    return bytes(data)
+
+
 def truncate_file(path: Path, keep: float = 0.5) -> None:
     data = path.read_bytes()
     path.write_bytes(data[: int(len(data) * keep)])
@@ -665,6 +690,24 @@ CLI_ROWS: list[tuple[str, str, Callable[[Ctx], list], Any]] = [
      lambda c: ["stats", "compute", c.dataset(), "-o", out(c), "--force", "--task", "stäck the böwls ✓"], Correct("wrote")),
     ("lerobot-with-topic", "--action-topic with a dataset", lambda c: ["stats", "compute", c.dataset(), "-o", out(c), "--action-topic", "x"],
      Refused("a LeRobot dataset has no topics")),
+    ("lerobot-data-path-absolute", "data_path an absolute path (a traceback)",
+     lambda c: ["stats", "compute", c.dataset(info=lambda i: i.update(data_path=str(c.tmp / "elsewhere" / "x.parquet"))),
+                "-o", out(c), "--force"], Refused("leads outside the dataset", names="{input}/meta/info.json")),
+    ("lerobot-data-path-dotdot", "data_path through .. (read another folder's frames under this provenance)",
+     lambda c: ["stats", "compute", c.dataset(info=lambda i: i.update(data_path="../other/data/chunk-{chunk_index:03d}/"
+                                                                                "file-{file_index:03d}.parquet")),
+                "-o", out(c), "--force"], Refused("leads outside the dataset", names="{input}/meta/info.json")),
+    ("lerobot-data-file-fifo", "a data file that is a FIFO (200 of 400 frames were read, exit 0)",
+     lambda c: ["stats", "compute", lerobot_with_fifo(c), "-o", out(c), "--force"],
+     Refused("that is not a regular file; refusing to skip or follow it", names="file-001.parquet")),
+    ("lerobot-data-file-link-out", "a data file linked to a parquet file outside the dataset",
+     lambda c: ["stats", "compute", lerobot_with_link_out(c), "-o", out(c), "--force"],
+     Refused("outside the dataset", names="file-001.parquet")),
+    ("bag-schema-name-not-utf8", "a schema name that is not UTF-8 (a traceback)",
+     lambda c: ["bag", "info", c.bag(bag_with_schema_name_bytes(b"\xff\xfe"))], Refused("damaged MCAP file")),
+    ("compute-schema-name-not-utf8", "stats compute of a bag whose schema name is not UTF-8",
+     lambda c: ["stats", "compute", c.bag(bag_with_schema_name_bytes(b"\xff\xfe")), "-o", out(c), "--protocol", "dataset"],
+     Refused("damaged MCAP file")),
     ("lerobot-with-a-bag", "a dataset and a bag together (named --episodes, which nobody gave)",
      lambda c: ["stats", "compute", c.dataset(), str(CAL_BAG), "-o", out(c)], Refused("a LeRobot dataset is read alone")),
 ]
@@ -758,6 +801,50 @@ def stats_file_api(c: Ctx, edit: Callable[[dict], Any]):
     return NormStats.load(c.stats(edit))
 
 
+def demo_bag_with(c: Ctx, **metadata: Any):
+    from fan_ros.bagio.writer import BagWriter
+    from fan_ros.config import load_embodiment
+    from fan_ros.demos.load import load_demos
+
+    path = c.path("demos.mcap")
+    with BagWriter(path, metadata={"kind": "demonstrations", "horizon": 120, "objects": ["button"], "control_hz": 30,
+                                   **metadata}):
+        pass
+    return load_demos(path, load_embodiment())
+
+
+def deploy_pipeline(c: Ctx, edit: Callable[[dict], Any]):
+    from fan_ros.config import load_embodiment
+    from fan_ros.core.deploy import ActionPipeline
+    from fan_ros.core.stats_file import NormStats
+
+    return ActionPipeline(NormStats.load(c.stats(edit, reseal=True)), load_embodiment())
+
+
+def runtime_tick_with_chunk(chunk: Any):
+    """A PolicyRuntime whose in-process backend answers `chunk` as it is (what a buggy backend could return)."""
+    from fan_ros.config import load_embodiment
+    from fan_ros.core.stats_file import NormStats
+    from fan_ros.policy.remote import LocalPolicy
+    from fan_ros.policy.runtime import PolicyRuntime
+
+    stats = NormStats.load(SAMPLE)
+
+    class Backend:
+        cameras: list = []
+
+        class metadata:
+            fingerprint = stats.fingerprint
+
+        def infer(self, observation):
+            return chunk
+
+    emb = load_embodiment()
+    runtime = PolicyRuntime(LocalPolicy(Backend()), emb, expected=None, single_arm=False)
+    runtime.accept(stats, "test")
+    return runtime.tick(np.clip(np.zeros(emb.dim), emb.lower_limits, emb.upper_limits))
+
+
 API_ROWS: list[tuple[str, str, Callable[[Ctx], Any], Any]] = [
     ("api-served-extra-metadata", "metadata.json with a key this version does not know: served as before",
      lambda c: served(c, notes="trained on a Tuesday").infer({"state": np.zeros(14)}),
@@ -780,6 +867,16 @@ API_ROWS: list[tuple[str, str, Callable[[Ctx], Any], Any]] = [
      Raises("StatsFileError", "non-finite")),
     ("api-msg-fingerprint", "fan/norm_stats claiming another fingerprint", lambda c: stats_message(c, fingerprint="sha256:" + "1" * 64),
      Raises("StatsFileError", "do not match the fingerprint")),
+    ("api-demo-bag-control-hz-zero", "demonstration bag metadata control_hz 0 (a ZeroDivisionError traceback in train)",
+     lambda c: demo_bag_with(c, control_hz=0), Raises("DemoBagError", r"control_hz 0 out of range")),
+    ("api-demo-bag-horizon-text", "demonstration bag metadata horizon \"long\"",
+     lambda c: demo_bag_with(c, horizon="long"), Raises("DemoBagError", r"horizon 'long' / control_hz .* are not numbers")),
+    ("api-stats-plausibility-count-zero", "statistics of count 0 handed to the deploy pipeline",
+     lambda c: deploy_pipeline(c, lambda d: d["action"].update(count=0)), Raises("StatsFileError", "cannot be acted under: action: count 0",
+                                                                                  names="")),
+    ("api-runtime-ragged-reply", "a runner whose chunk is ragged: the tick holds, nothing raises",
+     lambda c: runtime_tick_with_chunk([[0.0] * 14, [0.0] * 13]),
+     Returns(lambda d: d.targets is not None and d.hold.startswith("tick failed (ValueError"), "a hold at the measured position")),
 ]
 
 
