@@ -168,6 +168,15 @@ class CalibrationSession:
         return (f"trajectory {traj.index} aborted after {traj.actions} actions: {why}; recover it with "
                 f"`fan_ros bag recover {traj.path} -o OUT.mcap` and move it out of {self.folder} before freezing")
 
+    def unwritten(self, trajectory: Trajectory, problem: str) -> str:
+        """A closed trajectory whose bag could not be finished (`problem`, "" if it was) is not a complete one:
+        it moves from the recorded to the aborted ones. Returns what the close summary should add."""
+        if not problem:
+            return ""
+        self.recorded.remove(str(trajectory.path))
+        self.aborted.append((str(trajectory.path), problem))
+        return f", but {problem}"
+
     def elapsed_s(self, now_ns: int) -> float:
         return (now_ns - self.open.start_ns) / 1e9 if self.open is not None else 0.0
 
@@ -287,6 +296,15 @@ class CalibrationSession:
         message = f"joint range covered: mean {float(np.mean(share[joints])):.0%}, min {float(np.min(share[joints])):.0%}"
         return message, values
 
+
+    def reports(self, now_ns: int, state_age_s: float) -> list[tuple[str, bool, str, dict[str, str]]]:
+        """(name, ok, message, values) of each diagnostics status calibrate publishes: the checklist, the
+        coverage (always ok: it informs) and the recording (`recording_report`)."""
+        complete, checklist, checklist_values = self.checklist_report()
+        coverage, coverage_values = self.coverage_report()
+        return [("calibrate: checklist", complete, checklist, checklist_values),
+                ("calibrate: coverage", True, coverage, coverage_values),
+                ("calibrate: recording", *self.recording_report(now_ns, state_age_s))]
 
     def recording_report(self, now_ns: int, state_age_s: float) -> tuple[bool, str, dict[str, str]]:
         """(ok, message, values) about the open trajectory for diagnostics: not ok when its joint states stopped

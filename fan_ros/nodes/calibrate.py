@@ -24,6 +24,7 @@ checklist and coverage from the session's complete bags.
 
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
 import json
 import sys
@@ -95,37 +96,31 @@ class Calibrate(Node):
         except FanError as exc:
             self.get_logger().error(f"{TELEOP_ACTION_TOPIC}: {exc}; not recorded", throttle_duration_sec=5.0)
             return
-        self.recorder.record(TELEOP_ACTION_TOPIC, msg)
-        if not self._recording_failed():
+        if self._record(TELEOP_ACTION_TOPIC, msg):
             self.session.add_action(values, stamp_ns(msg.header.stamp) / 1e9)
 
     def _on_state(self, arm: str, position, msg: JointState) -> None:
-        if self.recorder is None:
-            return
-        self.recorder.record(joint_states_topic(arm), msg)
-        if not self._recording_failed():
+        if self.recorder is not None and self._record(joint_states_topic(arm), msg):
             self.last_state = time.monotonic()
             self.session.add_state(arm, position, stamp_ns(msg.header.stamp) / 1e9)
 
-    def _recording_failed(self) -> bool:
-        """A trajectory whose bag cannot be written (a full disk) is aborted, the node goes on: the operator
-        sees why on the log, the `calibrate: recording` diagnostics and the checklist events."""
+    def _record(self, topic: str, msg) -> bool:
+        """Record `msg` in the open trajectory. A bag that cannot be written (a full disk) aborts the trajectory
+        and the node goes on; the operator sees why on the log, `calibrate: recording` and the events."""
+        self.recorder.record(topic, msg)
         if not self.recorder.problem:
-            return False
+            return True
         traj, problem = self.session.open, self.recorder.problem
         self.recorder.close()
         self.recorder = None
-        line = self.session.abort(problem)
         self._event("abort", trajectory=traj.index, why=problem)
-        self.get_logger().error(line)
-        return True
+        self.get_logger().error(self.session.abort(problem))
+        return False
 
     def _event(self, event: str, **fields) -> None:
         msg = String(data=json.dumps({"event": event, "session": self.session.name, **fields, "wall_time": now_iso()}))
-        try:
+        with contextlib.suppress(Exception):  # at shutdown the context is gone; the bag still gets the event
             self.events.publish(msg)
-        except Exception:  # at shutdown the context is gone; the bag still gets the event
-            pass
         if self.recorder is not None:
             self.recorder.record(CHECKLIST_TOPIC, msg)
 
@@ -151,10 +146,7 @@ class Calibrate(Node):
         # a second `fan_ros` record: readers take the last one; a crashed bag keeps the first (kind, session, index)
         self.recorder.add_metadata(BAG_METADATA_NAME, final)
         self.recorder.close()
-        if self.recorder.problem:  # the footer could not be written: the trajectory is not a complete one
-            self.session.recorded.remove(str(traj.path))
-            self.session.aborted.append((str(traj.path), self.recorder.problem))
-            summary = f"{summary}, but {self.recorder.problem}"
+        summary += self.session.unwritten(traj, self.recorder.problem)  # (the footer may not fit a full disk)
         self.recorder = None
         self.get_logger().info(f"closed {summary} ({why})")
         return summary
@@ -192,14 +184,9 @@ class Calibrate(Node):
 
     # -- diagnostics ----------------------------------------------------------------------------------------
     def _diagnose(self) -> None:
-        s, OK, WARN = self.session, DiagnosticStatus.OK, DiagnosticStatus.WARN
-        complete, checklist, checklist_values = s.checklist_report()
-        coverage, coverage_values = s.coverage_report()
-        ok, recording, recording_values = s.recording_report(self._now_ns(), time.monotonic() - self.last_state)
-        self.diagnostics.publish(
-            diagnostic_status("calibrate: checklist", s.name, OK if complete else WARN, checklist, checklist_values),
-            diagnostic_status("calibrate: coverage", s.name, OK, coverage, coverage_values),
-            diagnostic_status("calibrate: recording", s.name, OK if ok else WARN, recording, recording_values))
+        reports = self.session.reports(self._now_ns(), time.monotonic() - self.last_state)
+        self.diagnostics.publish(*(diagnostic_status(name, self.session.name, DiagnosticStatus.OK if ok else DiagnosticStatus.WARN,
+                                                     message, values) for name, ok, message, values in reports))
 
     def close(self) -> None:
         if self.session.open is not None:

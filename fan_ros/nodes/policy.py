@@ -132,22 +132,14 @@ class PolicyNode(Node):
                 self._tick()
 
     def _on_image(self, camera: str, msg: Image) -> None:
-        try:
-            self.observed.image(camera, msg, time.monotonic())
-        except Exception as exc:  # noqa: BLE001 - a frame that cannot be read is dropped; the camera goes stale
-            if not isinstance(exc, FanError):
-                self.observed.refuse(camera, f"{type(exc).__name__}: {exc}")
-            self.get_logger().error(f"{camera_image_topic(camera)}: {exc}; dropped", throttle_duration_sec=1.0)
+        if problem := self.observed.take_image(camera, msg, time.monotonic()):
+            self.get_logger().error(f"{camera_image_topic(camera)}: {problem}; dropped", throttle_duration_sec=1.0)
 
     def _on_pose(self, topic: str, msg: PoseStamped) -> None:
         self.recorder.record(topic, msg)
-        position, o = msg.pose.position, msg.pose.orientation
-        try:
-            self.observed.perceived.update(topic, msg.header.frame_id, (position.x, position.y, position.z),
-                                           (o.x, o.y, o.z, o.w), time.monotonic())
-        except Exception as exc:  # noqa: BLE001 - a pose that cannot be used is dropped; perception goes stale
-            self.observed.refuse(topic, str(exc))
-            self.get_logger().error(f"{topic}: refused: {exc}", throttle_duration_sec=1.0)
+        p, o = msg.pose.position, msg.pose.orientation
+        if problem := self.observed.take_pose(topic, msg.header.frame_id, (p.x, p.y, p.z), (o.x, o.y, o.z, o.w), time.monotonic()):
+            self.get_logger().error(problem, throttle_duration_sec=1.0)
 
     def _reset_episode(self, request, response):
         self.observed.perceived.episode_start = None

@@ -61,6 +61,28 @@ class RobotObservations:
         self.camera_seen[camera] = now
         self.images[camera] = frame
 
+    def take_image(self, camera: str, frame: Any, now: float) -> str:
+        """`image`, for a callback: "" when the frame was kept, else why it was dropped (any failure: no frame
+        may end the node; the camera then goes stale and its hold says why)."""
+        try:
+            self.image(camera, frame, now)
+        except DimensionError as exc:
+            return str(exc)
+        except Exception as exc:  # noqa: BLE001 - an Image whose fields are not what they claim
+            self.refuse(camera, f"{type(exc).__name__}: {exc}")
+            return f"{camera}: {type(exc).__name__}: {exc}"
+        return ""
+
+    def take_pose(self, topic: str, frame_id: str, position: Sequence[float], orientation: Sequence[float],
+                  now: float) -> str:
+        """The perceived pose on `topic`, for a callback: "" when it was kept, else why it was dropped."""
+        try:
+            self.perceived.update(topic, frame_id, tuple(position), tuple(orientation), now)
+        except Exception as exc:  # noqa: BLE001 - a pose that cannot be used is dropped; perception goes stale
+            self.refuse(topic, str(exc))
+            return f"{topic}: refused: {exc}"
+        return ""
+
     def refuse(self, source: str, why: str) -> None:
         """A message of `source` (an arm or camera) was dropped: if its input goes stale, the hold says why."""
         self.refused[source] = why

@@ -151,3 +151,59 @@ def test_a_policy_node_under_a_1khz_flood_of_malformed_inputs_keeps_its_rate_and
     refused = [int(kv.value) for array in diagnostics for status in array.status if status.name == "policy"
                for kv in status.values if kv.key == "inputs_refused"]
     assert refused and max(refused) >= 0.2 * total, (max(refused, default=0), total)
+
+
+HOSTILE_REPLIES = [
+    {"actions": [[0.0] * 14, [0.0] * 13]},  # ragged (numpy's ValueError ended the node)
+    {"actions": "fourteen"},
+    {"actions": [[True] * 14]},
+    {"actions": np.zeros((4, 13))},
+    {"actions": np.full((4, 14), np.nan)},
+    {"actions": np.zeros((0, 14))},
+    {"no_actions": 1},
+    [1, 2, 3],
+    {"actions": {"a": 1}},
+]
+
+
+def test_a_policy_node_fed_every_malformed_server_reply_holds_on_each_and_acts_on_the_good_ones(
+        launch, probe, follower, checkpoint, websocket_servers):
+    """backend openpi against a server (in this process, speaking openpi's protocol with the real ServedPolicy's
+    metadata) whose replies cycle through malformed ones and good ones: the node survives each and acts."""
+    from fan_ros_msgs.msg import HybridAction
+    from openpi_client import msgpack_numpy
+
+    from fan_ros.config import load_layout
+    from fan_ros.policy.serving import ServedPolicy
+    from fan_ros.ros import qos
+
+    served = ServedPolicy(str(checkpoint), "node", load_layout("fan"))
+    packer = msgpack_numpy.Packer()
+    answered = {"good": 0, "bad": 0}
+
+    def handler(websocket):
+        websocket.send(packer.pack(served.metadata))
+        for i, message in enumerate(websocket):
+            if i % 2:
+                websocket.send(packer.pack(served.infer(msgpack_numpy.unpackb(message))))
+                answered["good"] += 1
+            else:
+                websocket.send(packer.pack(HOSTILE_REPLIES[(i // 2) % len(HOSTILE_REPLIES)]))
+                answered["bad"] += 1
+
+    url = websocket_servers(handler)
+    from sensor_msgs.msg import Image
+
+    cameras = [probe.node.create_publisher(Image, f"{camera}/color/image_raw", qos.IMAGE)
+               for camera in ("cam_head", "cam_front", "cam_left_wrist", "cam_right_wrist")]  # (the fan layout sends four)
+    probe.node.create_timer(0.05, lambda: [c.publish(Image(width=8, height=8, encoding="rgb8", step=24, data=bytes(192)))
+                                           for c in cameras])
+    actions = probe.collect(HybridAction, "fan/action", qos.ACTION)
+    launch("fan_ros.nodes.stats_server", "-p", f"stats_file:={SAMPLE}")
+    policy = launch("fan_ros.nodes.policy", "-p", "backend:=openpi", "-p", f"server_url:={url}", "-p", "normalization:=node",
+                    "-p", "layout:=fan", "-p", "reconnect_min_s:=0.05", "-p", "reconnect_max_s:=0.2")
+    probe.spin_until(lambda: answered["bad"] >= 3 * len(HOSTILE_REPLIES) and len(actions) >= 30, 120,
+                     "every malformed reply three times, and 30 actions from the good ones")
+    assert policy.proc.poll() is None, policy.output()
+    assert all(np.all(np.isfinite(a.values)) for a in actions)
+    assert "Traceback" not in policy.output() and "[FATAL]" not in policy.output()
