@@ -109,7 +109,8 @@ def test_no_target_is_ever_non_finite(sample, emb):
         pipeline = ActionPipeline(stats, emb)
         for value in (0.0, 1.0, -1.0, 1e3, 1e200, -1e308, 1.7e308):
             try:
-                targets = pipeline.command(np.full(emb.dim, value), measured).targets
+                with np.errstate(over="ignore"):  # (the overflow is the point: it must not reach a target)
+                    targets = pipeline.command(np.full(emb.dim, value), measured).targets
             except NonFiniteError:
                 continue
             assert np.all(np.isfinite(targets)) and np.all(targets >= emb.lower_limits - 1e-12), value
