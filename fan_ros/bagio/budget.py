@@ -9,19 +9,22 @@ ended in a MemoryError at `f.read`. So every chunk is held to:
 - decompressed bytes equal to the declared size, never more (decompression stops there);
 - a record that lies inside the file.
 `decompress_chunk` is how fan_ros's own chunk reader (bagio.chunks) and `bag recover` decompress;
-`check_chunk_indexes` vets a file's chunks before the mcap library reads them (bagio.reader)."""
+`check_chunk_indexes` vets a file's chunks before the mcap library reads them (bagio.reader); `chunk_head` is
+the one parser of a chunk record's head for both."""
 
 from __future__ import annotations
 
 import os
 import struct
 import threading
+from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
 
 from .errors import BagError
 
-__all__ = ["MAX_CHUNK_BYTES", "decompress_chunk", "check_chunk_indexes", "check_chunk_bounds"]
+__all__ = ["MAX_CHUNK_BYTES", "OP_CHUNK", "ChunkHead", "chunk_head", "damaged", "decompress_chunk", "check_chunk_indexes",
+           "check_chunk_bounds"]
 
 #: The largest decompressed chunk read (bytes). fan_ros writes 1 MiB chunks; a chunk holds more only when one
 #: message is larger (a camera frame: 2.7 MB at 1280x720), so 256 MiB is far beyond any real bag.
@@ -30,11 +33,50 @@ MAX_CHUNK_BYTES = 256 * 2**20
 OP_CHUNK = 0x06
 _CHUNK_HEAD = struct.Struct("<BQQQQI")  # opcode, record length, start time, end time, uncompressed size, crc
 _FRAME_HEAD_BYTES = 32  # enough for a zstd or lz4 frame header (at most 18 and 19 bytes)
+#: The longest compression name a chunk may give ("zstd", "lz4" or ""; anything longer is damage).
+MAX_COMPRESSION_NAME = 64
+#: Bytes that always hold a chunk's head (up to its records' length) and the head of its compressed frame.
+HEAD_AND_FRAME_BYTES = _CHUNK_HEAD.size + 4 + MAX_COMPRESSION_NAME + 8 + _FRAME_HEAD_BYTES
 _local = threading.local()
 
 
-def _damaged(path: Path, detail: str) -> BagError:
+def damaged(path: Path, detail: str) -> BagError:
     return BagError(f"{path}: damaged MCAP file ({detail}); try: fan_ros bag recover {path} -o RECOVERED.mcap")
+
+
+@dataclass(frozen=True)
+class ChunkHead:
+    """What a chunk record says of itself before its records: sizes, CRC, compression, where the records lie."""
+
+    size: int  # decompressed bytes declared
+    crc: int  # of the decompressed records; 0 = not written
+    compression: str
+    data_start: int  # offset of the (compressed) records in the record
+    data_length: int
+
+
+def chunk_head(path: Path, buf: bytes | memoryview, offset: int, record_length: int) -> ChunkHead:
+    """The head of the chunk record at file `offset` whose first bytes are `buf` (the whole record, or at least
+    HEAD_AND_FRAME_BYTES of it) and whose index says it is `record_length` bytes long; BagError naming the file
+    where the head is cut short, is not a chunk's, or places its records outside the record."""
+    at = f"chunk at byte {offset}"
+    if len(buf) < _CHUNK_HEAD.size + 4:
+        raise damaged(path, f"{at} is cut short")
+    opcode, _, _, _, size, crc = _CHUNK_HEAD.unpack_from(buf, 0)
+    if opcode != OP_CHUNK:
+        raise damaged(path, f"{at}: opcode {opcode:#x} where the chunk index points to a chunk")
+    (name_length,) = struct.unpack_from("<I", buf, _CHUNK_HEAD.size)
+    if name_length > MAX_COMPRESSION_NAME:
+        raise damaged(path, f"{at}: a compression name of {name_length} bytes")
+    name_start = _CHUNK_HEAD.size + 4
+    data_start = name_start + name_length + 8
+    if data_start > len(buf):
+        raise damaged(path, f"{at} is cut short")
+    compression = bytes(buf[name_start : name_start + name_length]).decode(errors="replace")
+    (data_length,) = struct.unpack_from("<Q", buf, data_start - 8)
+    if data_start + data_length > record_length:
+        raise damaged(path, f"{at}: records of {data_length} bytes run past the chunk")
+    return ChunkHead(size, crc, compression, data_start, data_length)
 
 
 def _frame_content_size(compression: str, head: bytes) -> int | None:
@@ -60,19 +102,19 @@ def check_chunk_bounds(path: Path, offset: int, length: int, size: int, file_siz
     `file_size` bytes: refused (BagError naming the file) unless it lies in the file and fits the budget."""
     at = f"chunk at byte {offset}"
     if offset < 0 or length < 0 or offset + length > file_size:
-        raise _damaged(path, f"{at}: its index says {length} bytes, past the end of the {file_size}-byte file")
+        raise damaged(path, f"{at}: its index says {length} bytes, past the end of the {file_size}-byte file")
     if size > MAX_CHUNK_BYTES:
-        raise _damaged(path, f"{at} declares {size} decompressed bytes, over the {MAX_CHUNK_BYTES} this reader takes")
+        raise damaged(path, f"{at} declares {size} decompressed bytes, over the {MAX_CHUNK_BYTES} this reader takes")
 
 
 def decompress_chunk(path: Path, compression: str, data: Any, size: int, at: str = "a chunk") -> bytes:
     """The `size` bytes a chunk's `data` decompresses to, never more: a frame that states another size, or
     that holds more or fewer bytes than declared, is a damaged chunk (BagError naming the file)."""
     if size > MAX_CHUNK_BYTES:
-        raise _damaged(path, f"{at} declares {size} decompressed bytes, over the {MAX_CHUNK_BYTES} this reader takes")
+        raise damaged(path, f"{at} declares {size} decompressed bytes, over the {MAX_CHUNK_BYTES} this reader takes")
     stated = _frame_content_size(compression, memoryview(data)[:_FRAME_HEAD_BYTES])
     if stated is not None and stated != size:
-        raise _damaged(path, f"{at}: its {compression} frame states {stated} bytes, the chunk {size}")
+        raise damaged(path, f"{at}: its {compression} frame states {stated} bytes, the chunk {size}")
     try:
         if compression == "zstd":
             # one decompressor per thread (they are not thread-safe); unlike zstandard.decompress(), which makes
@@ -89,7 +131,7 @@ def decompress_chunk(path: Path, compression: str, data: Any, size: int, at: str
             decompressor = lz4.frame.LZ4FrameDecompressor()
             raw = decompressor.decompress(bytes(data), max_length=size)
             if not decompressor.eof:
-                raise _damaged(path, f"{at}: its lz4 frame holds more than the {size} bytes declared")
+                raise damaged(path, f"{at}: its lz4 frame holds more than the {size} bytes declared")
         elif compression == "":
             raw = bytes(data)
         else:
@@ -97,9 +139,9 @@ def decompress_chunk(path: Path, compression: str, data: Any, size: int, at: str
     except BagError:
         raise
     except Exception as exc:  # zstandard.ZstdError, lz4's RuntimeError: a corrupted chunk
-        raise _damaged(path, f"cannot decompress a {compression} chunk: {exc}") from exc
+        raise damaged(path, f"cannot decompress a {compression} chunk: {exc}") from exc
     if len(raw) != size:
-        raise _damaged(path, f"{at} decompressed to {len(raw)} bytes, declared {size}")
+        raise damaged(path, f"{at} decompressed to {len(raw)} bytes, declared {size}")
     return raw
 
 
@@ -114,29 +156,17 @@ def check_chunk_indexes(path: Path, f: IO[bytes], summary: Any) -> None:
         offset = index.chunk_start_offset
         check_chunk_bounds(path, offset, index.chunk_length, index.uncompressed_size, file_size)
         f.seek(offset)
-        head = f.read(_CHUNK_HEAD.size + 4)
+        buf = f.read(min(index.chunk_length, HEAD_AND_FRAME_BYTES))
+        head = chunk_head(path, buf, offset, index.chunk_length)
         at = f"chunk at byte {offset}"
-        if len(head) < _CHUNK_HEAD.size + 4:
-            raise _damaged(path, f"{at} is cut short")
-        opcode, _, _, _, size, _ = _CHUNK_HEAD.unpack_from(head, 0)
-        if opcode != OP_CHUNK:
-            raise _damaged(path, f"{at}: opcode {opcode:#x} where the chunk index points to a chunk")
-        if size != index.uncompressed_size:
-            raise _damaged(path, f"{at} declares {size} decompressed bytes, its index {index.uncompressed_size}")
-        (name_length,) = struct.unpack_from("<I", head, _CHUNK_HEAD.size)
-        if name_length > 64:
-            raise _damaged(path, f"{at}: a compression name of {name_length} bytes")
-        rest = f.read(name_length + 8 + _FRAME_HEAD_BYTES)
-        compression = rest[:name_length].decode(errors="replace")
-        (data_length,) = struct.unpack_from("<Q", rest.ljust(name_length + 8, b"\0"), name_length)
-        if data_length > index.chunk_length:
-            raise _damaged(path, f"{at}: records of {data_length} bytes run past the chunk")
-        if compression == "" and data_length != size:
-            raise _damaged(path, f"{at} declares {size} decompressed bytes, holds {data_length}")
-        frame = rest[name_length + 8:]
-        stated = _frame_content_size(compression, frame)
-        if stated is not None and stated != size:
-            raise _damaged(path, f"{at}: its {compression} frame states {stated} bytes, the chunk {size}")
-        if compression == "lz4" and stated is None:
+        if head.size != index.uncompressed_size:
+            raise damaged(path, f"{at} declares {head.size} decompressed bytes, its index {index.uncompressed_size}")
+        if head.compression == "" and head.data_length != head.size:
+            raise damaged(path, f"{at} declares {head.size} decompressed bytes, holds {head.data_length}")
+        frame = buf[head.data_start : head.data_start + _FRAME_HEAD_BYTES]
+        stated = _frame_content_size(head.compression, frame)
+        if stated is not None and stated != head.size:
+            raise damaged(path, f"{at}: its {head.compression} frame states {stated} bytes, the chunk {head.size}")
+        if head.compression == "lz4" and stated is None:
             # (the mcap library would inflate it without bound; `bag recover` reads it within the budget)
-            raise _damaged(path, f"{at}: an lz4 frame that states no content size")
+            raise damaged(path, f"{at}: an lz4 frame that states no content size")

@@ -37,13 +37,12 @@ from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.records import Channel, ChunkIndex, Schema
 
-from .budget import check_chunk_bounds, decompress_chunk
+from .budget import check_chunk_bounds, chunk_head, damaged, decompress_chunk
 from .errors import BagError, DamagedChunkError
 from .reader import check_complete
 
 __all__ = ["ChunkPlan", "ChunkMessages", "chunk_plan", "iter_chunks", "walk_records"]
 
-OP_CHUNK = 0x06
 OP_MESSAGE = 0x05
 #: Record headers walked in Python before a pattern of lengths is extrapolated.
 PROBE_RECORDS = 16
@@ -51,7 +50,6 @@ PROBE_RECORDS = 16
 MAX_PERIOD = 8
 #: Chunks read and decompressed ahead of the one being decoded.
 PREFETCH_CHUNKS = 4
-_CHUNK_HEAD = struct.Struct("<BQQQQI")  # opcode, record length, start time, end time, uncompressed size, crc
 _MESSAGE_HEAD = 22  # channel id u16, sequence u32, log time u64, publish time u64
 
 
@@ -83,10 +81,6 @@ class ChunkMessages:
     release_key: tuple[int, int] | None = None
 
 
-def _damaged(path: Path, detail: str) -> BagError:
-    return BagError(f"{path}: damaged MCAP file ({detail}); try: fan_ros bag recover {path} -o RECOVERED.mcap")
-
-
 def chunk_plan(path: str | Path, topics: Sequence[str], *, ordered: bool) -> ChunkPlan | None:
     """The chunks to read for `topics`, or None when the mcap library would not read this file by its chunk
     index or a wanted channel is not plain CDR with a schema (the per-message path then reads it)."""
@@ -98,7 +92,7 @@ def chunk_plan(path: str | Path, topics: Sequence[str], *, ordered: bool) -> Chu
         with open(path, "rb") as f:
             summary = make_reader(f).get_summary()
     except (McapError, OSError, ValueError, KeyError, struct.error) as exc:
-        raise _damaged(path, f"summary: {exc}") from exc
+        raise damaged(path, f"summary: {exc}") from exc
     if summary is None or not summary.chunk_indexes:
         return None
     wanted = set(topics)
@@ -108,9 +102,9 @@ def chunk_plan(path: str | Path, topics: Sequence[str], *, ordered: bool) -> Chu
             return None
     chunks = []
     file_size = path.stat().st_size
-    for index in summary.chunk_indexes:  # within the file and the budget before anything is read
+    for index in summary.chunk_indexes:
+        # within the file and the budget before anything is read; then the mcap library's choice for these topics
         check_chunk_bounds(path, index.chunk_start_offset, index.chunk_length, index.uncompressed_size, file_size)
-    for index in summary.chunk_indexes:  # the mcap library's choice of chunks for these topics
         if not index.message_index_offsets or any(cid in channels for cid in index.message_index_offsets):
             chunks.append(index)
     if ordered:
@@ -184,27 +178,13 @@ def _load(f, path: Path, index: ChunkIndex) -> bytes:
     f.seek(index.chunk_start_offset)
     record = f.read(index.chunk_length)
     at = f"chunk at byte {index.chunk_start_offset}"
-    if len(record) < _CHUNK_HEAD.size + 4:
-        raise _damaged(path, f"{at} is cut short")
-    opcode, _, _, _, size, crc = _CHUNK_HEAD.unpack_from(record, 0)
-    if opcode != OP_CHUNK:
-        raise _damaged(path, f"{at}: opcode {opcode:#x} where the chunk index points to a chunk")
-    p = _CHUNK_HEAD.size
-    (name_length,) = struct.unpack_from("<I", record, p)
-    p += 4
-    compression = record[p : p + name_length].decode(errors="replace")
-    p += name_length
-    if p + 8 > len(record):
-        raise _damaged(path, f"{at} is cut short")
-    (data_length,) = struct.unpack_from("<Q", record, p)
-    p += 8
-    if p + data_length > len(record):
-        raise _damaged(path, f"{at}: records of {data_length} bytes run past the chunk")
-    raw = decompress_chunk(path, compression, memoryview(record)[p : p + data_length], size, at)
-    if crc != 0:
+    head = chunk_head(path, record, index.chunk_start_offset, len(record))
+    records = memoryview(record)[head.data_start : head.data_start + head.data_length]
+    raw = decompress_chunk(path, head.compression, records, head.size, at)
+    if head.crc != 0:
         found = zlib.crc32(raw)
-        if found != crc:
-            raise _damaged(path, f"{at}: CRC of its records {found:#010x}, expected {crc:#010x}")
+        if found != head.crc:
+            raise damaged(path, f"{at}: CRC of its records {found:#010x}, expected {head.crc:#010x}")
     return raw
 
 
@@ -214,12 +194,12 @@ def _parse(plan: ChunkPlan, index: ChunkIndex, raw: bytes) -> ChunkMessages:
     try:
         offsets, lengths = walk_records(buf, raw)
     except ValueError as exc:
-        raise _damaged(plan.path, f"chunk at byte {index.chunk_start_offset}: {exc}") from exc
+        raise damaged(plan.path, f"chunk at byte {index.chunk_start_offset}: {exc}") from exc
     messages = buf[offsets] == OP_MESSAGE
     if not messages.all():
         offsets, lengths = offsets[messages], lengths[messages]
     if np.any(lengths < _MESSAGE_HEAD):
-        raise _damaged(plan.path, f"chunk at byte {index.chunk_start_offset}: a message record shorter than its header")
+        raise damaged(plan.path, f"chunk at byte {index.chunk_start_offset}: a message record shorter than its header")
     channel = _at_every_byte(raw, "<u2")[offsets + 9].astype(np.int64)
     keep = plan.wanted[channel]
     if not keep.all():

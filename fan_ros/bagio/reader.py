@@ -178,11 +178,12 @@ def _check_rosbag2_metadata(path: Path) -> None:
     YAML anchors or aliases (rosbag2 writes none; a few nested aliases expand to gigabytes in any YAML loader).
     The test for aliases is textual and errs on the side of refusing: `&`/`*` starting a plain word."""
     meta = path / "metadata.yaml"
-    info = meta.stat()
     if not meta.is_file():
-        raise BagError(f"{meta}: not a regular file; refusing to read it")
-    if info.st_size > MAX_ROSBAG2_METADATA_BYTES:
-        raise BagError(f"{meta}: {info.st_size} bytes, more than the {MAX_ROSBAG2_METADATA_BYTES} a rosbag2 "
+        raise BagError(f"{meta}: " + ("not a regular file; refusing to read it" if meta.exists() else
+                                      "no such file; a rosbag2 folder describes its recording there"))
+    size = meta.stat().st_size
+    if size > MAX_ROSBAG2_METADATA_BYTES:
+        raise BagError(f"{meta}: {size} bytes, more than the {MAX_ROSBAG2_METADATA_BYTES} a rosbag2 "
                        "metadata file is read up to")
     text = meta.read_text(encoding="utf-8", errors="replace")
     found = _YAML_ALIAS.search("\n".join(line.split(" #")[0] for line in text.splitlines()))

@@ -72,10 +72,11 @@ def test_a_wrong_opcode_where_the_index_points(tmp_path):
         read_all(bag)
 
 
-def test_a_compression_name_that_runs_past_the_record_is_cut_short(tmp_path):
+def test_a_compression_name_longer_than_any_is_refused_before_it_is_read(tmp_path):
+    # (one parser of the chunk head, budget.chunk_head, for the chunk reader and for the index check)
     bag, offset = damaged(write_bag(tmp_path / "b.mcap", "zstd"),
                           lambda d, o: struct.pack_into("<I", d, o + HEAD, 1 << 20))
-    with expect_damaged(bag, f"chunk at byte {offset} is cut short"):
+    with expect_damaged(bag, f"chunk at byte {offset}: a compression name of {1 << 20} bytes"):
         read_all(bag)
 
 
