@@ -36,6 +36,7 @@ import numpy as np
 
 from ..core.embodiment import Embodiment
 from ..core.errors import FanError, MissingKeyError, ProtocolError
+from ..core.interop import LEROBOT_KEYS, column_order
 from ..core.protocols import statistics_label
 from ..core.jsonio import read_json
 from ..core.statistics import KeyStats
@@ -53,6 +54,9 @@ __all__ = [
     "open_lerobot",
     "parse_episodes",
     "compute_lerobot_stats",
+    "DatasetColumns",
+    "dataset_columns",
+    "columns_for_stats_file",
 ]
 
 #: Rows per record batch read from a parquet file (with 14-D float32 action and state: about 30 MB).
@@ -219,29 +223,85 @@ def _feature_names(spec: Any) -> list[str] | None:
     return []  # present but not a list of names
 
 
-def _column(dataset: LeRobotDataset, key: str, embodiment: Embodiment) -> _Column:
-    spec = dataset.features.get(key)
+#: How a key's dimensions are ordered when meta/info.json names none of them.
+POSITIONAL = "positional (meta/info.json names none)"
+
+
+def _named_dims(info_path: Path, features: dict[str, Any], key: str, embodiment: Embodiment) -> list[str] | None:
+    """The names meta/info.json gives `key`'s dimensions, in column order (each an embodiment name, each once),
+    or None where it names none; DatasetColumnError naming the file and the columns where they cannot be mapped."""
+    spec = features.get(key)
     if spec is None:
-        raise DatasetColumnError(f"{dataset.info_path}: no feature '{key}' (features: {sorted(dataset.features)})")
+        raise DatasetColumnError(f"{info_path}: no feature '{key}' (features: {sorted(features)})")
     shape = spec.get("shape") if isinstance(spec, dict) else None
     if not (isinstance(shape, list) and len(shape) == 1 and isinstance(shape[0], int)):
-        raise DatasetColumnError(f"{dataset.info_path}: feature '{key}' has shape {shape!r}; statistics need a 1-D vector")
+        raise DatasetColumnError(f"{info_path}: feature '{key}' has shape {shape!r}; statistics need a 1-D vector")
     if shape[0] != embodiment.dim:
-        raise DatasetColumnError(f"{dataset.info_path}: feature '{key}' has {shape[0]} dims; the embodiment "
+        raise DatasetColumnError(f"{info_path}: feature '{key}' has {shape[0]} dims; the embodiment "
                                  f"{embodiment.name} has {embodiment.dim} ({', '.join(embodiment.names)})")
     names = _feature_names(spec)
     if names is None:
-        return _Column(key, shape[0], None, "positional (meta/info.json names none)", np.dtype(np.float64))
-    if len(names) != shape[0] or set(names) != set(embodiment.names):
+        return None
+    if len(names) != shape[0] or len(set(names)) != len(names) or set(names) != set(embodiment.names):
+        found = [f"{what} {listed}" for what, listed in (
+            ("unknown", [n for n in names if n not in set(embodiment.names)]),
+            ("absent", [n for n in embodiment.names if n not in set(names)]),
+            ("repeated", sorted({n for n in names if names.count(n) > 1}))) if listed and names]  # [] = not names
         raise DatasetColumnError(
-            f"{dataset.info_path}: feature '{key}' names {spec.get('names')}, not the {embodiment.dim} dimensions "
-            f"of the embodiment {embodiment.name} ({', '.join(embodiment.names)}); dimensions are matched by name: "
-            "pass --embodiment with a YAML whose names are the dataset's")
-    index = {n: i for i, n in enumerate(names)}
-    permutation = np.array([index[n] for n in embodiment.names])
-    if np.array_equal(permutation, np.arange(shape[0])):
+            f"{info_path}: feature '{key}' names {spec.get('names')}, not the {embodiment.dim} dimensions "
+            f"of the embodiment {embodiment.name} ({', '.join(embodiment.names)}{''.join('; ' + f for f in found)}); "
+            "dimensions are matched by name: pass --embodiment with a YAML whose names are the dataset's")
+    return names
+
+
+def _column(dataset: LeRobotDataset, key: str, embodiment: Embodiment) -> _Column:
+    names = _named_dims(dataset.info_path, dataset.features, key, embodiment)
+    if names is None:
+        return _Column(key, embodiment.dim, None, POSITIONAL, np.dtype(np.float64))
+    permutation = column_order(embodiment.names, names, f"{dataset.info_path}: feature '{key}'")
+    if np.array_equal(permutation, np.arange(embodiment.dim)):
         permutation = None
-    return _Column(key, shape[0], permutation, "by name", np.dtype(np.float64))
+    return _Column(key, embodiment.dim, permutation, "by name", np.dtype(np.float64))
+
+
+@dataclass(frozen=True)
+class DatasetColumns:
+    """The order of a LeRobot dataset's state and action dimensions, from its meta/info.json alone."""
+
+    info_path: Path
+    names: dict[str, tuple[str, ...]]  # "state"/"action" -> the embodiment's names in the dataset's column order
+    order: dict[str, str]  # "state"/"action" -> "by name" or POSITIONAL
+
+    def describe(self) -> str:
+        if all(o == "by name" for o in self.order.values()):
+            return f"dimensions mapped by the feature names in {self.info_path}"
+        return "; ".join(f"{LEROBOT_KEYS[k]} {o}" for k, o in self.order.items()) + \
+            f" in {self.info_path}: taken in the embodiment's order"
+
+
+def dataset_columns(root: str | os.PathLike[str], embodiment: Embodiment) -> DatasetColumns:
+    """How the statistics vectors of the dataset at `root` are ordered: by the feature names of its
+    meta/info.json (any order of the embodiment's names), or the embodiment's order where it names none.
+    Unlike open_lerobot it needs no parquet files (an asset folder holding only meta/ is enough)."""
+    info_path = Path(root) / "meta" / "info.json"
+    info = read_json(info_path, DatasetLayoutError)
+    if not isinstance(info, dict) or not isinstance(info.get("features"), dict):
+        raise DatasetLayoutError(f"{info_path}: no 'features' mapping; not a LeRobot meta/info.json")
+    names, order = {}, {}
+    for key, feature in LEROBOT_KEYS.items():
+        named = _named_dims(info_path, info["features"], feature, embodiment)
+        names[key] = tuple(named) if named is not None else tuple(embodiment.names)
+        order[key] = "by name" if named is not None else POSITIONAL
+    return DatasetColumns(info_path, names, order)
+
+
+def columns_for_stats_file(path: str | os.PathLike[str], embodiment: Embodiment) -> DatasetColumns | None:
+    """The column order of the dataset a LeRobot stats.json belongs to: a `meta/stats.json` beside a
+    meta/info.json (the dataset's own, or an export into DATASET/meta); None for a file standing alone."""
+    path = Path(path)
+    if path.parent.name == "meta" and (path.parent / "info.json").is_file():
+        return dataset_columns(path.parent.parent, embodiment)
+    return None
 
 
 def _value_dtype(files: Sequence[Path], columns: list[_Column]) -> list[_Column]:

@@ -63,6 +63,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("-o", "--output", required=True, metavar="DIR")
     p.add_argument("--layout", default="fan", help="openpi: the layout the model is trained in (config/openpi/<name>_layout.yaml:"
                    " fan, aloha, aloha_delta); default fan, FAN's own numbers (the frozen file as it is)")
+    p.add_argument("--dataset", metavar="DATASET", help="LeRobot: write each vector in this dataset's feature order (the "
+                   "names in its meta/info.json; default: that of DIR/../meta/info.json when DIR is a dataset's meta/, "
+                   "else the embodiment's order)")
+    p.add_argument("--embodiment", default=DEFAULT_EMBODIMENT, help="maps the dataset's feature names (default "
+                   "piper_x_bimanual)")
     _model_view_arguments(p)
 
     p = add_command(ssub, "import", cmd_import)
@@ -260,7 +265,8 @@ def cmd_verify(args: argparse.Namespace) -> int:
         data = read_json(target, StatsFileError)
         layout = load_layout(args.layout)
         expected = _assets_statistics(args, stats, layout)
-        differences = compare_assets(expected, data, fmt)
+        columns = _lerobot_columns(target, args.embodiment) if fmt == "lerobot" else None
+        differences = compare_assets(expected, data, fmt, columns.names if columns else None)
         if differences:
             print(f"{target}: does NOT hold the frozen statistics {stats.fingerprint} (layout {layout.name}); "
                   f"{len(differences)} difference(s):")
@@ -269,7 +275,25 @@ def cmd_verify(args: argparse.Namespace) -> int:
             return 1
         seen = "" if expected is stats else ": its calibration samples as openpi's model sees them"
         print(f"{target}: holds exactly the frozen statistics {stats.fingerprint} ({fmt} format, layout {layout.name}{seen})")
+        if fmt == "lerobot":
+            print(f"  {_order_note(columns)}")
     return 0
+
+
+def _lerobot_columns(stats_json: Path, embodiment: str, dataset: str | None = None):
+    """The dataset feature order a LeRobot stats.json is read or written in (bagio.lerobot.DatasetColumns), or None."""
+    from ..bagio.lerobot import columns_for_stats_file, dataset_columns
+
+    if dataset is not None:
+        return dataset_columns(dataset, load_embodiment(embodiment))
+    return columns_for_stats_file(stats_json, load_embodiment(embodiment))
+
+
+def _order_note(columns) -> str:
+    if columns is None:
+        return ("dimensions in the embodiment's order: no meta/info.json beside the file names them (a dataset's "
+                "meta/stats.json is mapped by its feature names)")
+    return columns.describe()
 
 
 def _asset_file(folder: Path, fmt: str | None = None) -> tuple[Path, str]:
@@ -304,8 +328,11 @@ def cmd_export(args: argparse.Namespace) -> int:
     if out.exists() and not out.is_dir():
         raise StatsFileError(f"{out}: exists and is not a folder; export into a new or empty folder")
     peer = _assets_statistics(args, stats, layout)
-    data = to_openpi(peer) if args.format == "openpi" else to_lerobot(peer)
     target, sidecar = out / FORMATS[args.format], out / SIDECAR
+    if args.dataset is not None and args.format != "lerobot":
+        raise ConfigurationError("--dataset: only for --format lerobot (openpi's files are in the embodiment's order)")
+    columns = _lerobot_columns(target, args.embodiment, args.dataset) if args.format == "lerobot" else None
+    data = to_openpi(peer) if args.format == "openpi" else to_lerobot(peer, columns.names if columns else None)
     files = {target: json.dumps(data, indent=2) + "\n", sidecar: stats.dumps()}
     if peer is not stats:  # how these numbers were made from the frozen ones
         described = {**layout.to_json(), "fingerprint": layout.fingerprint, "statistics": dict(peer.provenance)}
@@ -328,6 +355,8 @@ def cmd_export(args: argparse.Namespace) -> int:
     except OSError as exc:
         raise StatsFileError(f"{out}: cannot write the export ({exc.strerror or exc}: {exc.filename or out})") from exc
     print(f"wrote {target} and {sidecar} ({stats.fingerprint}, layout {layout.name})")
+    if args.format == "lerobot":
+        print(f"  {_order_note(columns)}" + ("; pass --dataset DATASET to write a dataset's feature order" if columns is None else ""))
     if args.format == "openpi":  # what the robot checks in the server's metadata (TrainConfig.policy_metadata)
         print("policy_metadata: " + json.dumps({"fan_stats_fingerprint": stats.fingerprint, "fan_action_space": layout.action_space,
                                                 "fan_layout": layout.name, "fan_layout_fingerprint": layout.fingerprint}))
@@ -357,9 +386,15 @@ def cmd_import(args: argparse.Namespace) -> int:
             raise StatsFileError(f"{source}: cannot tell the format from the name; pass --format openpi|lerobot")
     data = read_json(source, StatsFileError)
     names = load_embodiment(args.embodiment).names
-    stats = (from_openpi if fmt == "openpi" else from_lerobot)(data, names, str(source), args.protocol)
+    if fmt == "openpi":
+        stats = from_openpi(data, names, str(source), args.protocol)
+    else:
+        columns = _lerobot_columns(source, args.embodiment)
+        stats = from_lerobot(data, names, str(source), args.protocol, columns.names if columns else None)
     stats.save(args.output)
     print(f"wrote {args.output} ({stats.fingerprint}) from {fmt} {source}")
+    if fmt == "lerobot":
+        print(f"  {_order_note(columns)}")
     for note in stats.provenance.get("differs_from_lerobot", {}).values():
         print(f"note: {note}")
     return 0

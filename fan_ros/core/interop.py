@@ -7,8 +7,10 @@
   adds 1e-6 to every width. So the export writes the q99 that makes LeRobot's denominator FAN's (`lerobot_q99`)
   and keeps FAN's own q99 beside it under `fan_ros_q99`, which the import restores (same fingerprint).
 
-Neither format names the dimensions: names come from the embodiment on import, and the dimension count must
-match. openpi files carry no min/max/count: import sets them from q01/q99 and count 0 and says so in the
+Neither file names the dimensions. openpi's are in the embodiment's order. LeRobot's are in the order of the
+dataset's feature names (meta/info.json): pass `columns` (the dataset's names per key, read by
+fan_ros.bagio.lerobot.dataset_columns) and every vector is mapped by name, on import, export and comparison;
+without it they are taken in the embodiment's order. The dimension count must match. openpi files carry no min/max/count: import sets them from q01/q99 and count 0 and says so in the
 provenance, so nothing invented passes as measured.
 """
 
@@ -23,7 +25,8 @@ from .normalizer import DEFAULT_EPS
 from .statistics import KeyStats
 from .stats_file import NormStats
 
-__all__ = ["to_openpi", "from_openpi", "to_lerobot", "from_lerobot", "lerobot_q99", "compare_assets", "OPENPI_KEYS",
+__all__ = ["to_openpi", "from_openpi", "to_lerobot", "from_lerobot", "lerobot_q99", "compare_assets", "column_order", "Columns",
+           "OPENPI_KEYS",
            "LEROBOT_KEYS", "LEROBOT_FAN_Q99"]
 
 #: Our key -> the peer's key.
@@ -74,18 +77,36 @@ def lerobot_q99(q01: np.ndarray, q99: np.ndarray, eps: float) -> np.ndarray:
     return best
 
 
-def to_lerobot(stats: NormStats) -> dict[str, Any]:
+#: A dataset's feature names per key ("state", "action"), in its column order.
+Columns = Mapping[str, Sequence[str]]
+
+
+def column_order(names: Sequence[str], file_names: Sequence[str], where: str) -> np.ndarray:
+    """For each of `names`, its index among `file_names` (the same names in a file's order); DimensionError naming
+    `where` and the names that do not map when the two are not one set of distinct names."""
+    index = {n: i for i, n in enumerate(file_names)}
+    if len(index) != len(file_names) or len(file_names) != len(names) or set(index) != set(names):
+        missing = [n for n in names if n not in index]
+        extra = [n for n in file_names if n not in set(names)]
+        repeated = sorted({n for n in file_names if list(file_names).count(n) > 1})
+        raise DimensionError(f"{where}: names {list(file_names)} do not map onto {list(names)} (missing {missing}, "
+                             f"unknown {extra}, repeated {repeated})")
+    return np.array([index[n] for n in names], dtype=np.intp)
+
+
+def to_lerobot(stats: NormStats, columns: Columns | None = None) -> dict[str, Any]:
     """LeRobot's stats.json for `stats`: LeRobot's QUANTILES mode gives FAN's normalized values from it (see
-    `lerobot_q99`); min, max, mean, std and q01 are FAN's own numbers."""
+    `lerobot_q99`); min, max, mean, std and q01 are FAN's own numbers. With `columns`, each vector is written in
+    the dataset's column order (mapped by name); without, in the statistics' own order."""
     out: dict[str, Any] = {}
     for key in ("state", "action"):
         k = stats.key(key)
-        out[LEROBOT_KEYS[key]] = {
-            **{f: _floats(getattr(k, f)) for f in ("min", "max", "mean", "std", "q01")},
-            "q99": _floats(lerobot_q99(k.q01, k.q99, stats.eps)),
-            LEROBOT_FAN_Q99: _floats(k.q99),
-            "count": [k.count],
-        }
+        fields = {f: getattr(k, f) for f in ("min", "max", "mean", "std", "q01")}
+        fields.update(q99=lerobot_q99(k.q01, k.q99, stats.eps), **{LEROBOT_FAN_Q99: k.q99})
+        if columns is not None:  # file position j holds the statistics' dim order[j]
+            order = column_order(columns[key], k.names, f"{LEROBOT_KEYS[key]} columns")
+            fields = {f: v[order] for f, v in fields.items()}
+        out[LEROBOT_KEYS[key]] = {**{f: _floats(v) for f, v in fields.items()}, "count": [k.count]}
     return out
 
 
@@ -161,10 +182,12 @@ def _lerobot_own_quantiles_note(peer: str, names: Sequence[str], q01: np.ndarray
     return note
 
 
-def from_lerobot(data: Any, names: Sequence[str] | Mapping[str, Sequence[str]], source: str, protocol: str = "FAN") -> NormStats:
-    """A LeRobot stats.json as NormStats (other features in the file are ignored). A fan_ros export comes back
-    exactly (FAN's q99 from fan_ros_q99, checked against the q99 LeRobot reads); any other file's q01/q99 are
-    taken as written, and the provenance says how FAN's normalized values then differ from LeRobot's."""
+def from_lerobot(data: Any, names: Sequence[str] | Mapping[str, Sequence[str]], source: str, protocol: str = "FAN",
+                 columns: Columns | None = None) -> NormStats:
+    """A LeRobot stats.json as NormStats in the order of `names` (other features in the file are ignored). With
+    `columns` (the dataset's feature names per key) each vector is mapped by name; without, taken in `names`' order.
+    A fan_ros export comes back exactly (FAN's q99 from fan_ros_q99, checked against the q99 LeRobot reads); any
+    other file's q01/q99 are taken as written, and the provenance says how FAN's values then differ from LeRobot's."""
     if not isinstance(data, Mapping):
         raise StatsFileError(f"{source}: not a LeRobot stats.json (expected an object)")
     keys = {}
@@ -173,28 +196,32 @@ def from_lerobot(data: Any, names: Sequence[str] | Mapping[str, Sequence[str]], 
         where = f"{source}: {peer}"
         entry = _entry(data, peer, where)
         key_names = _names_for(names, key)
-        dim = len(key_names)
+        file_names = tuple(columns[key]) if columns is not None else key_names
+        dim = len(file_names)
         count = entry.get("count", 0)  # LeRobot writes [n]
         count = count[0] if isinstance(count, list) and len(count) == 1 else count
         if isinstance(count, bool) or not isinstance(count, int) or not 0 <= count < 2**63:
             raise StatsFileError(f"{where}.count: must be a sample count (an integer >= 0, or a list of one), not {count!r}")
-        q01, q99 = _vector(entry, "q01", where, dim), _vector(entry, "q99", where, dim)
+        fields = {f: _vector(entry, f, where, dim) for f in ("q01", "q99", "mean", "std", "min", "max")}
         if LEROBOT_FAN_Q99 in entry:
             fan_q99 = _vector(entry, LEROBOT_FAN_Q99, where, dim)
-            written = lerobot_q99(q01, fan_q99, DEFAULT_EPS)
-            edited = [n for n, a, b in zip(key_names, q99, written) if a != b]
+            written = lerobot_q99(fields["q01"], fan_q99, DEFAULT_EPS)
+            edited = [n for n, a, b in zip(file_names, fields["q99"], written) if a != b]
             if edited:
                 raise StatsFileError(f"{where}.q99: differs from what fan_ros exports for its q01 and {LEROBOT_FAN_Q99} in "
                                      f"{edited} (edited after export?); export the frozen file again")
-            q99 = fan_q99
+            fields["q99"] = fan_q99
             restored.append(peer)
-        else:
-            differs[key] = _lerobot_own_quantiles_note(peer, key_names, q01, q99)
-        keys[key] = _key_stats(
-            where, key_names, q01, q99, _vector(entry, "mean", where, dim), _vector(entry, "std", where, dim),
-            _vector(entry, "min", where, dim), _vector(entry, "max", where, dim), count,
-        )
+        if columns is not None:
+            order = column_order(key_names, file_names, f"{where} columns")
+            fields = {f: v[order] for f, v in fields.items()}
+        if LEROBOT_FAN_Q99 not in entry:
+            differs[key] = _lerobot_own_quantiles_note(peer, key_names, fields["q01"], fields["q99"])
+        keys[key] = _key_stats(where, key_names, fields["q01"], fields["q99"], fields["mean"], fields["std"],
+                               fields["min"], fields["max"], count)
     provenance: dict[str, Any] = {"imported_from": "lerobot", "source": source}
+    if columns is not None:
+        provenance["dimensions"] = "mapped by the dataset's feature names"
     if restored:
         provenance["q99_restored_from"] = [f"{peer}.{LEROBOT_FAN_Q99}" for peer in restored]
     if differs:
@@ -202,10 +229,11 @@ def from_lerobot(data: Any, names: Sequence[str] | Mapping[str, Sequence[str]], 
     return NormStats(keys["action"], keys["state"], protocol, provenance, DEFAULT_EPS)
 
 
-def compare_assets(stats: NormStats, data: Any, fmt: str) -> list[str]:
+def compare_assets(stats: NormStats, data: Any, fmt: str, columns: Columns | None = None) -> list[str]:
     """Every difference between `stats` and a peer's statistics file `data` ('openpi' or 'lerobot'), one line
-    each naming the key, field and dimension; [] when the file holds exactly these numbers (as exported)."""
-    expected = to_openpi(stats)["norm_stats"] if fmt == "openpi" else to_lerobot(stats)
+    each naming the key, field and dimension; [] when the file holds exactly these numbers (as exported). A
+    LeRobot file's vectors are compared by name when `columns` gives the dataset's feature names."""
+    expected = to_openpi(stats)["norm_stats"] if fmt == "openpi" else to_lerobot(stats, columns)
     if fmt == "openpi":
         if not isinstance(data, Mapping) or not isinstance(data.get("norm_stats"), Mapping):
             return ["not an openpi norm_stats.json (no 'norm_stats' object)"]
@@ -215,7 +243,7 @@ def compare_assets(stats: NormStats, data: Any, fmt: str) -> list[str]:
     out: list[str] = []
     for key, fields in expected.items():
         ours = "state" if key in ("state", "observation.state") else "action"
-        names = stats.key(ours).names
+        names = tuple(columns[ours]) if columns is not None and fmt == "lerobot" else stats.key(ours).names
         if key not in data or not isinstance(data[key], Mapping):
             out.append(f"{key}: missing")
             continue

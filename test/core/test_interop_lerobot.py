@@ -214,3 +214,36 @@ def test_float32_agreement_is_float32s(recorded):
             fan = stats.normalizer(key, warn=False).normalize(x)
             theirs = lerobot_normalize(x.astype(f32), np.array(entry["q01"], f32), np.array(entry["q99"], f32), f32(LEROBOT_EPS))
             assert np.abs(theirs - fan).max() < 2e-6, (name, key)
+
+
+def test_columns_map_every_vector_by_name_both_ways(recorded):
+    """A dataset whose features list the dims in another order: the export writes each vector in that order, the
+    import maps it back by name (same fingerprint), and a comparison names the dataset's column."""
+    from fan_ros.core.errors import DimensionError
+    from fan_ros.core.interop import column_order, compare_assets
+
+    _, stats, _ = recorded[0]
+    names = list(stats.action.names)
+    reversed_names = names[::-1]
+    columns = {"action": reversed_names, "state": names[7:] + names[:7]}
+    data = json.loads(json.dumps(to_lerobot(stats, columns)))
+    for key, peer in LEROBOT_KEYS.items():
+        order = [names.index(n) for n in columns[key]]
+        for field in ("q01", "mean", "std", "min", "max", LEROBOT_FAN_Q99):
+            source = stats.key(key).q99 if field == LEROBOT_FAN_Q99 else getattr(stats.key(key), field)
+            assert data[peer][field] == [float(v) for v in source[order]], (key, field)
+    back = from_lerobot(data, names, "ds/meta/stats.json", columns=columns)
+    assert back.fingerprint == stats.fingerprint and back.action.names == stats.action.names
+    assert back.provenance["dimensions"] == "mapped by the dataset's feature names"
+    assert compare_assets(stats, data, "lerobot", columns) == []
+    positional = from_lerobot(data, names, "ds/meta/stats.json")  # what reading it by position gave before
+    assert positional.fingerprint != stats.fingerprint
+    differences = compare_assets(stats, to_lerobot(stats), "lerobot", columns)  # right numbers, wrong columns
+    assert f"action.q01[{reversed_names[0]}]: {stats.action.q01[0]!r} in the assets, {stats.action.q01[-1]!r} expected" \
+        in differences
+    assert column_order(names, reversed_names, "x").tolist() == list(range(13, -1, -1))
+    with pytest.raises(DimensionError, match=r"x: names .* do not map onto .*missing \['right_gripper'\], unknown "
+                                             r"\['gripper'\], repeated \[\]"):
+        column_order(names, names[:-1] + ["gripper"], "x")
+    with pytest.raises(DimensionError, match=r"repeated \['left_joint1'\]"):
+        column_order(names, ["left_joint1"] + names[1:-1] + ["left_joint1"], "x")
