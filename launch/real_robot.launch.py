@@ -13,17 +13,19 @@
 - `speed_percent` goes into every joint command (the driver reads the command's last velocity as its speed
   percent; without it the arm moves at full speed). Start slow.
 - With `deploy:=false` only the drivers and cameras start (calibrate on the real robot: see the guide).
+- The four serial numbers are required, non-empty and distinct: the launch refuses to start otherwise
+  (realsense-ros would attach every node without one to the first camera it finds).
 """
 
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, GroupAction, SetEnvironmentVariable
+from launch.actions import DeclareLaunchArgument, GroupAction, OpaqueFunction, SetEnvironmentVariable
 from launch.conditions import IfCondition
 from launch.substitutions import EnvironmentVariable, LaunchConfiguration, PathJoinSubstitution
 from launch_ros.actions import Node, PushRosNamespace
 from launch_ros.substitutions import FindPackageShare
 
 from fan_ros.ros.launch_arguments import REAL_CAMERAS as CAMERAS
-from fan_ros.ros.launch_arguments import launch_arguments
+from fan_ros.ros.launch_arguments import camera_serial_arguments, check_camera_serials, launch_arguments
 
 
 def arm_driver(arm: str) -> GroupAction:
@@ -48,6 +50,11 @@ def camera(name: str) -> Node:
                              "enable_depth": False}])
 
 
+def refuse_bad_serials(context) -> list:
+    check_camera_serials({name: LaunchConfiguration(name).perform(context) for name in camera_serial_arguments()})
+    return []
+
+
 def generate_launch_description() -> LaunchDescription:
     profile = PathJoinSubstitution([FindPackageShare("fan_ros"), "config", "fastdds_profile.xml"])
     deploy = LaunchConfiguration("deploy")
@@ -55,7 +62,9 @@ def generate_launch_description() -> LaunchDescription:
         # stats_file and checkpoint are needed only with deploy:=true
         *[DeclareLaunchArgument(**a) for a in launch_arguments(
             "stats_file", "checkpoint", "deploy", "can_left", "can_right", "auto_enable", "gripper_val_multiple",
-            *[f"serial_{c.removeprefix('cam_')}" for c in CAMERAS], "color_profile", "speed_percent", "record_dir")],
+            *camera_serial_arguments(), "color_profile", "speed_percent", "record_dir",
+            **{name: None for name in camera_serial_arguments()})],
+        OpaqueFunction(function=refuse_bad_serials),
         # a profile the user set wins; ours (16 MiB shared memory for camera frames) is the default
         SetEnvironmentVariable("FASTRTPS_DEFAULT_PROFILES_FILE",
                                EnvironmentVariable("FASTRTPS_DEFAULT_PROFILES_FILE", default_value=profile)),

@@ -64,6 +64,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_msgs.msg import Float64
 
+from fan_ros.core.parameters import node_help
 from fan_ros.core.errors import FanError
 from fan_ros.core.interfaces import (CLOCK_TOPIC, PERCEPTION_FRAME, SCORE_TOPIC, joint_command_topic,
                                      joint_states_topic, object_pose_topic, tcp_pose_topic)
@@ -71,9 +72,10 @@ from fan_ros.ros.run import run_node
 from fan_ros.ros import qos
 from fan_ros.ros.conversions import diagnostic_status, stamp_ns, stamp_of, typename_of
 from fan_ros.ros.endpoints import Diagnostics
+from fan_ros.ros.params import declare_table
 from fan_ros.ros.recorder import NodeRecorder
 
-from .bridge_parameters import declare_bridge_parameters
+from .bridge_parameters import BRIDGE_PARAMETERS, check_bridge_parameters
 from .commands import ArmCommandCounters, clamped_joints, targets_from_command
 from .scenes import DEFAULT_SCENE, observed_objects
 from .schedule import Schedule
@@ -102,7 +104,7 @@ class SimBridgeNode(Node):
     def __init__(self, **node_kwargs) -> None:
         # node_kwargs (context, parameter_overrides, ...) go to rclpy's Node, for in-process use and tests
         super().__init__("sim_bridge", **node_kwargs)
-        d = declare_bridge_parameters(self)
+        d = check_bridge_parameters(declare_table(self, BRIDGE_PARAMETERS))
         self.task = get_task(d["task"]) if d["task"] else None
         if self.task is not None and d["scene"] != self.task.scene:
             if d["scene"] != DEFAULT_SCENE:
@@ -455,7 +457,8 @@ class SimBridgeNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     # the final sim/score goes out from close(), after a signal too
-    return run_node(SimBridgeNode, args)
+    return run_node(SimBridgeNode, args if args is not None else sys.argv,
+                    help_text=lambda: node_help("sim_bridge", __doc__, BRIDGE_PARAMETERS))
 
 
 if __name__ == "__main__":

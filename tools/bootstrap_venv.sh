@@ -164,9 +164,19 @@ for ep in distribution('fan_ros').entry_points:
 share = os.path.join(venv, 'share')
 link(os.path.join(root, 'resource', 'fan_ros'),
      os.path.join(share, 'ament_index', 'resource_index', 'packages', 'fan_ros'))
-for name in ('package.xml', 'launch', 'config'):
-    if os.path.exists(os.path.join(root, name)):
-        link(os.path.join(root, name), os.path.join(share, 'fan_ros', name))
+# a link per file, in real folders, as colcon --symlink-install makes them: `ros2 launch fan_ros X.launch.py`
+# finds X by os.walk over share/fan_ros, which does not descend into a linked folder
+link(os.path.join(root, 'package.xml'), os.path.join(share, 'fan_ros', 'package.xml'))
+for name in ('launch', 'config'):
+    installed = os.path.join(share, 'fan_ros', name)
+    if os.path.islink(installed):
+        os.unlink(installed)
+    shutil.rmtree(installed, ignore_errors=True)  # files since removed from the checkout go too
+    for folder, folders, files in os.walk(os.path.join(root, name)):
+        folders[:] = [f for f in folders if f != '__pycache__']
+        for file in files:
+            source = os.path.join(folder, file)
+            link(source, os.path.join(installed, os.path.relpath(source, os.path.join(root, name))))
 PY
 
 # ament_index_python (get_package_share_directory, launch) needs AMENT_PREFIX_PATH, which a plain venv does

@@ -6,9 +6,9 @@ read and tested without ROS."""
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Sequence
 
-__all__ = ["Parameter"]
+__all__ = ["Parameter", "describe_parameters", "help_requested", "node_help"]
 
 
 @dataclass(frozen=True)
@@ -23,3 +23,36 @@ class Parameter:
     live: bool = False
     #: any type (e.g. 3 or '0,3')
     dynamic_typing: bool = False
+
+
+def _bounds(p: Parameter) -> str:
+    if p.at_least is None and p.at_most is None:
+        return ""
+    low = "" if p.at_least is None else f"{p.at_least:g}"
+    high = "" if p.at_most is None else f"{p.at_most:g}"
+    return f" [{low or '-inf'}, {high or 'inf'}]"
+
+
+def describe_parameters(table: Sequence[Parameter]) -> str:
+    """One entry per parameter: name, default, range, whether it can change while the node runs, what it is for."""
+    lines = []
+    for p in table:
+        kind = "any type" if p.dynamic_typing else type(p.default).__name__
+        change = "live (ros2 param set applies it)" if p.live else "read at start"
+        lines.append(f"  {p.name} ({kind}, default {p.default!r}{_bounds(p)}; {change})")
+        lines.append(f"      {p.description}")
+    return "\n".join(lines)
+
+
+def help_requested(argv: Sequence[str] | None) -> bool:
+    """Whether a node's command line (program name first) asks for help before any --ros-args."""
+    args = list(argv or [])[1:]
+    if "--ros-args" in args:
+        args = args[: args.index("--ros-args")]
+    return any(a in ("-h", "--help") for a in args)
+
+
+def node_help(executable: str, doc: str | None, table: Sequence[Parameter]) -> str:
+    """What `<executable> --help` prints: the node's docstring and its parameters; the node is not started."""
+    return (f"usage: {executable} [--ros-args -p NAME:=VALUE ...]   (also: fan_ros run {executable} ...)\n\n"
+            f"{(doc or '').strip()}\n\nparameters:\n{describe_parameters(table)}\n")

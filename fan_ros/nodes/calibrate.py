@@ -43,6 +43,7 @@ from ..calibration.checklist import Checklist
 from ..calibration.parameters import calibrate_parameters
 from ..calibration.session import CalibrationSession, now_iso, plain_name, stats_name_problem
 from ..config import load_embodiment, read_yaml
+from ..core.parameters import node_help
 from ..core.errors import FanError
 from ..core.interfaces import (BAG_METADATA_NAME, CALIBRATE_FREEZE_SERVICE, CALIBRATE_MARK_SERVICE, CALIBRATE_START_SERVICE,
                                CALIBRATE_STOP_SERVICE, CHECKLIST_TOPIC, TELEOP_ACTION_TOPIC, joint_states_topic)
@@ -194,7 +195,8 @@ class Calibrate(Node):
 
 
 def main(args=None) -> int:
-    return run_node(Calibrate, args if args is not None else sys.argv)
+    return run_node(Calibrate, args if args is not None else sys.argv,
+                    help_text=lambda: node_help("calibrate", __doc__, calibrate_parameters("<date>-<time>")))
 
 
 if __name__ == "__main__":

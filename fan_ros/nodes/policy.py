@@ -24,6 +24,7 @@ from sensor_msgs.msg import Image, JointState
 from std_srvs.srv import Trigger
 
 from ..config import load_embodiment
+from ..core.parameters import node_help
 from ..core.errors import FanError, StatsFileError
 from ..core.interfaces import (NORM_STATS_SERVICE, NORM_STATS_TOPIC, NORMALIZED_ACTION_TOPIC, POLICY_ACTION_TOPIC,
                                RESET_EPISODE_SERVICE, camera_image_topic, joint_states_topic)
@@ -186,7 +187,8 @@ class PolicyNode(Node):
 
 
 def main(args=None) -> int:
-    return run_node(PolicyNode, args if args is not None else sys.argv)
+    return run_node(PolicyNode, args if args is not None else sys.argv,
+                    help_text=lambda: node_help("policy", __doc__, POLICY_PARAMETERS))
 
 
 if __name__ == "__main__":

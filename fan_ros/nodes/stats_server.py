@@ -11,6 +11,7 @@ from fan_ros_msgs.msg import NormStats as NormStatsMsg
 from fan_ros_msgs.srv import GetNormStats
 from rclpy.node import Node
 
+from ..core.parameters import Parameter, node_help
 from ..core.errors import StatsFileError
 from ..core.interfaces import NORM_STATS_SERVICE, NORM_STATS_TOPIC
 from ..core.plausibility import stats_problems
@@ -18,17 +19,23 @@ from ..core.stats_file import NormStats
 from ..ros import qos
 from ..ros.conversions import diagnostic_status, norm_stats_msg
 from ..ros.endpoints import Diagnostics
-from ..ros.params import declare
+from ..ros.params import declare_table
 from ..ros.recorder import node_recorder
 from ..ros.errors import StartupError
 from ..ros.run import run_node
 
 
+STATS_SERVER_PARAMETERS = (
+    Parameter("stats_file", "", "Frozen statistics file (fan_ros/norm_stats@1) to serve; required"),
+    Parameter("record_dir", "", "Folder for this node's MCAP recording ('' = do not record)"),
+)
+
+
 class StatsServer(Node):
     def __init__(self) -> None:
         super().__init__("stats_server")
-        path = declare(self, "stats_file", "", "Frozen statistics file (fan_ros/norm_stats@1) to serve", read_only=True)
-        record_dir = declare(self, "record_dir", "", "Folder for this node's MCAP recording ('' = do not record)")
+        a = declare_table(self, STATS_SERVER_PARAMETERS)
+        path, record_dir = a["stats_file"], a["record_dir"]
         if not path:
             raise StartupError("stats_server: parameter 'stats_file' is required (e.g. -p stats_file:=config/stats/x.json)")
         try:
@@ -69,7 +76,8 @@ class StatsServer(Node):
 
 
 def main(args=None) -> int:
-    return run_node(StatsServer, args if args is not None else sys.argv)
+    return run_node(StatsServer, args if args is not None else sys.argv,
+                    help_text=lambda: node_help("stats_server", __doc__, STATS_SERVER_PARAMETERS))
 
 
 if __name__ == "__main__":

@@ -52,6 +52,7 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from ..config import load_embodiment
+from ..core.parameters import node_help
 from ..core.errors import FanError
 from ..core.interfaces import TELEOP_ACTION_TOPIC, joint_states_topic
 from ..core.pacing import TickPacer
@@ -182,12 +183,8 @@ class Teleop(Node):
 
 
 def main(args=None) -> int:
-    argv = list(args if args is not None else sys.argv)
-    before_ros = argv[1: argv.index("--ros-args")] if "--ros-args" in argv else argv[1:]
-    if any(a in ("-h", "--help") for a in before_ros):
-        print(__doc__)
-        return 0
-    return run_node(Teleop, argv)
+    return run_node(Teleop, args if args is not None else sys.argv,
+                    help_text=lambda: node_help("teleop", __doc__, teleop_parameters("calibration_<date>_<time>")))
 
 
 if __name__ == "__main__":

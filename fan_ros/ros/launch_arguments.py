@@ -8,7 +8,7 @@ from typing import Any
 
 from ..core.errors import ConfigurationError
 
-__all__ = ["ARGUMENTS", "REAL_CAMERAS", "launch_arguments"]
+__all__ = ["ARGUMENTS", "REAL_CAMERAS", "launch_arguments", "camera_serial_arguments", "check_camera_serials"]
 
 #: the sim bridge's camera namespaces (sim_bridge.world.camera_namespace), one D435 each on the real robot
 REAL_CAMERAS = ("cam_front", "cam_head", "cam_left_wrist", "cam_right_wrist")
@@ -49,3 +49,25 @@ def launch_arguments(*names: str, **defaults: str | None) -> list[dict[str, Any]
         default = defaults.get(name, default)
         out.append({"name": name, "description": description, **({"default_value": default} if default is not None else {})})
     return out
+
+
+def camera_serial_arguments() -> list[str]:
+    """The launch argument naming each real camera's serial number, in REAL_CAMERAS' order."""
+    return [f"serial_{camera.removeprefix('cam_')}" for camera in REAL_CAMERAS]
+
+
+def check_camera_serials(serials: dict[str, str]) -> None:
+    """Refuse (ConfigurationError naming the arguments) a missing, empty or repeated camera serial number:
+    realsense-ros attaches a node with no serial_no to the first device it finds, so four nodes would share one
+    camera (or fight over it) and the policy would see one view under four names."""
+    missing = [name for name in camera_serial_arguments() if not serials.get(name, "").strip()]
+    if missing:
+        raise ConfigurationError(f"launch arguments {missing}: no serial number; give each D435's serial "
+                                 "(`rs-enumerate-devices -s` lists them), e.g. serial_front:=_123456789012")
+    seen: dict[str, list[str]] = {}
+    for name in camera_serial_arguments():
+        seen.setdefault(serials[name].strip().lstrip("_"), []).append(name)
+    repeated = [names for names in seen.values() if len(names) > 1]
+    if repeated:
+        raise ConfigurationError(f"launch arguments {repeated[0]} give the same serial number "
+                                 f"{serials[repeated[0][0]]!r}; each camera needs its own")

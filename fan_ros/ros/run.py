@@ -14,6 +14,7 @@ from rclpy.node import Node
 
 from ..config import dds_profile
 from ..core.errors import FanError
+from ..core.parameters import help_requested
 from .errors import StartupError
 
 __all__ = ["run_node", "StartupError", "use_default_dds_profile", "shut_down_cleanly"]
@@ -61,15 +62,19 @@ class _StopRequest:
 STOP_POLL_S = 0.1
 
 
-def run_node(make: Callable[[], Node], args: Sequence[str] | None = None) -> int:
+def run_node(make: Callable[[], Node], args: Sequence[str] | None = None, *, help_text: Callable[[], str] | None = None) -> int:
     """Create the node with `make`, spin until shutdown; a startup error is logged and exits with status 1.
 
     Ctrl-C or SIGTERM (a test, launch) ends the spin after the callback in progress, with the context still
     valid, so the node's `close()` (if it has one) can publish (the sim bridge's final score) and every
     recording gets its footer; then the node is destroyed and rclpy shut down. A node that finishes a job by
     itself (e.g. teleop's scripted run) sets `exit_code` and shuts the context down (`rclpy.try_shutdown()`);
-    that code is the process's exit status.
+    that code is the process's exit status. With -h/--help before any --ros-args, `help_text()` is printed and
+    nothing starts (fan_ros.core.parameters.node_help).
     """
+    if help_text is not None and help_requested(args if args is not None else sys.argv):
+        print(help_text())
+        return 0
     use_default_dds_profile()
     rclpy.init(args=args)
     # replaces rclpy's own handlers (installed by init), which shut the context down and then chain to Python's

@@ -131,3 +131,41 @@ def test_launch_arguments_take_the_table_and_a_file_s_own_defaults():
                          if isinstance(c, ast.Call) and getattr(c.func, "id", "") == "launch_arguments"])
     serials = {a for a in ARGUMENTS if a.startswith("serial_")}  # declared by a comprehension over REAL_CAMERAS
     assert set(ARGUMENTS) - serials == used, "an argument no launch file declares"
+
+
+def test_the_real_robot_launch_refuses_missing_empty_or_repeated_camera_serials():
+    """realsense-ros attaches a node without serial_no to the first camera it finds: the four serials are
+    required arguments (no default) and checked at launch time (an OpaqueFunction before any node starts)."""
+    from fan_ros.core.errors import ConfigurationError
+    from fan_ros.ros.launch_arguments import camera_serial_arguments, check_camera_serials
+
+    source = (ROOT / "launch" / "real_robot.launch.py").read_text()
+    assert "**{name: None for name in camera_serial_arguments()}" in source
+    assert source.index("OpaqueFunction(function=refuse_bad_serials)") < source.index("arm_driver(\"left\"),")
+    names = camera_serial_arguments()
+    assert names == ["serial_front", "serial_head", "serial_left_wrist", "serial_right_wrist"]
+    good = {n: f"_12345678901{i}" for i, n in enumerate(names)}
+    check_camera_serials(good)  # four distinct serials pass
+    with pytest.raises(ConfigurationError, match=r"\['serial_head'\]: no serial number"):
+        check_camera_serials({**good, "serial_head": "  "})
+    with pytest.raises(ConfigurationError, match=r"\['serial_front', 'serial_head', 'serial_left_wrist', 'serial_right_wrist'\]: no serial"):
+        check_camera_serials({})
+    with pytest.raises(ConfigurationError, match=r"\['serial_front', 'serial_right_wrist'\] give the same serial number"):
+        check_camera_serials({**good, "serial_right_wrist": good["serial_front"].lstrip("_")})  # with or without '_'
+
+
+def test_the_venv_installs_launch_files_where_ros2_launch_finds_them():
+    """`ros2 launch fan_ros X.launch.py` finds X by os.walk over the package's share folder (ros2launch's
+    get_share_file_path_from_package), which does not follow a linked folder: the bootstrap links each file."""
+    import os
+
+    from ament_index_python.packages import get_package_share_directory
+
+    share = get_package_share_directory("fan_ros")
+    found = {f for _, _, files in os.walk(share) for f in files if f.endswith(".launch.py")}
+    assert found == {p.name for p in LAUNCH_FILES}
+    assert not os.path.islink(os.path.join(share, "launch")) and not os.path.islink(os.path.join(share, "config"))
+    walked = {os.path.relpath(os.path.join(d, f), os.path.join(share, "config")) for d, _, files in
+              os.walk(os.path.join(share, "config")) for f in files}
+    assert walked == {str(p.relative_to(ROOT / "config")) for p in (ROOT / "config").rglob("*") if p.is_file()
+                      and "__pycache__" not in p.parts}

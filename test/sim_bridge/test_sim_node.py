@@ -99,6 +99,10 @@ def test_bridge_refuses_a_bad_parameter(launch):
     bridge = launch("sim_bridge.node", "-p", "scene:=kitchen", "-p", "camera_rate_hz:=0.0")
     assert bridge.wait(timeout=30) == 1
     assert "scene must be one of" in bridge.output()
+    # a declared range (listed by `fan_ros run sim_bridge --help`): rclpy refuses, the parameter named
+    bridge = launch("sim_bridge.node", "-p", "camera_rate_hz:=500.0")
+    assert bridge.wait(timeout=30) == 1
+    assert "parameter 'camera_rate_hz'" in bridge.output()
 
 
 def _lockstep_run(domain: int, commands: np.ndarray) -> tuple[np.ndarray, int]:
