@@ -14,10 +14,10 @@ from .errors import UsageError
 def register(sub: argparse._SubParsersAction) -> None:
     bag = sub.add_parser("bag", help="inspect and recover MCAP bags")
     bsub = bag.add_subparsers(dest="bag_command", metavar="ACTION", required=True)
-    add_command(bsub, "info", cmd_info).add_argument("bag", metavar="BAG")
+    add_command(bsub, "info", cmd_info).add_argument("bag", metavar="BAG", help="an .mcap file or a rosbag2 folder")
     p = add_command(bsub, "recover", cmd_recover)
-    p.add_argument("source", metavar="IN.mcap")
-    p.add_argument("-o", "--output", required=True, metavar="OUT.mcap")
+    p.add_argument("source", metavar="IN.mcap", help="the damaged or unfinished recording (never changed)")
+    p.add_argument("-o", "--output", required=True, metavar="OUT.mcap", help="the recovered bag (a new file)")
     p = add_command(bsub, "plot", cmd_plot)
     _bags_to(p, "OUT.png")
     p.add_argument("--title", default="", help="the figure's title")
@@ -30,8 +30,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def _bags_to(parser: argparse.ArgumentParser, output: str) -> None:
     """The bags a picture is drawn from, and the file it goes to."""
-    parser.add_argument("bags", nargs="+", metavar="BAG")
-    parser.add_argument("-o", "--output", required=True, metavar=output)
+    parser.add_argument("bags", nargs="+", metavar="BAG", help="the bags to draw from (.mcap files or rosbag2 folders)")
+    parser.add_argument("-o", "--output", required=True, metavar=output, help=f"the picture ({output.split('.')[-1]})")
 
 
 def _time(ns: int | None) -> str:

@@ -1,5 +1,5 @@
-"""`fan_ros demo` (what `make demo` runs): the live FAN pipeline end to end on the simulated robot, headless, no
-arguments.
+"""`fan_ros demo` (what `make demo` runs): the live FAN pipeline end to end on the simulated robot, headless; it needs
+no arguments (the options below change what it does).
 
 1. calibrate: the sim bridge (two PiPER-X arms, four cameras), `calibrate` recording, and `teleop` walking the
    scripted calibration routine through calibrate's services; calibrate freezes q(C) into a stats file;
@@ -296,7 +296,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The live demo's knobs (on `fan_ros demo`'s parser)."""
     parser.add_argument("--policy", choices=("perception", "camera"), default="perception",
                         help="perception (default): joint state + perceived poses; camera: joint state + two cameras")
-    parser.add_argument("--duration-scale", type=float, default=1.0, help="speed of the calibration routine (<1 faster; "
+    parser.add_argument("--duration-scale", type=float, default=1.0, help="speed of the calibration routine (default 1.0; <1 faster; "
                         "faster motions widen q(C): at 0.6 the action intervals were twice as wide and the policy "
                         "trained under them scored 0)")
     parser.add_argument("--rollouts", type=int, default=10, help="policy rollouts to score live (default 10), seeds "

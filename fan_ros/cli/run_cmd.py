@@ -19,7 +19,8 @@ NODES = {
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = add_command(sub, "run", cmd_run)
-    p.add_argument("node", choices=sorted(NODES))
+    p.add_argument("node", choices=sorted(NODES), help="the node to start; `fan_ros run NODE --help` lists its "
+                   "parameters without starting it")
     p.add_argument("ros_args", nargs=argparse.REMAINDER, help="passed to the node (e.g. --ros-args -p name:=value)")
 
 

@@ -49,7 +49,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "cam_right_wrist), e.g. cam_head,cam_right_wrist; default none")
     p.add_argument("--image-size", type=int, default=64, metavar="PX",
                    help="side of the square camera frames recorded with --cameras (default 64)")
-    p.add_argument("--embodiment", default=DEFAULT_EMBODIMENT, help="embodiment name or YAML path")
+    p.add_argument("--embodiment", default=DEFAULT_EMBODIMENT, help="embodiment name or YAML path (default piper_x_bimanual)")
     p.add_argument("-v", "--verbose", action="store_true", help="a line per episode (score, stages reached)")
     p = add_command(ssub, "eval", cmd_eval)
     p.add_argument("checkpoint", help="a fan_ros policy checkpoint folder (metadata.json + model.safetensors)")
@@ -64,7 +64,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--noise-seed", type=int, default=0, help="seed of the flow head's sampling noise (default 0)")
     p.add_argument("--gifs", metavar="DIR", help="also write each rollout's front camera as DIR/seed_<seed>.gif")
     p.add_argument("--json", action="store_true", help="print the scores as JSON")
-    p.add_argument("--embodiment", default=DEFAULT_EMBODIMENT, help="embodiment name or YAML path")
+    p.add_argument("--embodiment", default=DEFAULT_EMBODIMENT, help="embodiment name or YAML path (default piper_x_bimanual)")
 
 
 def cmd_tasks(args: argparse.Namespace) -> int:

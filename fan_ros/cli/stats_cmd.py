@@ -29,7 +29,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     ssub = stats.add_subparsers(dest="stats_command", metavar="ACTION", required=True)
 
     p = add_command(ssub, "compute", cmd_compute)
-    p.add_argument("bags", nargs="+", metavar="BAG_OR_DIR")
+    p.add_argument("bags", nargs="+", metavar="BAG_OR_DIR", help="calibration bags (.mcap, rosbag2 folders, folders "
+                   "of them) or one LeRobot dataset folder")
     p.add_argument("-o", "--output", required=True, help="new stats file (an existing file is never overwritten)")
     p.add_argument("--action-topic", help="action topic (default: the bag's only action topic, else per-arm commands)")
     p.add_argument("--state-topic", help="JointState topic (default: the only 14-joint one, else the per-arm topics)")
@@ -37,7 +38,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="sample the latest state at each action instead of every state message")
     p.add_argument("--protocol", help="label: FAN (default when every bag is a calibration recording) or dataset")
     p.add_argument("--force", action="store_true", help="allow --protocol FAN on bags not marked as calibration")
-    p.add_argument("--embodiment", default=DEFAULT_EMBODIMENT, help="embodiment name or YAML path")
+    p.add_argument("--embodiment", default=DEFAULT_EMBODIMENT, help="embodiment name or YAML path (default piper_x_bimanual)")
     p.add_argument("--episodes", help="LeRobot dataset: only these episodes, e.g. 0-49,60 (default all)")
     p.add_argument("--task", action="append", metavar="NAME",
                    help="LeRobot dataset: only the frames of this task (from meta/tasks; repeat for several)")
@@ -45,11 +46,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="buffer for exact quantiles per key; beyond it two more passes select exactly (default 400)")
 
     p = add_command(ssub, "show", cmd_show)
-    p.add_argument("stats", metavar="STATS.json")
+    p.add_argument("stats", metavar="STATS.json", help="a frozen statistics file")
     p.add_argument("--json", action="store_true", help="print the file's provenance as JSON too")
 
     p = add_command(ssub, "verify", cmd_verify)
-    p.add_argument("stats", metavar="STATS.json")
+    p.add_argument("stats", metavar="STATS.json", help="the frozen statistics file to check")
     p.add_argument("--fingerprint", help="also require this fingerprint (e.g. from a checkpoint)")
     p.add_argument("--against", metavar="DIR", help="a training asset folder that must hold exactly these statistics")
     p.add_argument("--layout", default="fan", help="layout the assets are in (config/openpi/<name>_layout.yaml; default fan)")
@@ -58,9 +59,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="the robot whose dimensions the file must name, in its order (default piper_x_bimanual)")
 
     p = add_command(ssub, "export", cmd_export)
-    p.add_argument("stats", metavar="STATS.json")
-    p.add_argument("--format", choices=sorted(FORMATS), required=True)
-    p.add_argument("-o", "--output", required=True, metavar="DIR")
+    p.add_argument("stats", metavar="STATS.json", help="the frozen statistics file to export")
+    p.add_argument("--format", choices=sorted(FORMATS), required=True, help="openpi (norm_stats.json) or lerobot "
+                   "(stats.json)")
+    p.add_argument("-o", "--output", required=True, metavar="DIR", help="a new or empty folder (an export of the same "
+                   "statistics is left as it is; other files there are never overwritten)")
     p.add_argument("--layout", default="fan", help="openpi: the layout the model is trained in (config/openpi/<name>_layout.yaml:"
                    " fan, aloha, aloha_delta); default fan, FAN's own numbers (the frozen file as it is)")
     p.add_argument("--dataset", metavar="DATASET", help="LeRobot: write each vector in this dataset's feature order (the "
@@ -71,18 +74,23 @@ def register(sub: argparse._SubParsersAction) -> None:
     _model_view_arguments(p)
 
     p = add_command(ssub, "import", cmd_import)
-    p.add_argument("source", metavar="FILE_OR_DIR")
+    p.add_argument("source", metavar="FILE_OR_DIR", help="norm_stats.json, stats.json, an export folder, openpi's "
+                   "asset folder or a LeRobot dataset")
     p.add_argument("--format", choices=sorted(FORMATS), help="default: from the file name")
     p.add_argument("-o", "--output", required=True, help="new stats file")
     p.add_argument("--protocol", default="FAN", help="label of the imported statistics (default FAN)")
-    p.add_argument("--embodiment", default=DEFAULT_EMBODIMENT, help="names the dimensions (the formats carry none)")
+    p.add_argument("--embodiment", default=DEFAULT_EMBODIMENT, help="names the dimensions (openpi files carry none; a LeRobot dataset's are mapped onto these; default piper_x_bimanual)")
 
     p = add_command(ssub, "protocols", cmd_protocols)
-    p.add_argument("--calibration", required=True, metavar="BAG_OR_STATS")
-    p.add_argument("--stream", nargs="+", required=True, metavar="TASK_BAG")
-    p.add_argument("-o", "--output", required=True, metavar="OUT_DIR")
+    p.add_argument("--calibration", required=True, metavar="BAG_OR_STATS", help="the calibration set: its bags (a "
+                   "folder) or the stats file frozen from it")
+    p.add_argument("--stream", nargs="+", required=True, metavar="TASK_BAG", help="one bag (or folder of episode "
+                   "bags) per task, in stream order")
+    p.add_argument("-o", "--output", required=True, metavar="OUT_DIR", help="folder for report.json, report.md, "
+                   "intervals.png and stats/")
     p.add_argument("--seed", type=int, default=0, help="seed of the replay-buffer episode choice (ANS-IV)")
-    p.add_argument("--embodiment", default=DEFAULT_EMBODIMENT)
+    p.add_argument("--embodiment", default=DEFAULT_EMBODIMENT, help="embodiment name or YAML path (default "
+                   "piper_x_bimanual)")
 
 
 def _model_view_arguments(p: argparse.ArgumentParser) -> None:

@@ -53,12 +53,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("bag", help="demonstrations bag (.mcap or rosbag2 folder)")
     p.add_argument("--stats", required=True, help="statistics file to normalize with (e.g. the frozen q(C))")
     p.add_argument("-o", "--output", required=True, help="new checkpoint folder (never overwritten)")
-    p.add_argument("--head", choices=("flow", "mlp"), default="flow")
-    p.add_argument("--steps", type=int, default=3000)
-    p.add_argument("--chunk", type=int, default=8)
-    p.add_argument("--hidden", type=int, default=256)
-    p.add_argument("--layers", type=int, default=3)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--head", choices=("flow", "mlp"), default="flow",
+                   help="action head: flow (flow matching over the action chunk, sampled at run time) or mlp (one "
+                   "regression of the chunk); default flow")
+    p.add_argument("--steps", type=int, default=3000, help="optimizer steps (default 3000)")
+    p.add_argument("--chunk", type=int, default=8, help="actions predicted per observation, the chunk the policy node "
+                   "executes between replans (default 8)")
+    p.add_argument("--hidden", type=int, default=256, help="width of every hidden layer (default 256)")
+    p.add_argument("--layers", type=int, default=3, help="hidden layers of the trunk (default 3)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the initial weights, the batches and the flow noise "
+                   "(default 0)")
     p.add_argument("--device", default="cpu", help="cpu (default) or cuda (a GPU torch sees)")
     p.add_argument("--threads", type=int, default=None, metavar="N",
                    help="CPU threads torch may use (default: $FAN_ROS_TORCH_THREADS, else 1: these policies are small, "
@@ -218,6 +222,10 @@ def cmd_train(args: argparse.Namespace) -> int:
     """
     if args.threads is not None and args.threads < 1:
         raise UsageError(f"--threads must be at least 1, got {args.threads}")
+    out = Path(args.output)
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):  # said before training, not after it
+        raise UsageError(f"-o {out}: exists and is not an empty folder; a checkpoint is never overwritten: choose a "
+                         "new folder")
     from ..bagio.dataset import load_episodes, task_name
     from ..bagio.reader import bag_files, bag_info
     from ..config import load_embodiment
@@ -266,6 +274,7 @@ def cmd_train(args: argparse.Namespace) -> int:
                            single_arm=bool(meta.get("single_arm", False)), spec=spec,
                            on_step=lambda done, loss: progress.update(1, loss=loss))
     seen = f"observation {spec.dim} dims" + (f" + cameras {', '.join(cameras)} at {args.image_size} px" if cameras else "")
-    print(f"wrote {args.output}: {task}, {len(episodes)} episodes, {args.head} head, final loss {loss:.5f}, "
-          f"{seen}, trained under {stats.fingerprint}")
+    last = max(1, config.steps // 10)  # (the progress line shows single steps' losses, which scatter)
+    print(f"wrote {args.output}: {task}, {len(episodes)} episodes, {args.head} head, loss {loss:.5f} (mean of the "
+          f"last {last} steps), {seen}, trained under {stats.fingerprint}")
     return 0

@@ -92,3 +92,31 @@ def test_the_cli_commands_are_documented_by_their_run_functions():
                                                                   expected.epilog), parser.prog
         documented.add(parser.prog.removeprefix("fan_ros "))
     assert {"stats compute", "stats protocols", "sim demos", "serve", "run", "study", "train", "bag info"} <= documented
+
+
+def test_every_argument_of_every_command_says_what_it_is_and_its_default():
+    """`--help` complete: each positional and option has a help text, and an option with a default that is not
+    empty, None or False states it (the parser adds no defaults by itself)."""
+    from fan_ros.cli.main import build_parser
+
+    def commands(parser, prog="fan_ros"):
+        for action in parser._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                for name, child in action.choices.items():
+                    yield f"{prog} {name}", child
+                    yield from commands(child, f"{prog} {name}")
+
+    missing, undefaulted, seen = [], [], 0
+    for prog, parser in commands(build_parser()):
+        for action in parser._actions:
+            if isinstance(action, (argparse._HelpAction, argparse._SubParsersAction)):
+                continue
+            seen += 1
+            name = "/".join(action.option_strings) or action.dest
+            if not action.help:
+                missing.append(f"{prog} {name}")
+            elif (not action.required and action.default not in (None, False, "", [], argparse.SUPPRESS)
+                  and "default" not in action.help):
+                undefaulted.append(f"{prog} {name} (default {action.default!r})")
+    assert seen > 100
+    assert missing == [] and undefaulted == []
