@@ -11,7 +11,7 @@ from typing import Any
 import yaml
 
 from .core.embodiment import Embodiment
-from .core.errors import EmbodimentError
+from .core.errors import ConfigurationError, EmbodimentError
 
 __all__ = ["config_dir", "dds_profile", "load_embodiment", "load_layout", "DEFAULT_EMBODIMENT", "read_yaml"]
 
@@ -95,3 +95,40 @@ def load_layout(name_or_path: str | os.PathLike[str], embodiment: Embodiment | N
             raise FileNotFoundError(f"{path}: no such layout (known layouts: {known}, or give a .yaml path)")
     embodiment = embodiment or load_embodiment()
     return PeerLayout.from_mapping(read_yaml(path), embodiment.names, embodiment.gripper_mask, str(path))
+
+
+#: The driver profile nodes assume unless told (config/drivers/<name>.yaml): the one the sim bridge mirrors.
+DEFAULT_DRIVER = "piper_ros_main"
+
+
+def load_driver(name_or_path: str | os.PathLike[str] = DEFAULT_DRIVER, embodiment: Embodiment | None = None):
+    """A driver profile (fan_ros.core.drivers.DriverProfile) by name (config/drivers/<name>.yaml) or by path."""
+    from .core.drivers import DriverProfile
+
+    path = Path(name_or_path)
+    if path.suffix not in (".yaml", ".yml"):
+        path = config_dir() / "drivers" / f"{name_or_path}.yaml"
+        if not path.is_file():
+            raise ConfigurationError(f"driver {str(name_or_path)!r}: no such profile {path} (known: {driver_names()}, "
+                                     "or give a .yaml path)")
+    embodiment = embodiment or load_embodiment()
+    return DriverProfile.from_mapping(read_yaml(path), embodiment.arm_joint_names, str(path))
+
+
+def driver_names() -> list[str]:
+    """The driver profiles config/drivers/ holds."""
+    return sorted(p.stem for p in (config_dir() / "drivers").glob("*.yaml"))
+
+
+def driver_profiles(name_or_path: str, embodiment: Embodiment):
+    """The driver profile a node reads and writes joints through, and every profile config/drivers/ holds (so
+    joint states named as another driver's are named as such)."""
+    return load_driver(name_or_path, embodiment), [load_driver(n, embodiment) for n in driver_names()]
+
+
+def driver_parameter():
+    """The `driver` parameter of every node that talks to the arms' drivers (fan_ros.core.parameters row)."""
+    from .core.parameters import Parameter
+
+    return Parameter("driver", DEFAULT_DRIVER, f"Driver profile, config/drivers/<name>.yaml or a path: how the arm "
+                     f"driver names its joints ({', '.join(driver_names())}; the sim bridge is piper_ros_main)")

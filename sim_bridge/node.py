@@ -64,11 +64,10 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_msgs.msg import Float64
 
-from fan_ros.core.parameters import node_help
 from fan_ros.core.errors import FanError
 from fan_ros.core.interfaces import (CLOCK_TOPIC, PERCEPTION_FRAME, SCORE_TOPIC, joint_command_topic,
                                      joint_states_topic, object_pose_topic, tcp_pose_topic)
-from fan_ros.ros.run import run_node
+from fan_ros.ros.run import node_help, run_node
 from fan_ros.ros import qos
 from fan_ros.ros.conversions import diagnostic_status, stamp_ns, stamp_of, typename_of
 from fan_ros.ros.endpoints import Diagnostics

@@ -31,6 +31,52 @@ command -v "$BASE_PY" >/dev/null 2>&1 || die "no '$BASE_PY' on PATH (set PYTHON=
 command -v cmake >/dev/null 2>&1 || die "cmake not found (apt-get install cmake)"
 command -v c++ >/dev/null 2>&1 || die "no C/C++ compiler found (apt-get install build-essential)"
 
+# lib/fan_ros/<executable>, the ament index marker and share/fan_ros/ (see step 5); run on every call, also when
+# the venv is up to date, so a launch or config file added since the bootstrap is linked too (well under 1 s)
+link_into_venv() {
+"$VPY" - "$VENV" "$ROOT" <<'PY' || die "linking into $VENV failed"
+import os, shutil, sys
+from importlib.metadata import distribution
+
+venv, root = sys.argv[1], sys.argv[2]
+
+
+def link(target: str, link_path: str) -> None:
+    os.makedirs(os.path.dirname(link_path), exist_ok=True)
+    if os.path.islink(link_path) or os.path.isfile(link_path):
+        os.unlink(link_path)
+    elif os.path.isdir(link_path):
+        shutil.rmtree(link_path)
+    os.symlink(os.path.relpath(target, os.path.dirname(link_path)), link_path)
+
+
+libexec = os.path.join(venv, 'lib', 'fan_ros')
+shutil.rmtree(libexec, ignore_errors=True)
+for ep in distribution('fan_ros').entry_points:
+    if ep.group == 'console_scripts':
+        script = os.path.join(venv, 'bin', ep.name)
+        if not os.path.exists(script):
+            sys.exit(f'bootstrap_venv: ERROR: console script {script} was not installed')
+        link(script, os.path.join(libexec, ep.name))
+share = os.path.join(venv, 'share')
+link(os.path.join(root, 'resource', 'fan_ros'),
+     os.path.join(share, 'ament_index', 'resource_index', 'packages', 'fan_ros'))
+# a link per file, in real folders, as colcon --symlink-install makes them: `ros2 launch fan_ros X.launch.py`
+# finds X by os.walk over share/fan_ros, which does not descend into a linked folder
+link(os.path.join(root, 'package.xml'), os.path.join(share, 'fan_ros', 'package.xml'))
+for name in ('launch', 'config'):
+    installed = os.path.join(share, 'fan_ros', name)
+    if os.path.islink(installed):
+        os.unlink(installed)
+    shutil.rmtree(installed, ignore_errors=True)  # files since removed from the checkout go too
+    for folder, folders, files in os.walk(os.path.join(root, name)):
+        folders[:] = [f for f in folders if f != '__pycache__']
+        for file in files:
+            source = os.path.join(folder, file)
+            link(source, os.path.join(installed, os.path.relpath(source, os.path.join(root, name))))
+PY
+}
+
 # ---- stamp: a hash over everything that shapes the venv ------------------------------------------------
 inputs=(requirements/ros-jazzy.txt requirements/python.txt setup.py setup.cfg package.xml tools/bootstrap_venv.sh)
 for f in "${inputs[@]}"; do [ -f "$f" ] || die "missing input file $ROOT/$f"; done
@@ -45,6 +91,7 @@ key=$( {
 
 if [ "${FAN_ROS_FORCE_BOOTSTRAP:-0}" != 1 ] && [ -f "$STAMP" ] && [ "$(cat "$STAMP")" = "$key" ] \
     && [ -x "$VPY" ]; then
+    link_into_venv
     log "up to date ($VENV)"
     exit 0
 fi
@@ -137,47 +184,7 @@ mkdir -p "$BUILD_DIR"
 # Keep this list in step with data_files in setup.py.
 log "pip install -e ."
 pip_ install -q --no-deps --no-build-isolation -e . || die "pip install -e . failed"
-"$VPY" - "$VENV" "$ROOT" <<'PY'
-import os, shutil, sys
-from importlib.metadata import distribution
-
-venv, root = sys.argv[1], sys.argv[2]
-
-
-def link(target: str, link_path: str) -> None:
-    os.makedirs(os.path.dirname(link_path), exist_ok=True)
-    if os.path.islink(link_path) or os.path.isfile(link_path):
-        os.unlink(link_path)
-    elif os.path.isdir(link_path):
-        shutil.rmtree(link_path)
-    os.symlink(os.path.relpath(target, os.path.dirname(link_path)), link_path)
-
-
-libexec = os.path.join(venv, 'lib', 'fan_ros')
-shutil.rmtree(libexec, ignore_errors=True)
-for ep in distribution('fan_ros').entry_points:
-    if ep.group == 'console_scripts':
-        script = os.path.join(venv, 'bin', ep.name)
-        if not os.path.exists(script):
-            sys.exit(f'bootstrap_venv: ERROR: console script {script} was not installed')
-        link(script, os.path.join(libexec, ep.name))
-share = os.path.join(venv, 'share')
-link(os.path.join(root, 'resource', 'fan_ros'),
-     os.path.join(share, 'ament_index', 'resource_index', 'packages', 'fan_ros'))
-# a link per file, in real folders, as colcon --symlink-install makes them: `ros2 launch fan_ros X.launch.py`
-# finds X by os.walk over share/fan_ros, which does not descend into a linked folder
-link(os.path.join(root, 'package.xml'), os.path.join(share, 'fan_ros', 'package.xml'))
-for name in ('launch', 'config'):
-    installed = os.path.join(share, 'fan_ros', name)
-    if os.path.islink(installed):
-        os.unlink(installed)
-    shutil.rmtree(installed, ignore_errors=True)  # files since removed from the checkout go too
-    for folder, folders, files in os.walk(os.path.join(root, name)):
-        folders[:] = [f for f in folders if f != '__pycache__']
-        for file in files:
-            source = os.path.join(folder, file)
-            link(source, os.path.join(installed, os.path.relpath(source, os.path.join(root, name))))
-PY
+link_into_venv
 
 # ament_index_python (get_package_share_directory, launch) needs AMENT_PREFIX_PATH, which a plain venv does
 # not set: a .pth line puts the venv prefix first in it for every python started from this venv.

@@ -3,7 +3,7 @@
 
 from __future__ import annotations
 
-from ..config import DEFAULT_EMBODIMENT, config_dir
+from ..config import DEFAULT_EMBODIMENT, config_dir, driver_parameter
 from ..core.parameters import Parameter
 
 __all__ = ["calibrate_parameters"]
@@ -25,4 +25,5 @@ def calibrate_parameters(session: str) -> tuple[Parameter, ...]:
         Parameter("stats_dir", "config/stats", "Folder the frozen stats files are written to"),
         Parameter("checklist", default_checklist(), "Calibration checklist YAML"),
         Parameter("embodiment", DEFAULT_EMBODIMENT, "Embodiment name (config/embodiment/<name>.yaml) or YAML path"),
+        driver_parameter(),
     )

@@ -97,6 +97,11 @@ class CalibrationSession:
         self._restore(warn)
 
     # -- a session recorded before (restart, crash) -------------------------------------------------------
+    def summary(self) -> str:
+        """One line on where the session stands (the node logs it at startup)."""
+        return (f"session {self.name} in {self.folder} (next trajectory {self.next_index}); checklist "
+                f"{self.checklist.name}: {len(self.progress.covered)}/{len(self.checklist.items)} covered")
+
     def _restore(self, warn: Callable[[str], None]) -> None:
         if not self.folder.is_dir():
             return

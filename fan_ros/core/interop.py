@@ -20,6 +20,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from .embodiment import by_name
 from .errors import DimensionError, NonFiniteError, StatsFileError
 from .normalizer import DEFAULT_EPS
 from .statistics import KeyStats
@@ -84,14 +85,10 @@ Columns = Mapping[str, Sequence[str]]
 def column_order(names: Sequence[str], file_names: Sequence[str], where: str) -> np.ndarray:
     """For each of `names`, its index among `file_names` (the same names in a file's order); DimensionError naming
     `where` and the names that do not map when the two are not one set of distinct names."""
-    index = {n: i for i, n in enumerate(file_names)}
-    if len(index) != len(file_names) or len(file_names) != len(names) or set(index) != set(names):
-        missing = [n for n in names if n not in index]
-        extra = [n for n in file_names if n not in set(names)]
-        repeated = sorted({n for n in file_names if list(file_names).count(n) > 1})
-        raise DimensionError(f"{where}: names {list(file_names)} do not map onto {list(names)} (missing {missing}, "
-                             f"unknown {extra}, repeated {repeated})")
-    return np.array([index[n] for n in names], dtype=np.intp)
+    unknown = [n for n in file_names if n not in set(names)]
+    if unknown or len(file_names) != len(names):
+        raise DimensionError(f"{where}: names {list(file_names)} are not {list(names)} in some order (unknown {unknown})")
+    return by_name(file_names, np.arange(len(file_names)), names, where).astype(np.intp)
 
 
 def to_lerobot(stats: NormStats, columns: Columns | None = None) -> dict[str, Any]:

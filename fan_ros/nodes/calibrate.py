@@ -43,7 +43,6 @@ from ..calibration.checklist import Checklist
 from ..calibration.parameters import calibrate_parameters
 from ..calibration.session import CalibrationSession, now_iso, plain_name, stats_name_problem
 from ..config import load_embodiment, read_yaml
-from ..core.parameters import node_help
 from ..core.errors import FanError
 from ..core.interfaces import (BAG_METADATA_NAME, CALIBRATE_FREEZE_SERVICE, CALIBRATE_MARK_SERVICE, CALIBRATE_START_SERVICE,
                                CALIBRATE_STOP_SERVICE, CHECKLIST_TOPIC, TELEOP_ACTION_TOPIC, joint_states_topic)
@@ -53,7 +52,7 @@ from ..ros.endpoints import Diagnostics, subscribe_joint_states
 from ..ros.errors import StartupError
 from ..ros.params import declare_table
 from ..ros.recorder import NodeRecorder
-from ..ros.run import run_node
+from ..ros.run import node_help, run_node
 
 
 class Calibrate(Node):
@@ -75,15 +74,13 @@ class Calibrate(Node):
         self.events = self.create_publisher(String, CHECKLIST_TOPIC, qos.EVENTS)
         self.diagnostics = Diagnostics(self)  # (its bag is a trajectory's: the calibration data only)
         self.create_subscription(HybridAction, TELEOP_ACTION_TOPIC, self._on_action, qos.ACTION)
-        subscribe_joint_states(self, self.embodiment, self._on_state, log_every_s=5.0, profile=qos.RECORDED_STATE)
+        subscribe_joint_states(self, self.embodiment, self._on_state, 5.0, qos.RECORDED_STATE, driver=a["driver"])
         self.create_service(Trigger, CALIBRATE_START_SERVICE, self._start)
         self.create_service(Trigger, CALIBRATE_STOP_SERVICE, self._stop)
         self.create_service(MarkChecklistItem, CALIBRATE_MARK_SERVICE, self._mark)
         self.create_service(FreezeStats, CALIBRATE_FREEZE_SERVICE, self._freeze)
         self.create_timer(1.0, self._diagnose)
-        s = self.session
-        self.get_logger().info(f"session {s.name} in {s.folder} (next trajectory {s.next_index}); checklist "
-                               f"{checklist.name}: {len(s.progress.covered)}/{len(checklist.items)} covered")
+        self.get_logger().info(self.session.summary())
 
     def _now_ns(self) -> int:
         return self.get_clock().now().nanoseconds

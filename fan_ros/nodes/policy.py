@@ -24,7 +24,6 @@ from sensor_msgs.msg import Image, JointState
 from std_srvs.srv import Trigger
 
 from ..config import load_embodiment
-from ..core.parameters import node_help
 from ..core.errors import FanError, StatsFileError
 from ..core.interfaces import (NORM_STATS_SERVICE, NORM_STATS_TOPIC, NORMALIZED_ACTION_TOPIC, POLICY_ACTION_TOPIC,
                                RESET_EPISODE_SERVICE, camera_image_topic, joint_states_topic)
@@ -38,7 +37,7 @@ from ..ros.endpoints import ActionPublisher, ArmCommands, Diagnostics, subscribe
 from ..ros.errors import StartupError
 from ..ros.params import apply_live_changes, declare_table
 from ..ros.recorder import node_recorder
-from ..ros.run import run_node
+from ..ros.run import node_help, run_node
 from ..ros.stats_client import StatsClient
 
 WAITING = f"stats server not available (waiting for {NORM_STATS_TOPIC} or {NORM_STATS_SERVICE})"
@@ -75,9 +74,9 @@ class PolicyNode(Node):
             for topic in perceived.topics:
                 self.create_subscription(PoseStamped, topic, lambda m, t=topic: self._on_pose(t, m), qos.STATE)
             self.create_service(Trigger, RESET_EPISODE_SERVICE, self._reset_episode)
-        subscribe_joint_states(self, self.embodiment, self._on_state, on_invalid=self.observed.refuse)
+        driver = subscribe_joint_states(self, self.embodiment, self._on_state, on_invalid=self.observed.refuse, driver=a["driver"])
         self.commands = ArmCommands(self, self.embodiment, self.recorder, speed_percent=a["speed_percent"],
-                                    gripper_effort=a["gripper_effort"])
+                                    gripper_effort=a["gripper_effort"], driver=driver)
         self.actions = ActionPublisher(self, POLICY_ACTION_TOPIC, self.embodiment.names, self.recorder)
         self.normalized_actions = ActionPublisher(self, NORMALIZED_ACTION_TOPIC, self.embodiment.names, self.recorder)
         self.diagnostics = Diagnostics(self, self.recorder)

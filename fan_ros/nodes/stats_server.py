@@ -11,7 +11,7 @@ from fan_ros_msgs.msg import NormStats as NormStatsMsg
 from fan_ros_msgs.srv import GetNormStats
 from rclpy.node import Node
 
-from ..core.parameters import Parameter, node_help
+from ..core.parameters import Parameter
 from ..core.errors import StatsFileError
 from ..core.interfaces import NORM_STATS_SERVICE, NORM_STATS_TOPIC
 from ..core.plausibility import stats_problems
@@ -22,7 +22,7 @@ from ..ros.endpoints import Diagnostics
 from ..ros.params import declare_table
 from ..ros.recorder import node_recorder
 from ..ros.errors import StartupError
-from ..ros.run import run_node
+from ..ros.run import node_help, run_node
 
 
 STATS_SERVER_PARAMETERS = (

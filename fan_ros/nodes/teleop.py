@@ -52,7 +52,6 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from ..config import load_embodiment
-from ..core.parameters import node_help
 from ..core.errors import FanError
 from ..core.interfaces import TELEOP_ACTION_TOPIC, joint_states_topic
 from ..core.pacing import TickPacer
@@ -61,7 +60,7 @@ from ..ros.endpoints import ActionPublisher, ArmCommands, Diagnostics, subscribe
 from ..ros.errors import StartupError
 from ..ros.params import declare_table
 from ..ros.recorder import node_recorder
-from ..ros.run import run_node
+from ..ros.run import node_help, run_node
 from ..teleop import Finished, Freeze, MarkItem, StartTrajectory, StopTrajectory
 from ..teleop.loop import TeleopLoop
 from ..teleop.parameters import command_rate_hz, parameter_problems, source_from_parameters, teleop_parameters
@@ -100,11 +99,11 @@ class Teleop(Node):
         self.loop = TeleopLoop(self.emb, source, a["stale_s"])
         self.exit_code = 0
         self.recorder = node_recorder(self, a["record_dir"], "teleop.mcap", {"kind": "teleop", "source": self.kind})
+        driver = subscribe_joint_states(self, self.emb, self._on_state, log_every_s=5.0, driver=a["driver"])
         self.commands = ArmCommands(self, self.emb, self.recorder, speed_percent=a["speed_percent"],
-                                    gripper_effort=a["gripper_effort"])
+                                    gripper_effort=a["gripper_effort"], driver=driver)
         self.actions = ActionPublisher(self, TELEOP_ACTION_TOPIC, self.emb.names, self.recorder)
         self.diagnostics = Diagnostics(self, self.recorder)
-        subscribe_joint_states(self, self.emb, self._on_state, log_every_s=5.0)
         rate = command_rate_hz(a, self.emb)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         # ticking on the joint states (sim time): their stamps, per arm, and the one the current tick answers

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any, Mapping
 
-from ..config import DEFAULT_EMBODIMENT
+from ..config import DEFAULT_EMBODIMENT, driver_parameter
 from ..core.parameters import Parameter
 from ..core.wire import NORMALIZATION_MODES
 
@@ -37,10 +37,12 @@ POLICY_PARAMETERS = (
     Parameter("replan_every", 1, "Run the policy every N ticks, executing its action chunk in between", at_least=1,
               live=True),
     Parameter("speed_percent", 0.0, "Joint commands' speed for the PiPER driver, 1-100 % (sent as the command's last "
-              "velocity); 0 = not sent: the driver's default, full speed", at_least=0.0, at_most=100.0),
+              "velocity); 0 = not sent: the driver's default (its profile's default_speed_percent: 100 for piper_ros_main, "
+              "30 for piper_ros_no_aloha)", at_least=0.0, at_most=100.0),
     Parameter("gripper_effort", 0.0, "Gripper force for the PiPER driver, 0.5-3 N (sent as the command's last effort); "
               "0 = not sent", at_least=0.0, at_most=3.0),
     Parameter("embodiment", DEFAULT_EMBODIMENT, "Embodiment name or YAML path"),
+    driver_parameter(),
     Parameter("single_arm", "auto", "auto (from the checkpoint, or the policy server's metadata 'single_arm') | "
               "true | false: keep the left arm still"),
     Parameter("record_dir", "", "Folder for this node's MCAP recording ('' = do not record)"),

@@ -13,6 +13,8 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
+from ..config import DEFAULT_DRIVER, driver_profiles
+from ..core.drivers import DriverProfile, naming_problem
 from ..core.embodiment import Embodiment
 from ..core.errors import FanError
 from ..core.interfaces import DIAGNOSTICS_TOPIC, joint_command_topic, joint_states_topic
@@ -44,11 +46,13 @@ class Diagnostics:
 
 class ArmCommands:
     """Joint-position commands `<arm>/joint_ctrl_single` for each arm of the embodiment, carrying the PiPER
-    driver's speed percent and gripper effort (ros.conversions.joint_state)."""
+    driver's speed percent and gripper effort (ros.conversions.joint_state), the joints named as `driver` (a
+    core.drivers.DriverProfile; the embodiment's own names without one) names them, in the embodiment's order."""
 
     def __init__(self, node: Node, embodiment: Embodiment, recorder: Any, *, speed_percent: float,
-                 gripper_effort: float) -> None:
+                 gripper_effort: float, driver: DriverProfile | None = None) -> None:
         self.node, self.embodiment, self.recorder = node, embodiment, recorder
+        self.names = driver.names_for(embodiment.arm_joint_names) if driver else embodiment.arm_joint_names
         self.driver = {"speed_percent": float(speed_percent), "gripper_effort": float(gripper_effort)}
         self.publishers = {arm: node.create_publisher(JointState, joint_command_topic(arm), qos.COMMAND)
                            for arm in embodiment.arms}
@@ -58,7 +62,7 @@ class ArmCommands:
         (builtin_interfaces/Time; now by default)."""
         stamp = stamp if stamp is not None else self.node.get_clock().now().to_msg()
         for arm in self.embodiment.arms if arms is None else arms:
-            msg = joint_state(self.embodiment.arm_joint_names, targets[self.embodiment.arm_slice(arm)], stamp, **self.driver)
+            msg = joint_state(self.names, targets[self.embodiment.arm_slice(arm)], stamp, **self.driver)
             self.recorder.publish(self.publishers[arm], joint_command_topic(arm), msg)
 
     def wait_for_all_acked(self, seconds: float) -> None:
@@ -84,22 +88,30 @@ class ActionPublisher:
 
 
 def subscribe_joint_states(node: Node, embodiment: Embodiment, on_position: Callable[[str, np.ndarray, JointState], None],
-                           *, log_every_s: float = 1.0, profile=qos.STATE,
-                           on_invalid: Callable[[str, str], None] | None = None) -> None:
+                           log_every_s: float = 1.0, qos_profile=qos.STATE, *,
+                           on_invalid: Callable[[str, str], None] | None = None,
+                           driver: str = DEFAULT_DRIVER) -> DriverProfile:
     """Subscribe `<arm>/joint_states_single` for each arm; `on_position(arm, positions, msg)` gets each valid one
-    (the arm's joints by name). An invalid message (a missing or twice-named joint, a length mismatch, a
-    non-finite value) is logged, naming the topic and the cause, at most every `log_every_s`, handed to
-    `on_invalid(arm, why)` and dropped."""
+    (the arm's joints by name, as the driver profile `driver`, config/drivers/<name>.yaml, names them). An invalid
+    message (joints named as another driver's profile or none, a missing or twice-named joint, a length mismatch,
+    a non-finite value) is logged, naming the topic and the cause, at most every `log_every_s`, handed to
+    `on_invalid(arm, why)` and dropped. Returns the profile (for ArmCommands)."""
+    profile, known = driver_profiles(driver, embodiment)
+    names = profile.names_for(embodiment.arm_joint_names)
+
     def received(arm: str, msg: JointState) -> None:
         topic = joint_states_topic(arm)
         try:
-            position = joint_positions(msg, embodiment.arm_joint_names, topic)
+            position = joint_positions(msg, names, topic)
         except FanError as exc:
-            node.get_logger().error(f"{exc}; dropped", throttle_duration_sec=log_every_s)
+            naming = naming_problem(msg.name, profile, known)
+            why = f"{topic}: {naming}" if naming else str(exc)
+            node.get_logger().error(f"{why}; dropped", throttle_duration_sec=log_every_s)
             if on_invalid is not None:
-                on_invalid(arm, str(exc))
+                on_invalid(arm, why)
             return
         on_position(arm, position, msg)
 
     for arm in embodiment.arms:
-        node.create_subscription(JointState, joint_states_topic(arm), lambda msg, arm=arm: received(arm, msg), profile)
+        node.create_subscription(JointState, joint_states_topic(arm), lambda msg, arm=arm: received(arm, msg), qos_profile)
+    return profile

@@ -26,6 +26,7 @@ ARGUMENTS: dict[str, tuple[str, str]] = {
     "checkpoint": ("", "policy checkpoint folder"),
     "record_dir": ("bags/deployment", "where every node records"),
     "deploy": ("true", "start stats_server and policy"),
+    "driver": ("piper_ros_main", "arm driver profile (config/drivers/<name>.yaml): piper_ros_main | piper_ros_no_aloha"),
     "can_left": ("can_left", "CAN interface of the left arm"),
     "can_right": ("can_right", "CAN interface of the right arm"),
     "auto_enable": ("true", "drivers enable the arms at start"),

@@ -14,10 +14,10 @@ from rclpy.node import Node
 
 from ..config import dds_profile
 from ..core.errors import FanError
-from ..core.parameters import help_requested
+from ..core.parameters import help_requested, node_help
 from .errors import StartupError
 
-__all__ = ["run_node", "StartupError", "use_default_dds_profile", "shut_down_cleanly"]
+__all__ = ["run_node", "node_help", "StartupError", "use_default_dds_profile", "shut_down_cleanly"]
 
 
 def use_default_dds_profile() -> None:

@@ -8,7 +8,7 @@ import math
 from typing import Any, Mapping
 
 from ..calibration.routine import calibration_routine
-from ..config import DEFAULT_EMBODIMENT
+from ..config import DEFAULT_EMBODIMENT, driver_parameter
 from ..core.embodiment import Embodiment
 from ..core.parameters import Parameter
 from .keyboard import KeyboardSource, Terminal
@@ -29,6 +29,7 @@ def teleop_parameters(freeze_name: str) -> tuple[Parameter, ...]:
     return (
         Parameter("source", "scripted", f"Command source: one of {', '.join(SOURCES)}"),
         Parameter("embodiment", DEFAULT_EMBODIMENT, "Embodiment name or YAML path"),
+        driver_parameter(),
         number("rate_hz", 0.0, "Command and action rate (Hz; 0 = the embodiment's action rate)"),
         number("stale_s", 0.25, "Joint states older than this (s) make teleop hold the measured position"),
         Parameter("seed", 0, "scripted: seed of the calibration routine"),
@@ -48,7 +49,8 @@ def teleop_parameters(freeze_name: str) -> tuple[Parameter, ...]:
         number("key_step", 0.05, "keyboard: joint step per key press (rad)"),
         Parameter("record_dir", "", "Folder for this node's MCAP recording ('' = do not record)"),
         Parameter("speed_percent", 0.0, "Joint commands' speed for the PiPER driver, 1-100 % (sent as the command's last "
-                  "velocity); 0 = not sent: the driver's default, full speed", at_least=0.0, at_most=100.0),
+                  "velocity); 0 = not sent: the driver's default (its profile's default_speed_percent: 100 for piper_ros_main, "
+              "30 for piper_ros_no_aloha)", at_least=0.0, at_most=100.0),
         Parameter("gripper_effort", 0.0, "Gripper force for the PiPER driver, 0.5-3 N (sent as the command's last effort); "
                   "0 = not sent", at_least=0.0, at_most=3.0),
     )

@@ -242,8 +242,9 @@ def test_columns_map_every_vector_by_name_both_ways(recorded):
     assert f"action.q01[{reversed_names[0]}]: {stats.action.q01[0]!r} in the assets, {stats.action.q01[-1]!r} expected" \
         in differences
     assert column_order(names, reversed_names, "x").tolist() == list(range(13, -1, -1))
-    with pytest.raises(DimensionError, match=r"x: names .* do not map onto .*missing \['right_gripper'\], unknown "
-                                             r"\['gripper'\], repeated \[\]"):
+    with pytest.raises(DimensionError, match=r"x: names .* are not .* in some order \(unknown \['gripper'\]\)"):
         column_order(names, names[:-1] + ["gripper"], "x")
-    with pytest.raises(DimensionError, match=r"repeated \['left_joint1'\]"):
+    with pytest.raises(DimensionError, match=r"x: dimension name\(s\) \['left_joint1'\] given more than once"):
         column_order(names, ["left_joint1"] + names[1:-1] + ["left_joint1"], "x")
+    with pytest.raises(DimensionError, match=r"x: names .* \(unknown \[\]\)"):
+        column_order(names, names[1:], "x")

@@ -16,9 +16,14 @@ SIBLING_IMPORT = re.compile(r"^from \.([a-z_]*parameters) import", re.M)
 #: other packages' nodes the launch files start, with the parameters their published interfaces declare
 #: (Piper_ros's piper_single_ctrl node; realsense-ros 4.x's camera node)
 FOREIGN = {
-    ("piper", "piper_single_ctrl"): {"can_port", "auto_enable", "gripper_exist", "gripper_val_mutiple"},
+    ("piper", "piper_single_ctrl"): {"can_port"},  # the rest are spelled by the driver profile: PIPER_PARAMETERS
     ("realsense2_camera", "realsense2_camera_node"): {"serial_no", "camera_name", "rgb_camera.color_profile",
                                                        "enable_color", "enable_depth"},
+}
+#: each Piper_ros version's declared parameters (config/drivers/*.yaml name the commit each was read at)
+PIPER_PARAMETERS = {
+    "piper_ros_main": {"can_port", "auto_enable", "gripper_exist", "gripper_val_mutiple"},
+    "piper_ros_no_aloha": {"can_port", "auto_enable", "girpper_exist", "rviz_ctrl_flag"},
 }
 LAUNCH_FILES = sorted((ROOT / "launch").glob("*.launch.py"))
 
@@ -30,7 +35,7 @@ def nodes_in(path):
             kwargs = {k.arg: k.value for k in call.keywords}
             params = []
             for item in getattr(kwargs.get("parameters"), "elts", []):
-                params += [k.value for k in item.keys]
+                params += [k.value for k in item.keys if isinstance(k, ast.Constant)]  # (computed keys: a profile's)
             yield ast.literal_eval(kwargs["package"]), ast.literal_eval(kwargs["executable"]), params
 
 
@@ -55,7 +60,7 @@ def test_launch_files_use_real_executables_and_parameters(path):
         for name in params:
             if name == "use_sim_time":
                 continue  # every node has it
-            declared = f'declare(self, "{name}"' in source or f'declare(node, "{name}"' in source or f'Parameter("{name}"' in source or f'number("{name}"' in source
+            declared = (name == "driver" and "driver_parameter()" in source) or f'declare(self, "{name}"' in source or f'declare(node, "{name}"' in source or f'Parameter("{name}"' in source or f'number("{name}"' in source
             assert declared, f"{path.name}: {executable} declares no parameter {name!r}"
 
 
@@ -86,7 +91,8 @@ def test_the_real_robot_launch_puts_each_arm_in_its_namespace_and_names_cameras_
     path = ROOT / "launch" / "real_robot.launch.py"
     source = path.read_text()
     assert "remappings" not in source
-    assert 'arm_driver("left")' in source and 'arm_driver("right")' in source and "PushRosNamespace(arm)" in source
+    assert 'arm_driver("left", profile)' in source and 'arm_driver("right", profile)' in source
+    assert "PushRosNamespace(arm)" in source
     assert "from fan_ros.ros.launch_arguments import REAL_CAMERAS as CAMERAS" in source
     assert "*[camera(c) for c in CAMERAS]" in source
     from fan_ros.ros.launch_arguments import REAL_CAMERAS
@@ -141,7 +147,7 @@ def test_the_real_robot_launch_refuses_missing_empty_or_repeated_camera_serials(
 
     source = (ROOT / "launch" / "real_robot.launch.py").read_text()
     assert "**{name: None for name in camera_serial_arguments()}" in source
-    assert source.index("OpaqueFunction(function=refuse_bad_serials)") < source.index("arm_driver(\"left\"),")
+    assert source.index("OpaqueFunction(function=refuse_bad_serials)") < source.index("OpaqueFunction(function=arm_drivers)")
     names = camera_serial_arguments()
     assert names == ["serial_front", "serial_head", "serial_left_wrist", "serial_right_wrist"]
     good = {n: f"_12345678901{i}" for i, n in enumerate(names)}
@@ -169,3 +175,20 @@ def test_the_venv_installs_launch_files_where_ros2_launch_finds_them():
               os.walk(os.path.join(share, "config")) for f in files}
     assert walked == {str(p.relative_to(ROOT / "config")) for p in (ROOT / "config").rglob("*") if p.is_file()
                       and "__pycache__" not in p.parts}
+
+
+def test_the_arm_drivers_take_their_parameter_spellings_from_the_driver_profile():
+    """Piper_ros main declares gripper_exist and gripper_val_mutiple, the no-aloha branch girpper_exist and no
+    scale: the launch file spells each from the profile `driver:=` names, never a fixed key the other lacks."""
+    from fan_ros.config import driver_names, load_driver
+
+    source = (ROOT / "launch" / "real_robot.launch.py").read_text()
+    assert "gripper = {profile.gripper_parameter: True}" in source
+    assert 'profile.enable["auto_enable_parameter"]: LaunchConfiguration("auto_enable")' in source
+    assert "OpaqueFunction(function=arm_drivers)" in source and '"driver": LaunchConfiguration("driver")' in source
+    assert driver_names() == sorted(PIPER_PARAMETERS)
+    for name, declared in PIPER_PARAMETERS.items():
+        profile = load_driver(name)
+        used = {"can_port", profile.enable["auto_enable_parameter"], profile.gripper_parameter,
+                *([profile.gripper_scale_parameter] if profile.gripper_scale_parameter else [])}
+        assert used <= declared, (name, used - declared)
