@@ -256,8 +256,10 @@ class PeerLayout:
         (core.openpi_transforms). With `use_delta_joint_actions` a chunk step's value depends on its offset k
         (`target[t + k] - state[t]`), so the samples are every frame's chunk of `horizon` steps (sum n*H, 14,
         the last action repeated at an episode's end as LeRobot pads); otherwise a step's value is its frame's
-        own, and each frame counts once (sum n, 14), as in q(C): openpi's statistics script would count each H
-        times plus the end padding, a weighting of the frames, not another quantity."""
+        own, and each frame counts once (sum n, 14), as in q(C). openpi's compute_norm_stats counts every frame
+        H times plus the end padding (an episode's last action repeated): quantiles of that weighted set are
+        other numbers (a review measured q99 of left_joint5 moving by 14.65 % of its width on the sample
+        calibration), so its file is not FAN's frozen one, and this export does not reproduce it."""
         if not isinstance(horizon, int) or isinstance(horizon, bool) or horizon < 1:
             raise LayoutError(f"layout {self.name}: the action horizon must be a positive integer, not {horizon!r}")
         seen_states = self.openpi.state_in(self.to_peer(states))
