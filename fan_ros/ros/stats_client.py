@@ -55,6 +55,9 @@ class StatsClient:
         response = future.result()
         if response is None:
             return
+        if not response.success:  # the server says it serves other statistics than asked for (or none)
+            self.refuse(f"the stats server: {response.message or 'no success, no reason given'}")
+            return
         try:
             self.accept(norm_stats_from_msg(response.stats, NORM_STATS_SERVICE), "the stats server")
         except Exception as exc:  # noqa: BLE001 - as for the topic

@@ -79,6 +79,24 @@ def test_statistics_of_another_coordinate_system_are_refused(emb, stats):
     assert rt.stats_problem == line
 
 
+def test_other_statistics_after_the_right_ones_are_refused_too(emb, stats):
+    """A stats_server restarted with another file: the node that accepted its checkpoint's statistics must not
+    adopt the new ones (the check holds for every accept, not only the first)."""
+    import dataclasses
+
+    rt, _ = runtime(emb, [np.zeros((4, emb.dim))], expected=stats.fingerprint)
+    assert rt.accept(stats, "server").startswith(f"statistics {stats.fingerprint} from server match the checkpoint")
+    assert rt.has_stats and rt.tick(home(emb)).acting
+    wider = dataclasses.replace(stats.action, q99=stats.action.q99 + 0.1)
+    other = NormStats(wider, stats.state, stats.protocol, dict(stats.provenance), stats.eps)
+    assert other.fingerprint != stats.fingerprint
+    line = rt.accept(other, "server")
+    assert line == f"refusing to act: server serves {other.fingerprint} but the checkpoint was trained under {stats.fingerprint}"
+    assert not rt.has_stats and rt.tick(home(emb)).hold == line
+    assert rt.accept(stats, "server").endswith("match the checkpoint") and rt.has_stats  # the right ones again
+    assert rt.accept(stats, "server") == ""  # (said when acting starts, not on every repeat)
+
+
 def test_the_chunk_is_executed_step_by_step_and_replanned_every_n_ticks(emb, stats):
     chunks = [np.full((5, emb.dim), 0.1 * (i + 1)) * np.arange(1, 6)[:, None] for i in range(3)]
     rt, backend = runtime(emb, chunks, replan_every=3)
