@@ -8,7 +8,7 @@ PYTHON_VENV := .venv/bin/python
 PYTEST_ARGS ?=
 # two worker processes, each running whole test files (module fixtures are built once); TEST_WORKERS=0 runs serially
 TEST_WORKERS ?= 2
-PYTEST_RUN = $(PYTHON_VENV) -m pytest test -q -n $(TEST_WORKERS) --dist loadfile
+PYTEST_RUN = $(PYTHON_VENV) -m pytest test -q -rs -n $(TEST_WORKERS) --dist loadfile
 
 .PHONY: venv test test-fast demo bags bench bench-training mutants clean distclean
 
