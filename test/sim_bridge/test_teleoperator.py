@@ -98,6 +98,20 @@ def test_teleoperated_expert_varies_only_the_active_arms_and_scale_zero_is_the_e
         TeleoperatedExpert(lambda obs: base, single_arm=False, seed=0, scale=-1.0)
 
 
+def test_each_seed_is_another_hand_and_the_same_seed_the_same_hand():
+    """Demonstrations differ by their hand (the seed), not only by the object layout: a TeleoperatedExpert that
+    ignored its seed would give every demonstration of a layout one trajectory."""
+    base = np.zeros(14)
+
+    def offsets(seed):
+        operator = TeleoperatedExpert(lambda obs: base, single_arm=False, seed=seed)
+        return np.array([operator({}) for _ in range(60)])
+
+    same, again, other = offsets(3), offsets(3), offsets(4)
+    assert np.array_equal(same, again)
+    assert np.abs(same - other).max() > 0.2 * HAND_STD.max()
+
+
 def test_joint_positions_are_encoder_readings_with_one_count_of_dither(world):
     world.reset(5, "empty")
     readings, truths = [], []
