@@ -293,6 +293,27 @@ def test_freeze_names_both_an_incomplete_checklist_and_lag(tmp_path, checklist, 
     assert NormStats.load(forced.stats_file).provenance["calibration"]["forced_despite"] == [incomplete, lag]
 
 
+def test_freeze_refuses_a_missing_range_item_as_a_missing_primitive_and_forced_says_so(tmp_path, checklist, embodiment):
+    """Every primitive covered but one required range item (the motion range R) missing: refused like a missing
+    primitive; forced, the provenance records that items were missing (not only that force was asked)."""
+    range_item = next(i.id for i in checklist.items if i.kind == "range" and i.required)
+    marks = [i for i in checklist.required_ids if i != range_item]
+    s = session_with(tmp_path, checklist, embodiment, "norange", stream(embodiment, 4.0, action_values=wavy(embodiment)),
+                     marks=marks)
+    assert s.progress.missing_required == (range_item,)
+    refused = s.freeze("qc", tmp_path / "stats")
+    assert not refused.success
+    assert refused.message.startswith(f"checklist fan_paper_piper_x is incomplete: missing required item(s) {range_item};")
+    forced = s.freeze("qc", tmp_path / "stats", force=True)
+    assert forced.success and forced.message.endswith(f" (forced; missing {range_item})")
+    cal = NormStats.load(forced.stats_file).provenance["calibration"]
+    assert cal["forced"] is True and cal["forced_despite"] == [refused.message]
+    complete = session_with(tmp_path / "2", checklist, embodiment, "all", stream(embodiment, 4.0, action_values=wavy(embodiment)),
+                            marks=checklist.required_ids)
+    done = complete.freeze("qc", tmp_path / "2" / "stats", force=True)  # force with nothing missing: not "forced"
+    assert done.success and NormStats.load(done.stats_file).provenance["calibration"]["forced"] is False
+
+
 def test_freeze_accepts_a_session_that_kept_up(tmp_path, checklist, embodiment):
     events = stream(embodiment, 4.0, action_values=wavy(embodiment))
     s = session_with(tmp_path, checklist, embodiment, "good", events, marks=checklist.required_ids)
