@@ -37,11 +37,15 @@ bags: venv
 # The benchmarks that finish in minutes; the policy-training ones (hours at their defaults) run with
 # `make bench-training` or one at a time (their commands and results are in bench/results/).
 BENCH_TRAINING := bench/single_task.py bench/vision_policy.py bench/demo_policy.py
+# The ones that read the results of other runs (listed by `make bench`, not run: their docstrings say how)
+BENCH_INPUTS := bench/pretrain_ablation.py
 bench: venv
 	@shopt -s nullglob; files=(bench/*.py); \
 	if [ $${#files[@]} -eq 0 ]; then echo "make bench: no bench/*.py"; exit 0; fi; \
-	for f in "$${files[@]}"; do case " $(BENCH_TRAINING) " in *" $$f "*) continue;; esac; \
-	echo "== $$f"; $(PYTHON_VENV) "$$f"; done
+	for f in "$${files[@]}"; do case " $(BENCH_TRAINING) $(BENCH_INPUTS) " in *" $$f "*) continue;; esac; \
+	echo "== $$f"; $(PYTHON_VENV) "$$f" || exit $$?; done; \
+	echo "== not run (they train for hours: make bench-training): $(BENCH_TRAINING)"; \
+	echo "== not run (they read other runs' results; see each docstring): $(BENCH_INPUTS)"
 
 bench-training: venv
 	@for f in $(BENCH_TRAINING); do echo "== $$f"; $(PYTHON_VENV) "$$f"; done

@@ -52,9 +52,13 @@ def main() -> None:
             for f in range(args.first, args.first + args.seeds, half)]
     started = time.monotonic()
     results: dict[tuple[str, float], list] = collections.defaultdict(list)
+    print(f"{len(jobs)} pieces ({len(names)} tasks x {len(scales)} scales x {args.seeds} seeds) on {args.jobs} "
+          "processes; a line as each finishes", flush=True)
     with mp.Pool(args.jobs) as pool:
-        for name, scale, out in pool.imap_unordered(_run, jobs):
+        for done, (name, scale, out) in enumerate(pool.imap_unordered(_run, jobs), 1):
             results[(name, scale)].extend(out)
+            print(f"  [{done}/{len(jobs)}] {name} at {scale:g}: {len(out)} seeds, mean "
+                  f"{sum(r[1] for r in out) / len(out):.1f} ({time.monotonic() - started:.0f} s)", flush=True)
     for name in names:
         stages = [s.name for s in get_task(name).stages()]
         cells = []
