@@ -31,7 +31,7 @@ typical session:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from . import bag_cmd, demo, run_cmd, serve_cmd, sim_cmd, stats_cmd, study_cmd
+    from . import bag_cmd, dataset_cmd, demo, run_cmd, serve_cmd, sim_cmd, stats_cmd, study_cmd
 
     parser = argparse.ArgumentParser(
         prog="fan_ros",
@@ -43,6 +43,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     stats_cmd.register(sub)
     bag_cmd.register(sub)
+    dataset_cmd.register(sub)
     run_cmd.register(sub)
     sim_cmd.register(sub)
     serve_cmd.register(sub)
