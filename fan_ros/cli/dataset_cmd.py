@@ -21,6 +21,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "at their fan/episode markers; each bag's task from its metadata (else its file name)")
     p.add_argument("-o", "--output", required=True, metavar="DIR", help="a new or empty folder for the dataset")
     p.add_argument("--format", choices=FORMATS, default="lerobot", help="lerobot: LeRobot's v3.0 layout (default lerobot)")
+    p.add_argument("--lerobot-version", choices=("v3.0", "v2.1"), default="v3.0", help="the layout: v3.0 (LeRobot "
+                   ">= 0.4) or v2.1 (the LeRobot openpi pins, commit 0cf86487); default v3.0")
     p.add_argument("--stats", required=True, metavar="FROZEN.json", help="the frozen statistics (q(C)) the dataset is "
                    "trained under: written to meta/stats.json by name, with the fingerprint beside it")
     p.add_argument("--cameras", default="", metavar="CAM[,CAM..]", help="also these cameras' frames, one per action "
@@ -36,7 +38,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def cmd_export(args: argparse.Namespace) -> int:
     """export demonstration bags as a LeRobot dataset under the frozen statistics
 
-    The dataset is LeRobot's v3.0 layout (meta/info.json, meta/tasks.parquet, meta/episodes/, data/, frames as PNG
+    The dataset is LeRobot's v3.0 layout (or v2.1, what the LeRobot openpi pins reads) (meta/info.json, meta/tasks.parquet, meta/episodes/, data/, frames as PNG
     images): FAN's 14-D hybrid action and the state at each action, named by the embodiment, one frame per
     action at --fps, and meta/stats.json holding the frozen statistics as `fan_ros stats export --format lerobot`
     writes them (LeRobot's QUANTILES mode then normalizes as FAN does), with meta/fan_ros_norm_stats.json.
@@ -83,11 +85,13 @@ def cmd_export(args: argparse.Namespace) -> int:
             episodes += load_episodes(bag, embodiment, at_actions=True)
     with Progress("exporting", len(episodes), "episodes") as progress:
         summary = export_lerobot(episodes, args.output, stats, embodiment, fps=fps, cameras=cameras, task_text=task_text,
-                                 sources=[f for b in bags for f in bag_files([b])],
+                                 sources=[f for b in bags for f in bag_files([b])], version=args.lerobot_version,
                                  progress=lambda done: progress.set(done))
-    print(f"wrote {summary.root}: LeRobot {summary.episodes} episodes, {summary.frames} frames at {summary.fps:g} fps, "
+    print(f"wrote {summary.root}: LeRobot {args.lerobot_version}, {summary.episodes} episodes, {summary.frames} frames at {summary.fps:g} fps, "
           f"tasks {list(summary.tasks)}" + (f", cameras {list(summary.cameras)}" if summary.cameras else "")
-          + f"; meta/stats.json holds {stats.fingerprint} ({stats.protocol})")
+          + (f"; meta/stats.json holds {stats.fingerprint} ({stats.protocol})" if args.lerobot_version == "v3.0" else
+             f"; the frozen {stats.fingerprint} in meta/fan_ros_norm_stats.json (LeRobot v2.1 never reads meta/stats.json; "
+             "openpi normalizes with its assets: fan_ros stats export --format openpi)"))
     if stats.protocol != "FAN":
         print(f"note: {args.stats} is labelled {stats.protocol}, not FAN: FAN's statistics come from a calibration set")
     return 0

@@ -36,7 +36,7 @@ def test_the_layout_is_lerobots_v30(exported):
     embodiment = load_embodiment()
     episodes = [e for bag in BAGS for e in load_episodes(bag, embodiment, at_actions=True)]
     frames = sum(len(e.actions) for e in episodes)
-    assert f"wrote {root}: LeRobot {len(episodes)} episodes, {frames} frames at 30 fps" in stdout
+    assert f"wrote {root}: LeRobot v3.0, {len(episodes)} episodes, {frames} frames at 30 fps" in stdout
     info = json.loads((root / "meta" / "info.json").read_text())
     assert list(info) == ["codebase_version", "robot_type", "total_episodes", "total_frames", "total_tasks",
                           "chunks_size", "data_files_size_in_mb", "video_files_size_in_mb", "fps", "splits",
@@ -108,3 +108,32 @@ def test_camera_frames_are_png_images_of_the_recorded_frames(tmp_path):
     assert np.asarray(stats["mean"]).shape == (3, 1, 1) and 0 <= np.asarray(stats["min"]).min() <= np.asarray(stats["max"]).max() <= 1
     code, _, err = run_fan_ros("dataset", "export", BAGS[0], "--stats", SAMPLE, "-o", tmp_path / "no", "--cameras", "cam_head")
     assert code == 2 and "not a `fan_ros sim demos` bag" in err
+
+
+def test_the_v21_layout_for_the_lerobot_openpi_pins(tmp_path):
+    """--lerobot-version v2.1: one parquet per episode carrying datasets' feature metadata (the v2.1 loader reads
+    the parquet without info.json's features), episodes, tasks and per-episode statistics as JSON lines."""
+    root = tmp_path / "v21"
+    code, out, err = run_fan_ros("dataset", "export", BAGS[0], "--stats", SAMPLE, "-o", root, "--lerobot-version", "v2.1")
+    assert code == 0 and "LeRobot v2.1" in out and "LeRobot v2.1 never reads meta/stats.json" in out, err
+    episodes = load_episodes(BAGS[0], load_embodiment(), at_actions=True)
+    info = json.loads((root / "meta" / "info.json").read_text())
+    assert info["codebase_version"] == "v2.1" and info["total_chunks"] == 1 and info["total_videos"] == 0
+    assert info["data_path"] == "data/chunk-{episode_chunk:03d}/episode_{episode_index:06d}.parquet"
+    files = sorted((root / "data" / "chunk-000").glob("episode_*.parquet"))
+    assert [f.name for f in files] == [f"episode_{i:06d}.parquet" for i in range(len(episodes))]
+    second = pq.read_table(files[1])
+    assert np.array_equal(np.array(second.column("action").to_pylist(), np.float32), episodes[1].actions.astype(np.float32))
+    assert second.column("index").to_pylist()[0] == len(episodes[0].actions)  # the global row
+    hf = json.loads(second.schema.metadata[b"huggingface"])["info"]["features"]
+    assert hf["action"] == {"feature": {"dtype": "float32", "_type": "Value"}, "length": 14, "_type": "Sequence"}
+    assert hf["timestamp"] == {"dtype": "float32", "_type": "Value"}
+    lines = [json.loads(x) for x in (root / "meta" / "episodes.jsonl").read_text().splitlines()]
+    assert lines[0] == {"episode_index": 0, "tasks": ["press_button"], "length": len(episodes[0].actions)}
+    assert [json.loads(x) for x in (root / "meta" / "tasks.jsonl").read_text().splitlines()] == [
+        {"task_index": 0, "task": "press_button"}]
+    stats = [json.loads(x) for x in (root / "meta" / "episodes_stats.jsonl").read_text().splitlines()]
+    assert len(stats) == len(episodes) and stats[0]["stats"]["action"]["count"] == [len(episodes[0].actions)]
+    assert stats[0]["stats"]["action"]["max"] == episodes[0].actions.astype(np.float32).astype(np.float64).max(0).tolist()
+    assert not (root / "meta" / "stats.json").exists()
+    assert NormStats.load(root / "meta" / "fan_ros_norm_stats.json").fingerprint == NormStats.load(SAMPLE).fingerprint
