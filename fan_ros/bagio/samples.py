@@ -30,8 +30,8 @@ import numpy as np
 
 from ..core.embodiment import Embodiment, by_name
 from ..core.errors import DimensionError, NonFiniteError
-from ..core.interfaces import EPISODE_TOPIC, joint_command_topic, joint_states_topic
-from .errors import MessageTypeError, TopicError
+from ..core.interfaces import BAG_METADATA_NAME, EPISODE_TOPIC, joint_command_topic, joint_states_topic
+from .errors import BagError, MessageTypeError, TopicError
 from .chunks import ChunkMessages, ChunkPlan, chunk_plan, iter_chunks
 from .fastdecode import BatchDecoder, DecodedGroup
 from .reader import RawMessage, bag_info, read_messages
@@ -65,6 +65,9 @@ class TopicChoice:
     action_topics: tuple[str, ...]  # one topic, or the per-arm command topics when derived
     state_topics: tuple[str, ...]  # one 14-name JointState topic, or the per-arm state topics
     derived: bool  # actions derived from per-arm driver commands
+    #: the per-arm JointStates' names of the embodiment's arm joints, in its order: as the robot's driver names
+    #: them (bag metadata `driver_joint_names`, written by the nodes from their driver profile), else its own
+    arm_joint_names: tuple[str, ...] | None = None
 
     def all_topics(self) -> list[str]:
         return sorted({*self.action_topics, *self.state_topics})
@@ -150,7 +153,20 @@ def choose_topics(
             raise TopicError(f"{path}: no state topic ({STATE_TYPE}) found; topics are {sorted(types)}")
     if derived and len(states) == 1:
         raise TopicError(f"{path}: actions derived from per-arm commands need the per-arm '{DRIVER_STATE}' topics")
-    return TopicChoice(actions, states, derived)
+    return TopicChoice(actions, states, derived, _driver_joint_names(path, info.metadata, embodiment))
+
+
+def _driver_joint_names(path, metadata, embodiment: Embodiment) -> tuple[str, ...] | None:
+    """The driver's names of the arm joints a bag's metadata states (`driver_joint_names`), checked, or None."""
+    names = metadata.get(BAG_METADATA_NAME, {}).get("driver_joint_names") if isinstance(metadata, dict) else None
+    if names is None:
+        return None
+    width = len(embodiment.arm_joint_names)
+    if (not isinstance(names, list) or len(names) != width or not all(isinstance(n, str) and n for n in names)
+            or len(set(names)) != width):
+        raise BagError(f"{path}: metadata driver_joint_names {names!r} must be {width} distinct names, one per arm joint "
+                       f"({', '.join(embodiment.arm_joint_names)})")
+    return tuple(names)
 
 
 def _check_finite(rows: np.ndarray, times: np.ndarray, names: Sequence[str], what: str) -> None:
@@ -325,11 +341,12 @@ class _Extractor:
         """Each topic whose messages become rows: the dimension names of its rows and whether they are states
         or actions, states first (the order in which a batch's topics are decoded)."""
         e, choice = self.embodiment, self.choice
+        arm_names = choice.arm_joint_names or e.arm_joint_names  # rows come out in the embodiment's order either way
         roles: dict[str, tuple[Sequence[str], str]] = {}
         for topic in choice.state_topics:
-            roles[topic] = (e.arm_joint_names if self.per_arm_state else e.names, "state")
+            roles[topic] = (arm_names if self.per_arm_state else e.names, "state")
         for topic in choice.action_topics:
-            roles.setdefault(topic, (e.arm_joint_names if choice.derived else e.names, "action"))
+            roles.setdefault(topic, (arm_names if choice.derived else e.names, "action"))
         return roles
 
     def _decoder(self, topic: str, typename: str, schema: str, kind: str) -> tuple[BatchDecoder, str]:

@@ -91,6 +91,9 @@ class CalibrationSession:
         self.quality = TrackingQuality(embodiment)  # the open trajectory's
         self.open: Trajectory | None = None
         self.next_index = 0
+        #: how the robot's driver names the arm joints in the recorded JointStates (its driver profile's names, in
+        #: the embodiment's order), written into every trajectory's metadata so the readers map them
+        self.driver_joint_names: tuple[str, ...] = tuple(embodiment.arm_joint_names)
         self.recorded: list[str] = []  # the session's complete trajectories
         self.aborted: list[tuple[str, str]] = []  # (bag, why) of trajectories whose recording failed
         self._latest: dict[str, np.ndarray] = {}
@@ -137,6 +140,7 @@ class CalibrationSession:
             "kind": "calibration", "session": self.name, "trajectory": index, "checklist": [],
             "checklist_name": self.checklist.name, "checklist_file": self.checklist_path,
             "embodiment": self.embodiment.name, "recorder": "fan_ros calibrate", "started": now_iso(), "complete": False,
+            "driver_joint_names": list(self.driver_joint_names),
         }
         return Trajectory(index, self.folder / f"trajectory_{index:02d}.mcap", metadata, now_ns)
 

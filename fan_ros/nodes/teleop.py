@@ -98,8 +98,9 @@ class Teleop(Node):
         self.kind, self.exit_when_done = a["source"], a["exit_when_done"]
         self.loop = TeleopLoop(self.emb, source, a["stale_s"])
         self.exit_code = 0
-        self.recorder = node_recorder(self, a["record_dir"], "teleop.mcap", {"kind": "teleop", "source": self.kind})
         driver = subscribe_joint_states(self, self.emb, self._on_state, log_every_s=5.0, driver=a["driver"])
+        self.recorder = node_recorder(self, a["record_dir"], "teleop.mcap", {"kind": "teleop", "source": self.kind,
+                                      "driver_joint_names": list(driver.names_for(self.emb.arm_joint_names))})
         self.commands = ArmCommands(self, self.emb, self.recorder, speed_percent=a["speed_percent"],
                                     gripper_effort=a["gripper_effort"], driver=driver)
         self.actions = ActionPublisher(self, TELEOP_ACTION_TOPIC, self.emb.names, self.recorder)

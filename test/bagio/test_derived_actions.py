@@ -132,3 +132,34 @@ def test_left_commands_pace_when_right_has_none(tmp_path, embodiment):
     want = np.array([sub(D0, L0) + [0.0] * 7, sub(D1, L1) + [0.0] * 7])
     np.testing.assert_allclose(s.actions, want, rtol=0, atol=1e-15)
     assert list(s.action_times) == [T0 + 3 * MS, T0 + 7 * MS]
+
+
+def test_a_driver_that_names_its_joints_otherwise_is_read_through_the_bags_driver_joint_names(both_arms_bag, tmp_path,
+                                                                                            embodiment):
+    """Piper_ros's no-aloha branch names the joints joint0..joint6 (its driver profile); the nodes write those names
+    into the bag's metadata (driver_joint_names), and the same recording then gives the same samples."""
+    from fan_ros.bagio.errors import BagError
+    from fan_ros.bagio.reader import decode, read_messages
+    from fan_ros.config import load_driver
+
+    other = list(load_driver("piper_ros_no_aloha").names_for(JOINTS))
+    rename = dict(zip(JOINTS, other))
+
+    def rewrite(path, metadata):
+        with BagWriter(path, metadata=metadata, flush_interval_s=3600.0) as w:
+            for raw in read_messages(both_arms_bag):
+                msg = decode(raw)
+                msg.name = [rename[n] for n in msg.name]
+                w.write(raw.topic, msg, raw.log_time_ns)
+        return path
+
+    renamed = rewrite(tmp_path / "no_aloha.mcap", {"kind": "teleop", "driver_joint_names": other})
+    assert choose_topics(renamed, embodiment).arm_joint_names == tuple(other)
+    want, got = extract_samples(both_arms_bag, embodiment), extract_samples(renamed, embodiment)
+    assert np.array_equal(got.actions, want.actions) and np.array_equal(got.states, want.states)
+    unnamed = rewrite(tmp_path / "unnamed.mcap", {"kind": "teleop"})  # joint0.. without saying so: a clear error
+    with pytest.raises(Exception, match=r"missing"):
+        extract_samples(unnamed, embodiment)
+    bad = rewrite(tmp_path / "bad.mcap", {"kind": "teleop", "driver_joint_names": other[:-1]})
+    with pytest.raises(BagError, match=r"metadata driver_joint_names .* must be 7 distinct names"):
+        choose_topics(bad, embodiment)

@@ -385,3 +385,11 @@ def test_a_bag_of_driver_commands_only_is_not_judged_and_says_why(embodiment, tm
     report = bag_quality(path, embodiment)
     assert report.unjudged == "no HybridAction actions (derived from joint commands)" and report.actions == 0
     assert session_problems({"commands_only.mcap": report}) == []
+
+
+def test_each_trajectory_says_how_the_driver_names_the_joints(tmp_path, checklist, embodiment):
+    """What the readers map the recorded JointStates through (bagio.samples: metadata driver_joint_names)."""
+    s = CalibrationSession("names", tmp_path / "bags", checklist, str(CHECKLIST_FILE), embodiment, warn=print)
+    assert s.next_trajectory(0).metadata["driver_joint_names"] == list(embodiment.arm_joint_names)
+    s.driver_joint_names = ("joint0", "joint1", "joint2", "joint3", "joint4", "joint5", "joint6")  # the no-aloha driver
+    assert s.next_trajectory(0).metadata["driver_joint_names"][0] == "joint0"
