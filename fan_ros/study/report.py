@@ -4,6 +4,7 @@ can recompute it (`fan_ros study report results.json`)."""
 
 from __future__ import annotations
 
+import re
 from collections import defaultdict
 from pathlib import Path
 from typing import Any, Mapping, Sequence
@@ -124,8 +125,11 @@ def paired_differences(results: Mapping[str, Any], reference: str = "FAN") -> di
 
 
 def seed_noise_floor(results: Mapping[str, Any]) -> dict[str, float]:
-    """Per protocol: the mean absolute difference of final per-task scores between two seeds of the same stream
-    (same order), averaged over seed pairs and streams: what task-order sensitivity is to be read against."""
+    """Per protocol: what task-order sensitivity is to be read against, at its own scale. The sensitivity compares
+    seed-averaged final scores (means over n seeds per stream); the floor is the mean absolute difference of
+    final per-task scores between two seeds of the same stream (same order), averaged over seed pairs and
+    streams, divided by sqrt(n): the spread of a difference of two n-seed means when only the seeds differ
+    (independent seed noise). A single-seed difference would overstate it sqrt(n) times."""
     finals: dict[tuple[str, str], list[dict[str, float]]] = defaultdict(list)
     for r in results["runs"]:
         finals[(r["protocol"], r["stream"])].append(metrics.final_scores(r["scores"], r["tasks"]))
@@ -133,8 +137,25 @@ def seed_noise_floor(results: Mapping[str, Any]) -> dict[str, float]:
     for (protocol, _), rows in finals.items():
         for i in range(len(rows)):
             for j in range(i + 1, len(rows)):
-                out[protocol].append(float(np.mean([abs(rows[i][t] - rows[j][t]) for t in rows[i]])))
+                single = float(np.mean([abs(rows[i][t] - rows[j][t]) for t in rows[i]]))
+                out[protocol].append(single / np.sqrt(len(rows)))
     return {p: float(np.mean(v)) for p, v in out.items() if v}
+
+
+#: An absolute path up to the repository's own folders, as a machine wrote it into a command line.
+_MACHINE_PREFIX = re.compile(r"(?<![\w.])/[^\s`'\"]*?/(?=(?:bench|build|config|bags)/)")
+
+
+def portable(text: str) -> str:
+    """`text` with the machine's absolute prefixes of repository paths removed (/work/main/bench/... -> bench/...)."""
+    return _MACHINE_PREFIX.sub("", text)
+
+
+def compute_seconds(results: Mapping[str, Any]) -> float:
+    """The study's compute: the sum of every run's and single-task reference's own time (each ran on one core),
+    whatever the number of invocations and resumes it took."""
+    return float(sum(r.get("seconds", 0.0) for r in results["runs"]) +
+                 sum(e.get("seconds", 0.0) for e in results.get("single_task", [])))
 
 
 def retention(run: Mapping[str, Any]) -> float | None:
@@ -228,13 +249,14 @@ def markdown(results: Mapping[str, Any], command: str = "") -> str:
     seeds = cfg["seeds"]
     lines = ["# fan_ros study results", ""]
     if command:
-        lines += [f"Command: `{command}`", ""]
+        lines += [f"Command: `{portable(command)}`", ""]
     timing = results.get("timing", {})
     lines += [f"Simulator {results.get('simulator')}, q(C) {results.get('calibration_fingerprint')}; "
               f"{len(seeds)} seed(s) {list(seeds)}; {cfg['demos']} demonstrations per task; {cfg['rollouts']} rollouts "
               f"per score; head {cfg['train']['head']} ({cfg['train'].get('prediction', '')}), chunk {cfg['train']['chunk']}, "
-              f"{cfg['train']['steps']} steps per stage, batch {cfg['train']['batch_size']}. Wall time "
-              f"{timing.get('wall_seconds', float('nan')) / 60:.1f} min on {timing.get('jobs')} jobs; training "
+              f"{cfg['train']['steps']} steps per stage, batch {cfg['train']['batch_size']}. Compute "
+              f"{compute_seconds(results) / 3600:.1f} CPU-hours (the runs' own times, one core each); the last "
+              f"invocation's wall time {timing.get('wall_seconds', float('nan')) / 60:.1f} min on {timing.get('jobs')} jobs; training "
               f"{timing.get('training_samples_per_second_median') or float('nan'):,.0f} samples/s (median per stage).",
               "", "Cells: mean ± sample std over seeds. Metrics are recomputed from the score matrices in results.json.", ""]
     for metric, title in (("AS", "Average Score (AS, higher is better)"), ("BWT", "Backward Transfer (BWT)"),
@@ -243,7 +265,9 @@ def markdown(results: Mapping[str, Any], command: str = "") -> str:
                   "|---|" + "---:|" * (len(s["streams"]) + 1)]
         for p in s["protocols"]:
             row = s["table"][metric][p]
-            lines.append(f"| {p} | " + " | ".join(_cell(row[st]) for st in s["streams"]) + f" | {_cell(row['Avg'])} |")
+            ran = sum(1 for st in s["streams"] if row[st]["seeds"])
+            over = "" if ran == len(s["streams"]) else f" (over its {ran} stream{'s' if ran != 1 else ''})"
+            lines.append(f"| {p} | " + " | ".join(_cell(row[st]) for st in s["streams"]) + f" | {_cell(row['Avg'])}{over} |")
         lines.append("")
     if s["task_order_sensitivity"]:
         pairs = ", ".join(f"{a} vs {b}" for a, b in s["stream_pairs"])
@@ -256,8 +280,10 @@ def markdown(results: Mapping[str, Any], command: str = "") -> str:
             signed = ", ".join(f"{t} {d:+.0f}" for t, d in v["signed"].items())
             noise = f"{floor[p]:.1f}" if p in floor else "-"
             lines.append(f"| {p} | {v['mean_abs']:.1f} | {noise} | {signed} |")
-        lines += ["", "Same order, seed to seed: the mean absolute difference of final scores between two seeds of "
-                  "one stream, the noise floor a task-order difference must exceed to mean something.", ""]
+        n = len(seeds)
+        lines += ["", f"Same order, seed to seed: the mean absolute difference of final scores between two seeds of one "
+                  f"stream, divided by sqrt({n}) to the scale of the {n}-seed means the sensitivity compares: the noise "
+                  "floor a task-order difference must exceed to mean something.", ""]
     if s["coverage_ablation"]:
         lines += ["## Coverage ablation (fixed statistics)", "", "| Stream | Statistics | AS | FWT |", "|---|---|---:|---:|"]
         for stream, entries in s["coverage_ablation"].items():

@@ -49,3 +49,21 @@ def test_the_tables_show_those_numbers():
     bwt = text.split("## Backward Transfer (BWT)")[1].split("##")[0]
     assert "| FAN | -10.0 ± 0.0 | -10.0 |" in bwt and "| ANS-I | -45.0 ± 7.1 | -45.0 |" in bwt
     assert "| S | ANS-I | +27.5 [" in text  # FAN minus the baseline, positive where FAN is better
+
+
+def test_the_noise_floor_is_at_the_scale_of_seed_means_and_no_machine_path_is_shown():
+    from fan_ros.study.report import compute_seconds, portable, seed_noise_floor
+
+    floor = seed_noise_floor(results())
+    # FAN's final rows: seed 0 [80, 70], seed 1 [80, 90]: a single-seed difference of 10 on average, over sqrt(2)
+    assert floor["FAN"] == pytest.approx(10 / math.sqrt(2)) and floor["ANS-I"] == pytest.approx(5 / math.sqrt(2))
+    r = results()
+    for k, run in enumerate(r["runs"]):
+        run["seconds"] = 100.0 * (k + 1)
+    assert compute_seconds({**r, "single_task": [{"task": "A", "seed": 0, "seconds": 50.0}]}) == 1050.0
+    assert portable("fan_ros study --resume /work/main/bench/results/study --cache /home/u/x/build/study/cache") == \
+        "fan_ros study --resume bench/results/study --cache build/study/cache"
+    r["command"] = "fan_ros study --out /work/main/bench/results/study"
+    text = markdown(r, r["command"])
+    assert "/work/main" not in text and "Command: `fan_ros study --out bench/results/study`" in text
+    assert "Compute 0.3 CPU-hours" in text  # 1000 s of runs
