@@ -1,6 +1,9 @@
 """Generic scripted motions of the simulated pair for pretraining a base policy (the stand-in for the robot data a
 VLA such as pi0.5 is pretrained on): reach, grasp, lift, push, place and bimanual coordination with random
-blocks, none of them one of the ten benchmark tasks (sim_bridge.tasks.TASKS) and no benchmark object.
+blocks, none of them one of the ten benchmark tasks (sim_bridge.tasks.TASKS). Not disjoint from the benchmark
+in two ways, said here because the study's "no task knowledge in the base" rests on it: `pt_push` is a near-twin
+of push_box (a block pushed with the wrist turned a quarter turn, 8-14 cm instead of 15-35 cm to a line), and the
+blocks are push_box's own cube.urdf (issue 25 replaces both).
 
 Each is a `Task` with a scripted expert and a small rubric (to check the expert, not to benchmark policies);
 goals, heights, offsets and wrist angles are drawn from the episode's seed, so a mixture of many seeds covers
