@@ -31,7 +31,8 @@ def simulator_key() -> str:
     root = Path(sim_bridge.__file__).parent
     digest = hashlib.sha256(f"demos@{DEMO_FORMAT}".encode())
     for path in sorted([*root.rglob("*.py"), *(root / "assets").glob("*")]):
-        if path.is_file() and path.name != "node.py":  # the ROS node does not change what a rollout does
+        # the ROS node and its parameter table do not change what a rollout does
+        if path.is_file() and path.name not in ("node.py", "bridge_parameters.py"):
             digest.update(path.relative_to(root).as_posix().encode())
             digest.update(path.read_bytes())
     return digest.hexdigest()[:12]
