@@ -31,6 +31,7 @@ from ..policy.train import TrainConfig
 from .pretrain import PretrainConfig
 
 __all__ = ["PAPER_STREAMS", "QUICK_STREAMS", "TASK_VOCABULARY", "StudyConfig", "run_study", "EVAL_SEED_BASE",
+           "demonstration_seeds", "evaluation_seeds",
            "study_observation_spec", "study_calibration"]
 
 #: The paper's four streams (Benchmark Design).
@@ -46,6 +47,19 @@ QUICK_STREAMS: dict[str, tuple[str, ...]] = {"Q-1": ("press_button", "push_box")
 TASK_VOCABULARY: tuple[str, ...] = tuple(sorted({t for s in PAPER_STREAMS.values() for t in s}))
 #: Evaluation initial states: seeds EVAL_SEED_BASE + r (demonstrations use seeds 0..N-1).
 EVAL_SEED_BASE = 100_000
+#: The first demonstration's seed (a task's N demonstrations are seeds DEMO_FIRST_SEED .. +N-1).
+DEMO_FIRST_SEED = 0
+
+
+def demonstration_seeds(demos: int) -> range:
+    """The initial states a task's demonstrations are recorded from."""
+    return range(DEMO_FIRST_SEED, DEMO_FIRST_SEED + int(demos))
+
+
+def evaluation_seeds(rollouts: int) -> range:
+    """The initial states every score is measured on: never a demonstration's (a train/test leak otherwise;
+    `_check` refuses a configuration where they would meet)."""
+    return range(EVAL_SEED_BASE, EVAL_SEED_BASE + int(rollouts))
 #: Protocols whose training is identical to another's (guest -> host): evaluated on the host's run.
 TRAINING_GROUPS = {Protocol.ANS_III.value: Protocol.ANS_I.value}
 #: Protocols whose stage 1 is exactly the single-task reference of the stream's first task (q(D_1) for the
@@ -156,7 +170,7 @@ def _evaluate(learner, stats, task_name: str, config: StudyConfig, seed: int, ro
     from ..config import load_embodiment
     from .evaluate import evaluate
 
-    seeds = range(EVAL_SEED_BASE, EVAL_SEED_BASE + (config.rollouts if rollouts is None else rollouts))
+    seeds = evaluation_seeds(config.rollouts if rollouts is None else rollouts)
     return evaluate(learner, stats, load_embodiment(), get_task(task_name), _world(), seeds,
                     execute=config.execute, noise_seed=seed)
 
@@ -181,7 +195,7 @@ def _demo_job(args: tuple[str, str, int]) -> str:
     from .demos import demo_bag
 
     cache, task, demos = args
-    return str(demo_bag(Path(cache), task, demos, 0, load_embodiment(), log=lambda line: None))
+    return str(demo_bag(Path(cache), task, demos, DEMO_FIRST_SEED, load_embodiment(), log=lambda line: None))
 
 
 def _single_task_job(config: StudyConfig, task: str, bag: str, seed: int, base: str | None,
@@ -207,7 +221,7 @@ def _single_task_job(config: StudyConfig, task: str, bag: str, seed: int, base: 
         os.replace(partial, state_file)
 
     point = learning_curve(task, episodes, stats, study_observation_spec(), train, [train.steps],
-                           eval_seeds=range(EVAL_SEED_BASE, EVAL_SEED_BASE + config.rollouts), execute=config.execute,
+                           eval_seeds=evaluation_seeds(config.rollouts), execute=config.execute,
                            world=_world(), embodiment=embodiment, noise_seed=seed, init=_base_weights(base),
                            after_fit=keep if state_file is not None else None)[-1]
     return {"task": task, "seed": seed, "score": point["score"], "rollouts": point["rollouts"],
@@ -317,6 +331,10 @@ def _check(config: StudyConfig, kept_calibration: bool = False) -> None:
     check_device(config.train.device)
     if config.demos < 1 or config.rollouts < 1 or config.rollouts_other < 1 or not config.seeds:
         raise StudyError("the study needs demos >= 1, rollouts >= 1 and at least one seed")
+    shared = set(demonstration_seeds(config.demos)) & set(evaluation_seeds(max(config.rollouts, config.rollouts_other)))
+    if shared:
+        raise StudyError(f"{len(shared)} evaluation seeds are demonstration seeds (from {min(shared)}): the scores "
+                         f"would be measured on the training set; demos must stay below {EVAL_SEED_BASE}")
 
 
 def _job_name(kind: str, key: tuple) -> str:

@@ -45,6 +45,7 @@ def test_quick_study_writes_every_runs_score_matrix_and_the_metrics_recompute(qu
         assert run["FWT"] == pytest.approx(c[1][1] - run["single_task"][1])
         # the buffer replays the first task at stage 2 (0.2 x 8 demos -> 2 episodes), never at stage 1
         assert run["stages"][0]["replay_batches"] == 0 and run["stages"][1]["buffer_episodes"] == {run["tasks"][0]: 2}
+        assert run["stages"][1]["replay_batches"] > 0  # and stage 2 draws batches from it
     by = {(r["stream"], r["protocol"]): r for r in runs}
     for stream in ("Q-1", "Q-2"):
         # stage 1 of ANS-I, II, IV is the single-task reference of task 1 (trained once and adopted: that this
