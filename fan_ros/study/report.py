@@ -359,19 +359,24 @@ def plot(results: Mapping[str, Any], out: Path) -> list[Path]:
     s = summarize(results)
     out.mkdir(parents=True, exist_ok=True)
     paths = []
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4))
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.4))
     width = 0.8 / max(len(s["streams"]), 1)
     x = np.arange(len(s["protocols"]))
+    titles = {"AS": "Average Score (higher is better)", "BWT": "Backward Transfer (0 = nothing forgotten)",
+              "FWT": "Forward Transfer (vs the single-task policy)"}
     for ax, metric in zip(axes, METRICS):
         for i, stream in enumerate(s["streams"]):
             means = [s["table"][metric][p][stream]["mean"] for p in s["protocols"]]
             stds = [s["table"][metric][p][stream]["std"] for p in s["protocols"]]
             ax.bar(x + i * width, means, width, yerr=stds, label=stream, capsize=2)
         ax.set_xticks(x + width * (len(s["streams"]) - 1) / 2, s["protocols"], rotation=30)
-        ax.set_title(metric)
+        ax.set_title(titles[metric], fontsize=10)
+        ax.set_ylabel(f"{metric} (score points, 0-100 scale)")
         ax.axhline(0, color="black", linewidth=0.5)
-    axes[0].legend(fontsize=8)
-    fig.tight_layout()
+        ax.legend(fontsize=7, title="stream", title_fontsize=7)
+    fig.text(0.5, 0.005, f"bars: mean over {len(results['config']['seeds'])} seed(s); error bars: sample std over seeds "
+             "(not a confidence interval; results.md has the paired 95% intervals)", ha="center", fontsize=8)
+    fig.tight_layout(rect=(0, 0.04, 1, 1))
     paths.append(out / "metrics.png")
     fig.savefig(paths[-1], dpi=110)
     plt.close(fig)
@@ -389,20 +394,37 @@ def plot(results: Mapping[str, Any], out: Path) -> list[Path]:
     streams = s["streams"]
     fig, axes = plt.subplots(len(streams), len(s["protocols"]), figsize=(2.2 * len(s["protocols"]), 2.2 * len(streams)),
                              squeeze=False)
+    image = None
     for i, stream in enumerate(streams):
         for j, protocol in enumerate(s["protocols"]):
             ax = axes[i][j]
             run = next((r for r in runs if r["stream"] == stream and r["protocol"] == protocol), None)
-            if run is not None:
-                ax.imshow(metrics.score_matrix(run["scores"]), vmin=0, vmax=100, cmap="viridis")
             ax.set_xticks([])
             ax.set_yticks([])
+            if run is not None:
+                c = metrics.score_matrix(run["scores"])
+                image = ax.imshow(c, vmin=0, vmax=100, cmap="viridis")
+                for (a, b), v in np.ndenumerate(c):
+                    if np.isfinite(v):  # each score written in its cell, dark on light
+                        ax.text(b, a, f"{v:.0f}", ha="center", va="center", fontsize=6,
+                                color="black" if v > 60 else "white")
+                short = [t[:8] for t in run["tasks"]]
+                ax.set_xticks(range(len(short)), short, rotation=90, fontsize=6)
+                ax.set_yticks(range(len(short)), [f"after {k + 1}" for k in range(len(short))], fontsize=6)
+            else:
+                ax.text(0.5, 0.5, "not run on\nthis stream", ha="center", va="center", fontsize=7, transform=ax.transAxes)
+                for side in ax.spines.values():
+                    side.set_visible(False)
             if i == 0:
                 ax.set_title(protocol, fontsize=9)
             if j == 0:
                 ax.set_ylabel(stream, fontsize=9)
-    fig.suptitle(f"score matrices c[i][j] (seed {results['runs'][0]['seed']}; row i = after stage i)", fontsize=10)
-    fig.tight_layout()
+    fig.suptitle(f"score matrices c[i][j], seed {results['runs'][0]['seed']}: row i = scores after training through "
+                 "task i, column j = task j (blank: not yet trained)", fontsize=9)
+    fig.tight_layout(rect=(0, 0, 0.92, 0.95))
+    if image is not None:
+        bar = fig.add_axes((0.935, 0.15, 0.015, 0.7))
+        fig.colorbar(image, cax=bar, label="score (0-100)")
     paths.append(out / "score_matrices.png")
     fig.savefig(paths[-1], dpi=110)
     plt.close(fig)

@@ -129,15 +129,24 @@ def plot_rollout(bags: Sequence[str | os.PathLike[str]], output: str | os.PathLi
                 times, values = series["normalized"]
                 column = (0 if arm == "left" else len(JOINTS)) + j
                 ax.axhspan(-1.0, 1.0, color="tab:green", alpha=0.12, lw=0)
-                ax.plot((times - origin) / 1e9, values[:, column], color="tab:purple", lw=1.0)
-                ax.set_title(f"{arm} {'d' if joint != 'gripper' else ''}{joint} normalized", fontsize=8)
+                ax.plot((times - origin) / 1e9, values[:, column], color="tab:purple", lw=1.0,
+                        label="normalized action (policy output)")
+                what = "gripper target" if joint == "gripper" else f"delta {joint}\n(command - measured)"
+                ax.set_title(f"{arm} {what}, normalized", fontsize=7)
             if r == len(rows) - 1:
                 ax.set_xlabel("time [s]", fontsize=7)
     handles, labels = axes[0, 0].get_legend_handles_labels()
+    kinds = [k for k, _ in rows]
+    if "normalized" in kinds:  # the normalized rows' line and the band, once in the legend
+        import matplotlib.patches as patches
+
+        more, names = axes[kinds.index("normalized"), 0].get_legend_handles_labels()
+        handles += more + [patches.Patch(color="tab:green", alpha=0.12)]
+        labels += names + ["[-1, 1]: where q(C) maps its 1st-99th percentiles"]
     if handles:
-        fig.legend(handles, labels, loc="upper right", fontsize=8)
-    fig.suptitle(title or "commanded vs measured joints; normalized actions against [-1, 1] (green)", fontsize=10)
-    fig.tight_layout(rect=(0, 0, 0.97, 0.96))
+        fig.legend(handles, labels, loc="upper left", fontsize=8, ncol=2)
+    fig.suptitle(title or "commanded vs measured joints; normalized actions against [-1, 1]", fontsize=10)
+    fig.tight_layout(rect=(0, 0, 1, 0.93))
     output = Path(output)
     output.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(output, dpi=80)
