@@ -67,35 +67,49 @@ def run_with_imports_blocked(blocked: set[str], code: str) -> subprocess.Complet
     return subprocess.run([sys.executable, "-c", blocker + code], capture_output=True, text=True, timeout=60)
 
 
-def interrupt_fan_ros(args, sig: int, ready=lambda: True, settle_s: float = 0.0,
+def interrupt_fan_ros(args, sig: int, ready=lambda: True, said: str | None = None,
                       timeout: float = 300) -> tuple[int, str, float]:
-    """Start `fan_ros ARGS` in its own session, wait until `ready()` and `settle_s` more, send `sig` to its process
-    group (what Ctrl-C does to a terminal's); (return code, stderr, seconds it took to stop). It must still be
-    running when signalled, and is killed if it does not stop within 30 s."""
+    """Start `fan_ros ARGS` in its own session, wait until `ready()` and (with `said`) until its output holds that
+    text, send `sig` to its process group (what Ctrl-C does to a terminal's); (return code, stderr, seconds it
+    took to stop). Signalled on what it did, never after a fixed wait; it must still be running then, and is
+    killed if it does not stop within 30 s."""
     import os
+    import tempfile
     import time
 
     import signal
 
-    # as a terminal's foreground process has it: a shell starting pytest in the background (no job control)
-    # leaves SIGINT ignored, and Python then installs no KeyboardInterrupt handler in the child
-    proc = subprocess.Popen([sys.executable, "-m", "fan_ros.cli.main", *map(str, args)], cwd=ROOT,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
-    try:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline and proc.poll() is None and not ready():
-            time.sleep(0.1)
-        time.sleep(settle_s)
-        assert proc.poll() is None, f"fan_ros {args[0]} ended before it was signalled: {proc.communicate()}"
-        os.killpg(proc.pid, sig)
-        sent = time.monotonic()
-        _, stderr = proc.communicate(timeout=30)
-        return proc.returncode, stderr, time.monotonic() - sent
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, 9)
-            proc.wait()
+    with tempfile.TemporaryFile("w+") as out, tempfile.TemporaryFile("w+") as err:
+        # as a terminal's foreground process has it: a shell starting pytest in the background (no job control)
+        # leaves SIGINT ignored, and Python then installs no KeyboardInterrupt handler in the child
+        proc = subprocess.Popen([sys.executable, "-m", "fan_ros.cli.main", *map(str, args)], cwd=ROOT,
+                                stdout=out, stderr=err, text=True, start_new_session=True,
+                                preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+
+        def output() -> str:
+            text = ""
+            for f in (out, err):
+                f.seek(0)
+                text += f.read()
+            return text
+
+        try:
+            deadline = time.monotonic() + timeout
+            while time.monotonic() < deadline and proc.poll() is None and not (
+                    ready() and (said is None or said in output())):
+                time.sleep(0.1)
+            assert proc.poll() is None, f"fan_ros {args[0]} ended before it was signalled: {output()[-3000:]}"
+            assert said is None or said in output(), f"fan_ros {args[0]} never said {said!r}: {output()[-3000:]}"
+            os.killpg(proc.pid, sig)
+            sent = time.monotonic()
+            proc.wait(timeout=30)
+            stopped = time.monotonic() - sent
+            err.seek(0)
+            return proc.returncode, err.read(), stopped
+        finally:
+            if proc.poll() is None:
+                os.killpg(proc.pid, 9)
+                proc.wait()
 
 
 @pytest.fixture(scope="module")

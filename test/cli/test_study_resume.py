@@ -88,9 +88,9 @@ def test_a_folder_holding_another_study_is_refused(uninterrupted):
 def test_ctrl_c_stops_a_study_within_seconds_keeping_what_finished(uninterrupted):
     root, cache, _ = uninterrupted
     out = root / "interrupted"
-    # into the training jobs: 3 s after the study has marked its folder
+    # into the training jobs: signalled once the base is ready and the jobs start (the log says so)
     code, stderr, seconds = interrupt_fan_ros(_study(out, cache, "--steps", "4000"), signal.SIGINT,
-                                              ready=(out / "runs" / "study.json").exists, settle_s=3)
+                                              ready=(out / "runs" / "study.json").exists, said="pretrained base, seed")
     assert seconds < 5
     assert code == 130, stderr
     assert "--resume" in stderr and "Traceback" not in stderr, stderr

@@ -17,7 +17,8 @@ def test_train_stops_within_seconds_and_leaves_no_checkpoint(tmp_path, sig):
     out = tmp_path / "policy"
     args = ["train", tmp_path / "press_button.mcap", "--stats", ROOT / "config" / "stats" / "sample_calibration.json",
             "-o", out, "--steps", "1000000"]
-    code, stderr, seconds = interrupt_fan_ros(args, sig, settle_s=8)  # loading and into the optimizer steps
+    # signalled once it reports its first optimizer step (its progress line)
+    code, stderr, seconds = interrupt_fan_ros(args, sig, said="training press_button: 1/")
     assert seconds < 5
     assert code == 130 and "interrupted" in stderr and "Traceback" not in stderr, stderr
     assert not (out / "metadata.json").exists() and not (out / "model.safetensors").exists()
