@@ -48,7 +48,7 @@ def declare_table(node: Node, table: Sequence[Parameter]) -> dict[str, Any]:
 
 def apply_live_changes(node: Node, table: Sequence[Parameter], setters: Mapping[str, Callable[[Any], None]]) -> None:
     """Apply `ros2 param set` of each live parameter of `table` through its setter, which raises a FanError to
-    refuse a value (the caller then sees the reason). Every live parameter needs a setter, so none accepts a
+    refuse a value (the caller then sees the reason); a set of several parameters is applied whole or not at all. Every live parameter needs a setter, so none accepts a
     change and ignores it."""
     live = {p.name for p in table if p.live}
     if set(setters) != live:
@@ -56,12 +56,18 @@ def apply_live_changes(node: Node, table: Sequence[Parameter], setters: Mapping[
                              f"got setters for {sorted(setters)}")
 
     def on_set(params) -> SetParametersResult:
+        applied: list[str] = []
         for param in params:
             if param.name in setters:
                 try:
                     setters[param.name](param.value)
                 except FanError as exc:
+                    # one set is all or nothing: a refused parameter undoes the ones of its set applied before it
+                    # (rclpy keeps every old value, so each setter gets back what it had, which it took before)
+                    for name in reversed(applied):
+                        setters[name](node.get_parameter(name).value)
                     return SetParametersResult(successful=False, reason=f"parameter {param.name!r}: {exc}")
+                applied.append(param.name)
         return SetParametersResult(successful=True)
 
     node.add_on_set_parameters_callback(on_set)

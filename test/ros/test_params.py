@@ -45,3 +45,22 @@ def test_a_live_parameter_without_a_setter_is_refused_at_startup(probe):
     declare_table(probe.node, TABLE)
     with pytest.raises(ParameterError, match=r"live parameters \['label', 'rate_hz'\] need exactly one setter each"):
         apply_live_changes(probe.node, TABLE, {"rate_hz": print})
+
+
+def test_a_refused_parameter_undoes_the_ones_set_with_it(probe):
+    """`ros2 param set` of several parameters at once (set_parameters_atomically): the second refused leaves the
+    first as it was, in the node's value and in what its setter last applied."""
+    declare_table(probe.node, TABLE)
+    current = {}
+
+    def set_label(value):
+        if not value:
+            raise ConfigurationError("must not be empty")
+        current["label"] = value
+
+    apply_live_changes(probe.node, TABLE, {"rate_hz": lambda v: current.__setitem__("rate_hz", v), "label": set_label})
+    result = probe.node.set_parameters_atomically([RosParameter("rate_hz", value=30.0), RosParameter("label", value="")])
+    assert not result.successful and result.reason == "parameter 'label': must not be empty"
+    assert probe.node.get_parameter("rate_hz").value == 10.0 and current == {"rate_hz": 10.0}
+    ok = probe.node.set_parameters_atomically([RosParameter("rate_hz", value=30.0), RosParameter("label", value="y")])
+    assert ok.successful and current == {"rate_hz": 30.0, "label": "y"}
