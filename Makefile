@@ -10,20 +10,24 @@ PYTEST_ARGS ?=
 TEST_WORKERS ?= 2
 PYTEST_RUN = $(PYTHON_VENV) -m pytest test -q -rs -n $(TEST_WORKERS) --dist loadfile
 
-.PHONY: venv test test-fast demo bags bench bench-training mutants clean distclean
+.PHONY: venv lint test test-fast demo bags bench bench-training mutants clean distclean
 
 venv:
 	@tools/bootstrap_venv.sh
 
+# ruff over the whole tree (ruff.toml: pyflakes, pycodestyle errors, bugbear); `make test` runs it first
+lint: venv
+	@.venv/bin/ruff check --quiet . && echo "make lint: ruff check passed"
+
 # A random ROS domain per run, discovery kept on this host, so parallel runs and other machines don't meet.
-test: venv
+test: venv lint
 	@export ROS_DOMAIN_ID=$$(( RANDOM % 100 + 1 )) ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST; \
 	echo "make test: ROS_DOMAIN_ID=$$ROS_DOMAIN_ID ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST"; \
 	$(PYTEST_RUN) $(PYTEST_ARGS)
 
 # the same without the tests marked slow (the README walk-through, the quick study, ...): for the edit-test loop;
 # CI and `make test` run everything
-test-fast: venv
+test-fast: venv lint
 	@export ROS_DOMAIN_ID=$$(( RANDOM % 100 + 1 )) ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST; \
 	echo "make test-fast: ROS_DOMAIN_ID=$$ROS_DOMAIN_ID ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST"; \
 	$(PYTEST_RUN) -m "not slow" $(PYTEST_ARGS)

@@ -17,7 +17,7 @@ from typing import Callable, Iterable, Iterator, Sequence
 import numpy as np
 
 from ..core.embodiment import Embodiment
-from ..core.errors import DimensionError, ProtocolError
+from ..core.errors import DimensionError
 from ..core.protocols import Episode, statistics_label
 from ..core.statistics import KeyStats, StreamingStats, compute_key_stats
 from ..core.stats_file import NormStats, sha256_file

@@ -35,7 +35,7 @@ from typing import Any, Callable, Iterator, Sequence
 import numpy as np
 
 from ..core.embodiment import Embodiment
-from ..core.errors import FanError, MissingKeyError, ProtocolError
+from ..core.errors import FanError, MissingKeyError
 from ..core.interop import LEROBOT_KEYS, column_order
 from ..core.protocols import statistics_label
 from ..core.jsonio import read_json

@@ -73,7 +73,7 @@ def reference(events, embodiment, at_actions):
         skipped[reason] = skipped.get(reason, 0) + 1
 
     state_rows, state_times = [], []
-    for t, row in states["right"]:  # the single-arm active arm paces the combined state
+    for t, _row in states["right"]:  # the single-arm active arm paces the combined state
         parts = {arm: latest(states[arm], t) for arm in embodiment.arms}
         if any(p is None for p in parts.values()):
             skip("states before every arm reported")

@@ -73,7 +73,7 @@ def stream(embodiment, duration_s: float = 10.0, *, robot_rate: float = 1.0, sta
 def feed(embodiment, events) -> TrackingQuality:
     """The events into a TrackingQuality as the calibrate node feeds it (seconds from integer nanoseconds)."""
     quality = TrackingQuality(embodiment)
-    for received, kind, arm, stamp, values in events:
+    for _received, kind, arm, stamp, values in events:
         if kind == "state":
             quality.add_state(arm, stamp / 1e9)
         else:
@@ -344,7 +344,7 @@ def test_forced_despite_an_incomplete_checklist_only_names_the_checklist(tmp_pat
 def test_the_recording_report_warns_while_the_robot_lags(tmp_path, checklist, embodiment, robot_rate, lags):
     s = CalibrationSession("live", tmp_path / "bags", checklist, str(CHECKLIST_FILE), embodiment, warn=print)
     s.opened(s.next_trajectory(now_ns=T0_NS))
-    for received, kind, arm, stamp, values in stream(embodiment, 3.0, robot_rate=robot_rate):
+    for _received, kind, arm, stamp, values in stream(embodiment, 3.0, robot_rate=robot_rate):
         if kind == "state":
             s.add_state(arm, np.zeros(7), stamp / 1e9)
         else:

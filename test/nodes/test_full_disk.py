@@ -127,6 +127,6 @@ def test_calibrate_on_a_full_disk_aborts_the_trajectory_by_name_and_lives(ros_do
         assert calibrate.proc.poll() is None, calibrate.output()
         assert calibrate.stop() == 0, calibrate.output()
         log = calibrate.log.read_text()
-        assert f"trajectory 0 aborted after" in log and f"fan_ros bag recover {bag}" in log and "Traceback" not in log
+        assert "trajectory 0 aborted after" in log and f"fan_ros bag recover {bag}" in log and "Traceback" not in log
     finally:
         calibrate.stop()

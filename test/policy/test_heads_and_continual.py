@@ -142,7 +142,7 @@ def test_a_learner_starts_from_given_weights_and_refuses_ones_that_do_not_fit():
     copy = Learner(spec, TrainConfig(head="flow", chunk=2, hidden=32, layers=1, steps=0, seed=9),
                    init=base.model.state_dict())
     fresh = Learner(spec, TrainConfig(head="flow", chunk=2, hidden=32, layers=1, steps=0, seed=9))
-    act = lambda l: l.act(obs, torch.Generator().manual_seed(0))  # noqa: E731
+    act = lambda learner: learner.act(obs, torch.Generator().manual_seed(0))  # noqa: E731
     assert np.array_equal(act(copy), act(base)) and not np.array_equal(act(fresh), act(base))
     with pytest.raises(FanError, match="do not fit this model"):
         Learner(spec, TrainConfig(head="flow", chunk=4, hidden=32, layers=1, steps=0), init=base.model.state_dict())

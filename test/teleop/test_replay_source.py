@@ -121,7 +121,7 @@ def test_actions_are_applied_to_the_measured_position(tmp_path, embodiment):
     published = play(source, measured)
     assert source.finished.message == "replayed 5 actions"
     assert len(published) == 5  # no approach: the first action is applied to the measured position at once
-    for (now, command), recorded in zip(published, values):
+    for (_now, command), recorded in zip(published, values):
         assert command.arms == tuple(embodiment.arms)
         assert np.allclose(command.positions, embodiment.within_limits(embodiment.joint_targets(recorded, measured)))
         assert np.array_equal(command.action, embodiment.clamp_single_arm(recorded))  # as recorded, left dims zeroed
