@@ -8,7 +8,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Sequence
 
-__all__ = ["Parameter", "describe_parameters", "help_requested", "node_help"]
+__all__ = ["Parameter", "describe_parameters", "help_requested", "node_help", "parameter_file"]
 
 
 @dataclass(frozen=True)
@@ -56,3 +56,25 @@ def node_help(executable: str, doc: str | None, table: Sequence[Parameter]) -> s
     """What `<executable> --help` prints: the node's docstring and its parameters; the node is not started."""
     return (f"usage: {executable} [--ros-args -p NAME:=VALUE ...]   (also: fan_ros run {executable} ...)\n\n"
             f"{(doc or '').strip()}\n\nparameters:\n{describe_parameters(table)}\n")
+
+
+def _yaml_value(value: Any) -> str:
+    import json
+
+    return json.dumps(value)  # JSON scalars and lists are YAML flow values: strings quoted, lists bracketed
+
+
+def parameter_file(node: str, table: Sequence[Parameter], *, leave_out: Sequence[str] = ()) -> str:
+    """A ROS 2 parameters file (`--params-file`) of `node`'s table at its defaults, each with its description and
+    range as a comment; `leave_out` names parameters whose default is made at startup (a session's time)."""
+    lines = [f"# {node}'s parameters at their defaults (fan_ros run {node} --help says the same). Copy, edit, then:",
+             f"#   fan_ros run {node} --ros-args --params-file <this file>    (or ros2 run / a launch file's parameters)",
+             f"{node}:", "  ros__parameters:"]
+    for p in table:
+        if p.name in leave_out:
+            lines.append(f"    # {p.name}: made at startup ({p.description})")
+            continue
+        change = "live" if p.live else "read at start"
+        lines.append(f"    # {p.description} ({change}{_bounds(p)})")
+        lines.append(f"    {p.name}: {_yaml_value(p.default)}")
+    return "\n".join(lines) + "\n"
