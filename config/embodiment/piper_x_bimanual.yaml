@@ -1,8 +1,10 @@
 # PiPER-X bimanual embodiment: the one definition of the 14-D state and hybrid action layout.
-# Joint limits are the SDK limits the controller enforces (shared/reference/piper_x_facts.md).
+# Joint limits are the SDK limits the controller enforces (AgileX piper_sdk, PiPER-X config; the public URDFs
+# disagree on joints 4-6, and the SDK's are what the arm obeys).
 name: piper_x_bimanual
 arms: [left, right]
-# Per-arm driver joint names (left/joint_states_single, right/joint_ctrl_single, ...).
+# Per-arm joint names (left/joint_states_single, right/joint_ctrl_single, ...) as Piper_ros main names them;
+# another driver's names map onto these through its profile (config/drivers/).
 arm_joint_names: [joint1, joint2, joint3, joint4, joint5, joint6, gripper]
 gripper_joint: gripper
 # Limits per arm joint: [lower, upper] in rad for joints, metres for the gripper opening.
