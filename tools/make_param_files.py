@@ -11,6 +11,16 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 
+def _portable(table):
+    """The table with defaults that are paths inside this checkout made relative to it (the checklist's default
+    is config_dir()'s absolute path): a committed file names no machine's folders."""
+    from dataclasses import replace
+
+    root = str(ROOT) + "/"
+    return tuple(replace(p, default=p.default[len(root):]) if isinstance(p.default, str) and p.default.startswith(root)
+                 else p for p in table)
+
+
 def files() -> dict[str, str]:
     from fan_ros.calibration.parameters import calibrate_parameters
     from fan_ros.core.parameters import parameter_file
@@ -19,11 +29,11 @@ def files() -> dict[str, str]:
     from fan_ros.teleop.parameters import teleop_parameters
     from sim_bridge.bridge_parameters import BRIDGE_PARAMETERS
 
-    return {"policy": parameter_file("policy", POLICY_PARAMETERS),
-            "stats_server": parameter_file("stats_server", STATS_SERVER_PARAMETERS),
-            "sim_bridge": parameter_file("sim_bridge", BRIDGE_PARAMETERS),
-            "calibrate": parameter_file("calibrate", calibrate_parameters(""), leave_out=("session",)),
-            "teleop": parameter_file("teleop", teleop_parameters(""), leave_out=("freeze_name",))}
+    return {"policy": parameter_file("policy", _portable(POLICY_PARAMETERS)),
+            "stats_server": parameter_file("stats_server", _portable(STATS_SERVER_PARAMETERS)),
+            "sim_bridge": parameter_file("sim_bridge", _portable(BRIDGE_PARAMETERS)),
+            "calibrate": parameter_file("calibrate", _portable(calibrate_parameters("")), leave_out=("session",)),
+            "teleop": parameter_file("teleop", _portable(teleop_parameters("")), leave_out=("freeze_name",))}
 
 
 def main() -> int:

@@ -8,7 +8,7 @@ calibrate:
     # Folder the frozen stats files are written to (read at start)
     stats_dir: "config/stats"
     # Calibration checklist YAML (read at start)
-    checklist: "/work/wt/config/calibration/checklist.yaml"
+    checklist: "config/calibration/checklist.yaml"
     # Embodiment name (config/embodiment/<name>.yaml) or YAML path (read at start)
     embodiment: "piper_x_bimanual"
     # Driver profile, config/drivers/<name>.yaml or a path: how the arm driver names its joints (piper_ros_main, piper_ros_no_aloha; the sim bridge is piper_ros_main) (read at start)
