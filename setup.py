@@ -36,6 +36,9 @@ setup(
         ('share/' + PACKAGE_NAME, ['package.xml']),
         ('share/' + PACKAGE_NAME + '/launch', sorted(glob('launch/*.py'))),
         *tree_data_files('config'),
+        # the interface definitions the bag readers decode with, for an install without the fan_ros_msgs package
+        # (pip; fan_ros.bagio.typestore.msg_specs_dir looks there last)
+        *tree_data_files('msg_specs/msg'), *tree_data_files('msg_specs/srv'),
     ],
     python_requires='>=3.10',
     # What the code imports, by distribution name (versions are pinned in requirements/python.txt, which the

@@ -24,10 +24,12 @@ INTERFACE_PACKAGE = "fan_ros_msgs"
 
 
 def msg_specs_dir() -> Path:
-    """The interface package's folder: the source tree's msg_specs/ or the installed share/fan_ros_msgs/."""
+    """The interface package's folder: the source tree's msg_specs/, the installed share/fan_ros_msgs/ (a ROS
+    install), or the copy a pip-installed fan_ros carries in share/fan_ros/msg_specs/ (setup.py's data_files)."""
     candidates = [
         Path(__file__).resolve().parents[2] / "msg_specs",
         Path(sys.prefix) / "share" / INTERFACE_PACKAGE,
+        Path(sys.prefix) / "share" / "fan_ros" / "msg_specs",
     ]
     for candidate in candidates:
         if (candidate / "msg" / "HybridAction.msg").is_file():
