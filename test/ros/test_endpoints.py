@@ -28,9 +28,11 @@ def test_joint_states_arrive_by_name_and_bad_ones_are_dropped(probe, embodiment)
     publish["right"].publish(JointState(name=names[:-1], position=[0.1] * 6))  # no gripper
     publish["right"].publish(JointState(name=names, position=[0.1] * 6 + [float("nan")]))  # not finite
     publish["left"].publish(JointState(name=names[::-1], position=[float(i) for i in range(7)]))  # reversed order
-    probe.spin_until(lambda: len(got) >= 1, 10, "the valid joint state")
-    probe.spin_for(0.3)
-    assert got == [("left", [6.0, 5.0, 4.0, 3.0, 2.0, 1.0, 0.0])]
+    # a last valid message on the right: reliable, in order per publisher, so when it is here the two invalid
+    # ones before it were delivered too (and dropped), with no wall-clock wait
+    publish["right"].publish(JointState(name=names, position=[9.0] * 7))
+    probe.spin_until(lambda: ("right", [9.0] * 7) in got and len(got) >= 2, 10, "the valid joint states")
+    assert sorted(got) == [("left", [6.0, 5.0, 4.0, 3.0, 2.0, 1.0, 0.0]), ("right", [9.0] * 7)]
 
 
 def test_arm_commands_actions_and_diagnostics_are_published_and_recorded(probe, embodiment, tmp_path):
@@ -51,8 +53,10 @@ def test_arm_commands_actions_and_diagnostics_are_published_and_recorded(probe, 
     diagnostics.publish(diagnostic_status("a", "hw", DiagnosticStatus.OK, "fine", {"k": 1}),
                         diagnostic_status("b", "hw", DiagnosticStatus.WARN, "not quite", {}))
     probe.spin_until(lambda: heard["right"] and heard_actions and heard_diagnostics, 10, "the messages")
-    probe.spin_for(0.3)
-    assert heard["left"] == []  # only the arm asked for
+    later = targets + 1.0
+    commands.publish(later, ["left"], stamp)  # in order per publisher: when it is here, nothing came before it
+    probe.spin_until(lambda: heard["left"], 10, "the later left command")
+    assert [m.position.tolist() for m in heard["left"]] == [later[:7].tolist()]  # only the arm asked for
     right = heard["right"][0]
     assert list(right.name) == list(embodiment.arm_joint_names) and right.position.tolist() == targets[7:].tolist()
     assert right.velocity.tolist()[-1] == 40 and right.effort.tolist()[-1] == 1.5 and right.header.stamp == stamp
@@ -65,7 +69,8 @@ def test_arm_commands_actions_and_diagnostics_are_published_and_recorded(probe, 
 
     recorder.close()
     recorded = [m.topic for m in read_messages(tmp_path / "node.mcap")]
-    assert sorted(recorded) == sorted(["/right/joint_ctrl_single", "/" + POLICY_ACTION_TOPIC, "/" + DIAGNOSTICS_TOPIC])
+    assert sorted(recorded) == sorted(["/right/joint_ctrl_single", "/left/joint_ctrl_single", "/" + POLICY_ACTION_TOPIC,
+                                       "/" + DIAGNOSTICS_TOPIC])
     by_topic = {m.topic: decode(m) for m in read_messages(tmp_path / "node.mcap")}
     assert list(by_topic["/right/joint_ctrl_single"].position) == targets[7:].tolist()
 
