@@ -89,7 +89,7 @@ def run_job(job: Job) -> dict:
     from fan_ros.core.stats_file import NormStats
     from fan_ros.demos.load import load_demos
     from fan_ros.study.demos import calibration_file, demo_bag
-    from fan_ros.study.runner import EVAL_SEED_BASE, study_observation_spec
+    from fan_ros.study.runner import evaluation_seeds, study_observation_spec
     from fan_ros.study.single_task import learning_curve
     from sim_bridge.world import BimanualWorld
 
@@ -111,7 +111,7 @@ def run_job(job: Job) -> dict:
         init = load_base_weights(Path(base))
     with BimanualWorld(0, "empty", renderer="tiny") as world:
         curve = learning_curve(job.task, episodes, stats, study_observation_spec(), config, job.steps,
-                               eval_seeds=range(EVAL_SEED_BASE, EVAL_SEED_BASE + job.rollouts), execute=job.execute,
+                               eval_seeds=evaluation_seeds(job.rollouts), execute=job.execute,
                                world=world, embodiment=emb, noise_seed=job.seed, init=init,
                                log=lambda line: print(line, flush=True))
     return {"key": job.key(), "task": job.task, "stats": job.stats, "fingerprint": stats.fingerprint,

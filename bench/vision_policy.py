@@ -43,7 +43,7 @@ def main() -> None:
     from fan_ros.demos.load import load_demos
     from fan_ros.study.demos import calibration_file
     from fan_ros.study.evaluate import evaluate
-    from fan_ros.study.runner import EVAL_SEED_BASE
+    from fan_ros.study.runner import evaluation_seeds
     from sim_bridge.tasks import get_task
     from sim_bridge.world import BimanualWorld
 
@@ -62,7 +62,7 @@ def main() -> None:
     config = TrainConfig(chunk=8, hidden=128, layers=3, steps=args.steps, batch_size=args.batch, seed=0)
     print(f"{args.task}: {len(episodes)} demos, {sum(len(e.actions) for e in episodes)} samples, "
           f"cameras {', '.join(cameras)} at {args.size} px, {args.steps} steps of {args.batch}, q(C) {stats.fingerprint[:19]}")
-    seeds = range(EVAL_SEED_BASE, EVAL_SEED_BASE + args.rollouts)
+    seeds = evaluation_seeds(args.rollouts)
     for name, spec in (("blind", ObservationSpec(14, tasks=(args.task,))),
                        ("vision", ObservationSpec(14, tasks=(args.task,), cameras=cameras, image_size=args.size))):
         learner = Learner(spec, config)

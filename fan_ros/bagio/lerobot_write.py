@@ -181,7 +181,6 @@ def _frames(episodes: Sequence[Episode], names: Sequence[str], fps: float, camer
     return _Frames(columns, images, camera_frames, shapes, rows, tasks, start)
 
 
-
 def _table(f: _Frames, cameras: Sequence[str], episode: int | None = None, *, hf_features: dict | None = None):
     """The data table of every frame (or of one episode's), one column per feature."""
     import pyarrow as pa

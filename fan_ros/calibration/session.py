@@ -100,11 +100,6 @@ class CalibrationSession:
         self._restore(warn)
 
     # -- a session recorded before (restart, crash) -------------------------------------------------------
-    def summary(self) -> str:
-        """One line on where the session stands (the node logs it at startup)."""
-        return (f"session {self.name} in {self.folder} (next trajectory {self.next_index}); checklist "
-                f"{self.checklist.name}: {len(self.progress.covered)}/{len(self.checklist.items)} covered")
-
     def _restore(self, warn: Callable[[str], None]) -> None:
         if not self.folder.is_dir():
             return
@@ -305,6 +300,10 @@ class CalibrationSession:
         message = f"joint range covered: mean {float(np.mean(share[joints])):.0%}, min {float(np.min(share[joints])):.0%}"
         return message, values
 
+    def summary(self) -> str:
+        """One line on where the session stands (the node logs it at startup)."""
+        return (f"session {self.name} in {self.folder} (next trajectory {self.next_index}); checklist "
+                f"{self.checklist.name}: {len(self.progress.covered)}/{len(self.checklist.items)} covered")
 
     def reports(self, now_ns: int, state_age_s: float) -> list[tuple[str, bool, str, dict[str, str]]]:
         """(name, ok, message, values) of each diagnostics status calibrate publishes: the checklist, the

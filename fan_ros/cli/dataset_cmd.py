@@ -54,6 +54,7 @@ def cmd_export(args: argparse.Namespace) -> int:
     from ..bagio.lerobot_write import export_lerobot
     from ..bagio.reader import bag_files, bag_info
     from ..config import load_embodiment
+    from ..core.interfaces import BAG_METADATA_NAME
     from ..core.stats_file import NormStats
     from .progress import Progress
 
@@ -69,7 +70,7 @@ def cmd_export(args: argparse.Namespace) -> int:
     bags = [Path(b) for b in args.bags]
     rates = set()
     for bag in bags:
-        meta = bag_info(bag_files([bag])[0]).metadata.get("fan_ros", {})
+        meta = bag_info(bag_files([bag])[0]).metadata.get(BAG_METADATA_NAME, {})
         if "control_hz" in meta:
             rates.add(float(meta["control_hz"]))
     if args.fps is None and len(rates) > 1:

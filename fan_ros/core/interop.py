@@ -10,8 +10,9 @@
 Neither file names the dimensions. openpi's are in the embodiment's order. LeRobot's are in the order of the
 dataset's feature names (meta/info.json): pass `columns` (the dataset's names per key, read by
 fan_ros.bagio.lerobot.dataset_columns) and every vector is mapped by name, on import, export and comparison;
-without it they are taken in the embodiment's order. The dimension count must match. openpi files carry no min/max/count: import sets them from q01/q99 and count 0 and says so in the
-provenance, so nothing invented passes as measured.
+without it they are taken in the embodiment's order. The dimension count must match. openpi files carry no
+min/max/count: import sets them from q01/q99 and count 0 and says so in the provenance, so nothing invented
+passes as measured.
 """
 
 from __future__ import annotations

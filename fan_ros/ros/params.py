@@ -48,8 +48,8 @@ def declare_table(node: Node, table: Sequence[Parameter]) -> dict[str, Any]:
 
 def apply_live_changes(node: Node, table: Sequence[Parameter], setters: Mapping[str, Callable[[Any], None]]) -> None:
     """Apply `ros2 param set` of each live parameter of `table` through its setter, which raises a FanError to
-    refuse a value (the caller then sees the reason); a set of several parameters is applied whole or not at all. Every live parameter needs a setter, so none accepts a
-    change and ignores it."""
+    refuse a value (the caller then sees the reason); a set of several parameters is applied whole or not at
+    all. Every live parameter needs a setter, so none accepts a change and ignores it."""
     live = {p.name for p in table if p.live}
     if set(setters) != live:
         raise ParameterError(f"{node.get_name()}: live parameters {sorted(live)} need exactly one setter each, "

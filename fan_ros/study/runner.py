@@ -49,6 +49,13 @@ TASK_VOCABULARY: tuple[str, ...] = tuple(sorted({t for s in PAPER_STREAMS.values
 EVAL_SEED_BASE = 100_000
 #: The first demonstration's seed (a task's N demonstrations are seeds DEMO_FIRST_SEED .. +N-1).
 DEMO_FIRST_SEED = 0
+#: Protocols whose training is identical to another's (guest -> host): evaluated on the host's run.
+TRAINING_GROUPS = {Protocol.ANS_III.value: Protocol.ANS_I.value}
+#: Protocols whose stage 1 is exactly the single-task reference of the stream's first task (q(D_1) for the
+#: current data, nothing to replay): the reference's training is adopted instead of repeated.
+SHARES_FIRST_STAGE = {Protocol.ANS_I.value, Protocol.ANS_II.value, Protocol.ANS_IV.value}
+#: The paper's coverage ablation streams (q(D_1) = ANS-II, q(C) = FAN, q(C_exp) = FAN-exp, all fixed).
+ABLATION_STREAMS = ("SA-2", "BI-2")
 
 
 def demonstration_seeds(demos: int) -> range:
@@ -60,13 +67,6 @@ def evaluation_seeds(rollouts: int) -> range:
     """The initial states every score is measured on: never a demonstration's (a train/test leak otherwise;
     `_check` refuses a configuration where they would meet)."""
     return range(EVAL_SEED_BASE, EVAL_SEED_BASE + int(rollouts))
-#: Protocols whose training is identical to another's (guest -> host): evaluated on the host's run.
-TRAINING_GROUPS = {Protocol.ANS_III.value: Protocol.ANS_I.value}
-#: Protocols whose stage 1 is exactly the single-task reference of the stream's first task (q(D_1) for the
-#: current data, nothing to replay): the reference's training is adopted instead of repeated.
-SHARES_FIRST_STAGE = {Protocol.ANS_I.value, Protocol.ANS_II.value, Protocol.ANS_IV.value}
-#: The paper's coverage ablation streams (q(D_1) = ANS-II, q(C) = FAN, q(C_exp) = FAN-exp, all fixed).
-ABLATION_STREAMS = ("SA-2", "BI-2")
 
 
 @dataclass(frozen=True)

@@ -12,14 +12,14 @@ def test_the_study_learner_learns_press_button_well_above_chance(tmp_path, embod
     from fan_ros.policy.train import TrainConfig
     from fan_ros.demos.load import load_demos
     from fan_ros.study.demos import demo_bag
-    from fan_ros.study.runner import EVAL_SEED_BASE, study_observation_spec
+    from fan_ros.study.runner import evaluation_seeds, study_observation_spec
     from fan_ros.study.single_task import learning_curve
     from sim_bridge.world import BimanualWorld
 
     episodes = load_demos(demo_bag(tmp_path, "press_button", 10, 0, embodiment, log=lambda line: None), embodiment)
     stats = ProtocolPlanner(Protocol.ANS_I, [episodes], embodiment.names, embodiment.names).plan(1).train
     config = TrainConfig(head="flow", chunk=16, hidden=64, layers=2, steps=2000, seed=0, ema_decay=0.999)
-    seeds = range(EVAL_SEED_BASE, EVAL_SEED_BASE + 6)
+    seeds = evaluation_seeds(6)
     with BimanualWorld(0, "empty", renderer="tiny") as world:
         untrained = learning_curve("press_button", episodes, stats, study_observation_spec(),
                                    TrainConfig(head="flow", chunk=16, hidden=64, layers=2, steps=1, seed=0), [1],
