@@ -105,9 +105,12 @@ class RobotObservations:
     def measured(self, now: float) -> tuple[np.ndarray | None, str]:
         """(the joint state of all arms, "" or why it cannot be trusted). The state is None while an arm was
         never heard from; the reason then starts "no joint"."""
+        # every arm never heard from before any stale one: a stale left arm must not hide a right arm that never
+        # spoke (there is no state to join then)
+        for arm in self.arms:
+            if arm not in self.arm_states:
+                return None, f"no joint states from {arm} yet{self._why(arm)}"
         silent = self.silent_arm(now)
-        if silent is not None and silent not in self.arm_states:
-            return None, f"no joint states from {silent} yet{self._why(silent)}"
         measured = np.concatenate([self.arm_states[a][0] for a in self.arms])
         if silent is not None:
             return measured, f"{silent} joint states stale ({now - self.arm_states[silent][1]:.2f} s{self._why(silent)})"

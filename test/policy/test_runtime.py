@@ -287,6 +287,19 @@ def test_observations_say_which_arm_or_camera_is_stale(emb):
     assert seen.stale_after == 0.2
 
 
+def test_a_stale_arm_does_not_hide_an_arm_never_heard_from(emb):
+    # (the policy node's watchdog died on a KeyError here in CI: left heard once and gone stale, right never heard)
+    seen = RobotObservations(["left", "right"], [], 0.2)
+    seen.joint_state("left", np.zeros(7), 10.0)
+    assert seen.silent_arm(10.5) == "left"
+    assert seen.measured(10.5) == (None, "no joint states from right yet")
+    seen.refuse("right", "7 positions for 6 joints")
+    assert seen.measured(10.5) == (None, "no joint states from right yet; its last message was refused: 7 positions for 6 joints")
+    seen.joint_state("right", np.ones(7), 10.5)
+    measured, problem = seen.measured(10.5)
+    assert problem == "left joint states stale (0.50 s)" and measured.tolist() == [0.0] * 7 + [1.0] * 7
+
+
 def test_a_changed_staleness_limit_applies_to_perception_too():
     from fan_ros.policy.context import PerceivedContext
 
