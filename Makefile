@@ -10,7 +10,7 @@ PYTEST_ARGS ?=
 TEST_WORKERS ?= 2
 PYTEST_RUN = $(PYTHON_VENV) -m pytest test -q -rs -n $(TEST_WORKERS) --dist loadfile
 
-.PHONY: venv lint test test-fast demo bags bench bench-training mutants clean distclean
+.PHONY: venv lint test test-fast demo bags bench bench-tiny bench-training mutants clean distclean
 
 venv:
 	@tools/bootstrap_venv.sh
@@ -38,21 +38,18 @@ demo: venv
 bags: venv
 	$(PYTHON_VENV) tools/make_sample_bags.py
 
-# The benchmarks that finish in minutes; the policy-training ones (hours at their defaults) run with
-# `make bench-training` or one at a time (their commands and results are in bench/results/).
-BENCH_TRAINING := bench/single_task.py bench/vision_policy.py bench/demo_policy.py
-# The ones that read the results of other runs (listed by `make bench`, not run: their docstrings say how)
-BENCH_INPUTS := bench/pretrain_ablation.py
+# The benchmarks (tools/run_bench.py holds the groups): `make bench` the ones that finish in minutes and need no
+# input, `make bench-training` the policy-training ones (hours at their defaults), `make bench-tiny` make bench's
+# group with tiny arguments (about a minute: checks they run and print their figures; the numbers mean nothing).
+# The ones that read other runs' results are listed, not run. Commands and results: bench/results/.
 bench: venv
-	@shopt -s nullglob; files=(bench/*.py); \
-	if [ $${#files[@]} -eq 0 ]; then echo "make bench: no bench/*.py"; exit 0; fi; \
-	for f in "$${files[@]}"; do case " $(BENCH_TRAINING) $(BENCH_INPUTS) " in *" $$f "*) continue;; esac; \
-	echo "== $$f"; $(PYTHON_VENV) "$$f" || exit $$?; done; \
-	echo "== not run (they train for hours: make bench-training): $(BENCH_TRAINING)"; \
-	echo "== not run (they read other runs' results; see each docstring): $(BENCH_INPUTS)"
+	@$(PYTHON_VENV) tools/run_bench.py
+
+bench-tiny: venv
+	@$(PYTHON_VENV) tools/run_bench.py --tiny
 
 bench-training: venv
-	@for f in $(BENCH_TRAINING); do echo "== $$f"; $(PYTHON_VENV) "$$f"; done
+	@$(PYTHON_VENV) tools/run_bench.py --training
 
 # Mutation testing of fan_ros/core and fan_ros/bagio (tools/mutants.py): mutmut, pinned in
 # requirements/mutation.txt and installed into .venv by this target only, runs in a copy of the working tree

@@ -41,13 +41,14 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "played on the simulated robot and frozen, so its actions are command minus measured like the demos")
     p.add_argument("--jobs", type=int, help="worker processes (default 2)")
     p.add_argument("--cache", help="folder for the demonstration bags (default build/study/cache)")
-    p.add_argument("--out", default="build/study/latest", help="results folder (default build/study/latest); every "
-                   "finished run is saved in OUT/runs/ at once, and the same command again skips what is there")
+    p.add_argument("--out", help="results folder (default build/study/latest; with --report, build/study/report); "
+                   "every finished run is saved in OUT/runs/ at once, and the same command again skips what is there")
     p.add_argument("--resume", metavar="DIR", help="continue the study saved in DIR (its settings from "
                    "DIR/runs/study.json; --jobs and --cache may differ); the same as re-running its command")
     p.add_argument("--report", metavar="RESULTS_JSON", nargs="+",
-                   help="only re-derive results.md and plots from this file (written beside it); several files of "
-                   "one study (e.g. one seed each) are merged into --out/results.json first")
+                   help="only re-derive results.md and plots from this file, into --out (default build/study/report; "
+                   "--out the file's own folder to refresh a committed report); several files of one study (e.g. one "
+                   "seed each) are merged into --out/results.json first")
 
     p = add_command(sub, "train", cmd_train)
     p.add_argument("bag", help="demonstrations bag (.mcap or rosbag2 folder)")
@@ -147,7 +148,8 @@ def cmd_study(args: argparse.Namespace) -> int:
       fan_ros study --out bench/results/study --seeds 0,1 --jobs 2  # the paper's four streams
       fan_ros study --streams "A=press_button,push_box" "B=push_box,press_button" --protocols FAN ANS-I
       fan_ros study --resume build/study/full                      # continue an interrupted study
-      fan_ros study --report bench/results/study-first-regime/results.json  # tables and plots from a results file
+      fan_ros study --report bench/results/study/results.json      # tables and plots into build/study/report
+      fan_ros study --report bench/results/study/results.json --out bench/results/study  # refresh the committed ones
     """
     from ..study.report import recompute
     from ..study.runner import write_results
@@ -159,15 +161,20 @@ def cmd_study(args: argparse.Namespace) -> int:
             if not isinstance(results, dict) or results.get("format") != "fan_ros/study@1":
                 raise UsageError(f"{name}: not a fan_ros study results file (format fan_ros/study@1 expected)")
             parts.append(results)
+        # into --out, never beside the input unless asked: the input is often a committed study
+        out = Path(args.out or "build/study/report")
         if len(parts) == 1:
-            results, out = parts[0], Path(args.report[0]).parent
+            results = parts[0]
         else:
             from ..study.report import merge_results
 
-            results, out = merge_results(parts, args.report), Path(args.out)
-            print(f"merged {len(parts)} results files into {write_results(results, out)}")
+            results = merge_results(parts, args.report)
         for run in results["runs"]:
             run.update(recompute(run))
+        if len(parts) > 1:
+            print(f"merged {len(parts)} results files into {write_results(results, out)}")
+        elif out.resolve() != Path(args.report[0]).resolve().parent:  # the report beside the results it reads
+            print(f"wrote {write_results(results, out)} (the results, with the metrics recomputed from the scores)")
         _write_report(results, out, results.get("command", ""))
         return 0
     from ..study.runner import run_study, saved_study_config
@@ -180,7 +187,7 @@ def cmd_study(args: argparse.Namespace) -> int:
         config = replace(config, train=replace(config.train, device=args.device))
         print(f"resuming the study in {out}", flush=True)
     else:
-        config, out = _config(args), Path(args.out)
+        config, out = _config(args), Path(args.out or "build/study/latest")
     started = time.monotonic()
     _interrupt_on_sigterm()
     try:

@@ -98,10 +98,19 @@ def test_quick_study_report_tables_and_plots_are_derived_from_the_json(quick_stu
         assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     # tamper with one score: --report recomputes AS from the matrix, not from the stored number
     fan["scores"][1] = [0.0, 0.0]
-    (tmp_path / "results.json").write_text(json.dumps(results))
-    code, stdout, stderr = run_fan_ros("study", "--report", tmp_path / "results.json")
+    (tmp_path / "input").mkdir()
+    (tmp_path / "input" / "results.json").write_text(json.dumps(results))
+    code, stdout, stderr = run_fan_ros("study", "--report", tmp_path / "input" / "results.json", "--out", tmp_path / "report")
     assert code == 0, stderr
-    assert "| FAN | 0.0 |" in (tmp_path / "results.md").read_text()
+    assert "| FAN | 0.0 |" in (tmp_path / "report" / "results.md").read_text()
+    assert (tmp_path / "report" / "metrics.png").exists() and sorted(p.name for p in (tmp_path / "input").iterdir()) == ["results.json"]
+    reported = json.loads((tmp_path / "report" / "results.json").read_text())  # beside it, the metrics recomputed
+    assert next(r for r in reported["runs"] if r["stream"] == "Q-1" and r["protocol"] == "FAN")["AS"] == 0.0
+    # the input's folder only when asked
+    code, stdout, stderr = run_fan_ros("study", "--report", tmp_path / "input" / "results.json", "--out", tmp_path / "input")
+    assert code == 0, stderr
+    assert "| FAN | 0.0 |" in (tmp_path / "input" / "results.md").read_text()
+    assert json.loads((tmp_path / "input" / "results.json").read_text()) == results  # (the input itself untouched)
 
 
 def test_results_of_two_runs_of_one_study_merge_into_one_report(quick_study, tmp_path):

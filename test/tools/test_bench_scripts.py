@@ -1,47 +1,35 @@
-"""Every benchmark script runs to its end in a tiny mode (so `make bench` cannot rot) and prints its figures."""
+"""Every benchmark script runs to its end in a tiny mode (so `make bench` cannot rot) and prints its figures;
+the groups `make bench` runs are what the README says."""
 
 from __future__ import annotations
 
-import subprocess
 import sys
 
 import pytest
 
 from conftest import ROOT
 
-#: script -> (tiny arguments, a figure its output must show); {tmp} is a fresh folder, {root} the repository.
-TINY = {
-    "fastdecode_vs_rosbags.py": (["--messages", "2000", "--shuffled", "200", "--repeats", "1", "--workdir", "{tmp}"],
-                                 "faster than rosbags"),
-    "demo_policy.py": (["--stats", "{root}/config/stats/sample_calibration.json", "--train-seeds", "0", "--eval-seeds",
-                        "2000", "--demos", "2", "--steps", "5", "--out", "{tmp}/out", "--work", "{tmp}/work"],
-                       "Mean over training seeds"),
-    "expert_noise.py": (["--tasks", "press_button", "--scales", "0.01", "--seeds", "2", "--jobs", "1"], "press_button"),
-    "pretrain_ablation.py": (["--base", "{root}/bench/results/study/results.json", "--scratch",
-                              "{root}/bench/results/study-from-scratch/results.json", "-o", "{tmp}/ablation.md"],
-                             "| SA-1 | FAN | 0 | AS | 87.2 | 80.5 | -6.6 |"),
-    "policy_loop.py": (["--ticks", "30"], "loop without it"),
-    "serve_latency.py": (["-n", "5"], "ms"),
-    "serve_load.py": (["--seconds", "1", "--clients", "1", "--oversized", "1", "--just-over", "1", "--malformed", "1",
-                       "--steps", "20"], "p99 round trip"),
-    "sim_bridge.py": (["--runs", "1", "--no-node", "--quick"], "steps/s"),
-    "single_task.py": (["--tasks", "press_button", "--stats", "own", "--demos", "2", "--steps", "5", "--rollouts", "1",
-                        "--pretrain-steps", "5", "--pretrain-episodes", "1", "--cache", "{tmp}/cache", "--out",
-                        "{tmp}/out"], "q(D_j)"),
-    "stats_throughput.py": (["--messages", "2000", "--frames", "5000", "--repeats", "1", "--workdir", "{tmp}"], "stats compute"),
-    "thread_policy.py": (["--steps", "3", "--ticks", "20", "--repeats", "1", "--threads", "1"], "| training | 1 | alone |"),
-    "vision_policy.py": (["--demos", "2", "--steps", "5", "--rollouts", "1", "--out", "{tmp}/vision"], "vision"),
-}
+sys.path.insert(0, str(ROOT / "tools"))
+import run_bench as bench  # noqa: E402  (tools/run_bench.py: the table of tiny arguments and the groups)
 
 
-def test_every_bench_script_has_a_tiny_mode():
-    assert sorted(p.name for p in (ROOT / "bench").glob("*.py")) == sorted(TINY)
+def test_every_bench_script_has_a_tiny_mode_and_a_group():
+    assert bench.scripts() == sorted(bench.TINY)
+    grouped = set(bench.group(training=False)) | set(bench.group(training=True)) | set(bench.INPUTS)
+    assert grouped == set(bench.TINY) and not set(bench.group(False)) & set(bench.group(True))
+    assert "pretrain_ablation.py" not in bench.group(False) + bench.group(True)  # it needs other runs' results
 
 
-@pytest.mark.parametrize("script", sorted(TINY))
+@pytest.mark.parametrize("script", sorted(bench.TINY))
 def test_bench_script_runs_in_a_tiny_mode(script, tmp_path):
-    args, expected = TINY[script]
-    proc = subprocess.run([sys.executable, str(ROOT / "bench" / script), *(a.format(tmp=tmp_path, root=ROOT) for a in args)],
-                          cwd=tmp_path, capture_output=True, text=True, timeout=300)
-    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-3000:]
-    assert expected in proc.stdout, proc.stdout[-2000:]
+    proc = bench.run_tiny(script, tmp_path)  # (raises, with the output, unless it ends with 0 and shows its figure)
+    assert bench.TINY[script][1] in proc.stdout
+
+
+def test_a_tiny_run_that_does_not_print_its_figure_fails(tmp_path, monkeypatch):
+    monkeypatch.setitem(bench.TINY, "policy_loop.py", (["--ticks", "3"], "a figure no benchmark prints"))
+    with pytest.raises(bench.BenchError, match=r"bench/policy_loop.py \(tiny\) did not print 'a figure no benchmark prints'"):
+        bench.run_tiny("policy_loop.py", tmp_path)
+    monkeypatch.setitem(bench.TINY, "policy_loop.py", (["--no-such-option"], "ms"))
+    with pytest.raises(bench.BenchError, match=r"bench/policy_loop.py \(tiny\) ended with 2"):
+        bench.run_tiny("policy_loop.py", tmp_path)
