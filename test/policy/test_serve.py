@@ -2,6 +2,11 @@
 actions equal to the model run in-process (both normalization modes, FAN and ALOHA layouts), GET /healthz,
 errors as a text frame, refused configurations."""
 
+import os
+import shutil
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 from openpi_client.websocket_client_policy import WebsocketClientPolicy
@@ -214,9 +219,15 @@ def _local_address() -> str | None:
     return None if address.startswith("127.") else address
 
 
+#: Set (to NETNS_PEER_ADDRESS) only for the run inside a network namespace of its own, below.
+PEER_ADDRESS_VARIABLE = "FAN_ROS_TEST_PEER_ADDRESS"
+#: The namespace's non-loopback address (RFC 2544's benchmarking range: never anyone's real peer).
+NETNS_PEER_ADDRESS = "198.18.0.1"
+
+
 def test_clients_from_other_addresses_need_the_api_key(fan_serve, mlp):
-    address = _local_address()
-    if address is None:
+    address = os.environ.get(PEER_ADDRESS_VARIABLE) or _local_address()
+    if address is None:  # (the namespace test below still checks it, where user namespaces exist)
         pytest.skip("this machine has no non-loopback address to connect from")
     server = fan_serve(mlp, "--host", "0.0.0.0", "--api-key", "s3cret")
     # through the machine's own network address the peer is not loopback: the key is asked for
@@ -230,3 +241,18 @@ def test_clients_from_other_addresses_need_the_api_key(fan_serve, mlp):
     keyed = WebsocketClientPolicy(host=url, api_key="s3cret")
     assert keyed.infer(observation(np.zeros(14)))["actions"].shape == (4, 14)
     assert WebsocketClientPolicy(host=server.url).get_server_metadata()["fan_layout"] == "fan"  # loopback: no key
+
+
+def test_the_api_key_is_asked_of_a_peer_in_a_network_namespace_of_its_own():
+    """The test above, run where the peer's address is known to be non-loopback whatever the machine's network:
+    in a private (user + network) namespace whose loopback device also carries NETNS_PEER_ADDRESS, so the server
+    and the client meet on an address that is not 127.x (a machine with no network at all skips the test above)."""
+    unshare = shutil.which("unshare")
+    if unshare is None or subprocess.run([unshare, "-rn", "true"], capture_output=True).returncode != 0:
+        pytest.skip("no user network namespaces here (unshare -rn); the api-key test used the machine's address")
+    test = f"{__file__}::test_clients_from_other_addresses_need_the_api_key"
+    script = (f"ip link set lo up && ip addr add {NETNS_PEER_ADDRESS}/32 dev lo && "
+              f"exec {sys.executable} -m pytest -q -p no:cacheprovider -n 0 -rs {test}")
+    proc = subprocess.run([unshare, "-rn", "bash", "-c", script], cwd=ROOT, capture_output=True, text=True, timeout=280,
+                          env={**os.environ, PEER_ADDRESS_VARIABLE: NETNS_PEER_ADDRESS})
+    assert proc.returncode == 0 and "1 passed" in proc.stdout and "skipped" not in proc.stdout, proc.stdout[-3000:] + proc.stderr[-2000:]
