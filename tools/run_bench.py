@@ -32,6 +32,13 @@ TRAINING = ("single_task.py", "vision_policy.py", "demo_policy.py")
 #: They read other runs' results (the study's results.json files): never run by `make bench`.
 INPUTS = ("pretrain_ablation.py",)
 
+#: script -> the arguments of the run its committed result (bench/results/<name>.md or <name>/README.md) names:
+#: `make bench` runs exactly that command, so what it prints is comparable with what the file says (none: defaults).
+COMMITTED = {
+    "expert_noise.py": ["--seeds", "10"],
+    "stats_throughput.py": ["--repeats", "5"],
+}
+
 #: script -> (tiny arguments, a figure its output must show); {tmp} is the script's own fresh folder and {root}
 #: the repository.
 TINY = {
@@ -71,6 +78,13 @@ def scripts() -> list[str]:
 def group(training: bool) -> list[str]:
     """The scripts `make bench` (or, with `training`, `make bench-training`) runs."""
     return [s for s in scripts() if (s in TRAINING) == training and s not in INPUTS]
+
+
+def results_file(script: str) -> Path:
+    """Where `script`'s committed result is: bench/results/<name>.md, or <name>/README.md for one with a folder."""
+    name = script.removesuffix(".py")
+    folder = BENCH / "results" / name
+    return folder / "README.md" if folder.is_dir() else BENCH / "results" / f"{name}.md"
 
 
 def tiny_command(script: str, folder: Path) -> tuple[list[str], str]:
@@ -117,7 +131,8 @@ def main(argv: list[str] | None = None) -> int:
         try:
             if args.tiny:
                 print(run_tiny(script, work / script.removesuffix(".py")).stdout, end="", flush=True)
-            elif (code := subprocess.call([sys.executable, str(BENCH / script)], cwd=ROOT)) != 0:
+            elif (code := subprocess.call([sys.executable, str(BENCH / script), *COMMITTED.get(script, [])],
+                                          cwd=ROOT)) != 0:
                 raise BenchError(f"bench/{script} ended with {code}")
         except BenchError as exc:
             print(f"make bench: {exc}", file=sys.stderr)

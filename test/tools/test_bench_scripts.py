@@ -20,6 +20,14 @@ def test_every_bench_script_has_a_tiny_mode_and_a_group():
     assert "pretrain_ablation.py" not in bench.group(False) + bench.group(True)  # it needs other runs' results
 
 
+@pytest.mark.parametrize("script", bench.group(training=False))
+def test_each_benchmark_make_bench_runs_has_its_committed_result_with_that_command(script):
+    text = bench.results_file(script).read_text()
+    assert f"bench/{script}" in text, f"{bench.results_file(script)} does not name bench/{script}"
+    arguments = bench.COMMITTED.get(script, [])
+    assert " ".join(arguments) in text, f"{bench.results_file(script)} was not made with {arguments}"
+
+
 @pytest.mark.parametrize("script", sorted(bench.TINY))
 def test_bench_script_runs_in_a_tiny_mode(script, tmp_path):
     proc = bench.run_tiny(script, tmp_path)  # (raises, with the output, unless it ends with 0 and shows its figure)
