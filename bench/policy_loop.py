@@ -38,6 +38,7 @@ def policy_ticks(ticks: int, workdir: Path) -> tuple[np.ndarray, np.ndarray]:
                      "-p", f"stats_file:={ROOT / 'config' / 'stats' / 'sample_calibration.json'}",
                      "-p", f"record_dir:={workdir / 'rec'}"])
     node = PolicyNode()
+    node.start()  # configure + activate (a lifecycle node; run_node does this for the executable)
     home = np.array([0.0, 1.2, -1.2, 0.0, 0.3, 0.0, 0.02])
     backend = node.runner.backend  # the in-process torch backend behind LocalPolicy
     infer = backend.infer

@@ -52,3 +52,5 @@ policy:
     perception_objects: [""]
     # A checkpoint or policy server with context: the task's horizon [s], the phase's denominator (0 = the checkpoint's observation spec's; backend openpi needs it set) (read at start [0, inf])
     horizon_s: 0.0
+    # true: start unconfigured and wait for a lifecycle manager (ros2 lifecycle set NODE configure, then activate; nav2's lifecycle_manager); false: configure and activate at startup, a refusal ending the node. The lifecycle services (~/change_state, ~/get_state) exist either way (read at start)
+    lifecycle: false

@@ -6,3 +6,5 @@ stats_server:
     stats_file: ""
     # Folder for this node's MCAP recording ('' = do not record) (read at start)
     record_dir: ""
+    # true: start unconfigured and wait for a lifecycle manager (ros2 lifecycle set NODE configure, then activate; nav2's lifecycle_manager); false: configure and activate at startup, a refusal ending the node. The lifecycle services (~/change_state, ~/get_state) exist either way (read at start)
+    lifecycle: false

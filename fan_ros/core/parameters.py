@@ -8,7 +8,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Sequence
 
-__all__ = ["Parameter", "describe_parameters", "help_requested", "node_help", "parameter_file"]
+__all__ = ["Parameter", "LIFECYCLE", "describe_parameters", "help_requested", "node_help", "parameter_file"]
 
 
 @dataclass(frozen=True)
@@ -23,6 +23,13 @@ class Parameter:
     live: bool = False
     #: any type (e.g. 3 or '0,3')
     dynamic_typing: bool = False
+
+
+#: The managed nodes' switch (fan_ros.ros.lifecycle.ManagedNode): wait for a lifecycle manager, or come up active.
+LIFECYCLE = Parameter("lifecycle", False, "true: start unconfigured and wait for a lifecycle manager (ros2 lifecycle "
+                      "set NODE configure, then activate; nav2's lifecycle_manager); false: configure and activate at "
+                      "startup, a refusal ending the node. The lifecycle services (~/change_state, ~/get_state) exist "
+                      "either way")
 
 
 def _bounds(p: Parameter) -> str:

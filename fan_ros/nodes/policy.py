@@ -10,6 +10,10 @@ observation spec names, and the phase counts from the first tick it acts (`~/res
 episode). It also holds (re-commands the measured position) when joint states, cameras or perception go stale, the policy output is not finite, or the policy server is away (it reconnects with
 backoff; the network call never blocks the control loop, fan_ros.policy.remote); every hold has a reason on
 `diagnostics`, with per-dim saturation, clamp counts, loop timing and the server connection.
+
+With `lifecycle:=true` it starts unconfigured for a lifecycle manager: configure loads and verifies (a bad
+checkpoint or stats file is refused, naming it), inactive it observes but commands nothing, activate acts,
+deactivate stops commanding (the driver keeps its last target). By default it configures and activates at once.
 """
 
 from __future__ import annotations
@@ -19,7 +23,6 @@ import time
 
 from geometry_msgs.msg import PoseStamped
 from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
 from sensor_msgs.msg import Image, JointState
 from std_srvs.srv import Trigger
 
@@ -35,26 +38,31 @@ from ..ros import qos
 from ..ros.conversions import diagnostic_status, stamp_of
 from ..ros.endpoints import ActionPublisher, ArmCommands, Diagnostics, subscribe_joint_states
 from ..ros.errors import StartupError
-from ..ros.params import apply_live_changes, declare_table
-from ..ros.recorder import node_recorder
+from ..ros.lifecycle import ManagedNode
 from ..ros.run import node_help, run_node
 from ..ros.stats_client import StatsClient
 
 WAITING = f"stats server not available (waiting for {NORM_STATS_TOPIC} or {NORM_STATS_SERVICE})"
 
 
-class PolicyNode(Node):
+class PolicyNode(ManagedNode):
+    """A lifecycle node (fan_ros.ros.lifecycle): configure loads the embodiment, the policy (checkpoint or server)
+    and a stats file, and subscribes; only an active node ticks, so an inactive one commands nothing."""
+
     def __init__(self) -> None:
-        super().__init__("policy")
-        a = declare_table(self, POLICY_PARAMETERS)
-        for name, problem in parameter_problems(a).items():
-            raise StartupError(f"policy: parameter '{name}' {problem}")
+        super().__init__("policy", POLICY_PARAMETERS, problems=parameter_problems)
+        self.apply_live_changes({"control_rate_hz": self._set_control_rate, "stale_after_s": self._set_stale_after,
+                                 "replan_every": self._set_replan_every})
+
+    def configure(self) -> None:
+        a = self.parameter_values()
         self.embodiment = load_embodiment(a["embodiment"])
         try:
             setup = setup_from_parameters(a, self.embodiment, self.get_logger().info)
         except FanError as exc:
             raise StartupError(f"policy: {exc}") from exc
         self.runner, expected, perceived = setup.runner, setup.expected, setup.perceived
+        self.resources.callback(self.runner.close)
         self.runtime = PolicyRuntime(self.runner, self.embodiment, expected=expected, replan_every=a["replan_every"],
                                      single_arm=setup.single_arm, single_arm_from_server=setup.single_arm_from_server)
         self.runtime.waiting_for(WAITING)
@@ -65,7 +73,7 @@ class PolicyNode(Node):
         self.state_time = 0.0  # the stamp of the pacing arm's latest joint state; the episode phase counts on it
         self.last_tick_wall = time.monotonic()
 
-        self.recorder = node_recorder(self, a["record_dir"], "policy.mcap", {
+        self.recorder = self.open_recorder(a["record_dir"], "policy", {
             "kind": "deployment", "backend": a["backend"], "checkpoint": str(a["checkpoint"]),
             "checkpoint_fingerprint": expected or "", "server_url": a["server_url"]})
         for camera in cameras:
@@ -75,10 +83,11 @@ class PolicyNode(Node):
                 self.create_subscription(PoseStamped, topic, lambda m, t=topic: self._on_pose(t, m), qos.STATE)
             self.create_service(Trigger, RESET_EPISODE_SERVICE, self._reset_episode)
         driver = subscribe_joint_states(self, self.embodiment, self._on_state, on_invalid=self.observed.refuse, driver=a["driver"])
+        # lifecycle publishers: even a tick that ran while inactive could not move the robot
         self.commands = ArmCommands(self, self.embodiment, self.recorder, speed_percent=a["speed_percent"],
-                                    gripper_effort=a["gripper_effort"], driver=driver)
-        self.actions = ActionPublisher(self, POLICY_ACTION_TOPIC, self.embodiment.names, self.recorder)
-        self.normalized_actions = ActionPublisher(self, NORMALIZED_ACTION_TOPIC, self.embodiment.names, self.recorder)
+                                    gripper_effort=a["gripper_effort"], driver=driver, managed=True)
+        self.actions, self.normalized_actions = (ActionPublisher(self, topic, self.embodiment.names, self.recorder, managed=True)
+                                                 for topic in (POLICY_ACTION_TOPIC, NORMALIZED_ACTION_TOPIC))
         self.diagnostics = Diagnostics(self, self.recorder)
         if a["stats_source"] == "file":
             try:
@@ -94,9 +103,10 @@ class PolicyNode(Node):
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.watchdog = self.create_timer(self.pacer.period, self._watchdog, clock=self.steady)
         self.create_timer(1.0, self._diagnose, clock=self.steady)
-        apply_live_changes(self, POLICY_PARAMETERS, {"control_rate_hz": self._set_control_rate,
-                                                     "stale_after_s": self._set_stale_after, "replan_every": self._set_replan_every})
         self.get_logger().info(f"policy up: {setup.description}; stats from {a['stats_source']}")
+
+    def activate(self) -> None:  # (deactivate: ticks stop, so do the commands; the driver keeps the last one)
+        self.runtime.new_episode()  # a chunk from before a deactivate is not carried on
 
     def _set_control_rate(self, hz: float) -> None:
         self.pacer = TickPacer(float(hz))
@@ -156,6 +166,8 @@ class PolicyNode(Node):
             self._tick()
 
     def _tick(self) -> None:
+        if not self.active:  # configured, not active: observe, never command
+            return
         self.last_tick_wall = time.monotonic()
         measured, stale = self.observed.measured(self.last_tick_wall)
         perceived = self.observed.perceived
@@ -176,13 +188,11 @@ class PolicyNode(Node):
             self.normalized_actions.publish(decision.normalized, normalized=True, fingerprint=fingerprint, stamp=stamp)
 
     def _diagnose(self) -> None:
-        level, message, values = self.runtime.report()
+        inactive = None if self.active else self.observed.measured(time.monotonic())[1]
+        level, message, values = self.runtime.report(inactive=inactive)
         values["inputs_refused"] = self.observed.refused_count  # (dropped joint states, frames, poses)
+        values["lifecycle_state"] = self.state_label
         self.diagnostics.publish(diagnostic_status("policy", self.runtime.fingerprint, bytes([level]), message, values))
-
-    def close(self) -> None:
-        self.runner.close()
-        self.recorder.close()
 
 
 def main(args=None) -> int:

@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Any, Mapping
 
 from ..config import DEFAULT_EMBODIMENT, driver_parameter
-from ..core.parameters import Parameter
+from ..core.parameters import LIFECYCLE, Parameter
 from ..core.wire import NORMALIZATION_MODES
 
 __all__ = ["POLICY_PARAMETERS", "parameter_problems"]
@@ -54,6 +54,7 @@ POLICY_PARAMETERS = (
               "names them, and backend openpi needs them set)"),
     Parameter("horizon_s", 0.0, "A checkpoint or policy server with context: the task's horizon [s], the phase's "
               "denominator (0 = the checkpoint's observation spec's; backend openpi needs it set)", at_least=0.0),
+    LIFECYCLE,
 )
 
 

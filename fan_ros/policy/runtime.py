@@ -216,9 +216,11 @@ class PolicyRuntime:
         return normalized
 
     # -- reporting --------------------------------------------------------------------------------------------
-    def report(self) -> tuple[int, str, dict[str, Any]]:
+    def report(self, inactive: str | None = None) -> tuple[int, str, dict[str, Any]]:
         """(level OK/WARN/ERROR, message, values) for diagnostics: acting or why it holds, per-dimension
-        saturation and clamp counts, hold counts by reason, loop timing and the runner's status."""
+        saturation and clamp counts, hold counts by reason, loop timing and the runner's status. `inactive`: the
+        node does not tick (a lifecycle node not active), with "" or why its observation cannot be trusted; the
+        report then says whether it would act (`ready`), at level OK."""
         names = self.embodiment.names
         ticks = np.array(self.tick_ms) if self.tick_ms else np.zeros(1)
         saturation = self.counters.saturation_share()
@@ -231,6 +233,10 @@ class PolicyRuntime:
             **{f"saturation:{n}": f"{s:.4f}" for n, s in zip(names, saturation)},
             **{f"clamped:{n}": int(c) for n, c in zip(names, self.counters.clamped)},
         }
+        if inactive is not None:
+            values["acting"] = False
+            values["ready"] = ready = self.pipeline is not None and not inactive
+            return OK, f"inactive: not commanding ({'ready to act' if ready else self.stats_problem or inactive})", values
         if self.hold_reason:
             return ERROR, f"holding: {self.hold_reason}", values
         if saturation.max(initial=0) > SATURATION_WARNING:

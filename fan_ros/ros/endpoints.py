@@ -47,15 +47,16 @@ class Diagnostics:
 class ArmCommands:
     """Joint-position commands `<arm>/joint_ctrl_single` for each arm of the embodiment, carrying the PiPER
     driver's speed percent and gripper effort (ros.conversions.joint_state), the joints named as `driver` (a
-    core.drivers.DriverProfile; the embodiment's own names without one) names them, in the embodiment's order."""
+    core.drivers.DriverProfile; the embodiment's own names without one) names them, in the embodiment's order.
+    `managed`: lifecycle publishers (a lifecycle node's; they send only while it is active)."""
 
     def __init__(self, node: Node, embodiment: Embodiment, recorder: Any, *, speed_percent: float,
-                 gripper_effort: float, driver: DriverProfile | None = None) -> None:
+                 gripper_effort: float, driver: DriverProfile | None = None, managed: bool = False) -> None:
         self.node, self.embodiment, self.recorder = node, embodiment, recorder
         self.names = driver.names_for(embodiment.arm_joint_names) if driver else embodiment.arm_joint_names
         self.driver = {"speed_percent": float(speed_percent), "gripper_effort": float(gripper_effort)}
-        self.publishers = {arm: node.create_publisher(JointState, joint_command_topic(arm), qos.COMMAND)
-                           for arm in embodiment.arms}
+        create = node.create_lifecycle_publisher if managed else node.create_publisher
+        self.publishers = {arm: create(JointState, joint_command_topic(arm), qos.COMMAND) for arm in embodiment.arms}
 
     def publish(self, targets: np.ndarray, arms: Sequence[str] | None = None, stamp: Any = None) -> None:
         """Command `arms` (all by default) to their slices of the whole-embodiment `targets`, stamped `stamp`
@@ -71,11 +72,13 @@ class ArmCommands:
 
 
 class ActionPublisher:
-    """HybridAction on `topic`, the embodiment's dimension names, physical units or normalized."""
+    """HybridAction on `topic`, the embodiment's dimension names, physical units or normalized (`managed`: a
+    lifecycle publisher, as for ArmCommands)."""
 
-    def __init__(self, node: Node, topic: str, names: Sequence[str], recorder: Any) -> None:
+    def __init__(self, node: Node, topic: str, names: Sequence[str], recorder: Any, *, managed: bool = False) -> None:
         self.node, self.topic, self.names, self.recorder = node, topic, tuple(names), recorder
-        self.publisher = node.create_publisher(HybridAction, topic, qos.ACTION)
+        create = node.create_lifecycle_publisher if managed else node.create_publisher
+        self.publisher = create(HybridAction, topic, qos.ACTION)
 
     def publish(self, values: np.ndarray, *, normalized: bool = False, fingerprint: str = "", stamp: Any = None) -> None:
         """`stamp` (builtin_interfaces/Time; now by default) lets two topics' messages of one tick share a stamp."""

@@ -19,7 +19,7 @@ from ..bagio.typestore import exact_cdr
 from ..bagio.writer import BagWriter
 from .conversions import typename_of
 
-__all__ = ["NodeRecorder", "NotRecording", "node_recorder"]
+__all__ = ["NodeRecorder", "NotRecording", "node_recorder", "recording_name"]
 
 
 class NodeRecorder:
@@ -135,3 +135,9 @@ def node_recorder(node: Node, record_dir: str | Path, filename: str, metadata: M
     """`<record_dir>/<filename>` recording `node`, or NotRecording when `record_dir` is ''."""
     return NodeRecorder(node, Path(record_dir) / filename, metadata) if record_dir else NotRecording()
 
+
+
+def recording_name(stem: str, attempt: int = 1) -> str:
+    """A lifecycle node's recording for its `attempt`-th configure: `<stem>.mcap` first, `<stem>_<attempt>.mcap`
+    after a cleanup (a recording is never overwritten, so configuring again must not reuse the name)."""
+    return f"{stem}.mcap" if attempt <= 1 else f"{stem}_{attempt}.mcap"

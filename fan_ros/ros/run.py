@@ -16,6 +16,7 @@ from ..config import dds_profile
 from ..core.errors import FanError
 from ..core.parameters import help_requested, node_help
 from .errors import StartupError
+from .lifecycle import ManagedNode
 
 __all__ = ["run_node", "node_help", "StartupError", "use_default_dds_profile", "shut_down_cleanly"]
 
@@ -69,7 +70,9 @@ def run_node(make: Callable[[], Node], args: Sequence[str] | None = None, *, hel
     valid, so the node's `close()` (if it has one) can publish (the sim bridge's final score) and every
     recording gets its footer; then the node is destroyed and rclpy shut down. A node that finishes a job by
     itself (e.g. teleop's scripted run) sets `exit_code` and shuts the context down (`rclpy.try_shutdown()`);
-    that code is the process's exit status. With -h/--help before any --ros-args, `help_text()` is printed and
+    that code is the process's exit status. A lifecycle node (fan_ros.ros.lifecycle.ManagedNode) is started
+    with `start()`: configured and activated (a refusal is a startup error), or left unconfigured for a
+    lifecycle manager when its parameter `lifecycle` is true; its `close()` is the shutdown transition. With -h/--help before any --ros-args, `help_text()` is printed and
     nothing starts (fan_ros.core.parameters.node_help).
     """
     if help_text is not None and help_requested(args if args is not None else sys.argv):
@@ -88,6 +91,8 @@ def run_node(make: Callable[[], Node], args: Sequence[str] | None = None, *, hel
     try:
         try:
             node = make()
+            if isinstance(node, ManagedNode):
+                node.start()  # configure + activate now, or wait unconfigured for a lifecycle manager
             executor.add_node(node)
             while stop.signal is None and rclpy.ok():
                 executor.spin_once(timeout_sec=STOP_POLL_S)
