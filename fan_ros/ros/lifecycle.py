@@ -4,7 +4,7 @@ rclpy's `LifecycleNode`, with the standard services `~/change_state`, `~/get_sta
 use.
 
 A `ManagedNode` declares its parameter table (which holds `lifecycle`, fan_ros.core.parameters.LIFECYCLE) and
-implements four hooks, each raising to refuse:
+implements three hooks, each raising to refuse:
   configure()   load and verify what the node needs and create its endpoints; register what must be released
                 on `self.resources` (a contextlib.ExitStack)
   activate()    start acting/serving; endpoints created here are destroyed again on deactivate
@@ -50,10 +50,11 @@ class ManagedNode(LifecycleNode):
     """A lifecycle node whose transitions call the hooks `configure`, `activate`, `deactivate` (see the module)."""
 
     def __init__(self, name: str, table: Sequence[Parameter],
-                 problems: Callable[[Mapping[str, Any]], Mapping[str, str]] | None = None) -> None:
+                 problems: Callable[[Mapping[str, Any]], Mapping[str, str]] | None = None, **node_options: Any) -> None:
         """Declare `table`; `problems(values)` -> {parameter: what is wrong} refuses values that cannot work in
-        any state (a StartupError: read-only parameters do not change, so no transition could mend them)."""
-        super().__init__(name)
+        any state (a StartupError: read-only parameters do not change, so no transition could mend them).
+        `node_options` go to rclpy's Node (context, namespace, ...)."""
+        super().__init__(name, **node_options)
         self.table = tuple(table)
         self.managed = bool(declare_table(self, [p for p in self.table if p.name == "lifecycle"])["lifecycle"])
         self.params = declare_table(self, [p for p in self.table if p.name != "lifecycle"])

@@ -17,7 +17,7 @@ ROSDEP_KEYS = {"numpy": "python3-numpy", "yaml": "python3-yaml", "matplotlib": "
                "tqdm": "python3-tqdm", "PIL": "python3-pil"}
 #: What the ROS install (package.xml) provides, not pip.
 ROS_PACKAGES = {"rclpy", "builtin_interfaces", "rcl_interfaces", "std_msgs", "sensor_msgs", "diagnostic_msgs",
-                "rosgraph_msgs", "std_srvs", "launch", "launch_ros", "fan_ros_msgs", "geometry_msgs"}
+                "rosgraph_msgs", "std_srvs", "launch", "launch_ros", "fan_ros_msgs", "geometry_msgs", "lifecycle_msgs"}
 OWN = {"fan_ros", "sim_bridge"}
 
 
