@@ -26,6 +26,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--rollouts", type=int, help="rollouts per score on the diagonal, in the final row and of the "
                    "single-task references (default 20)")
     p.add_argument("--rollouts-other", type=int, help="rollouts per score elsewhere (default 10)")
+    p.add_argument("--heldout", type=int, help="held-out episodes per task and seed, recorded from their own initial "
+                   "states and never trained on, that the stages are probed on (default 3)")
+    p.add_argument("--probe-every", type=int, help="optimizer steps between held-out probes of every task seen so "
+                   "far (default 250; 0: no probes; also at each stage's start and end); results.json keeps each "
+                   "run's curve, the report draws retention.png")
     p.add_argument("--steps", type=int, help="optimizer steps per stage and per single-task reference (default 10000)")
     p.add_argument("--from-scratch", action="store_true", help="train every run from a random initialisation instead "
                    "of fine-tuning the pretrained base (the ablation)")
@@ -86,6 +91,7 @@ def _config(args: argparse.Namespace):
 
         config = replace(config, streams=dict(QUICK_STREAMS), seeds=(0,), demos=8, rollouts=3, rollouts_other=2,
                          train=replace(config.train, steps=300, hidden=128, layers=2), ablation_streams=("Q-2",),
+                         heldout=2, probe_every=50,
                          pretrain=PretrainConfig(episodes=3, steps=300))
     if args.streams:
         streams = {}
@@ -106,7 +112,7 @@ def _config(args: argparse.Namespace):
             changes["seeds"] = tuple(int(s) for s in args.seeds.split(","))
         except ValueError as exc:
             raise UsageError(f"--seeds must be comma-separated integers, got {args.seeds!r}") from exc
-    for key in ("demos", "rollouts", "rollouts_other", "calibration", "jobs", "cache"):
+    for key in ("demos", "rollouts", "rollouts_other", "heldout", "probe_every", "calibration", "jobs", "cache"):
         if getattr(args, key) is not None:
             changes[key] = getattr(args, key)
     if args.from_scratch:

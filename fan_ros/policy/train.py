@@ -75,6 +75,7 @@ class FitReport:
     seconds: float
     final_loss: float  # mean loss over the last 10% of steps
     replay_batches: int
+    probe_seconds: float = 0.0  # spent in `probe` calls (not counted in `seconds`)
 
     @property
     def samples_per_second(self) -> float:
@@ -124,16 +125,35 @@ class Learner:
     def fit(self, current: tuple[np.ndarray, ...], steps: int,
             buffer: tuple[np.ndarray, ...] | None = None, from_buffer: np.ndarray | None = None, *,
             schedule: tuple[int, int] | None = None,
-            on_step: Callable[[int, float], None] | None = None) -> FitReport:
+            on_step: Callable[[int, float], None] | None = None,
+            probe: Callable[[int], None] | None = None, probe_every: int = 0) -> FitReport:
         """`steps` optimizer steps; step i draws its batch from `buffer` when from_buffer[i], else from `current`.
         A source is (observations, target chunks) or, for a policy with cameras, (observations, target chunks,
         images) with rows aligned. The learning rate follows one warm-up + cosine schedule over the fit, or,
         with `schedule=(done, total)`, steps done..done+steps of a schedule over `total` steps (a run fitted in
         pieces, e.g. to score it along the way, follows the same rates as one fit of `total` steps).
-        `on_step(steps done, loss)` is called after every step (progress reports)."""
+        `on_step(steps done, loss)` is called after every step (progress reports). `probe(step)` (with
+        `probe_every` > 0) is called where `step`, counted on the schedule (done + steps of this fit), is a
+        multiple of `probe_every`, and at the end of the fit; at step 0 only when the schedule starts here (a
+        fit in pieces probes each boundary once). It must leave the model and the random streams alone (e.g.
+        `heldout_loss`); its time is reported apart (FitReport.probe_seconds), not as training time."""
         offset, total = (0, steps) if schedule is None else (int(schedule[0]), int(schedule[1]))
         if offset < 0 or offset + steps > total:
             raise TrainingError(f"fit: schedule {schedule} does not contain {steps} steps")
+        if probe_every < 0:
+            raise TrainingError(f"fit: probe_every must be >= 0, got {probe_every}")
+        probe_seconds = 0.0
+
+        def maybe_probe(done: int) -> None:
+            nonlocal probe_seconds
+            at = offset + done
+            if probe is None or probe_every == 0 or (done == 0 and offset > 0):
+                return
+            if at % probe_every == 0 or done == steps:
+                began = time.perf_counter()
+                probe(at)
+                probe_seconds += time.perf_counter() - began
+
         for source in (current,) + ((buffer,) if buffer is not None else ()):
             if len(source) != (3 if self.spec.cameras else 2) or len({len(a) for a in source}) != 1:
                 raise TrainingError(f"fit: a source must be {'(obs, targets, images)' if self.spec.cameras else '(obs, targets)'} "
@@ -148,6 +168,7 @@ class Learner:
             from_buffer = np.zeros(steps, dtype=bool)
         if len(from_buffer) != steps or (from_buffer.any() and buffer is None):
             raise TrainingError("fit: from_buffer must have one entry per step and needs a buffer where True")
+        maybe_probe(0)
         self.model.train()
         started = time.perf_counter()
         losses = []
@@ -173,11 +194,16 @@ class Learner:
             losses.append(loss.item())
             if on_step is not None:
                 on_step(step + 1, losses[-1])
+            if probe is not None and step + 1 < steps:  # (the last one after the fit's clock stops)
+                maybe_probe(step + 1)
+        seconds = time.perf_counter() - started - probe_seconds
         self.total_steps += steps
         self.model.eval()
+        if steps > 0:
+            maybe_probe(steps)
         tail = losses[-max(1, steps // 10):] if losses else [float("nan")]
-        return FitReport(steps, steps * self.config.batch_size, time.perf_counter() - started, float(np.mean(tail)),
-                         int(from_buffer.sum()))
+        return FitReport(steps, steps * self.config.batch_size, seconds, float(np.mean(tail)),
+                         int(from_buffer.sum()), probe_seconds)
 
     def _update_ema(self) -> None:
         if self.ema is None:
@@ -212,6 +238,24 @@ class Learner:
         self.generator.set_state(state["generator"])
         self.total_steps, self._ema_updates = int(state["total_steps"]), int(state["ema_updates"])
         self.model.eval()
+
+    def heldout_loss(self, arrays: tuple[np.ndarray, ...], seed: int) -> float:
+        """The training objective of the acting weights (the EMA ones when kept) on `arrays` ((observations,
+        target chunks[, images]) under some statistics, e.g. held-out episodes), in one batch with its own
+        generator seeded with `seed`: the flow head's noise and times are the same numbers at every call with
+        the same seed and rows, so losses along a run compare weights, not draws. Touches neither the weights
+        nor the learner's random streams."""
+        model = self.acting_model
+        was_training = model.training
+        model.eval()
+        generator = torch.Generator().manual_seed(int(seed))
+        x, y, *images = (torch.from_numpy(np.ascontiguousarray(a)).to(self.device) for a in arrays)
+        try:
+            with torch.no_grad():
+                loss = model.loss(x, y, generator, images[0]) if images else model.loss(x, y, generator)
+        finally:
+            model.train(was_training)
+        return float(loss.item())
 
     @property
     def acting_model(self) -> torch.nn.Module:

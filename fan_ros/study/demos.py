@@ -16,7 +16,7 @@ from ..core.embodiment import Embodiment
 from ..core.errors import DimensionError
 from ..demos.record import hand_metadata, record_demonstrations, write_demonstrations
 
-__all__ = ["simulator_key", "routine_key", "demo_bag", "calibration_file"]
+__all__ = ["simulator_key", "routine_key", "demo_bag", "demo_bag_path", "calibration_file"]
 
 
 #: Bumped when what a demonstrations bag records changes (2: object poses include moving parts; 3: the expert is
@@ -48,12 +48,19 @@ def _partial(path: Path) -> Path:
     return partial
 
 
+def demo_bag_path(cache: Path, task: str, episodes: int, seed: int, noise: float = 0.0, hand: float = 1.0) -> Path:
+    """Where `demo_bag` keeps `episodes` demonstrations of `task` from initial states seed, seed + 1, ...: the
+    first seed names the bag, so the study's seeds (each its own first seed, fan_ros.study.runner) and their
+    held-out episodes never share one."""
+    suffix = (f"-noise{noise:g}" if noise > 0 else "") + (f"-hand{hand:g}" if hand != 1.0 else "")
+    return Path(cache) / f"demos-{simulator_key()}" / f"{task}-n{int(episodes)}-s{int(seed)}{suffix}.mcap"
+
+
 def demo_bag(cache: Path, task: str, episodes: int, seed: int, embodiment: Embodiment,
              log: Callable[[str], None] = print, noise: float = 0.0, hand: float = 1.0) -> Path:
-    """DIR/demos-<key>/<task>-n<episodes>-s<seed>[-noise<rad>][-hand<scale>].mcap, recorded on first use (the
-    teleoperator's hand at `hand` x its default variation; the suffix only when it is not 1)."""
-    suffix = (f"-noise{noise:g}" if noise > 0 else "") + (f"-hand{hand:g}" if hand != 1.0 else "")
-    path = Path(cache) / f"demos-{simulator_key()}" / f"{task}-n{episodes}-s{seed}{suffix}.mcap"
+    """DIR/demos-<key>/<task>-n<episodes>-s<seed>[-noise<rad>][-hand<scale>].mcap (`demo_bag_path`), recorded
+    on first use (the teleoperator's hand at `hand` x its default variation; the suffix only when it is not 1)."""
+    path = demo_bag_path(cache, task, episodes, seed, noise, hand)
     if not path.exists():
         path.parent.mkdir(parents=True, exist_ok=True)
         partial = _partial(path)

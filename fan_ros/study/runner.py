@@ -4,9 +4,12 @@ For every (stream, protocol, seed) one policy is fine-tuned through the stream's
 (fan_ros.policy.continual); after stage i every task j <= i is scored with `rollouts` simulated rollouts under
 the protocol's evaluation statistics, giving the score matrix c[i][j]. Single-task references c_ST[j] (task j
 alone, from scratch, under its own q(D_j)) give FWT. Runs are independent jobs spread over `jobs` processes.
-Everything is seeded: the demonstrations (expert seeds 0..N-1), the evaluation initial states (seeds
-EVAL_SEED_BASE + r, the same for every method), the model initialisation, replay selection, batch sampling and
-the flow head's noise (from the study seed).
+Everything is seeded: the demonstrations (study seed s records its own, from initial states s x
+DEMO_SEED_STRIDE + 0..N-1, so the seeds' intervals cover data noise too), the held-out episodes the stages are
+probed on (s x DEMO_SEED_STRIDE + HELDOUT_SEED_OFFSET + 0..H-1, never trained on), the evaluation initial
+states (seeds EVAL_SEED_BASE + r, the same for every method and seed), the model initialisation, replay
+selection, batch sampling and the flow head's noise (from the study seed). Studies made before issue 25 trained
+every seed on seed 0's demonstrations; their results files say so by lacking config `demos_per_seed`.
 """
 
 from __future__ import annotations
@@ -31,8 +34,8 @@ from ..policy.train import TrainConfig
 from .pretrain import PretrainConfig
 
 __all__ = ["PAPER_STREAMS", "QUICK_STREAMS", "TASK_VOCABULARY", "StudyConfig", "run_study", "EVAL_SEED_BASE",
-           "demonstration_seeds", "evaluation_seeds",
-           "study_observation_spec", "study_calibration"]
+           "demonstration_seeds", "evaluation_seeds", "heldout_seeds", "DEMO_SEED_STRIDE", "HELDOUT_SEED_OFFSET",
+           "study_observation_spec", "study_calibration", "demonstration_layout"]
 
 #: The paper's four streams (Benchmark Design).
 PAPER_STREAMS: dict[str, tuple[str, ...]] = {
@@ -45,10 +48,15 @@ PAPER_STREAMS: dict[str, tuple[str, ...]] = {
 QUICK_STREAMS: dict[str, tuple[str, ...]] = {"Q-1": ("press_button", "push_box"), "Q-2": ("push_box", "press_button")}
 #: The one-hot task input covers all ten tasks, whichever stream runs (the analogue of a VLA's prompt).
 TASK_VOCABULARY: tuple[str, ...] = tuple(sorted({t for s in PAPER_STREAMS.values() for t in s}))
-#: Evaluation initial states: seeds EVAL_SEED_BASE + r (demonstrations use seeds 0..N-1).
+#: Evaluation initial states: seeds EVAL_SEED_BASE + r (demonstrations use seeds below it).
 EVAL_SEED_BASE = 100_000
-#: The first demonstration's seed (a task's N demonstrations are seeds DEMO_FIRST_SEED .. +N-1).
+#: The first demonstration's seed within a study seed's block (a task's N demonstrations for study seed s are
+#: seeds s x DEMO_SEED_STRIDE + DEMO_FIRST_SEED .. +N-1).
 DEMO_FIRST_SEED = 0
+#: Each study seed's block of demonstration initial states: study seeds 0..9 fit below EVAL_SEED_BASE.
+DEMO_SEED_STRIDE = 10_000
+#: Where a block's held-out episodes (probed, never trained on) start: at most this many demonstrations per task.
+HELDOUT_SEED_OFFSET = 9_000
 #: Protocols whose training is identical to another's (guest -> host): evaluated on the host's run.
 TRAINING_GROUPS = {Protocol.ANS_III.value: Protocol.ANS_I.value}
 #: Protocols whose stage 1 is exactly the single-task reference of the stream's first task (q(D_1) for the
@@ -58,9 +66,18 @@ SHARES_FIRST_STAGE = {Protocol.ANS_I.value, Protocol.ANS_II.value, Protocol.ANS_
 ABLATION_STREAMS = ("SA-2", "BI-2")
 
 
-def demonstration_seeds(demos: int) -> range:
-    """The initial states a task's demonstrations are recorded from."""
-    return range(DEMO_FIRST_SEED, DEMO_FIRST_SEED + int(demos))
+def demonstration_seeds(demos: int, seed: int = 0) -> range:
+    """The initial states a task's demonstrations for study seed `seed` are recorded from (seed 0's are those
+    every seed shared before issue 25)."""
+    first = int(seed) * DEMO_SEED_STRIDE + DEMO_FIRST_SEED
+    return range(first, first + int(demos))
+
+
+def heldout_seeds(heldout: int, seed: int = 0) -> range:
+    """The initial states of study seed `seed`'s held-out episodes per task: recorded like demonstrations, probed
+    during training (StudyConfig.probe_every), never trained on, never replayed, in no statistics."""
+    first = int(seed) * DEMO_SEED_STRIDE + HELDOUT_SEED_OFFSET
+    return range(first, first + int(heldout))
 
 
 def evaluation_seeds(rollouts: int) -> range:
@@ -79,6 +96,13 @@ class StudyConfig:
     demos: int = 100
     rollouts: int = 20  # per score on the diagonal (just trained), in the final row and of the references
     rollouts_other: int = 10  # per score elsewhere (earlier tasks at intermediate stages)
+    # every study seed records its own demonstrations (demonstration_seeds(demos, seed)); results files without
+    # this key are of studies whose seeds all trained on seed 0's. Only True runs (False is refused by _check)
+    demos_per_seed: bool = True
+    # held-out episodes per task and seed (heldout_seeds) and how often each stage probes them: every task seen
+    # so far and the current one, every probe_every optimizer steps and at each stage's start and end (0: never)
+    heldout: int = 3
+    probe_every: int = 250
     # chunk 16 executing 8 as the peers do, EMA weights; 10,000 steps per stage from the single-task learning
     # curves (fine-tuned from the base they peaked at 8,000 on the bimanual tasks with 40 demonstrations and kept
     # rising to 16,000 with 100; bench/results/single_task)
@@ -190,19 +214,30 @@ def _pretrain_job(config: StudyConfig, seed: int) -> str:
                                load_embodiment(), log=lambda line: None))
 
 
-def _demo_job(args: tuple[str, str, int]) -> str:
+def _demo_job(args: tuple[str, str, int, int]) -> str:
+    """One bag of `episodes` expert demonstrations of `task` from initial states first, first + 1, ..."""
     from ..config import load_embodiment
     from .demos import demo_bag
 
-    cache, task, demos = args
-    return str(demo_bag(Path(cache), task, demos, DEMO_FIRST_SEED, load_embodiment(), log=lambda line: None))
+    cache, task, episodes, first = args
+    return str(demo_bag(Path(cache), task, episodes, first, load_embodiment(), log=lambda line: None))
+
+
+def _seed_range(seeds: range) -> list[int]:
+    """[first, last] of a range of initial states, as results record them."""
+    return [seeds[0], seeds[-1]] if len(seeds) else []
+
+
+def _probes_on(config: StudyConfig) -> bool:
+    return config.probe_every > 0 and config.heldout > 0
 
 
 def _single_task_job(config: StudyConfig, task: str, bag: str, seed: int, base: str | None,
-                     state_file: str | None = None) -> dict[str, Any]:
-    """c_ST[task]: the base (or a fresh model) fine-tuned on the task alone under its own q(D_j). With
-    `state_file`, the trained learner's full training state is saved there (torch.save), for the streams whose
-    first stage is exactly this training (SHARES_FIRST_STAGE)."""
+                     state_file: str | None = None, heldout_bag: str | None = None) -> dict[str, Any]:
+    """c_ST[task]: the base (or a fresh model) fine-tuned on the task alone under its own q(D_j), on study seed
+    `seed`'s demonstrations (`bag`). With `state_file`, the trained learner's full training state is saved there
+    (torch.save), for the streams whose first stage is exactly this training (SHARES_FIRST_STAGE); with
+    `heldout_bag`, the training is probed on its episodes (the probes a stream adopting it takes as stage 1's)."""
     import torch
 
     from ..config import load_embodiment
@@ -220,22 +255,30 @@ def _single_task_job(config: StudyConfig, task: str, bag: str, seed: int, base: 
         torch.save(learner.training_state(), partial)
         os.replace(partial, state_file)
 
+    heldout = list(_episodes(heldout_bag)) if heldout_bag is not None and _probes_on(config) else []
     point = learning_curve(task, episodes, stats, study_observation_spec(), train, [train.steps],
                            eval_seeds=evaluation_seeds(config.rollouts), execute=config.execute,
                            world=_world(), embodiment=embodiment, noise_seed=seed, init=_base_weights(base),
-                           after_fit=keep if state_file is not None else None)[-1]
+                           after_fit=keep if state_file is not None else None, heldout=heldout,
+                           probe_every=config.probe_every)[-1]
     return {"task": task, "seed": seed, "score": point["score"], "rollouts": point["rollouts"],
             "saturation": point["saturation"], "train_seconds": point["train_seconds"],
             "samples_per_second": point["samples_per_second"], "final_loss": point["loss"],
-            "fingerprint": stats.fingerprint, "seconds": time.monotonic() - started}
+            "fingerprint": stats.fingerprint, "demo_seeds": _seed_range(demonstration_seeds(config.demos, seed)),
+            "episodes": len(episodes), **({"probes": point["probes"], "probe_seconds": point["probe_seconds"]}
+                                          if "probes" in point else {}),
+            "seconds": time.monotonic() - started}
 
 
 def _stream_job(config: StudyConfig, stream: str, protocols: Sequence[str], seed: int,
-                bags: Sequence[str], base: str | None, shared: Mapping[str, Any] | None = None) -> list[dict[str, Any]]:
-    """One policy fine-tuned through the stream under protocols[0]; every protocol of the group (protocols that
-    train on exactly the same statistics, see TRAINING_GROUPS) is evaluated under its own evaluation statistics.
-    `shared` ({"state": file, "reference": the single-task result}): stage 1 is the first task's single-task
-    reference, trained once (its saved training state and its scores are adopted)."""
+                bags: Sequence[str], base: str | None, shared: Mapping[str, Any] | None = None,
+                heldout_bags: Sequence[str] | None = None) -> list[dict[str, Any]]:
+    """One policy fine-tuned through the stream under protocols[0] on study seed `seed`'s demonstrations (`bags`,
+    in stream order); every protocol of the group (protocols that train on exactly the same statistics, see
+    TRAINING_GROUPS) is evaluated under its own evaluation statistics. `shared` ({"state": file, "reference": the
+    single-task result}): stage 1 is the first task's single-task reference, trained once (its saved training
+    state, its scores and its probes are adopted). `heldout_bags` (stream order): every stage is probed on them
+    (fan_ros.policy.continual), the run's `probes` [{stage, step, total_step, task, heldout_loss}]."""
     import torch
 
     from ..config import load_embodiment
@@ -250,8 +293,12 @@ def _stream_job(config: StudyConfig, stream: str, protocols: Sequence[str], seed
     calibration = NormStats.load(config.calibration)
     planners = {p: ProtocolPlanner(p, episodes, embodiment.names, embodiment.names, calibration=calibration, seed=seed)
                 for p in protocols}
+    probing = heldout_bags is not None and _probes_on(config)
     trainer = ContinualTrainer(planners[protocols[0]], study_observation_spec(), _fine_tuning(config, seed), seed,
-                               init=_base_weights(base))
+                               init=_base_weights(base),
+                               heldout=[list(_episodes(b)) for b in heldout_bags] if probing else None,
+                               probe_every=config.probe_every)
+    probes: list[dict[str, Any]] = []
     k = len(tasks)
     scores = {p: [[None] * k for _ in range(k)] for p in protocols}
     saturation = {p: [[None] * k for _ in range(k)] for p in protocols}
@@ -268,7 +315,11 @@ def _stream_job(config: StudyConfig, stream: str, protocols: Sequence[str], seed
                                "adopt the single-task reference as its first stage")
             steps = _fine_tuning(config, seed).steps
             fit = FitReport(steps, steps * config.train.batch_size, 0.0, reference["final_loss"], 0)
-            report = trainer.adopt_stage(1, torch.load(shared["state"], weights_only=True), fit)
+            if probing and "probes" not in reference:
+                raise StudyError(f"the single-task reference of {tasks[0]} (seed {seed}) was not probed; stage 1 "
+                                 "of a probed stream cannot adopt it")
+            report = trainer.adopt_stage(1, torch.load(shared["state"], weights_only=True), fit,
+                                         reference.get("probes", []) if probing else [])
             evaluated[(0, reference["fingerprint"])] = Evaluation(tasks[0], list(reference["rollouts"]),
                                                                   reference["saturation"], 0)
         else:
@@ -286,15 +337,21 @@ def _stream_job(config: StudyConfig, stream: str, protocols: Sequence[str], seed
                     evaluated[key] = _evaluate(trainer.learner, plan.evaluation[j], tasks[j], config, seed, count)
                 scores[protocol][stage - 1][j] = evaluated[key].mean
                 saturation[protocol][stage - 1][j] = evaluated[key].saturation
+        steps_before = (stage - 1) * config.train.steps  # every stage trains config.train.steps steps
+        probes.extend({**p, "total_step": steps_before + p["step"]} for p in report.probes)
         stages.append({"stage": stage, "task": report.task, "train_fingerprint": report.plan.train.fingerprint,
                        "shared_with_reference": stage == 1 and shared is not None,
                        "train_seconds": report.fit.seconds, "samples_per_second": report.fit.samples_per_second,
+                       "probe_seconds": report.fit.probe_seconds,
                        "final_loss": report.fit.final_loss, "replay_batches": report.fit.replay_batches,
                        "current_samples": report.current_samples, "buffer_samples": report.buffer_samples,
                        "buffer_episodes": report.buffer_episodes})
     seconds = time.monotonic() - started
     return [{"stream": stream, "protocol": p, "seed": seed, "tasks": tasks, "scores": scores[p],
-             "saturation": saturation[p], "stages": stages, "trained_with": protocols[0], "seconds": seconds}
+             "saturation": saturation[p], "stages": stages, "trained_with": protocols[0],
+             "demo_seeds": _seed_range(demonstration_seeds(config.demos, seed)),
+             **({"heldout_seeds": _seed_range(heldout_seeds(config.heldout, seed)), "probes": probes} if probing else {}),
+             "seconds": seconds}
             for p in protocols]
 
 
@@ -331,10 +388,44 @@ def _check(config: StudyConfig, kept_calibration: bool = False) -> None:
     check_device(config.train.device)
     if config.demos < 1 or config.rollouts < 1 or config.rollouts_other < 1 or not config.seeds:
         raise StudyError("the study needs demos >= 1, rollouts >= 1 and at least one seed")
-    shared = set(demonstration_seeds(config.demos)) & set(evaluation_seeds(max(config.rollouts, config.rollouts_other)))
-    if shared:
-        raise StudyError(f"{len(shared)} evaluation seeds are demonstration seeds (from {min(shared)}): the scores "
-                         f"would be measured on the training set; demos must stay below {EVAL_SEED_BASE}")
+    _check_seed_layout(config)
+
+
+def _check_seed_layout(config: StudyConfig) -> None:
+    """Refuse a configuration whose initial states would meet: a seed's demonstrations, another seed's, any
+    held-out episodes and the evaluation rollouts must all start from different seeds."""
+    if not config.demos_per_seed:
+        raise StudyError("demos_per_seed false (every study seed on seed 0's demonstrations) is the layout of studies "
+                         "made before issue 25; this code records every seed's own demonstrations only")
+    if config.heldout < 0 or config.probe_every < 0:
+        raise StudyError(f"heldout and probe_every must be >= 0, got {config.heldout} and {config.probe_every}")
+    if config.probe_every > 0 and config.heldout < 1:
+        raise StudyError(f"probe_every {config.probe_every} needs held-out episodes to probe on (heldout >= 1; "
+                         "probe_every 0 turns the probes off)")
+    seeds = [int(s) for s in config.seeds]
+    if len(set(seeds)) != len(seeds) or min(seeds) < 0:
+        raise StudyError(f"study seeds must be distinct and >= 0, got {list(config.seeds)}")
+    evaluation = set(evaluation_seeds(max(config.rollouts, config.rollouts_other)))
+    owner: dict[int, str] = {}  # initial state -> what is recorded from it
+
+    def claim(states: range, what: str) -> None:
+        mine = set(states)
+        if mine & evaluation:
+            raise StudyError(f"{len(mine & evaluation)} evaluation seeds are {what} seeds (from {min(mine & evaluation)}): "
+                             f"the scores would be measured on the training set; every demonstration seed must stay "
+                             f"below {EVAL_SEED_BASE} (study seeds 0..{EVAL_SEED_BASE // DEMO_SEED_STRIDE - 1}, at most "
+                             f"{HELDOUT_SEED_OFFSET} demos)")
+        met = sorted(mine & set(owner))
+        if met:
+            raise StudyError(f"{what} would start from the same initial states as {owner[met[0]]} ({len(met)} seeds "
+                             f"from {met[0]}): at most {HELDOUT_SEED_OFFSET} demos and "
+                             f"{DEMO_SEED_STRIDE - HELDOUT_SEED_OFFSET} held-out episodes per task")
+        owner.update(dict.fromkeys(mine, what))
+
+    for seed in seeds:
+        claim(demonstration_seeds(config.demos, seed), f"study seed {seed}'s demonstration")
+        if _probes_on(config):
+            claim(heldout_seeds(config.heldout, seed), f"study seed {seed}'s held-out episode")
 
 
 def _job_name(kind: str, key: tuple) -> str:
@@ -355,8 +446,21 @@ def study_key(config: StudyConfig) -> dict[str, Any]:
     for volatile in ("jobs", "cache"):
         settings.pop(volatile)
     # through JSON, so tuples and lists compare equal with what a saved key reads back as
-    return json.loads(json.dumps({"format": "fan_ros/study-progress@1", "config": settings,
-                                  "simulator": simulator_key()}))
+    return json.loads(json.dumps({"format": PROGRESS_FORMAT, "config": settings, "simulator": simulator_key()}))
+
+
+#: study.json's format (2: every seed records its own demonstrations; @1 studies shared seed 0's).
+PROGRESS_FORMAT = "fan_ros/study-progress@2"
+
+
+def _refuse_shared_demonstrations(held: Any, folder: Path) -> None:
+    """A saved study made before issue 25 (every seed trained on seed 0's demonstrations) is never resumed by this
+    code: its finished runs and the ones it would add would train on different data layouts."""
+    if isinstance(held, dict) and held.get("format") != PROGRESS_FORMAT and "demos_per_seed" not in held.get("config", {}):
+        raise StudyError(f"{folder}: holds a study made before per-seed demonstrations (issue 25: every seed of it "
+                         "trained on seed 0's demonstrations; this code records each seed's own), so it cannot be "
+                         "resumed without mixing the two: report its results with `fan_ros study --report`, resume it "
+                         "with a checkout from before per-seed demonstrations, or start over in another --out")
 
 
 #: The file in OUT/runs/ that says which study the runs belong to.
@@ -380,6 +484,7 @@ class StudyProgress:
         marker = self.folder / PROGRESS_MARKER
         if marker.exists():
             held = _read_json(marker)
+            _refuse_shared_demonstrations(held, self.folder)
             if held != self.key:
                 changed = sorted(k for k in set(held.get("config", {})) | set(self.key["config"])
                                  if held.get("config", {}).get(k) != self.key["config"].get(k))
@@ -458,6 +563,7 @@ def saved_study_config(out: Path) -> StudyConfig:
     """The configuration of the study saved in `out` (its OUT/runs/study.json), for --resume."""
     marker = Path(out) / "runs" / PROGRESS_MARKER
     saved = read_json(marker, missing="no saved study to resume (run one with --out DIR first)")
+    _refuse_shared_demonstrations(saved, marker.parent)
     return StudyConfig.from_json(saved.get("config", {}) if isinstance(saved, dict) else {}, str(marker))
 
 
@@ -474,7 +580,9 @@ def run_study(config: StudyConfig, log: Callable[[str], None] = print, out: Path
     kept = progress.calibration if progress is not None else None
     tasks = sorted({t for s in config.streams.values() for t in s})
     log(f"study: {len(config.streams)} streams x {len(config.protocols)} protocols x {len(config.seeds)} seeds, "
-        f"{len(tasks)} tasks, {config.demos} demos each, {config.rollouts} rollouts per score, {config.jobs} jobs")
+        f"{len(tasks)} tasks, {config.demos} demos each per seed, {config.rollouts} rollouts per score, "
+        f"{config.jobs} jobs" + (f"; probed every {config.probe_every} steps on {config.heldout} held-out episodes "
+                                 "per task" if _probes_on(config) else "; no held-out probes"))
     single_jobs = [(t, s) for t in tasks for s in config.seeds]
     groups = training_groups(config.protocols)
     # FAN-exp is the coverage ablation's protocol: it runs on the ablation streams only (the paper's SA-2, BI-2)
@@ -504,14 +612,22 @@ def run_study(config: StudyConfig, log: Callable[[str], None] = print, out: Path
         # (settled before waiting for the demonstrations: a folder whose runs used another q(C) is refused at once)
         calibration = (pool.submit(_calibration_job, config.cache) if config.calibration == "sim" and kept is None
                        else None)
-        demos = pool.map(_demo_job, [(config.cache, t, config.demos) for t in tasks])  # recorded beside it
+        # every seed's own demonstrations, and its held-out episodes (their own initial states), per task
+        recordings = [("demos", t, s, config.demos, demonstration_seeds(config.demos, s)[0])
+                      for s in config.seeds for t in tasks]
+        if _probes_on(config):
+            recordings += [("heldout", t, s, config.heldout, heldout_seeds(config.heldout, s)[0])
+                           for s in config.seeds for t in tasks]
+        recorded = pool.map(_demo_job, [(config.cache, t, n, first) for _, t, _, n, first in recordings])
         if calibration is not None:
             config = replace(config, calibration=calibration.result())
             log(f"  calibration set C (the scripted routine in the simulator): {config.calibration}")
         config = replace(config, calibration=str(study_calibration(progress, config.calibration, kept, log)))
-        bags = dict(zip(tasks, demos))
-        for task in tasks:
-            log(f"  demos {task}: {bags[task]}")
+        bags: dict[tuple[str, int], str] = {}  # (task, study seed) -> its demonstrations
+        heldout: dict[tuple[str, int], str] = {}  # (task, study seed) -> its held-out episodes
+        for (kind, t, s, _, _), path in zip(recordings, recorded):
+            (bags if kind == "demos" else heldout)[(t, s)] = path
+            log(f"  {kind} {t} seed {s}: {path}")
         demo_seconds = time.monotonic() - started
         bases: dict[int, str | None] = {s: None for s in config.seeds}
         if config.pretrain is not None:  # one base per seed, before anything fine-tunes it
@@ -532,14 +648,16 @@ def run_study(config: StudyConfig, log: Callable[[str], None] = print, out: Path
             first = (config.streams[n][0], s)
             if g[0] in SHARES_FIRST_STAGE and first in results_single and state_file(*first).exists():
                 shared = {"state": str(state_file(*first)), "reference": results_single[first]}
-            return pool.submit(_stream_job, config, n, g, s, [bags[t] for t in config.streams[n]], bases[s], shared)
+            return pool.submit(_stream_job, config, n, g, s, [bags[(t, s)] for t in config.streams[n]], bases[s], shared,
+                               [heldout[(t, s)] for t in config.streams[n]] if heldout else None)
 
         futures: dict[Any, tuple[str, tuple]] = {}
         for t, s in single_jobs:
             if (t, s) in results_single:
                 continue
             state = str(state_file(t, s)) if (t, s) in firsts else None
-            futures[pool.submit(_single_task_job, config, t, bags[t], s, bases[s], state)] = ("single", (t, s))
+            futures[pool.submit(_single_task_job, config, t, bags[(t, s)], s, bases[s], state,
+                                heldout.get((t, s)))] = ("single", (t, s))
         waiting = []  # stream jobs waiting for their first task's reference
         for n, g, s in stream_jobs:
             if (n, g, s) in finished_stream:
@@ -594,10 +712,12 @@ def run_study(config: StudyConfig, log: Callable[[str], None] = print, out: Path
              enumerate((n, p, s) for n in config.streams for p in config.protocols for s in config.seeds)}
     runs.sort(key=lambda r: order[(r["stream"], r["protocol"], r["seed"])])
     train_rates = [st["samples_per_second"] for r in runs for st in r["stages"] if not st.get("shared_with_reference")]
-    coverage = _coverage(config, bags)
+    coverage = _coverage(config, {t: bags[(t, config.seeds[0])] for t in tasks})
+    coverage["seed"] = config.seeds[0]
     return {
         "format": "fan_ros/study@1",
         "config": config.to_json(),
+        "demonstrations": demonstration_layout(config),
         "simulator": simulator_key(),
         "calibration_fingerprint": _fingerprint(config.calibration),
         "calibration_file": config.calibration,
@@ -611,8 +731,20 @@ def run_study(config: StudyConfig, log: Callable[[str], None] = print, out: Path
     }
 
 
+def demonstration_layout(config: StudyConfig) -> dict[str, Any]:
+    """What results record of where each seed's data comes from: per study seed, [first, last] initial state of
+    its demonstrations and of its held-out episodes, per task."""
+    return {"layout": "per-seed", "per_task": config.demos,
+            "heldout_per_task": config.heldout if _probes_on(config) else 0,
+            "seeds": {str(s): {"demonstrations": _seed_range(demonstration_seeds(config.demos, s)),
+                               **({"heldout": _seed_range(heldout_seeds(config.heldout, s))} if _probes_on(config)
+                                  else {})} for s in config.seeds},
+            "evaluation": _seed_range(evaluation_seeds(max(config.rollouts, config.rollouts_other)))}
+
+
 def _coverage(config: StudyConfig, bags: Mapping[str, str]) -> dict[str, Any]:
-    """The coverage ablation's intervals (q(D_1) of each ablation stream's first task, q(C), q(C_exp)) with the
+    """On one seed's demonstrations (`bags`: task -> bag): the coverage ablation's intervals (q(D_1) of each
+    ablation stream's first task, q(C), q(C_exp)) with the
     amplification of q(D_1) against q(C), and for every task the share of its actions q(C) leaves outside
     [-1, 1] and how much of q(C)'s width its actions use (under 1: over-coverage compresses the task)."""
     from sim_bridge.tasks import get_task
