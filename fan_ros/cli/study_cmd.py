@@ -133,11 +133,13 @@ def _config(args: argparse.Namespace):
 
 
 def _write_report(results: dict, out: Path, command: str) -> None:
-    from ..study.report import markdown, plot
+    from ..study.report import markdown, plot, retention_note
 
     (out / "results.md").write_text(markdown(results, command))
     for path in plot(results, out):
         print(f"wrote {path}")
+    if (note := retention_note(results)) is not None:
+        print(note)
     print(f"wrote {out / 'results.md'}")
 
 

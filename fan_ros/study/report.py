@@ -15,7 +15,8 @@ from ..core import metrics
 from .errors import StudyError
 
 __all__ = ["recompute", "merge_results", "summarize", "markdown", "plot", "PAPER_TABLE", "paired_differences",
-           "seed_noise_floor", "retention", "t_interval"]
+           "seed_noise_floor", "retention", "t_interval", "demonstrations_note", "retention_curves", "plot_retention",
+           "retention_note", "heldout_growth"]
 
 #: The paper's averages (Table: overall performance, and Fig. task-order sensitivity) for comparison.
 PAPER_TABLE = {
@@ -167,6 +168,78 @@ def retention(run: Mapping[str, Any]) -> float | None:
     return None if k < 2 or learned <= 0 else float(sum(c[k - 1][j] for j in range(k - 1)) / learned)
 
 
+def demonstrations_note(results: Mapping[str, Any]) -> str:
+    """Which demonstrations the seeds trained on: their own (config demos_per_seed) or, in results made before
+    per-seed demonstrations, all seed 0's."""
+    cfg = results["config"]
+    if cfg.get("demos_per_seed"):
+        layout = results.get("demonstrations", {}).get("seeds", {})
+        firsts = ", ".join(f"seed {s} from {v['demonstrations'][0]}" for s, v in layout.items() if v.get("demonstrations"))
+        return (f"Demonstrations: per seed: every seed trained on its own {cfg['demos']} per task ({firsts or 'own initial states'}), "
+                "so the spread over seeds covers the data as well as initialisation and sampling.")
+    return (f"Demonstrations: shared: every seed trained on seed 0's {cfg['demos']} per task (results made before "
+            "per-seed demonstrations), so the spread over seeds covers initialisation and sampling noise only, not "
+            "the data's.")
+
+
+def _probed_runs(results: Mapping[str, Any]) -> list[Mapping[str, Any]]:
+    """Runs with held-out probes, one per training (a guest protocol, e.g. ANS-III on ANS-I's run, repeats its
+    host's curve and is left out)."""
+    return [r for r in results["runs"] if r.get("probes") and r.get("trained_with", r["protocol"]) == r["protocol"]]
+
+
+def retention_note(results: Mapping[str, Any]) -> str | None:
+    """Why retention.png is not drawn, or None when it is."""
+    if _probed_runs(results):
+        return None
+    return ("retention.png not drawn: these results hold no held-out probes (made before probes existed, or with "
+            "probe_every 0)")
+
+
+def retention_curves(results: Mapping[str, Any]) -> dict[tuple[str, str], dict[str, Any]]:
+    """Per (stream, training protocol): `tasks` in stream order, `curves` task -> (cumulative steps, held-out
+    loss averaged over the seeds that probed it at that point, in probe order), `boundaries` the cumulative
+    steps where a stage ends and the next begins, and `seeds`."""
+    grouped: dict[tuple[str, str], list[Mapping[str, Any]]] = defaultdict(list)
+    for run in _probed_runs(results):
+        grouped[(run["stream"], run["protocol"])].append(run)
+    out: dict[tuple[str, str], dict[str, Any]] = {}
+    for key, runs in grouped.items():
+        points: dict[str, dict[tuple[int, int], list[float]]] = defaultdict(lambda: defaultdict(list))
+        ends: dict[int, int] = {}
+        for run in runs:
+            for p in run["probes"]:
+                points[p["task"]][(int(p["total_step"]), int(p["stage"]))].append(float(p["heldout_loss"]))
+                ends[int(p["stage"])] = max(ends.get(int(p["stage"]), 0), int(p["total_step"]))
+        tasks = [t for t in runs[0]["tasks"] if t in points]
+        curves = {}
+        for task in tasks:
+            order = sorted(points[task], key=lambda k: (k[1], k[0]))  # by stage, then step: a boundary has two
+            curves[task] = ([k[0] for k in order], [float(np.mean(points[task][k])) for k in order])
+        out[key] = {"tasks": tasks, "curves": curves, "boundaries": [ends[s] for s in sorted(ends)[:-1]],
+                    "seeds": sorted(r["seed"] for r in runs)}
+    return out
+
+
+def heldout_growth(results: Mapping[str, Any]) -> dict[str, dict[str, float]]:
+    """Per training protocol: for every task but a stream's last, its held-out loss at the end of the stream over
+    that at the end of its own stage (1: its fit kept; above 1: degraded), mean over tasks, streams and seeds,
+    with the mean losses at both points."""
+    per: dict[str, list[tuple[float, float]]] = defaultdict(list)
+    for run in _probed_runs(results):
+        k = len(run["tasks"])
+        last: dict[tuple[int, str], tuple[int, float]] = {}
+        for p in run["probes"]:
+            key = (int(p["stage"]), p["task"])
+            if key not in last or int(p["step"]) >= last[key][0]:
+                last[key] = (int(p["step"]), float(p["heldout_loss"]))
+        for j, task in enumerate(run["tasks"][:-1]):
+            if (j + 1, task) in last and (k, task) in last:
+                per[run["protocol"]].append((last[(j + 1, task)][1], last[(k, task)][1]))
+    return {p: {"ratio": float(np.mean([b / a for a, b in v if a > 0])), "after_own_stage": float(np.mean([a for a, _ in v])),
+                "at_end": float(np.mean([b for _, b in v])), "tasks": len(v)} for p, v in per.items() if v}
+
+
 def _mean_std(values: Sequence[float]) -> tuple[float, float]:
     v = np.asarray([x for x in values if x is not None], dtype=float)
     return (float(v.mean()), float(v.std(ddof=1)) if len(v) > 1 else 0.0) if len(v) else (float("nan"), 0.0)
@@ -258,7 +331,8 @@ def markdown(results: Mapping[str, Any], command: str = "") -> str:
               f"{compute_seconds(results) / 3600:.1f} CPU-hours (the runs' own times, one core each); the last "
               f"invocation's wall time {timing.get('wall_seconds', float('nan')) / 60:.1f} min on {timing.get('jobs')} jobs; training "
               f"{timing.get('training_samples_per_second_median') or float('nan'):,.0f} samples/s (median per stage).",
-              "", "Cells: mean ± sample std over seeds. Metrics are recomputed from the score matrices in results.json.", ""]
+              "", demonstrations_note(results), "",
+              "Cells: mean ± sample std over seeds. Metrics are recomputed from the score matrices in results.json.", ""]
     for metric, title in (("AS", "Average Score (AS, higher is better)"), ("BWT", "Backward Transfer (BWT)"),
                           ("FWT", "Forward Transfer (FWT)")):
         lines += [f"## {title}", "", "| Method | " + " | ".join(s["streams"]) + " | Avg. |",
@@ -310,6 +384,27 @@ def markdown(results: Mapping[str, Any], command: str = "") -> str:
                   "|---|---:|---:|"]
         lines += [f"| {p} | {np.mean(v):.2f} | {len(v)} |" for p, v in kept.items()]
         lines.append("")
+    growth = heldout_growth(results)
+    if growth:
+        probed = _probed_runs(results)
+        every = cfg.get("probe_every")
+        lines += ["## Held-out loss (probes)", "",
+                  f"Every {every} optimizer steps of every stage, the training objective of the acting weights on "
+                  f"{cfg.get('heldout')} held-out demonstrations per task (their own initial states; never trained on "
+                  "or replayed), each task under the statistics the run trains it under at that stage; the flow "
+                  "head's noise is the same at every probe of a task. Per training protocol, for every task but a "
+                  "stream's last: the loss at the stream's end over that at the end of its own stage (1: its fit "
+                  "kept; above 1: degraded), mean over tasks, streams and seeds; retention.png draws the curves. "
+                  "Levels compare within a protocol only (each protocol's normalized coordinates differ).", "",
+                  "| Method | loss after own stage | at stream end | ratio | tasks |", "|---|---:|---:|---:|---:|"]
+        lines += [f"| {p} | {v['after_own_stage']:.4f} | {v['at_end']:.4f} | {v['ratio']:.2f} | {v['tasks']} |"
+                  for p, v in growth.items()]
+        guests = sorted({r["protocol"] for r in results["runs"] if r.get("probes")} - {r["protocol"] for r in probed})
+        if guests:
+            lines += ["", f"{', '.join(guests)}: trained in another protocol's run (trained_with), probed there."]
+        lines.append("")
+    elif (note := retention_note(results)) is not None:
+        lines += ["## Held-out loss (probes)", "", note + ".", ""]
     coverage = results.get("coverage") or {}
     if coverage.get("streams"):
         lines += ["## Amplification and narrowest widths", "",
@@ -428,4 +523,58 @@ def plot(results: Mapping[str, Any], out: Path) -> list[Path]:
     paths.append(out / "score_matrices.png")
     fig.savefig(paths[-1], dpi=110)
     plt.close(fig)
+    if (drawn := plot_retention(results, out)) is not None:
+        paths.append(drawn)
     return paths
+
+
+def plot_retention(results: Mapping[str, Any], out: Path) -> Path | None:
+    """retention.png: per stream (rows) and training protocol (columns), each task's held-out loss over the
+    cumulative optimizer steps of the stream (mean over seeds), stage boundaries dashed; None (nothing drawn)
+    when the results hold no probes (retention_note says so)."""
+    curves = retention_curves(results)
+    if not curves:
+        return None
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    streams = [s for s in results["config"]["streams"] if any(k[0] == s for k in curves)]
+    protocols = list(dict.fromkeys(k[1] for k in curves))
+    fig, axes = plt.subplots(len(streams), len(protocols), figsize=(3.8 * len(protocols), 3.0 * len(streams)),
+                             squeeze=False)
+    for i, stream in enumerate(streams):
+        for j, protocol in enumerate(protocols):
+            ax = axes[i][j]
+            entry = curves.get((stream, protocol))
+            if entry is None:
+                ax.text(0.5, 0.5, "not run on\nthis stream", ha="center", va="center", fontsize=7, transform=ax.transAxes)
+                ax.set_xticks([])
+                ax.set_yticks([])
+                continue
+            for n, task in enumerate(entry["tasks"]):
+                x, y = entry["curves"][task]
+                ax.plot(x, y, marker=".", markersize=2, linewidth=1, label=f"{n + 1} {task}")
+            for boundary in entry["boundaries"]:
+                ax.axvline(boundary, color="gray", linestyle="--", linewidth=0.7)
+            starts = [0, *entry["boundaries"]]
+            for n, start in enumerate(starts):  # the stage's number at the top, inside its span
+                ax.text(start, 1.0, f" stage {n + 1}", transform=ax.get_xaxis_transform(), fontsize=5,
+                        va="top", ha="left", color="gray")
+            ax.set_yscale("log")
+            ax.set_title(f"{stream} {protocol} ({len(entry['seeds'])} seed{'s' if len(entry['seeds']) != 1 else ''})",
+                         fontsize=8)
+            ax.tick_params(axis="both", which="both", labelsize=6)
+            ax.set_xlabel("cumulative optimizer steps", fontsize=7)
+            ax.set_ylabel("held-out loss", fontsize=7)
+            ax.legend(fontsize=5, title="task (stream order)", title_fontsize=5)
+    fig.suptitle("held-out loss per task through each stream (mean over seeds; dashed: stage boundaries)\neach task "
+                 "under the statistics the run trains it under: compare shapes across protocols, not levels",
+                 fontsize=8)
+    fig.tight_layout(rect=(0, 0, 1, 1 - 0.35 / (3.0 * len(streams))))
+    path = out / "retention.png"
+    out.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
