@@ -399,9 +399,11 @@ def markdown(results: Mapping[str, Any], command: str = "") -> str:
                   "| Method | loss after own stage | at stream end | ratio | tasks |", "|---|---:|---:|---:|---:|"]
         lines += [f"| {p} | {v['after_own_stage']:.4f} | {v['at_end']:.4f} | {v['ratio']:.2f} | {v['tasks']} |"
                   for p, v in growth.items()]
-        guests = sorted({r["protocol"] for r in results["runs"] if r.get("probes")} - {r["protocol"] for r in probed})
+        hosts = {(r["stream"], r["seed"], r["protocol"]) for r in probed}
+        guests = sorted({r["protocol"] for r in results["runs"] if r.get("trained_with", r["protocol"]) != r["protocol"]
+                         and (r["stream"], r["seed"], r["trained_with"]) in hosts})
         if guests:
-            lines += ["", f"{', '.join(guests)}: trained in another protocol's run (trained_with), probed there."]
+            lines += ["", f"{', '.join(guests)}: trained in another protocol's run (its trained_with), probed there."]
         lines.append("")
     elif (note := retention_note(results)) is not None:
         lines += ["## Held-out loss (probes)", "", note + ".", ""]

@@ -350,7 +350,9 @@ def _stream_job(config: StudyConfig, stream: str, protocols: Sequence[str], seed
     return [{"stream": stream, "protocol": p, "seed": seed, "tasks": tasks, "scores": scores[p],
              "saturation": saturation[p], "stages": stages, "trained_with": protocols[0],
              "demo_seeds": _seed_range(demonstration_seeds(config.demos, seed)),
-             **({"heldout_seeds": _seed_range(heldout_seeds(config.heldout, seed)), "probes": probes} if probing else {}),
+             # the curve once, in the run that trained (a guest's trained_with names it)
+             **({"heldout_seeds": _seed_range(heldout_seeds(config.heldout, seed))} if probing else {}),
+             **({"probes": probes} if probing and p == protocols[0] else {}),
              "seconds": seconds}
             for p in protocols]
 
