@@ -67,3 +67,85 @@ def test_the_noise_floor_is_at_the_scale_of_seed_means_and_no_machine_path_is_sh
     text = markdown(r, r["command"])
     assert "/work/main" not in text and "Command: `fan_ros study --out bench/results/study`" in text
     assert "Compute 0.3 CPU-hours" in text  # 1000 s of runs
+
+
+def _probes(first_task_losses, second_task_losses, steps=(0, 5, 10)):
+    """A two-stage run's probes: stage 1 probes A, stage 2 probes A and B, 10 steps per stage."""
+    out = [{"stage": 1, "step": s, "total_step": s, "task": "A", "heldout_loss": v}
+           for s, v in zip(steps, first_task_losses[:3])]
+    for s, a, b in zip(steps, first_task_losses[3:], second_task_losses):
+        out += [{"stage": 2, "step": s, "total_step": 10 + s, "task": "A", "heldout_loss": a},
+                {"stage": 2, "step": s, "total_step": 10 + s, "task": "B", "heldout_loss": b}]
+    return out
+
+
+def probed_results():
+    r = results()
+    r["config"].update({"demos_per_seed": True, "heldout": 2, "probe_every": 5})
+    r["demonstrations"] = {"layout": "per-seed", "seeds": {"0": {"demonstrations": [0, 9]},
+                                                           "1": {"demonstrations": [10000, 10009]}}}
+    # FAN keeps task A's fit (0.2 -> 0.25), ANS-I loses it (0.2 -> 0.8); seed 1 doubles every loss
+    curves = {"FAN": ([0.8, 0.4, 0.2, 0.2, 0.22, 0.25], [0.9, 0.5, 0.3]),
+              "ANS-I": ([0.8, 0.4, 0.2, 0.2, 0.5, 0.8], [0.9, 0.5, 0.3])}
+    for run in r["runs"]:
+        a, b = curves[run["protocol"]]
+        scale = 1 + run["seed"]
+        run["trained_with"] = run["protocol"]
+        run["probes"] = _probes([scale * v for v in a], [scale * v for v in b])
+    return r
+
+
+def test_retention_curves_average_the_seeds_and_keep_both_probes_of_a_boundary():
+    from fan_ros.study.report import heldout_growth, retention_curves
+
+    curves = retention_curves(probed_results())
+    fan = curves[("S", "FAN")]
+    assert fan["tasks"] == ["A", "B"] and fan["boundaries"] == [10] and fan["seeds"] == [0, 1]
+    x, y = fan["curves"]["A"]
+    assert x == [0, 5, 10, 10, 15, 20]  # the end of stage 1, then the start of stage 2, at the same step
+    assert y == pytest.approx([1.5 * v for v in (0.8, 0.4, 0.2, 0.2, 0.22, 0.25)])  # mean of 1x and 2x
+    assert fan["curves"]["B"][0] == [10, 15, 20]
+    growth = heldout_growth(probed_results())
+    assert growth["FAN"]["ratio"] == pytest.approx(1.25) and growth["ANS-I"]["ratio"] == pytest.approx(4.0)
+    assert growth["FAN"]["after_own_stage"] == pytest.approx(0.3) and growth["FAN"]["tasks"] == 2  # A, 2 seeds
+
+
+def test_the_report_draws_retention_png_from_probes(tmp_path):
+    from fan_ros.study.report import plot
+
+    r = probed_results()
+    r["runs"].append({**r["runs"][2], "protocol": "ANS-III", "trained_with": "ANS-I"})
+    del r["runs"][-1]["probes"]  # a guest: its curve is its host's
+    paths = plot(r, tmp_path)
+    assert tmp_path / "retention.png" in paths
+    assert (tmp_path / "retention.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    text = markdown(r)
+    held = text.split("## Held-out loss (probes)")[1].split("##")[0]
+    assert "| FAN | 0.3000 | 0.3750 | 1.25 | 2 |" in held and "| ANS-I | 0.3000 | 1.2000 | 4.00 | 2 |" in held
+    assert "ANS-III: trained in another protocol's run" in held
+    assert "Demonstrations: per seed: every seed trained on its own 10 per task (seed 0 from 0, seed 1 from 10000)" in text
+
+
+def test_results_without_probes_or_per_seed_demonstrations_still_report(tmp_path):
+    """Results made before either (bench/results/study's): the report says the seeds shared seed 0's
+    demonstrations, draws everything but retention.png and says why not."""
+    from fan_ros.study.report import plot, retention_note
+
+    old = results()
+    paths = plot(old, tmp_path)
+    assert paths and tmp_path / "retention.png" not in paths and not (tmp_path / "retention.png").exists()
+    text = markdown(old)
+    assert "Demonstrations: shared: every seed trained on seed 0's 10 per task" in text
+    assert retention_note(old) in text and "no held-out probes" in retention_note(old)
+    assert retention_note(probed_results()) is None
+
+
+def test_fan_ros_study_report_of_the_committed_old_results(tmp_path):
+    from conftest import ROOT, run_fan_ros
+
+    code, stdout, stderr = run_fan_ros("study", "--report", ROOT / "bench" / "results" / "study" / "results.json",
+                                       "--out", tmp_path, timeout=300)
+    assert code == 0, stderr
+    assert "retention.png not drawn" in stdout and not (tmp_path / "retention.png").exists()
+    assert "Demonstrations: shared: every seed trained on seed 0's 100 per task" in (tmp_path / "results.md").read_text()
+    assert (tmp_path / "metrics.png").exists()
