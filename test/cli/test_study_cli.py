@@ -83,6 +83,16 @@ def test_quick_study_writes_every_runs_score_matrix_and_the_metrics_recompute(qu
         assert v["narrowest_active_width"] >= 1e-3 and 1.0 < v["amplification_max"] < 100, (stream, v)
     # the base every run fine-tuned was pretrained (on generic motions) before the stream
     assert results["config"]["pretrain"]["steps"] > 0 and results["timing"]["pretrain_seconds"] > 0
+    # --quick probes every 50 of its 300 steps per stage on 2 held-out episodes per task, from seed 0's own block
+    assert results["config"]["demos_per_seed"] is True and results["config"]["probe_every"] == 50
+    assert results["demonstrations"]["seeds"]["0"] == {"demonstrations": [0, 7], "heldout": [9000, 9001]}
+    for run in runs:
+        if run["trained_with"] != run["protocol"]:
+            assert "probes" not in run  # a guest: its host holds the curve
+            continue
+        seen = [(p["stage"], p["step"], p["task"]) for p in run["probes"]]
+        assert seen == [(1, s, run["tasks"][0]) for s in range(0, 301, 50)] + \
+            [(2, s, t) for s in range(0, 301, 50) for t in run["tasks"]], run["protocol"]
 
 
 def test_quick_study_report_tables_and_plots_are_derived_from_the_json(quick_study, tmp_path):
@@ -94,7 +104,8 @@ def test_quick_study_report_tables_and_plots_are_derived_from_the_json(quick_stu
         assert heading in md
     fan = next(r for r in results["runs"] if r["stream"] == "Q-1" and r["protocol"] == "FAN")
     assert f"| FAN | {fan['AS']:.1f} |" in md
-    for png in ("metrics.png", "task_order_sensitivity.png", "score_matrices.png"):
+    assert "## Held-out loss (probes)" in md and "Demonstrations: per seed" in md
+    for png in ("metrics.png", "task_order_sensitivity.png", "score_matrices.png", "retention.png"):
         assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     # tamper with one score: --report recomputes AS from the matrix, not from the stored number
     fan["scores"][1] = [0.0, 0.0]
