@@ -77,6 +77,9 @@ def merge_results(parts: Sequence[Mapping[str, Any]], sources: Sequence[str]) ->
                         "seeds": sorted({s for p in parts for s in p["config"]["seeds"]}),
                         "protocols": list(dict.fromkeys(x for p in parts for x in p["config"]["protocols"]))}
     merged["runs"], merged["single_task"] = runs, single
+    if "demonstrations" in first:  # every part's seeds' initial states (the rest of the layout is config, checked)
+        merged["demonstrations"] = {**first["demonstrations"],
+                                    "seeds": {k: v for p in parts for k, v in p.get("demonstrations", {}).get("seeds", {}).items()}}
     merged["timing"] = {"wall_seconds": float(sum(p.get("timing", {}).get("wall_seconds", 0.0) for p in parts)),
                         "demo_seconds": float(sum(p.get("timing", {}).get("demo_seconds", 0.0) for p in parts)),
                         "training_samples_per_second_median": float(np.median(rates)) if rates else None,

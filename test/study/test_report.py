@@ -4,10 +4,12 @@ showing exactly those numbers."""
 
 from __future__ import annotations
 
+import json
 import math
 
 import pytest
 
+from fan_ros.study.errors import StudyError
 from fan_ros.study.report import markdown, paired_differences, recompute, retention, summarize, t_interval
 
 # two tasks; FAN forgets 10 points of task A, the baseline forgets 50 (seed 0) and 40 (seed 1)
@@ -149,3 +151,23 @@ def test_fan_ros_study_report_of_the_committed_old_results(tmp_path):
     assert "retention.png not drawn" in stdout and not (tmp_path / "retention.png").exists()
     assert "Demonstrations: shared: every seed trained on seed 0's 100 per task" in (tmp_path / "results.md").read_text()
     assert (tmp_path / "metrics.png").exists()
+
+
+def test_merged_parts_keep_every_seeds_layout_and_probes():
+    from fan_ros.study.report import merge_results, retention_curves
+
+    whole = probed_results()
+    parts = []
+    for seed in (0, 1):
+        part = json.loads(json.dumps(whole))
+        part["config"].update(seeds=[seed], protocols=["FAN", "ANS-I"])
+        part["runs"] = [r for r in part["runs"] if r["seed"] == seed]
+        part["demonstrations"]["seeds"] = {str(seed): whole["demonstrations"]["seeds"][str(seed)]}
+        parts.append(part)
+    merged = merge_results(parts, ["a.json", "b.json"])
+    assert merged["demonstrations"]["seeds"] == whole["demonstrations"]["seeds"]
+    assert retention_curves(merged) == retention_curves(whole)
+    # a part of the shared layout (made before per-seed demonstrations) is another study
+    del parts[1]["config"]["demos_per_seed"]
+    with pytest.raises(StudyError, match="demos_per_seed"):
+        merge_results(parts, ["a.json", "b.json"])
