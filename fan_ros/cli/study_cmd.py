@@ -26,6 +26,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--rollouts", type=int, help="rollouts per score on the diagonal, in the final row and of the "
                    "single-task references (default 20)")
     p.add_argument("--rollouts-other", type=int, help="rollouts per score elsewhere (default 10)")
+    p.add_argument("--pilot", action="store_true", help="score on pilot seeds (200000 + r), never the study's "
+                   "evaluation seeds: for trying settings; the report says PILOT and it merges with no study")
     p.add_argument("--heldout", type=int, help="held-out episodes per task and seed, recorded from their own initial "
                    "states and never trained on, that the stages are probed on (default 3)")
     p.add_argument("--probe-every", type=int, help="optimizer steps between held-out probes of every task seen so "
@@ -115,6 +117,8 @@ def _config(args: argparse.Namespace):
     for key in ("demos", "rollouts", "rollouts_other", "heldout", "probe_every", "calibration", "jobs", "cache"):
         if getattr(args, key) is not None:
             changes[key] = getattr(args, key)
+    if args.pilot:
+        changes["pilot"] = True
     if args.from_scratch:
         changes["pretrain"] = None
     elif config.pretrain is not None:

@@ -324,6 +324,9 @@ def markdown(results: Mapping[str, Any], command: str = "") -> str:
     cfg = results["config"]
     seeds = cfg["seeds"]
     lines = ["# fan_ros study results", ""]
+    if cfg.get("pilot"):
+        lines += ["**PILOT**: scored on the pilot seeds (200000 + r), not the study's evaluation seeds; for choosing "
+                  "settings, not a result to report beside the paper's.", ""]
     if command:
         lines += [f"Command: `{portable(command)}`", ""]
     timing = results.get("timing", {})

@@ -34,6 +34,7 @@ from ..policy.train import TrainConfig
 from .pretrain import PretrainConfig
 
 __all__ = ["PAPER_STREAMS", "QUICK_STREAMS", "TASK_VOCABULARY", "StudyConfig", "run_study", "EVAL_SEED_BASE",
+           "PILOT_SEED_BASE",
            "demonstration_seeds", "evaluation_seeds", "heldout_seeds", "DEMO_SEED_STRIDE", "HELDOUT_SEED_OFFSET",
            "study_observation_spec", "study_calibration", "demonstration_layout"]
 
@@ -50,6 +51,8 @@ QUICK_STREAMS: dict[str, tuple[str, ...]] = {"Q-1": ("press_button", "push_box")
 TASK_VOCABULARY: tuple[str, ...] = tuple(sorted({t for s in PAPER_STREAMS.values() for t in s}))
 #: Evaluation initial states: seeds EVAL_SEED_BASE + r (demonstrations use seeds below it).
 EVAL_SEED_BASE = 100_000
+#: A pilot's evaluation initial states (StudyConfig.pilot): seeds PILOT_SEED_BASE + r, never the study's.
+PILOT_SEED_BASE = 200_000
 #: The first demonstration's seed within a study seed's block (a task's N demonstrations for study seed s are
 #: seeds s x DEMO_SEED_STRIDE + DEMO_FIRST_SEED .. +N-1).
 DEMO_FIRST_SEED = 0
@@ -80,10 +83,12 @@ def heldout_seeds(heldout: int, seed: int = 0) -> range:
     return range(first, first + int(heldout))
 
 
-def evaluation_seeds(rollouts: int) -> range:
+def evaluation_seeds(rollouts: int, pilot: bool = False) -> range:
     """The initial states every score is measured on: never a demonstration's (a train/test leak otherwise;
-    `_check` refuses a configuration where they would meet)."""
-    return range(EVAL_SEED_BASE, EVAL_SEED_BASE + int(rollouts))
+    `_check` refuses a configuration where they would meet). A pilot (StudyConfig.pilot) is scored on seeds of its
+    own, PILOT_SEED_BASE + r, so choosing settings never looks at the states the study is judged on."""
+    base = PILOT_SEED_BASE if pilot else EVAL_SEED_BASE
+    return range(base, base + int(rollouts))
 
 
 @dataclass(frozen=True)
@@ -115,6 +120,9 @@ class StudyConfig:
     ablation_streams: Sequence[str] = ABLATION_STREAMS
     jobs: int = 2
     cache: str = "build/study/cache"
+    # a pilot (choosing settings: a learner change, a schedule) is scored on PILOT_SEED_BASE + r, never on the
+    # evaluation seeds the study reports; its results say PILOT and cannot be merged with a study's
+    pilot: bool = False
 
     def to_json(self) -> dict[str, Any]:
         out = asdict(self)
@@ -194,7 +202,7 @@ def _evaluate(learner, stats, task_name: str, config: StudyConfig, seed: int, ro
     from ..config import load_embodiment
     from .evaluate import evaluate
 
-    seeds = evaluation_seeds(config.rollouts if rollouts is None else rollouts)
+    seeds = evaluation_seeds(config.rollouts if rollouts is None else rollouts, config.pilot)
     return evaluate(learner, stats, load_embodiment(), get_task(task_name), _world(), seeds,
                     execute=config.execute, noise_seed=seed)
 
@@ -257,7 +265,7 @@ def _single_task_job(config: StudyConfig, task: str, bag: str, seed: int, base: 
 
     heldout = list(_episodes(heldout_bag)) if heldout_bag is not None and _probes_on(config) else []
     point = learning_curve(task, episodes, stats, study_observation_spec(), train, [train.steps],
-                           eval_seeds=evaluation_seeds(config.rollouts), execute=config.execute,
+                           eval_seeds=evaluation_seeds(config.rollouts, config.pilot), execute=config.execute,
                            world=_world(), embodiment=embodiment, noise_seed=seed, init=_base_weights(base),
                            after_fit=keep if state_file is not None else None, heldout=heldout,
                            probe_every=config.probe_every)[-1]
@@ -407,7 +415,9 @@ def _check_seed_layout(config: StudyConfig) -> None:
     seeds = [int(s) for s in config.seeds]
     if len(set(seeds)) != len(seeds) or min(seeds) < 0:
         raise StudyError(f"study seeds must be distinct and >= 0, got {list(config.seeds)}")
-    evaluation = set(evaluation_seeds(max(config.rollouts, config.rollouts_other)))
+    # (a pilot's seeds are above the study's: refusing overlap with the study's evaluation covers both)
+    evaluation = set(evaluation_seeds(max(config.rollouts, config.rollouts_other))) | set(
+        evaluation_seeds(max(config.rollouts, config.rollouts_other), config.pilot))
     owner: dict[int, str] = {}  # initial state -> what is recorded from it
 
     def claim(states: range, what: str) -> None:
@@ -741,7 +751,8 @@ def demonstration_layout(config: StudyConfig) -> dict[str, Any]:
             "seeds": {str(s): {"demonstrations": _seed_range(demonstration_seeds(config.demos, s)),
                                **({"heldout": _seed_range(heldout_seeds(config.heldout, s))} if _probes_on(config)
                                   else {})} for s in config.seeds},
-            "evaluation": _seed_range(evaluation_seeds(max(config.rollouts, config.rollouts_other)))}
+            "evaluation": _seed_range(evaluation_seeds(max(config.rollouts, config.rollouts_other), config.pilot)),
+            **({"pilot": True} if config.pilot else {})}
 
 
 def _coverage(config: StudyConfig, bags: Mapping[str, str]) -> dict[str, Any]:

@@ -70,3 +70,29 @@ def test_without_probes_no_held_out_episodes_are_needed_or_claimed():
     # no probes: nothing held out, so the demonstrations may use the whole block of their seed
     _check(replace(StudyConfig(), heldout=0, probe_every=0))
     _check(replace(StudyConfig(), demos=HELDOUT_SEED_OFFSET + 1, probe_every=0))
+
+
+def test_a_pilot_is_scored_on_seeds_of_its_own_never_the_studys():
+    from fan_ros.study.report import markdown
+    from fan_ros.study.runner import PILOT_SEED_BASE, demonstration_layout
+
+    pilot = replace(StudyConfig(), pilot=True)
+    _check(pilot)
+    study, piloted = set(evaluation_seeds(20)), set(evaluation_seeds(20, pilot=True))
+    assert min(piloted) == PILOT_SEED_BASE and len(piloted) == 20 and not study & piloted
+    layout = demonstration_layout(pilot)
+    assert layout["pilot"] is True and layout["evaluation"] == [PILOT_SEED_BASE, PILOT_SEED_BASE + 19]
+    assert "pilot" not in demonstration_layout(StudyConfig())
+    assert StudyConfig.from_json(pilot.to_json()).pilot is True
+    # a pilot's demonstrations still stay clear of both evaluation ranges
+    with pytest.raises(StudyError, match="evaluation seeds are study seed 0's demonstration seeds"):
+        _check(replace(pilot, demos=EVAL_SEED_BASE + 1, seeds=(0,), probe_every=0))
+    # and its report says what it is at the top
+    import json
+
+    from conftest import ROOT
+
+    results = json.loads((ROOT / "bench" / "results" / "study" / "results.json").read_text())
+    assert "PILOT" not in markdown(results)
+    results["config"]["pilot"] = True
+    assert "**PILOT**" in markdown(results).split("\n## ")[0]
