@@ -182,3 +182,14 @@ NODE_LINES_OF_CODE = 150
 @pytest.mark.parametrize("path", _sources(PACKAGE / "nodes"), ids=lambda p: p.name)
 def test_every_node_stays_thin(path):
     assert _lines_of_code(path.read_text()) <= NODE_LINES_OF_CODE
+
+
+def test_no_two_test_files_share_a_name():
+    """The test folders are not packages (rootdir conftest, `from conftest import`): pytest imports each test file by
+    its bare name, so a second test/x/test_a.py beside test/y/test_a.py stops the whole run at collection."""
+    from collections import defaultdict
+
+    by_name: dict[str, list[str]] = defaultdict(list)
+    for path in sorted((ROOT / "test").rglob("test_*.py")):
+        by_name[path.name].append(str(path.relative_to(ROOT)))
+    assert not {n: paths for n, paths in by_name.items() if len(paths) > 1}
