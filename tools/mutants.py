@@ -17,7 +17,23 @@ writes build/mutants/summary.json, build/mutants/summary.md and build/mutants/su
 with its diff). Kill rate = (killed + timed out) / (all mutants - skipped): a mutant that no selected test
 runs ("no tests") counts as not killed; mutants not checked yet (a run stopped part-way) are left out.
 
-Usage: tools/mutants.py [--modules GLOB ...] [--tests PATH ...] [--rev REV] [--max-children N] [--fresh]
+Groups (`--group NAME`, default core): what is mutated, which tests run against it, and how mutmut isolates a
+mutant's test run. `core` is core + bagio (above; mutmut's default fork runner). The others (issue 29) run in a
+folder of their own, build/mutants/<group>/ (tree, summaries), so their results never mix with core's:
+  runtime      fan_ros/policy/runtime.py against test/policy/test_runtime.py and test_absolute_actions.py
+  stats_client fan_ros/ros/stats_client.py against test/ros/test_stats_client.py (real rclpy in the test)
+  calibration  fan_ros/calibration/*.py against test/calibration/
+  report       fan_ros/study/report.py against test/study/test_report.py
+  tasks        sim_bridge/tasks/*.py against test/sim_bridge/test_rubrics.py and test_tasks.py (PyBullet DIRECT)
+The groups whose tests bring torch, rclpy or PyBullet use mutmut's `forkserver` isolation: mutmut's main process
+never imports pytest, a server process imports the tests once (collection) and forks a fresh child per mutant,
+so no child inherits an initialised ROS context, a PyBullet connection or torch's thread pools from the stats run
+(the default fork runner forks from the process that ran the whole suite). `--sample N [--seed S]` judges a
+random sample of N mutants per module (fixed seed; the same N and S pick the same mutants), for modules too
+large to run whole.
+
+Usage: tools/mutants.py [--group NAME] [--modules GLOB ...] [--tests PATH ...] [--rev REV] [--max-children N]
+                        [--fresh] [--sample N [--seed S]]
                         [--retest-survivors [--with-unchecked] [--names GLOB ...]] [--report-only]
 """
 
@@ -34,6 +50,7 @@ import sys
 import tempfile
 import time
 from collections import Counter, defaultdict
+from dataclasses import dataclass
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -53,7 +70,41 @@ DEFAULT_TESTS = ["test/core", "test/bagio"]
 #: Tests about the source text itself, which mutmut's trampolines change (core then imports mutmut).
 DESELECT = ["test/core/test_core_imports_pure.py"]
 #: Never mutated: the public names and error classes (declarations, no behaviour to kill).
-DO_NOT_MUTATE = ["fan_ros/core/__init__.py", "fan_ros/core/errors.py", "fan_ros/bagio/errors.py"]
+DO_NOT_MUTATE = ["fan_ros/core/__init__.py", "fan_ros/core/errors.py", "fan_ros/bagio/errors.py",
+                 "fan_ros/calibration/__init__.py", "fan_ros/calibration/errors.py"]
+
+
+@dataclass(frozen=True)
+class Group:
+    modules: tuple[str, ...]
+    tests: tuple[str, ...]
+    #: mutmut's process_isolation: "fork" (from the process that collected the stats) or "forkserver"
+    isolation: str = "fork"
+
+
+#: `--group NAME`: the module sets of `make mutants` (see the docstring). Tests are in-process tests of the
+#: module (mutmut maps tests to functions in its stats process only), never slow-marked files.
+GROUPS = {
+    "core": Group(tuple(DEFAULT_MODULES), tuple(DEFAULT_TESTS)),
+    "runtime": Group(("fan_ros/policy/runtime.py",),
+                     ("test/policy/test_runtime.py", "test/policy/test_absolute_actions.py"), "forkserver"),
+    "stats_client": Group(("fan_ros/ros/stats_client.py",), ("test/ros/test_stats_client.py",), "forkserver"),
+    "calibration": Group(("fan_ros/calibration/*.py",), ("test/calibration",)),
+    "report": Group(("fan_ros/study/report.py",), ("test/study/test_report.py",)),
+    "tasks": Group(("sim_bridge/tasks/*.py",), ("test/sim_bridge/test_rubrics.py", "test/sim_bridge/test_tasks.py"),
+                   "forkserver"),
+}
+#: The mutant name `--sample` runs first: none has it, so mutmut generates the mutants and collects the stats,
+#: then stops (it refuses a filter that matches nothing); the sample is drawn from the names generated.
+NO_SUCH_MUTANT = "fan_ros_mutants_generate_only"
+
+
+def set_out(group: str) -> None:
+    """Where `group`'s tree and summaries live: OUT itself for core, OUT/<group> for the others."""
+    global OUT, TREE
+    if group != "core":
+        OUT = OUT / group
+    TREE = OUT / "tree"
 #: Copied into the tree besides what mutmut copies itself (test/, setup.cfg, pyproject.toml).
 ALSO_COPY = ["config", "bags", "tools", "resource", "package.xml", "setup.py", "msg_specs", "pytest.ini"]
 
@@ -116,7 +167,7 @@ def toml_list(items: list[str]) -> str:
     return "[" + ", ".join(json.dumps(i) for i in items) + "]"
 
 
-def write_config(modules: list[str], tests: list[str]) -> None:
+def write_config(modules: list[str], tests: list[str], isolation: str = "fork") -> None:
     pytest_args = (["-q", "-p", "no:cacheprovider", "-p", "fan_ros_mutants_plugin"]
                    + [f"--ignore={d}" for d in DESELECT])
     text = "\n".join([
@@ -131,6 +182,7 @@ def write_config(modules: list[str], tests: list[str]) -> None:
         f"pytest_add_cli_args = {toml_list(pytest_args)}",
         # the tree lies inside the checkout's git repository: git would answer for the checkout, not the copy
         "use_git_change_detection = false",
+        f"process_isolation = {json.dumps(isolation)}",
         "",
     ])
     path = TREE / "pyproject.toml"
@@ -262,6 +314,37 @@ def report(started: float | None) -> dict:
     return summary
 
 
+def sample_names(args: argparse.Namespace, env: dict[str, str]) -> list[str]:
+    """The mutants of `--sample N --seed S` that have no verdict yet: N per module matching --modules (all of a
+    smaller module), drawn from its sorted mutant names with random.Random(f"{S}:{module}")."""
+    if not any(any(fnmatch.fnmatch(_module_of(meta), g) for g in args.modules)
+               for meta in (TREE / "mutants").rglob("*.py.meta")):
+        log("generating the mutants and collecting the stats first (mutmut then refuses the filter "
+            f"{NO_SUCH_MUTANT!r}, which matches nothing: expected)")
+        run_mutmut(args.max_children, env, [NO_SUCH_MUTANT])
+    by_module: dict[str, list[str]] = defaultdict(list)
+    now = verdicts()
+    for name, (_, _, meta) in now.items():
+        module = _module_of(meta)
+        if any(fnmatch.fnmatch(module, g) for g in args.modules):
+            by_module[module].append(name)
+    chosen = []
+    for module, names in sorted(by_module.items()):
+        picked = sorted(random.Random(f"{args.seed}:{module}").sample(sorted(names), min(args.sample, len(names))))
+        todo = [n for n in picked if now[n][0] is None]
+        log(f"sample of {module}: {len(picked)} of {len(names)} mutants (seed {args.seed}), {len(todo)} to judge")
+        chosen += todo
+        # mutants outside the sample: no verdict, so the summary leaves them out ("not checked")
+        stray = [n for n in names if n not in set(picked) and now[n][0] is not None]
+        if stray:
+            log(f"{module}: {len(stray)} mutant(s) outside this sample have a verdict from an earlier run; "
+                "the summary counts them too (--fresh to measure the sample alone)")
+    (OUT / "sample.txt").write_text(f"# --sample {args.sample} --seed {args.seed}\n" + "".join(
+        f"{n}\n" for module, names in sorted(by_module.items())
+        for n in sorted(random.Random(f"{args.seed}:{module}").sample(sorted(names), min(args.sample, len(names))))))
+    return chosen
+
+
 def _version() -> str:
     from importlib.metadata import version
 
@@ -270,8 +353,15 @@ def _version() -> str:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--modules", nargs="+", default=DEFAULT_MODULES, help="globs of files to mutate (repo paths)")
-    ap.add_argument("--tests", nargs="+", default=DEFAULT_TESTS, help="test files or folders to run")
+    ap.add_argument("--group", choices=sorted(GROUPS), default="core",
+                    help="which modules, tests and isolation (default core: core + bagio); results in "
+                         "build/mutants/<group>/ for groups other than core")
+    ap.add_argument("--modules", nargs="+", help="globs of files to mutate (repo paths; default: the group's)")
+    ap.add_argument("--tests", nargs="+", help="test files or folders to run (default: the group's)")
+    ap.add_argument("--sample", type=int, metavar="N",
+                    help="judge only a random sample of N mutants per module (drawn with --seed from every mutant "
+                         "of the module; mutants of the sample judged before keep their verdict)")
+    ap.add_argument("--seed", type=int, default=0, help="the seed of --sample (default 0)")
     ap.add_argument("--max-children", type=int, default=int(os.environ.get("MUTANTS_JOBS", "1")))
     ap.add_argument("--fresh", action="store_true", help="drop earlier results and start over")
     ap.add_argument("--rev", help="mutate this commit's tree (e.g. HEAD) instead of the working tree, so that "
@@ -287,6 +377,10 @@ def main() -> int:
     ap.add_argument("--names", nargs="+", metavar="GLOB",
                     help="with --retest-survivors: only the survivors whose mutmut name matches one of these")
     args = ap.parse_args()
+    group = GROUPS[args.group]
+    args.modules = args.modules or list(group.modules)
+    args.tests = args.tests or list(group.tests)
+    set_out(args.group)
     for m in args.modules:
         if not any(fnmatch.fnmatch(p, m) for p in working_tree_files()):
             ap.error(f"--modules {m}: matches no file of the checkout")
@@ -298,7 +392,7 @@ def main() -> int:
         sync_from(args.rev)
         # exists before mutmut starts: PYTHONPATH names it, and a path missing at startup is never searched
         (TREE / "mutants").mkdir(exist_ok=True)
-        write_config(args.modules, args.tests)
+        write_config(args.modules, args.tests, group.isolation)
         env = dict(os.environ)
         env.setdefault("ROS_DOMAIN_ID", str(random.randint(1, 100)))
         env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
@@ -318,6 +412,12 @@ def main() -> int:
                            and (not args.names or any(fnmatch.fnmatch(n, g) for g in args.names)))
             if not names:
                 log("no survivors to re-test")
+                report(started)
+                return 0
+        elif args.sample:
+            names = sample_names(args, env)
+            if not names:
+                log(f"every mutant of the sample ({args.sample} per module, seed {args.seed}) has a verdict")
                 report(started)
                 return 0
         rc = run_mutmut(args.max_children, env, names)

@@ -31,7 +31,7 @@ from ..policy.train import TrainConfig
 from .pretrain import PretrainConfig
 
 __all__ = ["PAPER_STREAMS", "QUICK_STREAMS", "TASK_VOCABULARY", "StudyConfig", "run_study", "EVAL_SEED_BASE",
-           "demonstration_seeds", "evaluation_seeds",
+           "demonstration_seeds", "evaluation_seeds", "rollouts_for",
            "study_observation_spec", "study_calibration"]
 
 #: The paper's four streams (Benchmark Design).
@@ -67,6 +67,13 @@ def evaluation_seeds(rollouts: int) -> range:
     """The initial states every score is measured on: never a demonstration's (a train/test leak otherwise;
     `_check` refuses a configuration where they would meet)."""
     return range(EVAL_SEED_BASE, EVAL_SEED_BASE + int(rollouts))
+
+
+def rollouts_for(config: "StudyConfig", stage: int, task: int, tasks: int) -> int:
+    """How many rollouts score task `task` (0-based) after stage `stage` (1-based) of a stream of `tasks` tasks:
+    the scores AS, BWT and FWT read (the diagonal, just trained, and the final row) get `config.rollouts`, the
+    earlier tasks at intermediate stages `config.rollouts_other`."""
+    return config.rollouts if (task == stage - 1 or stage == tasks) else config.rollouts_other
 
 
 @dataclass(frozen=True)
@@ -281,8 +288,7 @@ def _stream_job(config: StudyConfig, stream: str, protocols: Sequence[str], seed
             for j in range(stage):
                 key = (j, plan.evaluation[j].fingerprint)
                 if key not in evaluated:
-                    # the scores AS, BWT and FWT read (the diagonal and the final row) get more rollouts
-                    count = config.rollouts if (j == stage - 1 or stage == k) else config.rollouts_other
+                    count = rollouts_for(config, stage, j, k)
                     evaluated[key] = _evaluate(trainer.learner, plan.evaluation[j], tasks[j], config, seed, count)
                 scores[protocol][stage - 1][j] = evaluated[key].mean
                 saturation[protocol][stage - 1][j] = evaluated[key].saturation

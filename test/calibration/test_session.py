@@ -160,3 +160,48 @@ def test_stats_names_that_are_not_plain_file_names_are_refused_with_the_name(nam
 def test_plain_stats_names_pass(name):
     from fan_ros.calibration.session import stats_name_problem
     assert stats_name_problem(name) is None
+
+
+def _mark_all(s, items, now_ns=10**9):
+    traj = s.next_trajectory(now_ns=now_ns)
+    s.opened(traj)
+    for item in items:
+        assert s.mark(item, now_ns + 10**8).success
+    s.close(now_ns=now_ns + 2 * 10**9)
+
+
+def test_a_set_missing_only_range_items_is_refused_and_a_complete_one_is_not_forced(tmp_path, checklist, embodiment):
+    """Every required item counts, the range items as much as the primitives; `forced` in the provenance says
+    items were missing (or actions lagged), not that force=true was passed."""
+    shutil.copytree(SAMPLE, tmp_path / "bags" / "s1")
+    s = session(tmp_path, checklist, embodiment)
+    stats_dir = tmp_path / "stats"
+    stats_dir.mkdir()
+    primitives = [i.id for i in checklist.items if i.kind == "primitive"]
+    ranges = [i.id for i in checklist.items if i.kind == "range" and i.required]
+    assert primitives and ranges
+    _mark_all(s, primitives)
+    refused = s.freeze("qc", stats_dir)
+    assert not refused.success and f"missing required item(s) {', '.join(ranges)};" in refused.message
+    assert not (stats_dir / "qc.json").exists()
+    _mark_all(s, ranges, now_ns=5 * 10**9)
+    done = s.freeze("qc", stats_dir)
+    assert done.success and "(forced" not in done.message, done.message
+    forced = s.freeze("qc2", stats_dir, force=True)  # force=true with nothing missing: nothing was forced
+    assert forced.success and "(forced" not in forced.message
+    for outcome in (done, forced):
+        calibration = NormStats.load(outcome.stats_file).provenance["calibration"]
+        assert calibration["forced"] is False and "forced_despite" not in calibration
+        assert calibration["checklist"]["complete"] is True and calibration["checklist"]["missing_required"] == []
+
+
+def test_the_coverage_message_is_over_the_joints_not_the_grippers(tmp_path, checklist, embodiment):
+    s = session(tmp_path, checklist, embodiment)
+    lower, upper = embodiment.lower_limits, embodiment.upper_limits
+    half = lower + (upper - lower) / 2
+    gripper = np.asarray(embodiment.gripper_mask, dtype=bool)
+    still = np.where(gripper, lower, half)  # the joints swept over half their range, the grippers never moved
+    s.coverage.add_states(np.stack([np.where(gripper, lower, lower), still]))
+    message, values = s.coverage_report()
+    assert message == "joint range covered: mean 50%, min 50%"
+    assert values["right_gripper range_share"] == "0.000" and values["right_joint1 range_share"] == "0.500"

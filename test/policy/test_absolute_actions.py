@@ -118,3 +118,19 @@ def test_a_server_that_does_not_say_absolute_is_refused(openpi_like_server, embo
     executed, hold = run_ticks(url, embodiment, [start], timeout=3.0)
     assert executed == [] and says in hold, hold
     assert openpi_like_server.seen == []  # nothing was asked of it
+
+
+def test_a_server_trained_under_other_statistics_is_refused(openpi_like_server, embodiment):
+    """A server whose metadata states another stats fingerprint than the statistics this node acts under: the
+    runtime holds saying both fingerprints and never asks it for an action (make test-fast's guard of the refusal
+    test/nodes/test_openpi_deploy.py checks end to end)."""
+    stats = NormStats.load(SAMPLE)
+    layout = load_layout("aloha", embodiment)
+    other = "sha256:" + "1" * 64
+    url = openpi_like_server({"fan_stats_fingerprint": other, "fan_action_space": "absolute",
+                              "fan_layout": "aloha", "fan_layout_fingerprint": layout.fingerprint})
+    start = np.clip(np.zeros(14), embodiment.lower_limits, embodiment.upper_limits)
+    executed, hold = run_ticks(url, embodiment, [start], timeout=3.0)
+    assert executed == [] and hold.startswith("refusing to act: policy server ws://"), hold
+    assert f"server's model was trained under {other} but the statistics here are {stats.fingerprint}" in hold, hold
+    assert openpi_like_server.seen == []  # nothing was asked of it

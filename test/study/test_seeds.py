@@ -8,7 +8,8 @@ from dataclasses import replace
 import pytest
 
 from fan_ros.study.errors import StudyError
-from fan_ros.study.runner import (EVAL_SEED_BASE, StudyConfig, _check, demonstration_seeds, evaluation_seeds)
+from fan_ros.study.runner import (EVAL_SEED_BASE, StudyConfig, _check, demonstration_seeds, evaluation_seeds,
+                                  rollouts_for)
 
 
 def test_demonstrations_and_evaluations_start_from_other_seeds():
@@ -22,3 +23,12 @@ def test_demonstrations_and_evaluations_start_from_other_seeds():
 def test_a_configuration_whose_seeds_meet_is_refused():
     with pytest.raises(StudyError, match=r"1 evaluation seeds are demonstration seeds \(from 100000\)"):
         _check(replace(StudyConfig(), demos=EVAL_SEED_BASE + 1))
+
+
+def test_the_diagonal_and_the_final_row_get_the_full_rollouts_and_the_rest_fewer():
+    """The scores AS, BWT and FWT read (the task just trained, every task after the last stage) are measured on
+    `rollouts` seeds; an earlier task at an intermediate stage on `rollouts_other`."""
+    config = replace(StudyConfig(), rollouts=20, rollouts_other=10)
+    k = 4
+    counts = [[rollouts_for(config, stage, j, k) for j in range(stage)] for stage in range(1, k + 1)]
+    assert counts == [[20], [10, 20], [10, 10, 20], [20, 20, 20, 20]]
