@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 import pytest
 
 from fan_ros.study.report import markdown, paired_differences, recompute, retention, summarize, t_interval
@@ -67,3 +69,127 @@ def test_the_noise_floor_is_at_the_scale_of_seed_means_and_no_machine_path_is_sh
     text = markdown(r, r["command"])
     assert "/work/main" not in text and "Command: `fan_ros study --out bench/results/study`" in text
     assert "Compute 0.3 CPU-hours" in text  # 1000 s of runs
+
+
+def _part(seeds, protocols=("FAN", "ANS-I"), **extra):
+    """A results file of `fan_ros study` over `seeds` (the runs of results(), renumbered), with its timing."""
+    base = results()
+    template = {r["protocol"]: r for r in base["runs"] if r["seed"] == 0}
+    runs = [dict(template.get(p, template["ANS-I"]), protocol=p, seed=s,
+                 stages=[{"samples_per_second": 100.0 * (s + 1), "shared_with_reference": False},
+                         {"samples_per_second": 1.0, "shared_with_reference": True}])
+            for s in seeds for p in protocols]
+    part = dict(base, runs=runs, single_task=[{"task": "A", "seed": s} for s in seeds],
+                config=dict(base["config"], seeds=list(seeds), protocols=list(protocols)),
+                timing={"wall_seconds": 10.0 * (seeds[0] + 1), "demo_seconds": 1.0 + seeds[0], "jobs": 2, "cpus": 4},
+                command=f"fan_ros study --seeds {','.join(map(str, seeds))}", format=1)
+    part.update(extra)
+    return part
+
+
+def test_merged_results_concatenate_the_runs_and_say_where_they_came_from():
+    from fan_ros.study.report import merge_results
+
+    merged = merge_results([_part([0]), _part([2, 1], protocols=("FAN", "ANS-II"))], ["a.json", "b.json"])
+    assert [(r["protocol"], r["seed"]) for r in merged["runs"]] == [("FAN", 0), ("ANS-I", 0), ("FAN", 2),
+                                                                    ("ANS-II", 2), ("FAN", 1), ("ANS-II", 1)]
+    assert merged["single_task"] == [{"task": "A", "seed": 0}, {"task": "A", "seed": 2}, {"task": "A", "seed": 1}]
+    assert merged["config"]["seeds"] == [0, 1, 2] and merged["config"]["protocols"] == ["FAN", "ANS-I", "ANS-II"]
+    assert merged["config"]["demos"] == 10 and merged["simulator"] == "test" and merged["format"] == 1
+    timing = merged["timing"]
+    assert timing["wall_seconds"] == 40.0 and timing["demo_seconds"] == 4.0  # 10 + 30, 1 + 3
+    # the median over the stages each run trained itself (300 for seed 2, 200 for seed 1), not the adopted ones
+    assert timing["training_samples_per_second_median"] == 200.0
+    assert timing["jobs"] == 2 and timing["cpus"] == 4
+    assert timing["parts"] == [dict(_part([0])["timing"], source="a.json"), dict(_part([2])["timing"], source="b.json")]
+    assert merged["command"] == "fan_ros study --seeds 0 + fan_ros study --seeds 2,1"
+    assert merged["merged_from"] == ["a.json", "b.json"]
+    nameless = merge_results([_part([0], command=""), _part([1])], ["a.json", "b.json"])
+    assert nameless["command"] == "a.json + fan_ros study --seeds 1"  # a part without a command is named by its file
+
+
+def test_results_that_do_not_belong_together_are_refused_naming_the_files():
+    from fan_ros.study.errors import StudyError
+    from fan_ros.study.report import merge_results
+
+    with pytest.raises(StudyError, match="^merge: give at least two results files$"):
+        merge_results([_part([0])], ["a.json"])
+    for key in ("format", "simulator", "calibration_fingerprint"):
+        with pytest.raises(StudyError, match=f"^merge: b.json has {key} 'other', a.json has "):
+            merge_results([_part([0]), _part([1], **{key: "other"})], ["a.json", "b.json"])
+    other = _part([1])
+    other["config"] = dict(other["config"], demos=20)
+    with pytest.raises(StudyError, match="^merge: config 'demos' differs: b.json has 20, a.json has 10$"):
+        merge_results([_part([0]), other], ["a.json", "b.json"])
+    extra = _part([1])
+    extra["config"] = dict(extra["config"], note="x")
+    with pytest.raises(StudyError, match="^merge: config 'note' differs: b.json has 'x', a.json has None$"):
+        merge_results([_part([0]), extra], ["a.json", "b.json"])
+    jobs = _part([1])
+    jobs["config"] = dict(jobs["config"], jobs=8)  # seeds, protocols and jobs may differ
+    assert len(merge_results([_part([0]), jobs], ["a.json", "b.json"])["runs"]) == 4
+    with pytest.raises(StudyError, match=r"^merge: run \('S', 'FAN', 1\) is in both b.json and c.json$"):
+        merge_results([_part([0]), _part([1]), _part([1])], ["a.json", "b.json", "c.json"])
+    twice = _part([1])
+    twice["runs"] = []
+    twice["single_task"] = [{"task": "A", "seed": 0}]
+    with pytest.raises(StudyError, match=r"^merge: single-task reference \('A', 0\) is in both a.json and b.json$"):
+        merge_results([_part([0]), twice], ["a.json", "b.json"])
+    untimed = _part([1])
+    del untimed["timing"]
+    merged = merge_results([_part([0]), untimed], ["a.json", "b.json"])
+    assert merged["timing"]["wall_seconds"] == 10.0 and merged["timing"]["parts"][1] == {"source": "b.json"}
+
+
+def test_the_pictures_show_the_table_the_orders_and_the_score_matrices(tmp_path, monkeypatch):
+    """plot(): what each figure holds, read from the figures themselves as they are saved."""
+    import matplotlib.figure
+
+    from fan_ros.study.report import plot
+
+    r = results()
+    r["config"]["streams"] = {"S": ["A", "B"], "T": ["B", "A"]}  # the same tasks in the other order
+    r["runs"].append({"stream": "T", "protocol": "FAN", "seed": 0, "tasks": ["B", "A"], "scores": [[70, 0], [60, 80]],
+                      "single_task": SINGLE[::-1]})
+    saved = {}
+    original = matplotlib.figure.Figure.savefig
+
+    def keep(fig, path, *args, **kwargs):
+        saved[path.name] = fig
+        return original(fig, path, *args, **kwargs)
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", keep)
+    paths = plot(r, tmp_path / "pictures")
+    assert paths == [tmp_path / "pictures" / n for n in ("metrics.png", "task_order_sensitivity.png", "score_matrices.png")]
+    assert all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in paths)
+
+    s = summarize(r)
+    axes = saved["metrics.png"].axes
+    assert [a.get_title() for a in axes] == ["Average Score (higher is better)", "Backward Transfer (0 = nothing forgotten)",
+                                             "Forward Transfer (vs the single-task policy)"]
+    assert [a.get_ylabel() for a in axes] == [f"{m} (score points, 0-100 scale)" for m in ("AS", "BWT", "FWT")]
+    for ax, metric in zip(axes, ("AS", "BWT", "FWT")):
+        assert [t.get_text() for t in ax.get_xticklabels()] == ["FAN", "ANS-I"]
+        heights = [p.get_height() for p in ax.patches]  # stream S's bars, then T's (ANS-I not run on T: NaN)
+        expected = [s["table"][metric][p][st]["mean"] for st in ("S", "T") for p in ("FAN", "ANS-I")]
+        np.testing.assert_allclose(heights, expected)
+        legend = ax.get_legend()
+        assert [t.get_text() for t in legend.get_texts()] == ["S", "T"] and legend.get_title().get_text() == "stream"
+    assert "bars: mean over 2 seed(s); error bars: sample std over seeds" in saved["metrics.png"].texts[0].get_text()
+
+    order = saved["task_order_sensitivity.png"].axes[0]
+    assert [p.get_height() for p in order.patches] == [s["task_order_sensitivity"]["FAN"]["mean_abs"]]
+    assert order.get_title() == "task-order sensitivity" and order.get_ylabel() == "mean |final score difference|"
+
+    fig = saved["score_matrices.png"]
+    grid = fig.axes[:4]  # 2 streams x 2 protocols, then the colorbar
+    assert [a.get_title() for a in grid] == ["FAN", "ANS-I", "", ""]
+    assert [a.get_ylabel() for a in grid] == ["S", "", "T", ""]
+    assert [t.get_text() for t in grid[0].texts] == ["90", "0", "80", "70"]  # FAN on S, seed 0, row by row
+    assert [t.get_color() for t in grid[0].texts] == ["black", "white", "black", "black"]  # dark on light
+    assert [t.get_text() for t in grid[2].texts] == ["70", "0", "60", "80"] and grid[2].texts[2].get_color() == "white"
+    assert [t.get_text() for t in grid[3].texts] == ["not run on\nthis stream"]
+    assert [t.get_text() for t in grid[2].get_xticklabels()] == ["B", "A"]
+    assert [t.get_text() for t in grid[2].get_yticklabels()] == ["after 1", "after 2"]
+    assert fig._suptitle.get_text().startswith("score matrices c[i][j], seed 0: row i = scores after training")
+    assert len(fig.axes) == 5 and fig.axes[4].get_ylabel() == "score (0-100)"
