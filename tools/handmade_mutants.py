@@ -84,10 +84,11 @@ MUTANTS = [
            "steps, buffer_available=buffer is not None)", "steps, buffer_available=False)",
            ("test/policy/test_heads_and_continual.py",)),
     Mutant("freeze-primitives-only", "calibration: freeze refuses only when primitives are missing (range items "
-           "not enforced)", "fan_ros/calibration/checklist.py",
-           "return tuple(i for i in self.checklist.required_ids if i not in self._marks)",
-           "return tuple(i for i in self.checklist.required_ids if i not in self._marks\n"
-           "                     and self.checklist.item(i).kind == \"primitive\")",
+           "not enforced)", "fan_ros/calibration/session.py",
+           "        missing = self.progress.missing_required\n        try:\n            bags = bag_files(",
+           "        missing = tuple(i for i in self.progress.missing_required\n"
+           "                        if self.checklist.item(i).kind == \"primitive\")\n"
+           "        try:\n            bags = bag_files(",
            ("test/calibration/test_session.py",)),
     Mutant("coverage-with-grippers", "calibration: the coverage report includes the grippers",
            "fan_ros/calibration/session.py",

@@ -156,7 +156,8 @@ def test_the_pictures_show_the_table_the_orders_and_the_score_matrices(tmp_path,
 
     def keep(fig, path, *args, **kwargs):
         saved[path.name] = fig
-        return original(fig, path, *args, **kwargs)
+        assert kwargs.pop("dpi") == 110
+        return original(fig, path, *args, dpi=20, **kwargs)  # a small rendering: the figure is what is checked
 
     monkeypatch.setattr(matplotlib.figure.Figure, "savefig", keep)
     paths = plot(r, tmp_path / "pictures")
