@@ -5,6 +5,7 @@ showing exactly those numbers."""
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 
@@ -194,3 +195,59 @@ def test_the_pictures_show_the_table_the_orders_and_the_score_matrices(tmp_path,
     assert [t.get_text() for t in grid[2].get_yticklabels()] == ["after 1", "after 2"]
     assert fig._suptitle.get_text().startswith("score matrices c[i][j], seed 0: row i = scores after training")
     assert len(fig.axes) == 5 and fig.axes[4].get_ylabel() == "score (0-100)"
+
+
+#: What markdown() writes for rich_results(), read and checked by hand once (the numbers are worked out in the
+#: comments of rich_results); regenerate with `python test/study/test_report.py` after a deliberate change.
+EXPECTED = Path(__file__).with_name("expected_report.md")
+
+
+def rich_results():
+    """Three seeds over two streams of the same tasks in both orders (task-order sensitivity), ANS-II run on one
+    stream only, the coverage ablation on S, the coverage section, single-task references of a pretrained base."""
+    r = results()
+    r["config"].update(streams={"S": ["A", "B"], "T": ["B", "A"]}, seeds=[0, 1, 2], ablation_streams=["S", "X"],
+                       pretrain={"steps": 5})
+    r["runs"] = []
+    for seed in (0, 1, 2):
+        for stream, tasks in (("S", ["A", "B"]), ("T", ["B", "A"])):
+            for protocol, drop in (("FAN", 10), ("ANS-I", 40), ("ANS-II", 25)):
+                if protocol == "ANS-II" and stream == "T":
+                    continue
+                first, second = 90 - 5 * seed, 70 + 10 * seed
+                r["runs"].append({"stream": stream, "protocol": protocol, "seed": seed, "tasks": tasks,
+                                  "scores": [[first, 0], [first - drop - (stream == "T") * 5, second]],
+                                  "single_task": SINGLE, "seconds": 600.0})
+    r["single_task"] = [{"task": t, "seed": s, "score": 90.0 - s, "seconds": 360.0} for t in ("B", "A") for s in (0, 1, 2)]
+    r["coverage"] = {"streams": {"S": {"first_task": "A", "amplification_max": 3.25, "amplification_dim": "right_joint2",
+                                       "narrowest_active_width": 0.00123, "narrowest_active": "B: right_joint6"}},
+                     "tasks": {"A": {"outside_q(C)": 0.0125, "width_share_of_q(C)": [0.0, 0.5, 0.25, 1.5]},
+                               "B": {"outside_q(C)": 0.0, "width_share_of_q(C)": [0.0, 0.0]}}}
+    r["timing"] = {"wall_seconds": 150.0, "jobs": 2, "training_samples_per_second_median": 1234.5}
+    return r
+
+
+def test_the_whole_report_of_a_rich_study():
+    text = markdown(rich_results(), command="fan_ros study --out /home/someone/fan/build/study --seeds 0,1,2")
+    expected = EXPECTED.read_text()
+    assert text == expected, "".join(__import__("difflib").unified_diff(
+        expected.splitlines(True), text.splitlines(True), "expected_report.md", "markdown()"))
+
+
+def test_t_intervals_skip_missing_values_and_use_the_normal_quantile_past_ten_degrees_of_freedom():
+    assert t_interval([]) == {"mean": pytest.approx(float("nan"), nan_ok=True), "low": pytest.approx(float("nan"), nan_ok=True),
+                              "high": pytest.approx(float("nan"), nan_ok=True), "n": 0}
+    three = t_interval([1.0, None, 2.0, 6.0])
+    half = 4.303 * math.sqrt(7.0) / math.sqrt(3)  # t(0.975, 2 dof) * sample std (sqrt 7) / sqrt(3)
+    assert three["n"] == 3 and three["mean"] == 3.0 and three["low"] == pytest.approx(3.0 - half)
+    assert three["high"] == pytest.approx(3.0 + half)
+    eleven = t_interval([0.0, 2.0] * 5 + [1.0])  # 10 dof: the table's last entry
+    std = float(np.std([0.0, 2.0] * 5 + [1.0], ddof=1))
+    assert eleven["high"] - eleven["mean"] == pytest.approx(2.228 * std / math.sqrt(11))
+    twelve = t_interval([0.0, 2.0] * 6)  # 11 dof: 1.96
+    assert twelve["high"] - twelve["mean"] == pytest.approx(1.96 * float(np.std([0.0, 2.0] * 6, ddof=1)) / math.sqrt(12))
+
+
+if __name__ == "__main__":
+    EXPECTED.write_text(markdown(rich_results(), command="fan_ros study --out /home/someone/fan/build/study --seeds 0,1,2"))
+    print(f"wrote {EXPECTED}")
