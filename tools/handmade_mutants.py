@@ -8,7 +8,7 @@ build/handmade_mutants/tree (MUTANTS_OUT/../handmade_mutants with MUTANTS_OUT se
 first runs every test file unmutated and must pass. Prints a markdown table (also written to
 build/handmade_mutants/table.md): killed (the tests failed), survived (they passed) or stale.
 
-Usage: tools/handmade_mutants.py [--only ID ...] [--list]
+Usage: tools/handmade_mutants.py [--only ID ...] [--tests PATH ...] [-k EXPRESSION] [--list]
 """
 
 from __future__ import annotations
@@ -112,10 +112,10 @@ MUTANTS = [
 ]
 
 
-def pytest(tests: tuple[str, ...], env: dict[str, str]) -> tuple[int, float, str]:
+def pytest(tests: tuple[str, ...], env: dict[str, str], extra: tuple[str, ...] = ()) -> tuple[int, float, str]:
     started = time.monotonic()
     proc = subprocess.run([sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider", "-m", "not slow",
-                           *tests], cwd=TREE, env=env, capture_output=True, text=True, timeout=900)
+                           *extra, *tests], cwd=TREE, env=env, capture_output=True, text=True, timeout=900)
     lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("FAILED") or ln.startswith("ERROR")]
     return proc.returncode, time.monotonic() - started, (lines[0] if lines else proc.stdout.strip().splitlines()[-1])
 
@@ -124,6 +124,8 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--only", nargs="+", metavar="ID", help="only these mutants")
     ap.add_argument("--list", action="store_true", help="list the mutants and exit")
+    ap.add_argument("--tests", nargs="+", help="run these test files instead of each mutant's own")
+    ap.add_argument("-k", dest="keyword", help="pytest -k EXPRESSION (e.g. to leave a new test out: a 'before')")
     args = ap.parse_args()
     chosen = [m for m in MUTANTS if not args.only or m.id in args.only]
     if args.list:
@@ -135,8 +137,10 @@ def main() -> int:
         (TREE / rel).parent.mkdir(parents=True, exist_ok=True)
         shutil.copy2(ROOT / rel, TREE / rel)
     env = dict(os.environ, PYTHONPATH=str(TREE), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    probe_tests = tuple(dict.fromkeys(t for m in chosen for t in m.tests))
-    rc, seconds, last = pytest(probe_tests, env)
+    extra = ("-k", args.keyword) if args.keyword else ()
+    tests_of = {m.id: tuple(args.tests) if args.tests else m.tests for m in chosen}
+    probe_tests = tuple(dict.fromkeys(t for m in chosen for t in tests_of[m.id]))
+    rc, seconds, last = pytest(probe_tests, env, extra)
     print(f"probe (no mutant): {len(probe_tests)} test files, rc {rc}, {seconds:.0f} s: {last}", flush=True)
     if rc != 0:
         print("the unmutated tests must pass first", file=sys.stderr)
@@ -153,7 +157,7 @@ def main() -> int:
         else:
             path.write_text(original.replace(m.old, m.new))
             try:
-                rc, seconds, last = pytest(m.tests, env)
+                rc, seconds, last = pytest(tests_of[m.id], env, extra)
             finally:
                 path.write_text(original)
             if rc == 1:
@@ -162,7 +166,8 @@ def main() -> int:
                 result = f"{'survived' if rc == 0 else f'error rc {rc}'} ({seconds:.0f} s): {last}"
                 failed += 1
         print(f"{m.id}: {result}", flush=True)
-        rows.append(f"| {m.id} | {m.path} | {m.what} | {', '.join(m.tests)} | {result.replace('|', '/')} |")
+        shown = ", ".join(tests_of[m.id]) + (f" -k {args.keyword!r}" if args.keyword else "")
+        rows.append(f"| {m.id} | {m.path} | {m.what} | {shown} | {result.replace('|', '/')} |")
     OUT.mkdir(parents=True, exist_ok=True)
     (OUT / "table.md").write_text("\n".join(rows) + "\n")
     print("\n".join(rows))
