@@ -116,7 +116,7 @@ def test_results_that_do_not_belong_together_are_refused_naming_the_files():
     with pytest.raises(StudyError, match="^merge: give at least two results files$"):
         merge_results([_part([0])], ["a.json"])
     for key in ("format", "simulator", "calibration_fingerprint"):
-        with pytest.raises(StudyError, match=f"^merge: b.json has {key} 'other', a.json has "):
+        with pytest.raises(StudyError, match=f"^merge: b.json has {key} 'other', a.json has {_part([0])[key]!r}$"):
             merge_results([_part([0]), _part([1], **{key: "other"})], ["a.json", "b.json"])
     other = _part([1])
     other["config"] = dict(other["config"], demos=20)
@@ -137,9 +137,19 @@ def test_results_that_do_not_belong_together_are_refused_naming_the_files():
     with pytest.raises(StudyError, match=r"^merge: single-task reference \('A', 0\) is in both a.json and b.json$"):
         merge_results([_part([0]), twice], ["a.json", "b.json"])
     untimed = _part([1])
-    del untimed["timing"]
+    del untimed["timing"], untimed["single_task"], untimed["command"]
+    for run in untimed["runs"]:
+        del run["stages"]
     merged = merge_results([_part([0]), untimed], ["a.json", "b.json"])
-    assert merged["timing"]["wall_seconds"] == 10.0 and merged["timing"]["parts"][1] == {"source": "b.json"}
+    assert merged["timing"]["wall_seconds"] == 10.0 and merged["timing"]["demo_seconds"] == 1.0
+    assert merged["timing"]["parts"][1] == {"source": "b.json"} and merged["single_task"] == [{"task": "A", "seed": 0}]
+    assert merged["command"] == "fan_ros study --seeds 0 + b.json"
+    first_untimed = merge_results([untimed, _part([0])], ["b.json", "a.json"])
+    assert first_untimed["timing"]["jobs"] is None and first_untimed["timing"]["cpus"] is None
+    no_stages = _part([0])
+    for run in no_stages["runs"]:
+        del run["stages"]
+    assert merge_results([no_stages, untimed], ["a.json", "b.json"])["timing"]["training_samples_per_second_median"] is None
 
 
 def test_the_pictures_show_the_table_the_orders_and_the_score_matrices(tmp_path, monkeypatch):
@@ -149,9 +159,11 @@ def test_the_pictures_show_the_table_the_orders_and_the_score_matrices(tmp_path,
     from fan_ros.study.report import plot
 
     r = results()
-    r["config"]["streams"] = {"S": ["A", "B"], "T": ["B", "A"]}  # the same tasks in the other order
-    r["runs"].append({"stream": "T", "protocol": "FAN", "seed": 0, "tasks": ["B", "A"], "scores": [[70, 0], [60, 80]],
-                      "single_task": SINGLE[::-1]})
+    r["config"]["streams"] = {"S": ["A_long_name", "B"], "T": ["B", "A_long_name"]}
+    for run in r["runs"]:
+        run["tasks"] = ["A_long_name", "B"]
+    r["runs"].append({"stream": "T", "protocol": "FAN", "seed": 0, "tasks": ["B", "A_long_name"],
+                      "scores": [[70, 0], [61, 80]], "single_task": SINGLE[::-1]})
     saved = {}
     original = matplotlib.figure.Figure.savefig
 
@@ -177,7 +189,11 @@ def test_the_pictures_show_the_table_the_orders_and_the_score_matrices(tmp_path,
         np.testing.assert_allclose(heights, expected)
         legend = ax.get_legend()
         assert [t.get_text() for t in legend.get_texts()] == ["S", "T"] and legend.get_title().get_text() == "stream"
-    assert "bars: mean over 2 seed(s); error bars: sample std over seeds" in saved["metrics.png"].texts[0].get_text()
+    assert saved["metrics.png"].texts[0].get_text() == ("bars: mean over 2 seed(s); error bars: sample std over seeds "
+                                                       "(not a confidence interval; results.md has the paired 95% intervals)")
+    for ax in axes:  # a thin black zero line
+        assert [(list(ln.get_ydata()), ln.get_color(), ln.get_linewidth()) for ln in ax.lines
+                if list(ln.get_ydata()) == [0, 0]] == [([0, 0], "black", 0.5)]
 
     order = saved["task_order_sensitivity.png"].axes[0]
     assert [p.get_height() for p in order.patches] == [s["task_order_sensitivity"]["FAN"]["mean_abs"]]
@@ -189,11 +205,13 @@ def test_the_pictures_show_the_table_the_orders_and_the_score_matrices(tmp_path,
     assert [a.get_ylabel() for a in grid] == ["S", "", "T", ""]
     assert [t.get_text() for t in grid[0].texts] == ["90", "0", "80", "70"]  # FAN on S, seed 0, row by row
     assert [t.get_color() for t in grid[0].texts] == ["black", "white", "black", "black"]  # dark on light
-    assert [t.get_text() for t in grid[2].texts] == ["70", "0", "60", "80"] and grid[2].texts[2].get_color() == "white"
+    assert [t.get_text() for t in grid[2].texts] == ["70", "0", "61", "80"] and grid[2].texts[2].get_color() == "black"
+    assert grid[0].images[0].get_clim() == (0, 100) and grid[0].images[0].get_cmap().name == "viridis"
     assert [t.get_text() for t in grid[3].texts] == ["not run on\nthis stream"]
-    assert [t.get_text() for t in grid[2].get_xticklabels()] == ["B", "A"]
+    assert [t.get_text() for t in grid[2].get_xticklabels()] == ["B", "A_long_n"]  # names cut at 8 characters
     assert [t.get_text() for t in grid[2].get_yticklabels()] == ["after 1", "after 2"]
-    assert fig._suptitle.get_text().startswith("score matrices c[i][j], seed 0: row i = scores after training")
+    assert fig._suptitle.get_text() == ("score matrices c[i][j], seed 0: row i = scores after training through task i, "
+                                        "column j = task j (blank: not yet trained)")
     assert len(fig.axes) == 5 and fig.axes[4].get_ylabel() == "score (0-100)"
 
 
@@ -217,21 +235,65 @@ def rich_results():
                 first, second = 90 - 5 * seed, 70 + 10 * seed
                 r["runs"].append({"stream": stream, "protocol": protocol, "seed": seed, "tasks": tasks,
                                   "scores": [[first, 0], [first - drop - (stream == "T") * 5, second]],
-                                  "single_task": SINGLE, "seconds": 600.0})
-    r["single_task"] = [{"task": t, "seed": s, "score": 90.0 - s, "seconds": 360.0} for t in ("B", "A") for s in (0, 1, 2)]
+                                  "single_task": SINGLE, "seconds": 500.0})
+    # 15 runs of 500 s and references of 601 s in all: 8101 s, 2.25 CPU-hours and a second
+    r["single_task"] = [{"task": t, "seed": s, "score": 90.0 - s, "seconds": 100.0 + (s == 2 and t == "A")}
+                        for t in ("B", "A") for s in (0, 1, 2)]
     r["coverage"] = {"streams": {"S": {"first_task": "A", "amplification_max": 3.25, "amplification_dim": "right_joint2",
                                        "narrowest_active_width": 0.00123, "narrowest_active": "B: right_joint6"}},
                      "tasks": {"A": {"outside_q(C)": 0.0125, "width_share_of_q(C)": [0.0, 0.5, 0.25, 1.5]},
                                "B": {"outside_q(C)": 0.0, "width_share_of_q(C)": [0.0, 0.0]}}}
-    r["timing"] = {"wall_seconds": 150.0, "jobs": 2, "training_samples_per_second_median": 1234.5}
+    r["timing"] = {"wall_seconds": 3.0, "jobs": 2, "training_samples_per_second_median": 1234.5}
+    return r
+
+
+EXPECTED_SPARSE = Path(__file__).with_name("expected_report_sparse.md")
+
+
+def sparse_results():
+    """What a study from scratch can leave out or hold once: no timing, single-task references, prediction or
+    seconds; a one-task stream (no BWT or FWT), a stream nobody ran, a second reversed stream; ANS-I on one seed
+    of two streams (no std shown, no noise floor), FAN-exp in the ablation; runs that learned nothing (retention
+    undefined) or half a point; coverage without the narrowest width, a width share at the 1e-6 cut."""
+    r = results()
+    r["config"] = {"streams": {"S": ["A", "B"], "T": ["B", "A"], "U": ["A"], "V": ["B", "A"]}, "seeds": [0, 1],
+                   "demos": 3, "rollouts": 2, "ablation_streams": ["S"],
+                   "train": {"head": "mlp", "chunk": 1, "steps": 7, "batch_size": 2}}
+    runs = [("S", "FAN", 0, [[90, 0], [80, 70]]), ("S", "FAN", 1, [[70, 0], [60, 90]]),
+            ("T", "FAN", 0, [[0, 0], [50, 60]]), ("T", "FAN", 1, [[0.5, 0], [40, 60]]),
+            ("U", "FAN", 0, [[55]]), ("U", "FAN", 1, [[65]]),
+            ("S", "FAN-exp", 0, [[85, 0], [75, 65]]),
+            ("S", "ANS-I", 0, [[90, 0], [40, 60]]), ("T", "ANS-I", 0, [[80, 0], [30, 50]])]
+    r["runs"] = [{"stream": st, "protocol": p, "seed": seed, "tasks": r["config"]["streams"][st], "scores": c,
+                  "single_task": SINGLE[:len(c)]} for st, p, seed, c in runs]
+    r["runs"][0]["seconds"] = 3.0
+    r["coverage"] = {"streams": {"S": {"first_task": "A", "amplification_max": 1.0, "amplification_dim": "left_joint1"}},
+                     "tasks": {"A": {"outside_q(C)": 0.5, "width_share_of_q(C)": [1e-6, 0.5, 2e-6]}}}
+    del r["single_task"], r["timing"]
     return r
 
 
 def test_the_whole_report_of_a_rich_study():
-    text = markdown(rich_results(), command="fan_ros study --out /home/someone/fan/build/study --seeds 0,1,2")
-    expected = EXPECTED.read_text()
-    assert text == expected, "".join(__import__("difflib").unified_diff(
-        expected.splitlines(True), text.splitlines(True), "expected_report.md", "markdown()"))
+    for results_of, path in ((rich_results, EXPECTED), (sparse_results, EXPECTED_SPARSE)):
+        text = markdown(results_of(), command="fan_ros study --out /home/someone/fan/build/study --seeds 0,1,2")
+        expected = path.read_text()
+        assert text == expected, "".join(__import__("difflib").unified_diff(
+            expected.splitlines(True), text.splitlines(True), path.name, "markdown()"))
+
+
+def test_what_a_sparse_study_leaves_undefined():
+    from fan_ros.study.report import compute_seconds
+
+    r = sparse_results()
+    assert compute_seconds(r) == 3.0  # only the first run says its seconds; no single-task references
+    del r["runs"][0]["seconds"]
+    assert compute_seconds(r) == 0.0
+    table = summarize(r)["table"]
+    assert table["AS"]["ANS-I"]["S"] == {"mean": 50.0, "std": 0.0, "seeds": 1}  # one seed: no spread
+    assert table["AS"]["ANS-I"]["U"]["seeds"] == 0 and table["AS"]["ANS-I"]["U"]["std"] == 0.0
+    assert math.isnan(table["AS"]["ANS-I"]["U"]["mean"])
+    assert recompute(r["runs"][4]) == {"AS": 55.0, "BWT": None, "FWT": None}  # one task: nothing to transfer
+    assert retention(r["runs"][2]) is None and retention(r["runs"][3]) == pytest.approx(40 / 0.5)
 
 
 def test_t_intervals_skip_missing_values_and_use_the_normal_quantile_past_ten_degrees_of_freedom():
@@ -249,5 +311,6 @@ def test_t_intervals_skip_missing_values_and_use_the_normal_quantile_past_ten_de
 
 
 if __name__ == "__main__":
-    EXPECTED.write_text(markdown(rich_results(), command="fan_ros study --out /home/someone/fan/build/study --seeds 0,1,2"))
-    print(f"wrote {EXPECTED}")
+    for results_of, path in ((rich_results, EXPECTED), (sparse_results, EXPECTED_SPARSE)):
+        path.write_text(markdown(results_of(), command="fan_ros study --out /home/someone/fan/build/study --seeds 0,1,2"))
+        print(f"wrote {path}")
