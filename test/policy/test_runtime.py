@@ -307,3 +307,122 @@ def test_a_changed_staleness_limit_applies_to_perception_too():
     seen = RobotObservations(["left", "right"], [], 0.2, perceived)
     seen.stale_after = 0.5  # what the node's live stale_after_s parameter sets
     assert perceived.stale_after_s == 0.5
+
+
+# -- what the policy node runs, from its parameters (setup_from_parameters, checkpoint_runner, LearnerBackend) --
+def _checkpoint(tmp_path, name="ck", *, tasks=("press_button", "push_box"), context=False, single_arm=True):
+    """A tiny untrained checkpoint saved in-process (no subprocess, no training): what the setup reads."""
+    from fan_ros.policy.context import CONTEXT_DIM, CONTEXT_LAYOUT
+    from fan_ros.policy.features import ObservationSpec
+    from fan_ros.policy.train import Learner, TrainConfig, save_learner
+
+    extra = dict(context_dim=CONTEXT_DIM, context_layout=CONTEXT_LAYOUT, objects=("button",), horizon_s=6.0) if context else {}
+    learner = Learner(ObservationSpec(14, tasks=tuple(tasks), **extra), TrainConfig(head="mlp", chunk=2, hidden=8, layers=1))
+    save_learner(learner, str(tmp_path / name), NormStats.load(SAMPLE), "FAN", tasks=tasks, single_arm=single_arm)
+    return tmp_path / name
+
+
+def _parameters(**values):
+    from fan_ros.policy.parameters import POLICY_PARAMETERS
+
+    return {**{p.name: p.default for p in POLICY_PARAMETERS}, **values}
+
+
+def test_a_checkpoint_is_run_in_process_under_its_own_fingerprint(tmp_path, emb, stats):
+    from fan_ros.policy.runtime import setup_from_parameters
+
+    path = _checkpoint(tmp_path)
+    setup = setup_from_parameters(_parameters(checkpoint=str(path)), emb, print)
+    assert isinstance(setup.runner, LocalPolicy) and setup.runner.kind == "torch"
+    assert setup.expected == stats.fingerprint == setup.runner.server_fingerprint
+    assert setup.single_arm is True and setup.single_arm_from_server is False  # auto: the checkpoint's metadata
+    assert setup.perceived is None and setup.runner.backend.task == "press_button"  # '' = its first task
+    assert setup.description == f"checkpoint {path} trained under {stats.fingerprint}"
+    two_arms = setup_from_parameters(_parameters(checkpoint=str(_checkpoint(tmp_path, "b", single_arm=False))), emb, print)
+    assert two_arms.single_arm is False
+    assert setup_from_parameters(_parameters(checkpoint=str(path), single_arm="false"), emb, print).single_arm is False
+    assert setup_from_parameters(_parameters(checkpoint=str(path), single_arm=True), emb, print).single_arm is True
+    chosen = setup_from_parameters(_parameters(checkpoint=str(path), task="push_box"), emb, print)
+    assert chosen.runner.backend.task == "push_box"
+
+
+def test_a_checkpoint_that_cannot_run_is_refused_saying_why(tmp_path, emb):
+    from fan_ros.policy.runtime import setup_from_parameters
+
+    with pytest.raises(PolicyError, match=f"^cannot load checkpoint: .*{tmp_path / 'missing'}"):
+        setup_from_parameters(_parameters(checkpoint=str(tmp_path / "missing")), emb, print)
+    path = _checkpoint(tmp_path)
+    with pytest.raises(PolicyError, match=r"^cannot load checkpoint: parameter 'task' 'stack_bowls' is not in the "
+                                          r"checkpoint's tasks \['press_button', 'push_box'\]$"):
+        setup_from_parameters(_parameters(checkpoint=str(path), task="stack_bowls"), emb, print)
+
+
+def test_a_checkpoint_with_context_gets_the_perception_its_spec_names_or_the_parameters(tmp_path, emb):
+    from fan_ros.policy.runtime import checkpoint_runner, setup_from_parameters
+
+    path = _checkpoint(tmp_path, context=True)
+    setup = setup_from_parameters(_parameters(checkpoint=str(path), stale_after_s=0.3), emb, print)
+    assert setup.perceived.objects == ("button",) and setup.perceived.horizon_s == 6.0
+    assert setup.perceived.stale_after_s == 0.3
+    _, perceived = checkpoint_runner(str(path), objects=["box", "goal"], horizon_s=9.0)
+    assert perceived.objects == ("box", "goal") and perceived.horizon_s == 9.0 and perceived.stale_after_s == 0.2
+    other = setup_from_parameters(_parameters(checkpoint=str(path), perception_objects=["", "cup"], horizon_s=2.0),
+                                  emb, print)
+    assert other.perceived.objects == ("cup",) and other.perceived.horizon_s == 2.0
+
+
+def test_a_policy_server_is_set_up_to_follow_its_metadata(emb):
+    from fan_ros.policy.remote import RemotePolicy
+    from fan_ros.policy.runtime import setup_from_parameters
+
+    setup = setup_from_parameters(_parameters(backend="openpi", server_url="ws://127.0.0.1:9", normalization="node",
+                                              reconnect_min_s=5.0, reconnect_max_s=5.0), emb, print)
+    try:
+        assert isinstance(setup.runner, RemotePolicy) and setup.expected is None and setup.perceived is None
+        assert setup.single_arm is False and setup.single_arm_from_server is True  # auto: the server's metadata
+        assert setup.description == "policy server ws://127.0.0.1:9 (normalization node, layout fan)"
+    finally:
+        setup.runner.close()
+    forced = setup_from_parameters(_parameters(backend="openpi", server_url="ws://127.0.0.1:9", normalization="server",
+                                               single_arm="true", perception_objects=["button"], horizon_s=4.0,
+                                               reconnect_min_s=5.0, reconnect_max_s=5.0), emb, print)
+    try:
+        assert forced.single_arm is True and forced.single_arm_from_server is False
+        assert forced.perceived.objects == ("button",) and forced.perceived.horizon_s == 4.0
+        assert forced.runner.perceived is forced.perceived
+    finally:
+        forced.runner.close()
+    for values in ({"perception_objects": ["button"]}, {"horizon_s": 3.0}):
+        with pytest.raises(PolicyError, match="^backend openpi: a policy server with context features needs both "
+                                              "parameters perception_objects and horizon_s"):
+            setup_from_parameters(_parameters(backend="openpi", server_url="ws://127.0.0.1:9", normalization="node",
+                                              **values), emb, print)
+    with pytest.raises(PolicyError, match="^backend openpi: normalization must be one of"):
+        setup_from_parameters(_parameters(backend="openpi", server_url="ws://127.0.0.1:9"), emb, print)
+    with pytest.raises(PolicyError, match="^backend openpi: .*no_such_layout"):
+        setup_from_parameters(_parameters(backend="openpi", server_url="ws://127.0.0.1:9", normalization="node",
+                                          layout="no_such_layout"), emb, print)
+
+
+def test_a_learner_being_trained_answers_as_a_backend(tmp_path):
+    import torch
+
+    from fan_ros.policy.features import ObservationSpec, encode_observations
+    from fan_ros.policy.runtime import LearnerBackend
+    from fan_ros.policy.train import Learner, TrainConfig
+
+    learner = Learner(ObservationSpec(14, context_dim=3, tasks=("a", "b")),
+                      TrainConfig(head="flow", chunk=2, hidden=8, layers=1))
+    backend = LearnerBackend(learner, torch.Generator().manual_seed(3), "b")
+    assert backend.cameras == [] and backend.spec is learner.spec and backend.task == "b"
+    state, context = np.linspace(-1, 1, 14), np.array([0.1, 0.2, 0.3])
+    chunk = backend.infer({"state": state, "context": context, "images": {}})
+    x = encode_observations(learner.spec, state[None, :], context[None, :], "b")
+    expected = learner.act(x, torch.Generator().manual_seed(3), None)[0]
+    assert chunk.shape == (2, 14) and np.array_equal(chunk, expected)  # the same weights and noise stream
+    other_task = LearnerBackend(learner, torch.Generator().manual_seed(3), "a").infer(
+        {"state": state, "context": context, "images": {}})
+    assert not np.array_equal(other_task, chunk)
+    plain = Learner(ObservationSpec(14), TrainConfig(head="mlp", chunk=3, hidden=8, layers=1))
+    got = LearnerBackend(plain, torch.Generator(), "").infer({"state": state, "images": {}})  # no context key
+    assert np.array_equal(got, plain.act(encode_observations(plain.spec, state[None, :], None, ""), torch.Generator(), None)[0])
