@@ -426,3 +426,99 @@ def test_a_learner_being_trained_answers_as_a_backend(tmp_path):
     plain = Learner(ObservationSpec(14), TrainConfig(head="mlp", chunk=3, hidden=8, layers=1))
     got = LearnerBackend(plain, torch.Generator(), "").infer({"state": state, "images": {}})  # no context key
     assert np.array_equal(got, plain.act(encode_observations(plain.spec, state[None, :], None, ""), torch.Generator(), None)[0])
+
+
+class ServedArms(LocalPolicy):
+    """A runner whose server states single_arm in its metadata (None: not said yet), as RemotePolicy does."""
+
+    single_arm = None
+
+
+def test_the_single_arm_clamp_follows_what_the_server_says_once_it_says_it(emb, stats):
+    runner = ServedArms(ChunkBackend([np.full((4, emb.dim), 0.5)]))
+    rt = PolicyRuntime(runner, emb, expected=None, single_arm=False, single_arm_from_server=True)
+    rt.accept(stats, "test")
+    assert rt.tick(home(emb)).acting and rt.single_arm is False and rt.pipeline.single_arm is False  # not said yet
+    runner.single_arm = True
+    decision = rt.tick(home(emb))
+    assert rt.single_arm is True and rt.pipeline.single_arm is True
+    left = emb.arm_slice("left")
+    np.testing.assert_array_equal(decision.targets[left], home(emb)[left])  # the left arm stays where it is
+    runner.single_arm = False
+    rt.tick(home(emb))
+    assert rt.single_arm is False and rt.pipeline.single_arm is False
+    fixed = PolicyRuntime(ServedArms(ChunkBackend([np.zeros((4, emb.dim))])), emb, expected=None, single_arm=True)
+    fixed.runner.single_arm = False  # without single_arm_from_server the parameter decides
+    fixed.accept(stats, "test")
+    fixed.tick(home(emb))
+    assert fixed.single_arm is True and fixed.pipeline.single_arm is True
+
+
+def test_before_any_statistics_it_says_none_yet_and_reports_not_acting(emb):
+    rt, _ = runtime(emb, [np.zeros((4, emb.dim))])
+    assert rt.tick(home(emb)).hold == "no statistics yet"
+    level, message, values = rt.report()
+    assert level == ERROR and values["acting"] is False and values["ticks"] == 0
+    rt.waiting_for("")
+    assert rt.tick(home(emb)).hold == "no statistics"
+
+
+def test_no_measurement_means_no_target_whatever_else_was_passed(emb, stats):
+    """A reason starting "no joint" means nothing was measured: the driver holds (targets None), on a stale
+    observation and on a tick that failed alike."""
+    rt, _ = runtime(emb, [np.zeros((4, emb.dim))])
+    rt.accept(stats, "test")
+    assert rt.tick(home(emb), "no joint states from right yet").targets is None
+
+    def broken():
+        raise RuntimeError("camera gone")
+
+    rt_cam, _ = runtime(emb, [np.zeros((4, emb.dim))], cameras=["cam_head"])
+    rt_cam.accept(stats, "test")
+    failed = rt_cam.tick(home(emb), images=broken)
+    assert failed.hold == "tick failed (RuntimeError: camera gone)" and failed.targets is not None
+    assert rt_cam.failures == 1
+
+
+def test_images_are_not_asked_for_a_policy_without_cameras(emb, stats):
+    rt, _ = runtime(emb, [np.zeros((4, emb.dim))])
+    rt.accept(stats, "test")
+
+    def images():
+        raise AssertionError("a policy without cameras was sent images")
+
+    assert rt.tick(home(emb), images=images).acting
+
+
+def test_non_finite_outputs_are_counted_each(emb, stats):
+    bad = np.full((1, emb.dim), np.inf)
+    rt, _ = runtime(emb, [bad])
+    rt.accept(stats, "test")
+    for _ in range(3):
+        assert rt.tick(home(emb)).hold.startswith("policy output not finite")
+    assert rt.nonfinite == 3 and rt.report()[2]["nonfinite_outputs"] == 3
+
+
+def test_statistics_a_runner_cannot_take_are_refused_with_its_reason(emb, stats):
+    from fan_ros.core.errors import FanError
+
+    class Refusing(LocalPolicy):
+        def set_stats(self, stats):
+            raise FanError("the server speaks 12 dimensions")
+
+    rt = PolicyRuntime(Refusing(ChunkBackend([np.zeros((4, emb.dim))])), emb, expected=None, single_arm=False)
+    assert rt.accept(stats, "test") == "refusing to act: the server speaks 12 dimensions" and not rt.has_stats
+
+
+def test_tick_times_are_milliseconds_of_the_last_600_ticks(emb, stats, monkeypatch):
+    import fan_ros.policy.runtime as runtime_module
+
+    clock = iter(np.arange(0.0, 2000.0, 0.0025))  # each call 2.5 ms after the one before
+    monkeypatch.setattr(runtime_module.time, "perf_counter", lambda: float(next(clock)))
+    rt, _ = runtime(emb, [np.zeros((4, emb.dim))])
+    rt.tick(home(emb))
+    assert rt.tick_ms == [pytest.approx(2.5, abs=1e-9)]
+    for _ in range(600):
+        rt.tick(home(emb))
+    assert len(rt.tick_ms) == 600
+    assert rt.report()[2]["tick_ms_median"] == "2.500"
