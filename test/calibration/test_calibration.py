@@ -248,3 +248,23 @@ def test_malformed_routine_poses_are_refused_naming_the_key(edit, reason):
     edit(data)
     with pytest.raises(CalibrationError, match=reason):
         RoutinePoses.from_mapping(data, "poses.yaml", 6)
+
+
+def test_a_checklist_without_a_name_is_named_by_its_file_and_a_blank_description_is_refused():
+    items = [{"id": "reach", "kind": "primitive", "description": "reach out", "required": True}]
+    assert Checklist.from_mapping({"items": items}, "my.yaml").name == "my.yaml"
+    assert Checklist.from_mapping({"items": items, "name": "lab"}, "my.yaml").name == "lab"
+    with pytest.raises(CalibrationError, match=r"^my.yaml: items\[0\] \('reach'\): 'description' must be a non-empty string$"):
+        Checklist.from_mapping({"items": [dict(items[0], description="  ")]}, "my.yaml")
+
+
+def test_live_coverage_names_a_wrong_state_and_summarises_both_intervals(embodiment):
+    cov = LiveCoverage(embodiment)
+    with pytest.raises(DimensionError, match="coverage state"):
+        cov.add_states(np.zeros(13))
+    with pytest.raises(DimensionError, match="coverage action"):
+        cov.add_actions(np.zeros(13))
+    cov.add_states(np.zeros(14))
+    dims = cov.summary()["dims"]["left_joint2"]
+    assert set(dims) >= {"range_share", "state_interval", "action_interval", "limits"}
+    assert dims["state_interval"] == [0.0, 0.0] and dims["action_interval"] is None

@@ -205,3 +205,32 @@ def test_the_coverage_message_is_over_the_joints_not_the_grippers(tmp_path, chec
     message, values = s.coverage_report()
     assert message == "joint range covered: mean 50%, min 50%"
     assert values["right_gripper range_share"] == "0.000" and values["right_joint1 range_share"] == "0.500"
+
+
+def test_a_frozen_set_says_which_tool_froze_it_and_the_reports_name_the_recording(tmp_path, checklist, embodiment):
+    shutil.copytree(SAMPLE, tmp_path / "bags" / "s1")
+    s = session(tmp_path, checklist, embodiment)
+    stats_dir = tmp_path / "stats"
+    stats_dir.mkdir()
+    done = s.freeze("qc", stats_dir, force=True)
+    provenance = NormStats.load(done.stats_file).provenance
+    assert provenance["tool"] == "fan_ros calibrate (calibrate/freeze)"
+    quality = provenance["calibration"]["recording_quality"]
+    assert sorted(quality) == sorted(p.name for p in (tmp_path / "bags" / "s1").glob("*.mcap"))
+    assert {"actions", "lagged_actions", "lagged_share", "state_rate_hz", "max_state_gap_s"} <= set(
+        next(iter(quality.values())))
+    traj = s.next_trajectory(now_ns=10**9)
+    assert traj.metadata["started"].endswith("+00:00")  # UTC, with its offset
+    s.opened(traj)
+    ok, message, values = s.recording_report(2 * 10**9, 0.1)
+    assert ok and message == f"recording trajectory {traj.index}" and values["quality"] == s.quality.report().line()
+    final, _ = s.close(now_ns=3 * 10**9)
+    assert final["stopped"].endswith("+00:00")
+
+
+def test_an_empty_session_folder_starts_at_trajectory_zero_and_freezing_it_fails(tmp_path, checklist, embodiment):
+    (tmp_path / "bags" / "s1").mkdir(parents=True)
+    s = session(tmp_path, checklist, embodiment)
+    assert s.next_index == 0
+    outcome = s.freeze("qc", tmp_path, force=True)
+    assert outcome.success is False and outcome.message == f"no calibration trajectories in {s.folder}: nothing to freeze"
