@@ -24,8 +24,8 @@ folder of their own, build/mutants/<group>/ (tree, summaries), so their results 
   stats_client fan_ros/ros/stats_client.py against test/ros/test_stats_client.py (real rclpy in the test)
   calibration  fan_ros/calibration/*.py against test/calibration/
   report       fan_ros/study/report.py against test/study/test_report.py
-  tasks        sim_bridge/tasks/*.py against test/sim_bridge/test_rubrics.py (PyBullet DIRECT; not test_tasks.py,
-               6 min of expert rollouts per mutant of a shared function)
+  tasks        sim_bridge/tasks/*.py against test/sim_bridge/test_rubrics.py and test_task_geometry.py (PyBullet
+               DIRECT; not test_tasks.py, 6 min of expert rollouts per mutant of a shared function)
 The groups whose tests bring torch, rclpy or PyBullet use mutmut's `forkserver` isolation: mutmut's main process
 never imports pytest, a server process imports the tests once (collection) and forks a fresh child per mutant,
 so no child inherits an initialised ROS context, a PyBullet connection or torch's thread pools from the stats run
@@ -94,8 +94,9 @@ GROUPS = {
     "report": Group(("fan_ros/study/report.py",), ("test/study/test_report.py",)),
     # test_tasks.py is left out: it runs every task's expert in the simulator (6 min on the 2-core machine), and a
     # mutant of a function every task calls would run all of it; test_rubrics.py judges the rubrics on built frames
-    # and near misses in seconds
-    "tasks": Group(("sim_bridge/tasks/*.py",), ("test/sim_bridge/test_rubrics.py",), "forkserver"),
+    # and near misses in seconds, test_task_geometry.py the shared geometry, the registry and what a rollout records
+    "tasks": Group(("sim_bridge/tasks/*.py",),
+                   ("test/sim_bridge/test_rubrics.py", "test/sim_bridge/test_task_geometry.py"), "forkserver"),
 }
 #: The mutant name `--sample` runs first: none has it, so mutmut generates the mutants and collects the stats,
 #: then stops (it refuses a filter that matches nothing); the sample is drawn from the names generated.
