@@ -260,11 +260,64 @@ def test_a_checklist_without_a_name_is_named_by_its_file_and_a_blank_description
 
 def test_live_coverage_names_a_wrong_state_and_summarises_both_intervals(embodiment):
     cov = LiveCoverage(embodiment)
-    with pytest.raises(DimensionError, match="coverage state"):
+    with pytest.raises(DimensionError, match=r"^coverage state: expected shape \(\.\.\., 14\), got \(13,\)$"):
         cov.add_states(np.zeros(13))
-    with pytest.raises(DimensionError, match="coverage action"):
+    with pytest.raises(DimensionError, match="^coverage action: "):
         cov.add_actions(np.zeros(13))
     cov.add_states(np.zeros(14))
     dims = cov.summary()["dims"]["left_joint2"]
     assert set(dims) >= {"range_share", "state_interval", "action_interval", "limits"}
     assert dims["state_interval"] == [0.0, 0.0] and dims["action_interval"] is None
+
+
+#: What each trajectory of the scripted routine covers, in the order its moves mark them (calibrate's marks; the
+#: operator's checklist). A move that no longer marks its items would leave its trajectory's list shorter.
+ROUTINE_ITEMS = {
+    "pick_place_center": ("reach", "region_center", "direction_vertical", "height_low", "grasp", "gripper_open_close",
+                          "pick", "height_high", "region_far", "place", "single_arm"),
+    "sweep_push": ("reach", "region_right", "height_low", "grasp", "push", "direction_lateral", "region_left",
+                   "region_near", "direction_forward_back", "region_far", "single_arm"),
+    "wrist_workout": ("reach", "forearm_roll", "wrist_pitch", "wrist_roll", "gripper_partial", "grasp", "rotate",
+                      "single_arm"),
+    "mirror_lift": ("reach", "height_low", "grasp", "pick", "direction_vertical", "height_high", "place", "push",
+                    "direction_forward_back", "bimanual_symmetric"),
+    "hold_and_work": ("grasp", "reach", "region_center", "rotate", "wrist_roll", "push", "direction_forward_back",
+                      "bimanual_asymmetric"),
+    "handover": ("reach", "region_right", "grasp", "gripper_open_close", "pick", "direction_lateral", "height_high",
+                 "bimanual_handover", "rotate", "region_left", "place"),
+    "reach_envelope": ("reach", "region_far", "height_high", "direction_vertical", "height_low", "direction_forward_back",
+                       "region_near", "grasp", "pick", "direction_lateral", "place", "gripper_partial", "single_arm"),
+    "mirror_wrists": ("reach", "forearm_roll", "wrist_pitch", "grasp", "gripper_open_close", "rotate", "wrist_roll",
+                      "direction_lateral", "region_left", "region_right", "bimanual_symmetric"),
+}
+
+
+def test_each_trajectory_of_the_routine_marks_its_items(routine):
+    assert {t.name: t.items for t in routine} == ROUTINE_ITEMS
+
+
+def test_amplification_leaves_out_a_dimension_degenerate_in_either_statistics():
+    import dataclasses
+
+    from fan_ros.calibration.coverage import amplification
+    from fan_ros.core.normalizer import DEGENERATE_WIDTH
+    from fan_ros.core.stats_file import NormStats
+
+    base = NormStats.load(ROOT / "config" / "stats" / "sample_calibration.json")
+
+    def with_widths(widths):
+        q01 = np.zeros(14)
+        action = dataclasses.replace(base.action, q01=q01, q99=q01 + np.asarray(widths, dtype=np.float64),
+                                     min=q01 - 1.0, max=q01 + 1.0)
+        return NormStats(action, base.state, base.protocol, dict(base.provenance), base.eps)
+
+    widths = np.full(14, 0.5)
+    mine, reference = widths.copy(), widths.copy()
+    mine[0] = 0.0  # degenerate here only
+    reference[1] = 0.0  # degenerate in the reference only
+    mine[2] = reference[3] = DEGENERATE_WIDTH  # exactly at the limit: not degenerate
+    a = amplification(with_widths(mine), with_widths(reference))
+    names = base.action.names
+    assert a.degenerate == (names[0], names[1])
+    assert np.isnan(a.ratio[:2]).all() and a.ratio[2] == pytest.approx(0.5 / DEGENERATE_WIDTH)
+    assert a.ratio[3] == pytest.approx(DEGENERATE_WIDTH / 0.5) and np.all(a.ratio[4:] == 1.0)

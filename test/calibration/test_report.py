@@ -106,7 +106,7 @@ def test_the_markdown_shows_the_numbers_of_the_json(report):
             cell = "n/a" if a["max"] is None or not np.isfinite(a["max"]) else f"{a['max']:.1f}x ({a['argmax']})"
             cells.append(cell + (f", {len(a['degenerate'])} degenerate" if a["degenerate"] else ""))
         assert f"| {p} | " + " | ".join(cells) + " |\n" in amplification_part
-    assert md.endswith(" |\n")
+    assert md.endswith(" |\n") and md.count("\n\n## ") == 3 and md.count(" |\n\n## ") == 2  # a blank line ends each table
 
 
 def test_a_frozen_stats_file_serves_as_the_calibration_and_a_task_twice_is_refused(tmp_path, embodiment, report):
