@@ -201,7 +201,7 @@ def test_images_and_context_are_asked_for_only_when_the_policy_is(emb, stats):
 
     def images():
         asked.append("images")
-        return {"cam_head": np.zeros((8, 8, 3), np.uint8)}
+        return {"cam_head": np.zeros((16, 16, 3), np.uint8)}
 
     def context():
         asked.append("context")
@@ -522,3 +522,67 @@ def test_tick_times_are_milliseconds_of_the_last_600_ticks(emb, stats, monkeypat
         rt.tick(home(emb))
     assert len(rt.tick_ms) == 600
     assert rt.report()[2]["tick_ms_median"] == "2.500"
+
+
+def test_a_context_checkpoint_without_perception_or_with_another_layout_is_refused(tmp_path):
+    import dataclasses
+
+    from fan_ros.policy.checkpoint import load_metadata, save_checkpoint, load_tensors
+    from fan_ros.policy.runtime import checkpoint_runner
+
+    path = _checkpoint(tmp_path, context=True)
+    assert checkpoint_runner(str(path))[1].horizon_s == 6.0  # the spec's horizon when none is given
+    metadata = load_metadata(path)
+    tensors = load_tensors(path)
+
+    def edited(name, **observation):
+        model = {**metadata.model, "observation": {**metadata.model["observation"], **observation}}
+        save_checkpoint(tmp_path / name, tensors, dataclasses.replace(metadata, model=model))
+        return str(tmp_path / name)
+
+    with pytest.raises(PolicyError, match=r"^the checkpoint's context \('another layout'\) is not the layout this node "
+                                          r"builds from perception \("):
+        checkpoint_runner(edited("layout", context_layout="another layout"))
+    bare = edited("bare", objects=[], horizon_s=0.0)
+    with pytest.raises(PolicyError, match=r"^the checkpoint sees perceived objects but its observation spec names none "
+                                          r"\(or no horizon\); set parameters 'perception_objects' and 'horizon_s'$"):
+        checkpoint_runner(bare)
+    assert checkpoint_runner(bare, objects=["button"], horizon_s=3.0)[1].horizon_s == 3.0
+
+
+def test_a_report_before_the_first_tick_is_not_acting(emb):
+    rt, _ = runtime(emb, [np.zeros((4, emb.dim))])
+    level, message, values = rt.report()
+    assert values["acting"] is False and values["tick_ms_median"] == "0.000" and level == OK and message == "acting"
+
+
+def test_a_failed_tick_without_a_measurement_commands_nothing(emb, stats):
+    class Broken(LocalPolicy):
+        def refusal(self):
+            raise RuntimeError("runner bug")
+
+    rt = PolicyRuntime(Broken(ChunkBackend([np.zeros((4, emb.dim))])), emb, expected=None, single_arm=False)
+    rt.accept(stats, "test")
+    failed = rt.tick(home(emb), "no joint states from left yet")
+    assert failed.targets is None and failed.hold == "tick failed (RuntimeError: runner bug)"
+    assert rt.tick(home(emb), "").targets is not None  # measured: hold where the arm is
+
+
+def test_a_learner_with_cameras_sees_the_frames(tmp_path):
+    import torch
+
+    from fan_ros.policy.features import ObservationSpec, encode_observations, prepare_images
+    from fan_ros.policy.runtime import LearnerBackend
+    from fan_ros.policy.train import Learner, TrainConfig
+
+    spec = ObservationSpec(14, cameras=("cam_head",), image_size=16)
+    learner = Learner(spec, TrainConfig(head="mlp", chunk=2, hidden=8, layers=1))
+    backend = LearnerBackend(learner, torch.Generator(), "")
+    assert backend.cameras == ["cam_head"]
+    state = np.zeros(14)
+    frames = {"cam_head": np.random.default_rng(0).integers(0, 255, (16, 16, 3), dtype=np.uint8)}
+    got = backend.infer({"state": state, "images": frames})
+    x = encode_observations(spec, state[None, :], None, "")
+    np.testing.assert_array_equal(got, learner.act(x, torch.Generator(), prepare_images(spec, frames))[0])
+    dark = backend.infer({"state": state, "images": {"cam_head": np.zeros((16, 16, 3), np.uint8)}})
+    assert not np.array_equal(dark, got)  # the frame changes the chunk
