@@ -59,6 +59,8 @@ bench-training: venv
 # (build/mutants/tree), never in the checkout; incremental and resumable. Prints the kill rate, writes
 # build/mutants/{summary.json,summary.md,survivors.txt}. MUTANTS_ARGS="--modules fan_ros/core/normalizer.py"
 # narrows it, "--fresh" starts over; MUTANTS_JOBS (default 1) and MUTANTS_NICE (default 10) set the load.
+# Other modules: MUTANTS_ARGS="--group runtime|stats_client|calibration|report|tasks [--sample N --seed S]"
+# (results in build/mutants/<group>/; the groups and their numbers: bench/results/mutants.md, issue 29).
 MUTANTS_ARGS ?=
 mutants: venv
 	@stamp=.venv/.mutation-stamp; key=$$(cat requirements/mutation.txt requirements/python.txt | sha256sum); \
