@@ -224,8 +224,9 @@ def rich_results():
     """Three seeds over two streams of the same tasks in both orders (task-order sensitivity), ANS-II run on one
     stream only, the coverage ablation on S, the coverage section, single-task references of a pretrained base."""
     r = results()
-    r["config"].update(streams={"S": ["A", "B"], "T": ["B", "A"]}, seeds=[0, 1, 2], ablation_streams=["S", "X"],
+    r["config"].update(streams={"S": ["A", "B"], "T": ["B", "A"]}, seeds=[0, 1, 2], ablation_streams=["X", "S"],
                        pretrain={"steps": 5})
+    r["config"]["train"] = dict(r["config"]["train"], prediction="velocity")
     r["runs"] = []
     for seed in (0, 1, 2):
         for stream, tasks in (("S", ["A", "B"]), ("T", ["B", "A"])):
@@ -282,9 +283,17 @@ def test_the_whole_report_of_a_rich_study():
 
 
 def test_what_a_sparse_study_leaves_undefined():
+    from fan_ros.study.errors import StudyError
     from fan_ros.study.report import compute_seconds
 
     r = sparse_results()
+    assert "Command:" not in markdown(r)  # no command given, none shown
+    with pytest.raises(StudyError, match="^results hold no runs$"):
+        summarize(dict(r, runs=[]))
+    assert compute_seconds(dict(r, single_task=[{"task": "A", "seed": 0}, {"task": "A", "seed": 1, "seconds": 2.0}])) == 5.0
+    one = t_interval([4.0])
+    assert set(one) == {"mean", "low", "high", "n"} and one["mean"] == 4.0 and one["n"] == 1
+    assert math.isnan(one["low"]) and math.isnan(one["high"])
     assert compute_seconds(r) == 3.0  # only the first run says its seconds; no single-task references
     del r["runs"][0]["seconds"]
     assert compute_seconds(r) == 0.0
