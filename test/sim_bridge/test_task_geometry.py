@@ -47,7 +47,7 @@ def test_axes_and_rotations_are_pybullets():
             np.testing.assert_allclose(_axis(q, k), m[:, k], atol=1e-12)
 
 
-@pytest.mark.parametrize("yaw", [0.0, 0.3, -1.2, 2.0, math.pi, -2.9])
+@pytest.mark.parametrize("yaw", [0.0, 0.3, -1.2, 2.0, math.pi, -2.9, -math.pi / 2])
 def test_the_tool_points_down_at_its_yaw_and_rolls_about_the_approach(yaw):
     c, s = math.cos(yaw), math.sin(yaw)
     down = np.array([[0.0, -c, -s], [0.0, -s, c], [-1.0, 0.0, 0.0]])  # tcp x, y, z in the world
@@ -94,5 +94,16 @@ def test_a_rollout_records_states_and_images_when_asked(world):
     assert score == 0.0 and traj.seed == 5 and len(traj.targets) == 3 and len(traj.q) == len(traj.times) == 4
     assert traj.states.shape[1:] == (3, 14) and traj.state_steps.tolist() == list(range(len(traj.states)))
     assert len(traj.images) == 3 and all(set(i) == {"head"} and i["head"].ndim == 3 for i in traj.images)
+    # each step's targets as sent: a single-arm task holds the left arm at READY_POSE, the right one where it is
+    from sim_bridge.world import READY_POSE
+
+    assert traj.targets.shape == (3, 14) and traj.targets.dtype == np.float64
+    np.testing.assert_array_equal(traj.targets[:, :7], np.tile(READY_POSE, (3, 1)))
+    np.testing.assert_allclose(traj.targets[:, 7:], traj.q[:3, 7:], atol=1e-3)
     _, plain = rollout(world, task, 5, hold_controller, horizon=2)
     assert plain.states is None and plain.state_steps is None and plain.images == []
+    with pytest.raises(TaskError, match=r"^press_button: the controller must return 14 finite joint targets, got "
+                                        r"shape \(14,\) with non-finite values$"):
+        rollout(world, task, 5, lambda obs: np.full(14, np.nan), horizon=1)
+    with pytest.raises(TaskError, match=r"got shape \(15,\)$"):
+        rollout(world, task, 5, lambda obs: np.zeros(15), horizon=1)
