@@ -201,7 +201,7 @@ def test_images_and_context_are_asked_for_only_when_the_policy_is(emb, stats):
 
     def images():
         asked.append("images")
-        return {"cam_head": np.zeros((8, 8, 3), np.uint8)}
+        return {"cam_head": np.zeros((16, 16, 3), np.uint8)}
 
     def context():
         asked.append("context")
@@ -307,3 +307,282 @@ def test_a_changed_staleness_limit_applies_to_perception_too():
     seen = RobotObservations(["left", "right"], [], 0.2, perceived)
     seen.stale_after = 0.5  # what the node's live stale_after_s parameter sets
     assert perceived.stale_after_s == 0.5
+
+
+# -- what the policy node runs, from its parameters (setup_from_parameters, checkpoint_runner, LearnerBackend) --
+def _checkpoint(tmp_path, name="ck", *, tasks=("press_button", "push_box"), context=False, single_arm=True):
+    """A tiny untrained checkpoint saved in-process (no subprocess, no training): what the setup reads."""
+    from fan_ros.policy.context import CONTEXT_DIM, CONTEXT_LAYOUT
+    from fan_ros.policy.features import ObservationSpec
+    from fan_ros.policy.train import Learner, TrainConfig, save_learner
+
+    extra = dict(context_dim=CONTEXT_DIM, context_layout=CONTEXT_LAYOUT, objects=("button",), horizon_s=6.0) if context else {}
+    learner = Learner(ObservationSpec(14, tasks=tuple(tasks), **extra), TrainConfig(head="mlp", chunk=2, hidden=8, layers=1))
+    save_learner(learner, str(tmp_path / name), NormStats.load(SAMPLE), "FAN", tasks=tasks, single_arm=single_arm)
+    return tmp_path / name
+
+
+def _parameters(**values):
+    from fan_ros.policy.parameters import POLICY_PARAMETERS
+
+    return {**{p.name: p.default for p in POLICY_PARAMETERS}, **values}
+
+
+def test_a_checkpoint_is_run_in_process_under_its_own_fingerprint(tmp_path, emb, stats):
+    from fan_ros.policy.runtime import setup_from_parameters
+
+    path = _checkpoint(tmp_path)
+    setup = setup_from_parameters(_parameters(checkpoint=str(path)), emb, print)
+    assert isinstance(setup.runner, LocalPolicy) and setup.runner.kind == "torch"
+    assert setup.expected == stats.fingerprint == setup.runner.server_fingerprint
+    assert setup.single_arm is True and setup.single_arm_from_server is False  # auto: the checkpoint's metadata
+    assert setup.perceived is None and setup.runner.backend.task == "press_button"  # '' = its first task
+    assert setup.description == f"checkpoint {path} trained under {stats.fingerprint}"
+    two_arms = setup_from_parameters(_parameters(checkpoint=str(_checkpoint(tmp_path, "b", single_arm=False))), emb, print)
+    assert two_arms.single_arm is False
+    assert setup_from_parameters(_parameters(checkpoint=str(path), single_arm="false"), emb, print).single_arm is False
+    assert setup_from_parameters(_parameters(checkpoint=str(path), single_arm=True), emb, print).single_arm is True
+    chosen = setup_from_parameters(_parameters(checkpoint=str(path), task="push_box"), emb, print)
+    assert chosen.runner.backend.task == "push_box"
+
+
+def test_a_checkpoint_that_cannot_run_is_refused_saying_why(tmp_path, emb):
+    from fan_ros.policy.runtime import setup_from_parameters
+
+    with pytest.raises(PolicyError, match=f"^cannot load checkpoint: .*{tmp_path / 'missing'}"):
+        setup_from_parameters(_parameters(checkpoint=str(tmp_path / "missing")), emb, print)
+    path = _checkpoint(tmp_path)
+    with pytest.raises(PolicyError, match=r"^cannot load checkpoint: parameter 'task' 'stack_bowls' is not in the "
+                                          r"checkpoint's tasks \['press_button', 'push_box'\]$"):
+        setup_from_parameters(_parameters(checkpoint=str(path), task="stack_bowls"), emb, print)
+
+
+def test_a_checkpoint_with_context_gets_the_perception_its_spec_names_or_the_parameters(tmp_path, emb):
+    from fan_ros.policy.runtime import checkpoint_runner, setup_from_parameters
+
+    path = _checkpoint(tmp_path, context=True)
+    setup = setup_from_parameters(_parameters(checkpoint=str(path), stale_after_s=0.3), emb, print)
+    assert setup.perceived.objects == ("button",) and setup.perceived.horizon_s == 6.0
+    assert setup.perceived.stale_after_s == 0.3
+    _, perceived = checkpoint_runner(str(path), objects=["box", "goal"], horizon_s=9.0)
+    assert perceived.objects == ("box", "goal") and perceived.horizon_s == 9.0 and perceived.stale_after_s == 0.2
+    other = setup_from_parameters(_parameters(checkpoint=str(path), perception_objects=["", "cup"], horizon_s=2.0),
+                                  emb, print)
+    assert other.perceived.objects == ("cup",) and other.perceived.horizon_s == 2.0
+
+
+def test_a_policy_server_is_set_up_to_follow_its_metadata(emb):
+    from fan_ros.policy.remote import RemotePolicy
+    from fan_ros.policy.runtime import setup_from_parameters
+
+    setup = setup_from_parameters(_parameters(backend="openpi", server_url="ws://127.0.0.1:9", normalization="node",
+                                              reconnect_min_s=5.0, reconnect_max_s=5.0), emb, print)
+    try:
+        assert isinstance(setup.runner, RemotePolicy) and setup.expected is None and setup.perceived is None
+        assert setup.single_arm is False and setup.single_arm_from_server is True  # auto: the server's metadata
+        assert setup.description == "policy server ws://127.0.0.1:9 (normalization node, layout fan)"
+    finally:
+        setup.runner.close()
+    forced = setup_from_parameters(_parameters(backend="openpi", server_url="ws://127.0.0.1:9", normalization="server",
+                                               single_arm="true", perception_objects=["button"], horizon_s=4.0,
+                                               reconnect_min_s=5.0, reconnect_max_s=5.0), emb, print)
+    try:
+        assert forced.single_arm is True and forced.single_arm_from_server is False
+        assert forced.perceived.objects == ("button",) and forced.perceived.horizon_s == 4.0
+        assert forced.runner.perceived is forced.perceived
+    finally:
+        forced.runner.close()
+    for values in ({"perception_objects": ["button"]}, {"horizon_s": 3.0}):
+        with pytest.raises(PolicyError, match="^backend openpi: a policy server with context features needs both "
+                                              "parameters perception_objects and horizon_s"):
+            setup_from_parameters(_parameters(backend="openpi", server_url="ws://127.0.0.1:9", normalization="node",
+                                              **values), emb, print)
+    with pytest.raises(PolicyError, match="^backend openpi: normalization must be one of"):
+        setup_from_parameters(_parameters(backend="openpi", server_url="ws://127.0.0.1:9"), emb, print)
+    with pytest.raises(PolicyError, match="^backend openpi: .*no_such_layout"):
+        setup_from_parameters(_parameters(backend="openpi", server_url="ws://127.0.0.1:9", normalization="node",
+                                          layout="no_such_layout"), emb, print)
+
+
+def test_a_learner_being_trained_answers_as_a_backend(tmp_path):
+    import torch
+
+    from fan_ros.policy.features import ObservationSpec, encode_observations
+    from fan_ros.policy.runtime import LearnerBackend
+    from fan_ros.policy.train import Learner, TrainConfig
+
+    learner = Learner(ObservationSpec(14, context_dim=3, tasks=("a", "b")),
+                      TrainConfig(head="flow", chunk=2, hidden=8, layers=1))
+    backend = LearnerBackend(learner, torch.Generator().manual_seed(3), "b")
+    assert backend.cameras == [] and backend.spec is learner.spec and backend.task == "b"
+    state, context = np.linspace(-1, 1, 14), np.array([0.1, 0.2, 0.3])
+    chunk = backend.infer({"state": state, "context": context, "images": {}})
+    x = encode_observations(learner.spec, state[None, :], context[None, :], "b")
+    expected = learner.act(x, torch.Generator().manual_seed(3), None)[0]
+    assert chunk.shape == (2, 14) and np.array_equal(chunk, expected)  # the same weights and noise stream
+    other_task = LearnerBackend(learner, torch.Generator().manual_seed(3), "a").infer(
+        {"state": state, "context": context, "images": {}})
+    assert not np.array_equal(other_task, chunk)
+    plain = Learner(ObservationSpec(14), TrainConfig(head="mlp", chunk=3, hidden=8, layers=1))
+    got = LearnerBackend(plain, torch.Generator(), "").infer({"state": state, "images": {}})  # no context key
+    assert np.array_equal(got, plain.act(encode_observations(plain.spec, state[None, :], None, ""), torch.Generator(), None)[0])
+
+
+class ServedArms(LocalPolicy):
+    """A runner whose server states single_arm in its metadata (None: not said yet), as RemotePolicy does."""
+
+    single_arm = None
+
+
+def test_the_single_arm_clamp_follows_what_the_server_says_once_it_says_it(emb, stats):
+    runner = ServedArms(ChunkBackend([np.full((4, emb.dim), 0.5)]))
+    rt = PolicyRuntime(runner, emb, expected=None, single_arm=False, single_arm_from_server=True)
+    rt.accept(stats, "test")
+    assert rt.tick(home(emb)).acting and rt.single_arm is False and rt.pipeline.single_arm is False  # not said yet
+    runner.single_arm = True
+    decision = rt.tick(home(emb))
+    assert rt.single_arm is True and rt.pipeline.single_arm is True
+    left = emb.arm_slice("left")
+    np.testing.assert_array_equal(decision.targets[left], home(emb)[left])  # the left arm stays where it is
+    runner.single_arm = False
+    rt.tick(home(emb))
+    assert rt.single_arm is False and rt.pipeline.single_arm is False
+    fixed = PolicyRuntime(ServedArms(ChunkBackend([np.zeros((4, emb.dim))])), emb, expected=None, single_arm=True)
+    fixed.runner.single_arm = False  # without single_arm_from_server the parameter decides
+    fixed.accept(stats, "test")
+    fixed.tick(home(emb))
+    assert fixed.single_arm is True and fixed.pipeline.single_arm is True
+
+
+def test_before_any_statistics_it_says_none_yet_and_reports_not_acting(emb):
+    rt, _ = runtime(emb, [np.zeros((4, emb.dim))])
+    assert rt.tick(home(emb)).hold == "no statistics yet"
+    level, message, values = rt.report()
+    assert level == ERROR and values["acting"] is False and values["ticks"] == 0
+    rt.waiting_for("")
+    assert rt.tick(home(emb)).hold == "no statistics"
+
+
+def test_no_measurement_means_no_target_whatever_else_was_passed(emb, stats):
+    """A reason starting "no joint" means nothing was measured: the driver holds (targets None), on a stale
+    observation and on a tick that failed alike."""
+    rt, _ = runtime(emb, [np.zeros((4, emb.dim))])
+    rt.accept(stats, "test")
+    assert rt.tick(home(emb), "no joint states from right yet").targets is None
+
+    def broken():
+        raise RuntimeError("camera gone")
+
+    rt_cam, _ = runtime(emb, [np.zeros((4, emb.dim))], cameras=["cam_head"])
+    rt_cam.accept(stats, "test")
+    failed = rt_cam.tick(home(emb), images=broken)
+    assert failed.hold == "tick failed (RuntimeError: camera gone)" and failed.targets is not None
+    assert rt_cam.failures == 1
+
+
+def test_images_are_not_asked_for_a_policy_without_cameras(emb, stats):
+    rt, _ = runtime(emb, [np.zeros((4, emb.dim))])
+    rt.accept(stats, "test")
+
+    def images():
+        raise AssertionError("a policy without cameras was sent images")
+
+    assert rt.tick(home(emb), images=images).acting
+
+
+def test_non_finite_outputs_are_counted_each(emb, stats):
+    bad = np.full((1, emb.dim), np.inf)
+    rt, _ = runtime(emb, [bad])
+    rt.accept(stats, "test")
+    for _ in range(3):
+        assert rt.tick(home(emb)).hold.startswith("policy output not finite")
+    assert rt.nonfinite == 3 and rt.report()[2]["nonfinite_outputs"] == 3
+
+
+def test_statistics_a_runner_cannot_take_are_refused_with_its_reason(emb, stats):
+    from fan_ros.core.errors import FanError
+
+    class Refusing(LocalPolicy):
+        def set_stats(self, stats):
+            raise FanError("the server speaks 12 dimensions")
+
+    rt = PolicyRuntime(Refusing(ChunkBackend([np.zeros((4, emb.dim))])), emb, expected=None, single_arm=False)
+    assert rt.accept(stats, "test") == "refusing to act: the server speaks 12 dimensions" and not rt.has_stats
+
+
+def test_tick_times_are_milliseconds_of_the_last_600_ticks(emb, stats, monkeypatch):
+    import fan_ros.policy.runtime as runtime_module
+
+    clock = iter(np.arange(0.0, 2000.0, 0.0025))  # each call 2.5 ms after the one before
+    monkeypatch.setattr(runtime_module.time, "perf_counter", lambda: float(next(clock)))
+    rt, _ = runtime(emb, [np.zeros((4, emb.dim))])
+    rt.tick(home(emb))
+    assert rt.tick_ms == [pytest.approx(2.5, abs=1e-9)]
+    for _ in range(600):
+        rt.tick(home(emb))
+    assert len(rt.tick_ms) == 600
+    assert rt.report()[2]["tick_ms_median"] == "2.500"
+
+
+def test_a_context_checkpoint_without_perception_or_with_another_layout_is_refused(tmp_path):
+    import dataclasses
+
+    from fan_ros.policy.checkpoint import load_metadata, save_checkpoint, load_tensors
+    from fan_ros.policy.runtime import checkpoint_runner
+
+    path = _checkpoint(tmp_path, context=True)
+    assert checkpoint_runner(str(path))[1].horizon_s == 6.0  # the spec's horizon when none is given
+    metadata = load_metadata(path)
+    tensors = load_tensors(path)
+
+    def edited(name, **observation):
+        model = {**metadata.model, "observation": {**metadata.model["observation"], **observation}}
+        save_checkpoint(tmp_path / name, tensors, dataclasses.replace(metadata, model=model))
+        return str(tmp_path / name)
+
+    with pytest.raises(PolicyError, match=r"^the checkpoint's context \('another layout'\) is not the layout this node "
+                                          r"builds from perception \("):
+        checkpoint_runner(edited("layout", context_layout="another layout"))
+    bare = edited("bare", objects=[], horizon_s=0.0)
+    with pytest.raises(PolicyError, match=r"^the checkpoint sees perceived objects but its observation spec names none "
+                                          r"\(or no horizon\); set parameters 'perception_objects' and 'horizon_s'$"):
+        checkpoint_runner(bare)
+    assert checkpoint_runner(bare, objects=["button"], horizon_s=3.0)[1].horizon_s == 3.0
+
+
+def test_a_report_before_the_first_tick_is_not_acting(emb):
+    rt, _ = runtime(emb, [np.zeros((4, emb.dim))])
+    level, message, values = rt.report()
+    assert values["acting"] is False and values["tick_ms_median"] == "0.000" and level == OK and message == "acting"
+
+
+def test_a_failed_tick_without_a_measurement_commands_nothing(emb, stats):
+    class Broken(LocalPolicy):
+        def refusal(self):
+            raise RuntimeError("runner bug")
+
+    rt = PolicyRuntime(Broken(ChunkBackend([np.zeros((4, emb.dim))])), emb, expected=None, single_arm=False)
+    rt.accept(stats, "test")
+    failed = rt.tick(home(emb), "no joint states from left yet")
+    assert failed.targets is None and failed.hold == "tick failed (RuntimeError: runner bug)"
+    assert rt.tick(home(emb), "").targets is not None  # measured: hold where the arm is
+
+
+def test_a_learner_with_cameras_sees_the_frames(tmp_path):
+    import torch
+
+    from fan_ros.policy.features import ObservationSpec, encode_observations, prepare_images
+    from fan_ros.policy.runtime import LearnerBackend
+    from fan_ros.policy.train import Learner, TrainConfig
+
+    spec = ObservationSpec(14, cameras=("cam_head",), image_size=16)
+    learner = Learner(spec, TrainConfig(head="mlp", chunk=2, hidden=8, layers=1))
+    backend = LearnerBackend(learner, torch.Generator(), "")
+    assert backend.cameras == ["cam_head"]
+    state = np.zeros(14)
+    frames = {"cam_head": np.random.default_rng(0).integers(0, 255, (16, 16, 3), dtype=np.uint8)}
+    got = backend.infer({"state": state, "images": frames})
+    x = encode_observations(spec, state[None, :], None, "")
+    np.testing.assert_array_equal(got, learner.act(x, torch.Generator(), prepare_images(spec, frames))[0])
+    dark = backend.infer({"state": state, "images": {"cam_head": np.zeros((16, 16, 3), np.uint8)}})
+    assert not np.array_equal(dark, got)  # the frame changes the chunk

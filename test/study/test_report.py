@@ -6,6 +6,9 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
+
+import numpy as np
 
 import pytest
 
@@ -171,3 +174,256 @@ def test_merged_parts_keep_every_seeds_layout_and_probes():
     del parts[1]["config"]["demos_per_seed"]
     with pytest.raises(StudyError, match="demos_per_seed"):
         merge_results(parts, ["a.json", "b.json"])
+
+
+def _part(seeds, protocols=("FAN", "ANS-I"), **extra):
+    """A results file of `fan_ros study` over `seeds` (the runs of results(), renumbered), with its timing."""
+    base = results()
+    template = {r["protocol"]: r for r in base["runs"] if r["seed"] == 0}
+    runs = [dict(template.get(p, template["ANS-I"]), protocol=p, seed=s,
+                 stages=[{"samples_per_second": 100.0 * (s + 1), "shared_with_reference": False},
+                         {"samples_per_second": 1.0, "shared_with_reference": True}])
+            for s in seeds for p in protocols]
+    part = dict(base, runs=runs, single_task=[{"task": "A", "seed": s} for s in seeds],
+                config=dict(base["config"], seeds=list(seeds), protocols=list(protocols)),
+                timing={"wall_seconds": 10.0 * (seeds[0] + 1), "demo_seconds": 1.0 + seeds[0], "jobs": 2, "cpus": 4},
+                command=f"fan_ros study --seeds {','.join(map(str, seeds))}", format=1)
+    part.update(extra)
+    return part
+
+
+def test_merged_results_concatenate_the_runs_and_say_where_they_came_from():
+    from fan_ros.study.report import merge_results
+
+    merged = merge_results([_part([0]), _part([2, 1], protocols=("FAN", "ANS-II"))], ["a.json", "b.json"])
+    assert [(r["protocol"], r["seed"]) for r in merged["runs"]] == [("FAN", 0), ("ANS-I", 0), ("FAN", 2),
+                                                                    ("ANS-II", 2), ("FAN", 1), ("ANS-II", 1)]
+    assert merged["single_task"] == [{"task": "A", "seed": 0}, {"task": "A", "seed": 2}, {"task": "A", "seed": 1}]
+    assert merged["config"]["seeds"] == [0, 1, 2] and merged["config"]["protocols"] == ["FAN", "ANS-I", "ANS-II"]
+    assert merged["config"]["demos"] == 10 and merged["simulator"] == "test" and merged["format"] == 1
+    timing = merged["timing"]
+    assert timing["wall_seconds"] == 40.0 and timing["demo_seconds"] == 4.0  # 10 + 30, 1 + 3
+    # the median over the stages each run trained itself (300 for seed 2, 200 for seed 1), not the adopted ones
+    assert timing["training_samples_per_second_median"] == 200.0
+    assert timing["jobs"] == 2 and timing["cpus"] == 4
+    assert timing["parts"] == [dict(_part([0])["timing"], source="a.json"), dict(_part([2])["timing"], source="b.json")]
+    assert merged["command"] == "fan_ros study --seeds 0 + fan_ros study --seeds 2,1"
+    assert merged["merged_from"] == ["a.json", "b.json"]
+    nameless = merge_results([_part([0], command=""), _part([1])], ["a.json", "b.json"])
+    assert nameless["command"] == "a.json + fan_ros study --seeds 1"  # a part without a command is named by its file
+
+
+def test_results_that_do_not_belong_together_are_refused_naming_the_files():
+    from fan_ros.study.errors import StudyError
+    from fan_ros.study.report import merge_results
+
+    with pytest.raises(StudyError, match="^merge: give at least two results files$"):
+        merge_results([_part([0])], ["a.json"])
+    for key in ("format", "simulator", "calibration_fingerprint"):
+        with pytest.raises(StudyError, match=f"^merge: b.json has {key} 'other', a.json has {_part([0])[key]!r}$"):
+            merge_results([_part([0]), _part([1], **{key: "other"})], ["a.json", "b.json"])
+    other = _part([1])
+    other["config"] = dict(other["config"], demos=20)
+    with pytest.raises(StudyError, match="^merge: config 'demos' differs: b.json has 20, a.json has 10$"):
+        merge_results([_part([0]), other], ["a.json", "b.json"])
+    extra = _part([1])
+    extra["config"] = dict(extra["config"], note="x")
+    with pytest.raises(StudyError, match="^merge: config 'note' differs: b.json has 'x', a.json has None$"):
+        merge_results([_part([0]), extra], ["a.json", "b.json"])
+    jobs = _part([1])
+    jobs["config"] = dict(jobs["config"], jobs=8)  # seeds, protocols and jobs may differ
+    assert len(merge_results([_part([0]), jobs], ["a.json", "b.json"])["runs"]) == 4
+    with pytest.raises(StudyError, match=r"^merge: run \('S', 'FAN', 1\) is in both b.json and c.json$"):
+        merge_results([_part([0]), _part([1]), _part([1])], ["a.json", "b.json", "c.json"])
+    twice = _part([1])
+    twice["runs"] = []
+    twice["single_task"] = [{"task": "A", "seed": 0}]
+    with pytest.raises(StudyError, match=r"^merge: single-task reference \('A', 0\) is in both a.json and b.json$"):
+        merge_results([_part([0]), twice], ["a.json", "b.json"])
+    untimed = _part([1])
+    del untimed["timing"], untimed["single_task"], untimed["command"]
+    for run in untimed["runs"]:
+        del run["stages"]
+    merged = merge_results([_part([0]), untimed], ["a.json", "b.json"])
+    assert merged["timing"]["wall_seconds"] == 10.0 and merged["timing"]["demo_seconds"] == 1.0
+    assert merged["timing"]["parts"][1] == {"source": "b.json"} and merged["single_task"] == [{"task": "A", "seed": 0}]
+    assert merged["command"] == "fan_ros study --seeds 0 + b.json"
+    first_untimed = merge_results([untimed, _part([0])], ["b.json", "a.json"])
+    assert first_untimed["timing"]["jobs"] is None and first_untimed["timing"]["cpus"] is None
+    no_stages = _part([0])
+    for run in no_stages["runs"]:
+        del run["stages"]
+    assert merge_results([no_stages, untimed], ["a.json", "b.json"])["timing"]["training_samples_per_second_median"] is None
+
+
+def test_the_pictures_show_the_table_the_orders_and_the_score_matrices(tmp_path, monkeypatch):
+    """plot(): what each figure holds, read from the figures themselves as they are saved."""
+    import matplotlib.figure
+
+    from fan_ros.study.report import plot
+
+    r = results()
+    r["config"]["streams"] = {"S": ["A_long_name", "B"], "T": ["B", "A_long_name"]}
+    for run in r["runs"]:
+        run["tasks"] = ["A_long_name", "B"]
+    r["runs"].append({"stream": "T", "protocol": "FAN", "seed": 0, "tasks": ["B", "A_long_name"],
+                      "scores": [[70, 0], [61, 80]], "single_task": SINGLE[::-1]})
+    saved = {}
+    original = matplotlib.figure.Figure.savefig
+
+    def keep(fig, path, *args, **kwargs):
+        saved[path.name] = fig
+        assert kwargs.pop("dpi") == 110
+        return original(fig, path, *args, dpi=20, **kwargs)  # a small rendering: the figure is what is checked
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", keep)
+    paths = plot(r, tmp_path / "pictures")
+    assert paths == [tmp_path / "pictures" / n for n in ("metrics.png", "task_order_sensitivity.png", "score_matrices.png")]
+    assert all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in paths)
+
+    s = summarize(r)
+    axes = saved["metrics.png"].axes
+    assert [a.get_title() for a in axes] == ["Average Score (higher is better)", "Backward Transfer (0 = nothing forgotten)",
+                                             "Forward Transfer (vs the single-task policy)"]
+    assert [a.get_ylabel() for a in axes] == [f"{m} (score points, 0-100 scale)" for m in ("AS", "BWT", "FWT")]
+    for ax, metric in zip(axes, ("AS", "BWT", "FWT")):
+        assert [t.get_text() for t in ax.get_xticklabels()] == ["FAN", "ANS-I"]
+        heights = [p.get_height() for p in ax.patches]  # stream S's bars, then T's (ANS-I not run on T: NaN)
+        expected = [s["table"][metric][p][st]["mean"] for st in ("S", "T") for p in ("FAN", "ANS-I")]
+        np.testing.assert_allclose(heights, expected)
+        legend = ax.get_legend()
+        assert [t.get_text() for t in legend.get_texts()] == ["S", "T"] and legend.get_title().get_text() == "stream"
+    assert saved["metrics.png"].texts[0].get_text() == ("bars: mean over 2 seed(s); error bars: sample std over seeds "
+                                                       "(not a confidence interval; results.md has the paired 95% intervals)")
+    for ax in axes:  # a thin black zero line
+        assert [(list(ln.get_ydata()), ln.get_color(), ln.get_linewidth()) for ln in ax.lines
+                if list(ln.get_ydata()) == [0, 0]] == [([0, 0], "black", 0.5)]
+
+    order = saved["task_order_sensitivity.png"].axes[0]
+    assert [p.get_height() for p in order.patches] == [s["task_order_sensitivity"]["FAN"]["mean_abs"]]
+    assert order.get_title() == "task-order sensitivity" and order.get_ylabel() == "mean |final score difference|"
+
+    fig = saved["score_matrices.png"]
+    grid = fig.axes[:4]  # 2 streams x 2 protocols, then the colorbar
+    assert [a.get_title() for a in grid] == ["FAN", "ANS-I", "", ""]
+    assert [a.get_ylabel() for a in grid] == ["S", "", "T", ""]
+    assert [t.get_text() for t in grid[0].texts] == ["90", "0", "80", "70"]  # FAN on S, seed 0, row by row
+    assert [t.get_color() for t in grid[0].texts] == ["black", "white", "black", "black"]  # dark on light
+    assert [t.get_text() for t in grid[2].texts] == ["70", "0", "61", "80"] and grid[2].texts[2].get_color() == "black"
+    assert grid[0].images[0].get_clim() == (0, 100) and grid[0].images[0].get_cmap().name == "viridis"
+    assert [t.get_text() for t in grid[3].texts] == ["not run on\nthis stream"]
+    assert [t.get_text() for t in grid[2].get_xticklabels()] == ["B", "A_long_n"]  # names cut at 8 characters
+    assert [t.get_text() for t in grid[2].get_yticklabels()] == ["after 1", "after 2"]
+    assert fig._suptitle.get_text() == ("score matrices c[i][j], seed 0: row i = scores after training through task i, "
+                                        "column j = task j (blank: not yet trained)")
+    assert len(fig.axes) == 5 and fig.axes[4].get_ylabel() == "score (0-100)"
+
+
+#: What markdown() writes for rich_results(), read and checked by hand once (the numbers are worked out in the
+#: comments of rich_results); regenerate with `python test/study/test_report.py` after a deliberate change.
+EXPECTED = Path(__file__).with_name("expected_report.md")
+
+
+def rich_results():
+    """Three seeds over two streams of the same tasks in both orders (task-order sensitivity), ANS-II run on one
+    stream only, the coverage ablation on S, the coverage section, single-task references of a pretrained base."""
+    r = results()
+    r["config"].update(streams={"S": ["A", "B"], "T": ["B", "A"]}, seeds=[0, 1, 2], ablation_streams=["X", "S"],
+                       pretrain={"steps": 5})
+    r["config"]["train"] = dict(r["config"]["train"], prediction="velocity")
+    r["runs"] = []
+    for seed in (0, 1, 2):
+        for stream, tasks in (("S", ["A", "B"]), ("T", ["B", "A"])):
+            for protocol, drop in (("FAN", 10), ("ANS-I", 40), ("ANS-II", 25)):
+                if protocol == "ANS-II" and stream == "T":
+                    continue
+                first, second = 90 - 5 * seed, 70 + 10 * seed
+                r["runs"].append({"stream": stream, "protocol": protocol, "seed": seed, "tasks": tasks,
+                                  "scores": [[first, 0], [first - drop - (stream == "T") * 5, second]],
+                                  "single_task": SINGLE, "seconds": 500.0})
+    # 15 runs of 500 s and references of 601 s in all: 8101 s, 2.25 CPU-hours and a second
+    r["single_task"] = [{"task": t, "seed": s, "score": 90.0 - s, "seconds": 100.0 + (s == 2 and t == "A")}
+                        for t in ("B", "A") for s in (0, 1, 2)]
+    r["coverage"] = {"streams": {"S": {"first_task": "A", "amplification_max": 3.25, "amplification_dim": "right_joint2",
+                                       "narrowest_active_width": 0.00123, "narrowest_active": "B: right_joint6"}},
+                     "tasks": {"A": {"outside_q(C)": 0.0125, "width_share_of_q(C)": [0.0, 0.5, 0.25, 1.5]},
+                               "B": {"outside_q(C)": 0.0, "width_share_of_q(C)": [0.0, 0.0]}}}
+    r["timing"] = {"wall_seconds": 3.0, "jobs": 2, "training_samples_per_second_median": 1234.5}
+    return r
+
+
+EXPECTED_SPARSE = Path(__file__).with_name("expected_report_sparse.md")
+
+
+def sparse_results():
+    """What a study from scratch can leave out or hold once: no timing, single-task references, prediction or
+    seconds; a one-task stream (no BWT or FWT), a stream nobody ran, a second reversed stream; ANS-I on one seed
+    of two streams (no std shown, no noise floor), FAN-exp in the ablation; runs that learned nothing (retention
+    undefined) or half a point; coverage without the narrowest width, a width share at the 1e-6 cut."""
+    r = results()
+    r["config"] = {"streams": {"S": ["A", "B"], "T": ["B", "A"], "U": ["A"], "V": ["B", "A"]}, "seeds": [0, 1],
+                   "demos": 3, "rollouts": 2, "ablation_streams": ["S"],
+                   "train": {"head": "mlp", "chunk": 1, "steps": 7, "batch_size": 2}}
+    runs = [("S", "FAN", 0, [[90, 0], [80, 70]]), ("S", "FAN", 1, [[70, 0], [60, 90]]),
+            ("T", "FAN", 0, [[0, 0], [50, 60]]), ("T", "FAN", 1, [[0.5, 0], [40, 60]]),
+            ("U", "FAN", 0, [[55]]), ("U", "FAN", 1, [[65]]),
+            ("S", "FAN-exp", 0, [[85, 0], [75, 65]]),
+            ("S", "ANS-I", 0, [[90, 0], [40, 60]]), ("T", "ANS-I", 0, [[80, 0], [30, 50]])]
+    r["runs"] = [{"stream": st, "protocol": p, "seed": seed, "tasks": r["config"]["streams"][st], "scores": c,
+                  "single_task": SINGLE[:len(c)]} for st, p, seed, c in runs]
+    r["runs"][0]["seconds"] = 3.0
+    r["coverage"] = {"streams": {"S": {"first_task": "A", "amplification_max": 1.0, "amplification_dim": "left_joint1"}},
+                     "tasks": {"A": {"outside_q(C)": 0.5, "width_share_of_q(C)": [1e-6, 0.5, 2e-6]}}}
+    del r["single_task"], r["timing"]
+    return r
+
+
+def test_the_whole_report_of_a_rich_study():
+    for results_of, path in ((rich_results, EXPECTED), (sparse_results, EXPECTED_SPARSE)):
+        text = markdown(results_of(), command="fan_ros study --out /home/someone/fan/build/study --seeds 0,1,2")
+        expected = path.read_text()
+        assert text == expected, "".join(__import__("difflib").unified_diff(
+            expected.splitlines(True), text.splitlines(True), path.name, "markdown()"))
+
+
+def test_what_a_sparse_study_leaves_undefined():
+    from fan_ros.study.errors import StudyError
+    from fan_ros.study.report import compute_seconds
+
+    r = sparse_results()
+    assert "Command:" not in markdown(r)  # no command given, none shown
+    with pytest.raises(StudyError, match="^results hold no runs$"):
+        summarize(dict(r, runs=[]))
+    assert compute_seconds(dict(r, single_task=[{"task": "A", "seed": 0}, {"task": "A", "seed": 1, "seconds": 2.0}])) == 5.0
+    one = t_interval([4.0])
+    assert set(one) == {"mean", "low", "high", "n"} and one["mean"] == 4.0 and one["n"] == 1
+    assert math.isnan(one["low"]) and math.isnan(one["high"])
+    assert compute_seconds(r) == 3.0  # only the first run says its seconds; no single-task references
+    del r["runs"][0]["seconds"]
+    assert compute_seconds(r) == 0.0
+    table = summarize(r)["table"]
+    assert table["AS"]["ANS-I"]["S"] == {"mean": 50.0, "std": 0.0, "seeds": 1}  # one seed: no spread
+    assert table["AS"]["ANS-I"]["U"]["seeds"] == 0 and table["AS"]["ANS-I"]["U"]["std"] == 0.0
+    assert math.isnan(table["AS"]["ANS-I"]["U"]["mean"])
+    assert recompute(r["runs"][4]) == {"AS": 55.0, "BWT": None, "FWT": None}  # one task: nothing to transfer
+    assert retention(r["runs"][2]) is None and retention(r["runs"][3]) == pytest.approx(40 / 0.5)
+
+
+def test_t_intervals_skip_missing_values_and_use_the_normal_quantile_past_ten_degrees_of_freedom():
+    assert t_interval([]) == {"mean": pytest.approx(float("nan"), nan_ok=True), "low": pytest.approx(float("nan"), nan_ok=True),
+                              "high": pytest.approx(float("nan"), nan_ok=True), "n": 0}
+    three = t_interval([1.0, None, 2.0, 6.0])
+    half = 4.303 * math.sqrt(7.0) / math.sqrt(3)  # t(0.975, 2 dof) * sample std (sqrt 7) / sqrt(3)
+    assert three["n"] == 3 and three["mean"] == 3.0 and three["low"] == pytest.approx(3.0 - half)
+    assert three["high"] == pytest.approx(3.0 + half)
+    eleven = t_interval([0.0, 2.0] * 5 + [1.0])  # 10 dof: the table's last entry
+    std = float(np.std([0.0, 2.0] * 5 + [1.0], ddof=1))
+    assert eleven["high"] - eleven["mean"] == pytest.approx(2.228 * std / math.sqrt(11))
+    twelve = t_interval([0.0, 2.0] * 6)  # 11 dof: 1.96
+    assert twelve["high"] - twelve["mean"] == pytest.approx(1.96 * float(np.std([0.0, 2.0] * 6, ddof=1)) / math.sqrt(12))
+
+
+if __name__ == "__main__":
+    for results_of, path in ((rich_results, EXPECTED), (sparse_results, EXPECTED_SPARSE)):
+        path.write_text(markdown(results_of(), command="fan_ros study --out /home/someone/fan/build/study --seeds 0,1,2"))
+        print(f"wrote {path}")

@@ -11,7 +11,7 @@ import pytest
 
 from fan_ros.study.errors import StudyError
 from fan_ros.study.runner import (DEMO_SEED_STRIDE, EVAL_SEED_BASE, HELDOUT_SEED_OFFSET, StudyConfig, _check,
-                                  demonstration_seeds, evaluation_seeds, heldout_seeds)
+                                  demonstration_seeds, evaluation_seeds, heldout_seeds, rollouts_for)
 
 
 def _layout(config: StudyConfig) -> dict[str, set[int]]:
@@ -96,3 +96,12 @@ def test_a_pilot_is_scored_on_seeds_of_its_own_never_the_studys():
     assert "PILOT" not in markdown(results)
     results["config"]["pilot"] = True
     assert "**PILOT**" in markdown(results).split("\n## ")[0]
+
+
+def test_the_diagonal_and_the_final_row_get_the_full_rollouts_and_the_rest_fewer():
+    """The scores AS, BWT and FWT read (the task just trained, every task after the last stage) are measured on
+    `rollouts` seeds; an earlier task at an intermediate stage on `rollouts_other`."""
+    config = replace(StudyConfig(), rollouts=20, rollouts_other=10)
+    k = 4
+    counts = [[rollouts_for(config, stage, j, k) for j in range(stage)] for stage in range(1, k + 1)]
+    assert counts == [[20], [10, 20], [10, 10, 20], [20, 20, 20, 20]]
