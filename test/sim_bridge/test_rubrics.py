@@ -127,6 +127,60 @@ def test_stack_bowls_thresholds_from_both_sides():
     assert not released(bowls_frame(inside, tcp=inside + [0, 0, 0.0801], gripper=0.029))
 
 
+# -- hang_cup ---------------------------------------------------------------------------------------------------
+RACK = np.array([0.5, 0.1, _T])
+
+
+def ring_frame(along, off_centre=0.0, lift=0.10, tcp=None, gripper=0.0, across=0.0):
+    """The ring with its axis along the peg (`across` rad tilted away from it about x), its centre `off_centre`
+    from the peg's axis (along x, across the peg), threaded `along` m from the post's axis, `lift` m over the
+    table; the tcp `tcp` (default: at the ring's centre)."""
+    from sim_bridge.assets_gen import RACK_PEG_TILT, RACK_PEG_Z
+
+    t = RACK_PEG_TILT
+    d = np.array([0.0, math.cos(t), math.sin(t)])  # the peg of a rack at yaw 0: its +y, tilted up
+    root = RACK + [0, 0, RACK_PEG_Z]
+    centre = root + along * d + [off_centre, 0, 0]
+    centre[2] = centre[2] if lift is None else max(centre[2], _T + lift)  # (lift only moves the frame's table)
+    angle = -(math.pi / 2 - t) + across  # the ring's z axis onto d: a rotation about x
+    orn = (math.sin(angle / 2), 0.0, 0.0, math.cos(angle / 2))
+    return frame(right_tcp=centre if tcp is None else tcp, gripper=gripper,
+                 objects={"cup": (centre, orn), "rack": (RACK, UPRIGHT)})
+
+
+def test_hang_cup_thresholds_from_both_sides():
+    from sim_bridge.assets_gen import RACK_PEG, RACK_POST, RING_RADIUS, RING_WIRE
+
+    task = get_task("hang_cup")
+    lifted, threaded, hung, retreated = (stage(task, n).reached for n in ("grasp_lift", "threaded", "hung", "retreat"))
+    on = 0.075  # threaded this far along the peg: well inside (post radius 0.012, peg length 0.10)
+    assert threaded(ring_frame(on, lift=None))
+    # through the hole, not beside it: the peg's axis within the ring's radius of its centre
+    assert threaded(ring_frame(on, RING_RADIUS - 1e-4, lift=None)) and not threaded(ring_frame(on, RING_RADIUS + 1e-4, lift=None))
+    # between the post and the peg's tip
+    assert threaded(ring_frame(RACK_POST[0] + 1e-4, lift=None)) and not threaded(ring_frame(RACK_POST[0] - 1e-4, lift=None))
+    assert threaded(ring_frame(RACK_PEG[1] - 1e-4, lift=None)) and not threaded(ring_frame(RACK_PEG[1] + 1e-4, lift=None))
+    # a ring turned nearly edge-on to the peg is not threaded by it (|d . n| < 0.2)
+    edge_on = math.acos(0.2)
+    assert threaded(ring_frame(on, lift=None, across=edge_on - 0.01)) and not threaded(ring_frame(on, lift=None, across=edge_on + 0.01))
+    # lifted: the ring's centre > 3 cm over the wire's half height off the table, at the tcp
+    low = _T + RING_WIRE[1] / 2 + 0.03
+    ring_at = lambda z, tcp_off=0.0: frame(right_tcp=np.array([0.4, -0.2, z + tcp_off]),  # noqa: E731
+                                           objects={"cup": (np.array([0.4, -0.2, z]), UPRIGHT), "rack": (RACK, UPRIGHT)})
+    assert lifted(ring_at(low + 1e-4)) and not lifted(ring_at(low - 1e-4))
+    assert lifted(ring_at(low + 0.01, RING_RADIUS + 0.0199)) and not lifted(ring_at(low + 0.01, RING_RADIUS + 0.0201))
+    # hung: threaded, the gripper open (> 2 cm), the tcp clear of the ring (> radius + 1 cm)
+    centre = ring_frame(on, lift=None).objects["cup"][0]
+    clear = centre + [RING_RADIUS + 0.0101, 0, 0]
+    assert hung(ring_frame(on, lift=None, tcp=clear, gripper=0.0201))
+    assert not hung(ring_frame(on, lift=None, tcp=clear, gripper=0.0199))
+    assert not hung(ring_frame(on, lift=None, tcp=centre + [RING_RADIUS + 0.0099, 0, 0], gripper=0.03))
+    assert not hung(ring_frame(on + 0.05, lift=None, tcp=clear, gripper=0.03))  # off the peg's tip: not threaded
+    # retreat: still hung, the tcp > 10 cm from the ring
+    assert retreated(ring_frame(on, lift=None, tcp=centre + [0.1001, 0, 0], gripper=0.03))
+    assert not retreated(ring_frame(on, lift=None, tcp=centre + [0.0999, 0, 0], gripper=0.03))
+
+
 # -- near misses in the simulator -----------------------------------------------------------------------------
 SEEDS = (300, 301)  # not the demonstrations' (0..) nor test_tasks' (100.., 200..) seeds
 
