@@ -550,7 +550,8 @@ def plot_retention(results: Mapping[str, Any], out: Path) -> Path | None:
 
     streams = [s for s in results["config"]["streams"] if any(k[0] == s for k in curves)]
     protocols = list(dict.fromkeys(k[1] for k in curves))
-    fig, axes = plt.subplots(len(streams), len(protocols), figsize=(3.8 * len(protocols), 3.0 * len(streams)),
+    # (at least 6.4 in wide: the two-line title must fit over a single panel)
+    fig, axes = plt.subplots(len(streams), len(protocols), figsize=(max(6.4, 3.8 * len(protocols)), 3.0 * len(streams)),
                              squeeze=False)
     for i, stream in enumerate(streams):
         for j, protocol in enumerate(protocols):
