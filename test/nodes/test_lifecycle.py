@@ -5,6 +5,7 @@ diagnostics (one a second) say which state it is in, and nothing from a state ma
 
 import json
 import shutil
+import time
 
 import pytest
 
@@ -24,19 +25,36 @@ class Manager:
         self.probe, self.node = probe, node
         self.client = LifecycleClient(probe.node, node)
         probe.spin_until(self.client.ready, 60, f"{node}'s lifecycle services")
+        # a service just discovered can lose the replies to its first requests (its reply writer has not matched
+        # this client yet: a loaded machine showed it); one answered get_state proves the way back before any
+        # change_state, which is not safe to send twice
+        self._answered(self.client.state, "get_state")
 
     def _result(self, future, what: str):
         self.probe.spin_until(future.done, TRANSITION_S, f"{self.node}: {what}")
         return future.result()
 
+    def _answered(self, call, what: str, resend_s: float = 5.0):
+        """The reply to an idempotent `call()`, re-sent every resend_s until one is answered."""
+        deadline = time.monotonic() + TRANSITION_S
+        while True:
+            future = call()
+            try:
+                self.probe.spin_until(future.done, max(0.1, min(resend_s, deadline - time.monotonic())),
+                                      f"{self.node}: {what}")
+                return future.result()
+            except TimeoutError:
+                if time.monotonic() >= deadline:
+                    raise
+
     def state(self) -> str:
-        return self._result(self.client.state(), "get_state").current_state.label
+        return self._answered(self.client.state, "get_state").current_state.label
 
     def change(self, transition: str) -> bool:
         return self._result(self.client.change(transition), f"change_state {transition}").success
 
     def transitions(self) -> set[str]:
-        reply = self._result(self.client.transitions(), "get_available_transitions")
+        reply = self._answered(self.client.transitions, "get_available_transitions")
         return {t.transition.label for t in reply.available_transitions}
 
 
